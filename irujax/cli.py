@@ -1,0 +1,83 @@
+"""The ``irujax`` command.
+
+Each subcommand lives in ``irujax/commands/<name>.py`` with two functions:
+``add_arguments(parser)`` and ``run(args) -> int``; heavy imports happen inside ``run``.
+User errors (``IrujaxError``) print one line, ``irujax: error: <file>: <field>: <message>``,
+and exit 2 without a traceback; Ctrl-C exits 130.
+"""
+
+import argparse
+import importlib
+import logging
+import sys
+
+from irujax.errors import IrujaxError
+
+# name -> (module, one-line help). The order is the order of ``irujax --help``.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("irujax.commands.demo", "simulate, map and evaluate one small intersection, offline"),
+    "info": ("irujax.commands.info", "describe a V2X-Seq / DAIR-V2X infrastructure-side directory"),
+    "simulate": ("irujax.commands.simulate", "write synthetic roadside sequences in the SPD layout"),
+    "map": ("irujax.commands.map", "build a vector map of an intersection from a sequence"),
+    "eval": ("irujax.commands.eval", "evaluate a predicted map against a ground-truth map"),
+    "profile": ("irujax.commands.profile", "time mapping per stage against the number of frames"),
+    "map-many": ("irujax.commands.map_many", "map many sequences (locally or on Ray)"),
+    "diff": ("irujax.commands.diff", "element-level changes between two maps of one intersection"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="irujax",
+        description="Vectorized HD semantic maps of intersections from roadside camera + LiDAR.",
+        epilog="Run 'irujax demo' first: it needs no data and no network.",
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    parser.add_argument("-q", "--quiet", action="store_true", help="only errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as e:
+            if e.name == module_name:
+                continue  # a command not built yet is simply not offered
+            raise
+        p = sub.add_parser(
+            name,
+            help=help_text,
+            description=(module.__doc__ or help_text).strip(),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        module.add_arguments(p)
+        p.set_defaults(_module=module)
+    return parser
+
+
+def _configure_logging(verbose: int, quiet: bool) -> None:
+    level = logging.ERROR if quiet else (logging.DEBUG if verbose > 1 else logging.INFO)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", force=True)
+    if verbose < 2:
+        for noisy in ("jax", "absl", "orbax", "flax", "etils", "matplotlib", "PIL"):
+            logging.getLogger(noisy).setLevel(logging.WARNING)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "_module", None) is None:
+        parser.print_help()
+        return 2
+    _configure_logging(args.verbose, args.quiet)
+    try:
+        return int(args._module.run(args) or 0)
+    except IrujaxError as e:
+        print(f"irujax: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("irujax: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

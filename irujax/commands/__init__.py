@@ -1,0 +1,1 @@
+"""Subcommands of the ``irujax`` CLI, one module each (see ``irujax.cli.COMMANDS``)."""

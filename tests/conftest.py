@@ -1,0 +1,48 @@
+"""Test-wide settings (STYLE.md 3.6).
+
+- JAX's persistent compilation cache and Warp's kernel cache live outside the checkout, so a
+  second run (and CI's second process) skips most compiles.
+- Strict dtype promotion and rank promotion errors catch silent float64 and broadcasting bugs.
+- ``device``: every device-parametrised test runs on each JAX device present (CPU in CI; the
+  GPU too when run on the lent accelerator).
+"""
+
+import os
+from pathlib import Path
+
+import jax
+import pytest
+
+_CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "irujax"
+jax.config.update("jax_compilation_cache_dir", str(_CACHE / "jax-cc-tests"))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+jax.config.update("jax_numpy_dtype_promotion", "strict")
+jax.config.update("jax_numpy_rank_promotion", "raise")
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DATA_DIR = Path(__file__).resolve().parent / "data"
+
+
+def _devices():
+    devs = list(jax.devices("cpu"))
+    try:
+        devs += list(jax.devices("gpu"))
+    except RuntimeError:
+        pass
+    return devs
+
+
+@pytest.fixture(params=_devices(), ids=lambda d: f"{d.platform}{d.id}")
+def device(request):
+    """Each JAX device present; the test body runs with it as the default device."""
+    with jax.default_device(request.param):
+        yield request.param
+
+
+@pytest.fixture
+def rng():
+    """A seeded NumPy generator (tests must be deterministic)."""
+    import numpy as np
+
+    return np.random.default_rng(0)

@@ -1,0 +1,1 @@
+"""Training of irujax's segmentation networks: ``python -m train.segnet``."""

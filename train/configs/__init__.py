@@ -1,0 +1,1 @@
+"""Training configurations: each module's ``get_config()`` returns a ``SegNetConfig``."""
