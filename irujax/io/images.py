@@ -1,0 +1,146 @@
+"""Camera images: reading with Pillow (format sniffed from the bytes) and deterministic JPEG.
+
+- The format is taken from the file's magic bytes, not its name: a PNG under a ``.jpg`` name
+  (as in a real roadside sample of a sibling dataset) reads fine, with a note.
+- Grayscale, palette, alpha and 16-bit images are converted to 8-bit RGB, with a note.
+- EXIF orientation is *not* applied: calibrations are for the sensor's pixel grid.
+- Truncated or corrupt data (Pillow raises on it, ``LOAD_TRUNCATED_IMAGES`` stays off) is a
+  one-line ``DataFormatError``; a size that disagrees with the calibration is an error naming
+  the image file and the ``width``/``height`` field.
+"""
+
+import io
+import logging
+import warnings
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+from PIL import Image
+
+from irujax.errors import DataFormatError, MissingDataError
+
+log = logging.getLogger(__name__)
+
+_EXT_FORMATS = {".jpg": "JPEG", ".jpeg": "JPEG", ".png": "PNG", ".bmp": "BMP", ".tif": "TIFF",
+                ".tiff": "TIFF"}
+
+
+def _note(notes: list[str] | None, line: str) -> None:
+    log.debug(line)
+    if notes is not None:
+        notes.append(line)
+
+
+def _open(path: Path) -> Image.Image:
+    try:
+        return Image.open(path)
+    except FileNotFoundError:
+        raise MissingDataError("image file not found", path=path, field="image_path") from None
+    except IsADirectoryError:
+        raise DataFormatError("is a directory, not an image", path=path, field="image_path") from None
+    except Image.UnidentifiedImageError:
+        head = path.read_bytes()[:8]
+        raise DataFormatError(f"not a JPEG/PNG image (first bytes {head!r})", path=path,
+                              field="image data") from None
+    except (OSError, ValueError, Image.DecompressionBombError) as e:
+        raise DataFormatError(f"unreadable image ({e})", path=path, field="image data") from None
+
+
+def image_size(path: str | Path) -> tuple[int, int]:
+    """(width, height) of an image from its header only (no decoding)."""
+    path = Path(path)
+    with _open(path) as im:
+        return (int(im.size[0]), int(im.size[1]))
+
+
+def read_image(
+    path: str | Path,
+    *,
+    expected_size: tuple[int, int] | None = None,
+    size_source: str | None = None,
+    notes: list[str] | None = None,
+) -> np.ndarray:
+    """Reads an image as (H, W, 3) uint8 RGB.
+
+    Args:
+      path: the image file (JPEG or PNG, whatever its name says).
+      expected_size: (width, height) the calibration gives; a different size is an error.
+      size_source: where ``expected_size`` came from (named in the error), e.g. the
+        intrinsics file.
+      notes: receives lines about conversions (grayscale -> RGB, PNG under a .jpg name).
+
+    Raises:
+      MissingDataError: the file does not exist.
+      DataFormatError: not an image, truncated or corrupt data, size mismatch.
+    """
+    path = Path(path)
+    with _open(path) as im:
+        fmt = im.format or "image"
+        if expected_size is not None and tuple(im.size) != tuple(expected_size):
+            src = f" ({size_source})" if size_source else ""
+            raise DataFormatError(
+                f"image is {im.size[0]}x{im.size[1]} but the calibration{src} says width "
+                f"{expected_size[0]}, height {expected_size[1]}", path=path, field="width/height")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+                im.load()
+        except (OSError, ValueError, SyntaxError) as e:
+            raise DataFormatError(f"truncated or corrupt {fmt} data ({e})", path=path,
+                                  field=f"{fmt} data") from None
+        expected_fmt = _EXT_FORMATS.get(path.suffix.lower())
+        if expected_fmt is not None and expected_fmt != fmt:
+            _note(notes, f"{path}: {fmt} data under a {path.suffix} name; read as {fmt}")
+        mode = im.mode
+        if mode == "RGB":
+            rgb = np.asarray(im, dtype=np.uint8)
+        elif mode in ("I;16", "I;16B", "I;16L", "I;16N", "I"):
+            a = np.asarray(im).astype(np.float64)
+            top = 65535.0 if mode.startswith("I;16") else max(float(a.max()), 1.0)
+            g = np.clip(np.round(a * (255.0 / top)), 0, 255).astype(np.uint8)
+            rgb = np.repeat(g[..., None], 3, axis=2)
+            _note(notes, f"{path}: {mode} grayscale image converted to 8-bit RGB")
+        elif mode in ("1", "L", "LA", "P", "PA", "RGBA", "RGBX", "CMYK", "YCbCr", "LAB", "HSV"):
+            rgb = np.asarray(im.convert("RGB"), dtype=np.uint8)
+            what = "grayscale" if mode in ("1", "L", "LA") else mode
+            _note(notes, f"{path}: {what} image converted to RGB")
+        else:
+            raise DataFormatError(f"unsupported image mode {mode!r}", path=path, field=f"{fmt} data")
+    return np.ascontiguousarray(rgb)
+
+
+def encode_jpeg(image: ArrayLike, *, quality: int = 90) -> bytes:
+    """Encodes (H, W, 3) uint8 RGB as baseline JPEG bytes, deterministically.
+
+    Fixed settings: the given quality, 4:2:0 chroma subsampling, no optimisation, not
+    progressive, no EXIF; identical pixels give identical bytes with one Pillow/libjpeg.
+    """
+    a = np.asarray(image)
+    if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 3:
+        raise ValueError(f"image: expected (H, W, 3) uint8 RGB, got {a.shape} {a.dtype}")
+    if not 1 <= int(quality) <= 95:
+        raise ValueError(f"jpeg quality must be in [1, 95], got {quality}")
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(a)).save(
+        buf, format="JPEG", quality=int(quality), subsampling="4:2:0", optimize=False,
+        progressive=False)
+    return buf.getvalue()
+
+
+def jpeg_size(data: bytes) -> tuple[int, int]:
+    """(width, height) of JPEG bytes, checking that they are a complete, decodable JPEG.
+
+    Raises:
+      ValueError: not JPEG data, or it does not decode.
+    """
+    if not data.startswith(b"\xff\xd8\xff"):
+        raise ValueError("not JPEG data (no SOI marker)")
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            if im.format != "JPEG":
+                raise ValueError(f"not JPEG data ({im.format})")
+            im.load()
+            return (int(im.size[0]), int(im.size[1]))
+    except (OSError, SyntaxError) as e:
+        raise ValueError(f"JPEG data does not decode ({e})") from None

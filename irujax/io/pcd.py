@@ -1,0 +1,496 @@
+"""PCD point clouds: a tolerant reader on top of ``pypcd4`` and a byte-deterministic writer.
+
+Reading (``read_pcd``):
+
+- DATA ``ascii``, ``binary`` and ``binary_compressed`` (LZF), any extra fields (the vehicle side's
+  ``timestamp`` float64 and uint8 ``intensity``), organized clouds (``HEIGHT > 1``, flattened
+  row-major), x/y/z stored as F4 or F8 (returned as float32).
+- The header is checked field by field before ``pypcd4`` decodes the data, because ``pypcd4``
+  trusts it: ``FIELDS``/``SIZE``/``TYPE``/``COUNT`` must have equal lengths, ``TYPE``/``SIZE``
+  must name a NumPy type, ``POINTS`` must equal ``WIDTH x HEIGHT``, and the data must hold
+  exactly ``POINTS`` rows (binary data cut at a row boundary would otherwise lose rows
+  silently). Every problem is a one-line ``DataFormatError(path=, field=)``.
+- Zero padding after the data is accepted: PCL's ``binary_compressed`` writer leaves a few KB
+  of zero bytes behind the LZF block (both real DAIR-V2X-C scans end so).
+- Rows with a non-finite x, y, z or intensity are dropped and counted (``num_nan_dropped``).
+- Intensity scale (FORMATS.md §3.1): integer types (uint8 on the vehicle side) are divided by
+  255 when their maximum is <= 255, else by 65535. Floats with maximum <= 1 are taken as already
+  normalized (the real DAIR-V2X-C infrastructure scans store k/255 in [0, 1]); floats with
+  maximum <= 255 are divided by 255 (0-255 data such as the sukoncon roadside scan), <= 65535
+  by 65535. Negative or larger values are an error. The factor applied is
+  ``PointCloud.intensity_scale``. (A float cloud whose 0-255 values happen to be all 0 or 1
+  would be read as normalized; no real scan looks like that.)
+- A cloud without an ``intensity`` field is an error naming the field, by default: the BEV
+  branch needs intensity and a silent zero image would map nothing. ``missing_intensity="zeros"``
+  reads it with zero intensity and a warning instead (for geometry-only uses).
+
+Writing (``write_pcd`` / ``encode_pcd``): the header of the real infrastructure scans
+(``# .PCD v0.7`` comment, ``VERSION 0.7``, ``FIELDS x y z intensity``, ``SIZE 4 4 4 4``,
+``TYPE F F F F``, ``COUNT 1 1 1 1``, ``VIEWPOINT 0 0 0 1 0 0 0``), float32 data, intensity in
+[0, 1]; ``DATA binary_compressed`` by default. ``pypcd4`` builds the record array; the LZF
+block is always written compressed (``pypcd4`` falls back to plain binary when LZF cannot
+shrink the data, which would change the DATA mode behind the caller's back), and ``ascii``
+prints floats with ``%.9g`` so that float32 values survive exactly (``pypcd4`` uses ``%.10f``).
+"""
+
+import dataclasses
+import io
+import logging
+import re
+import struct
+from collections.abc import Mapping
+from pathlib import Path
+from types import MappingProxyType
+from typing import Literal
+
+import lzf
+import numpy as np
+import pypcd4
+from numpy.typing import ArrayLike
+
+from irujax import atomic
+from irujax.errors import DataFormatError, MissingDataError
+
+log = logging.getLogger(__name__)
+
+DATA_MODES = ("ascii", "binary", "binary_compressed")
+
+_PCD_TYPES = {
+    ("F", 4): np.float32,
+    ("F", 8): np.float64,
+    ("U", 1): np.uint8,
+    ("U", 2): np.uint16,
+    ("U", 4): np.uint32,
+    ("U", 8): np.uint64,
+    ("I", 1): np.int8,
+    ("I", 2): np.int16,
+    ("I", 4): np.int32,
+    ("I", 8): np.int64,
+}
+
+_HEADER_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT",
+                "POINTS", "DATA")
+_MAX_HEADER_BYTES = 64 * 1024
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PointCloud:
+    """A point cloud read from a PCD file.
+
+    Attributes:
+      points: (N, 3) float32 x, y, z (metres), non-finite rows removed.
+      intensity: (N,) float32 in [0, 1] (see the module docstring for the scale rule).
+      num_nan_dropped: rows removed because x, y, z or intensity was NaN or infinite.
+      fields: the file's FIELDS, in order.
+      data_mode: the file's DATA mode (``ascii``, ``binary`` or ``binary_compressed``).
+      width: WIDTH of the file (points per row of an organized cloud).
+      height: HEIGHT of the file (> 1 for an organized cloud; rows are flattened row-major).
+      intensity_scale: the factor the stored intensity was multiplied by (1, 1/255, 1/65535;
+        0 when the file had no intensity and ``missing_intensity="zeros"`` was asked for).
+      extra: the other fields (finite rows only), e.g. ``timestamp``; (N,) or (N, COUNT).
+      warnings: repaired oddities, one line each.
+    """
+
+    points: np.ndarray
+    intensity: np.ndarray
+    num_nan_dropped: int
+    fields: tuple[str, ...]
+    data_mode: str
+    width: int
+    height: int
+    intensity_scale: float
+    extra: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class _Header:
+    fields: tuple[str, ...]
+    size: tuple[int, ...]
+    type: tuple[str, ...]
+    count: tuple[int, ...]
+    width: int
+    height: int
+    points: int
+    data: str
+    viewpoint: tuple[float, ...]
+    body_offset: int
+
+    def dtype(self) -> np.dtype:
+        names, types = [], []
+        for f, s, t, c in zip(self.fields, self.size, self.type, self.count):
+            np_type = _PCD_TYPES[(t, s)]
+            if c == 1:
+                names.append(f)
+                types.append(np_type)
+            else:
+                names.extend(f"{f}__{i:04d}" for i in range(c))
+                types.extend([np_type] * c)
+        return np.dtype(list(zip(names, types)))
+
+
+def _bad(path: Path, field: str, message: str) -> DataFormatError:
+    return DataFormatError(message, path=path, field=field)
+
+
+def _ints(path: Path, key: str, values: list[str], *, positive: bool) -> tuple[int, ...]:
+    out = []
+    for v in values:
+        try:
+            i = int(v)
+        except ValueError:
+            raise _bad(path, key, f"expected integers, got {' '.join(values)!r}") from None
+        if i < (1 if positive else 0):
+            raise _bad(path, key, f"expected {'positive' if positive else 'non-negative'} "
+                       f"integers, got {' '.join(values)!r}")
+        out.append(i)
+    return tuple(out)
+
+
+def _parse_header(path: Path, raw: bytes) -> _Header:
+    """Parses and checks the header; returns it with the offset of the data."""
+    entries: dict[str, list[str]] = {}
+    pos = 0
+    data_seen = False
+    while pos < len(raw) and pos < _MAX_HEADER_BYTES:
+        end = raw.find(b"\n", pos)
+        end = len(raw) if end < 0 else end
+        line_bytes = raw[pos:end]
+        pos = end + 1
+        try:
+            line = line_bytes.decode("ascii").strip()
+        except UnicodeDecodeError:
+            raise _bad(path, "header", "not a PCD file (binary bytes before the DATA line)") from None
+        if not line or line.startswith("#"):
+            continue
+        key, _, rest = line.partition(" ")
+        key = key.upper()
+        if key not in _HEADER_KEYS:
+            raise _bad(path, "header", f"unexpected header line {line[:60]!r}")
+        if key in entries:
+            raise _bad(path, key, "appears twice in the header")
+        entries[key] = rest.split()
+        if key == "DATA":
+            data_seen = True
+            break
+    if not data_seen:
+        if not entries:
+            raise _bad(path, "header", "not a PCD file (no header lines)")
+        raise _bad(path, "DATA", "header has no DATA line (file truncated or not a PCD file)")
+
+    for key in ("FIELDS", "SIZE", "TYPE", "WIDTH"):
+        if key not in entries:
+            raise _bad(path, key, "missing from the header")
+    fields = tuple(entries["FIELDS"])
+    if not fields:
+        raise _bad(path, "FIELDS", "is empty")
+    if len(set(fields)) != len(fields):
+        raise _bad(path, "FIELDS", f"repeats a field name: {' '.join(fields)}")
+    n = len(fields)
+    size = _ints(path, "SIZE", entries["SIZE"], positive=True)
+    types = tuple(t.upper() for t in entries["TYPE"])
+    count = _ints(path, "COUNT", entries["COUNT"], positive=True) if "COUNT" in entries else (1,) * n
+    for key, vals in (("SIZE", size), ("TYPE", types), ("COUNT", count)):
+        if len(vals) != n:
+            raise _bad(path, key, f"has {len(vals)} entries for {n} FIELDS ({' '.join(fields)})")
+    for f, s, t in zip(fields, size, types):
+        if (t, s) not in _PCD_TYPES:
+            key = "TYPE" if t not in ("F", "U", "I") else "SIZE"
+            raise _bad(path, key, f"field {f!r} has TYPE {t} with SIZE {s}, which is not a "
+                       "supported type (F 4/8, U or I 1/2/4/8)")
+    (width,) = _ints(path, "WIDTH", entries["WIDTH"][:1] or ["?"], positive=False)
+    height = 1
+    if "HEIGHT" in entries:
+        (height,) = _ints(path, "HEIGHT", entries["HEIGHT"][:1] or ["?"], positive=False)
+    if "POINTS" in entries:
+        (points,) = _ints(path, "POINTS", entries["POINTS"][:1] or ["?"], positive=False)
+        if points != width * height:
+            raise _bad(path, "POINTS", f"says {points} but WIDTH x HEIGHT = {width} x {height} "
+                       f"= {width * height}")
+    else:
+        points = width * height
+    data = (entries["DATA"] or ["?"])[0].lower()
+    if data not in DATA_MODES:
+        raise _bad(path, "DATA", f"unknown mode {data!r}; expected one of {', '.join(DATA_MODES)}")
+    viewpoint = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    if "VIEWPOINT" in entries:
+        try:
+            viewpoint = tuple(float(v) for v in entries["VIEWPOINT"])
+        except ValueError:
+            raise _bad(path, "VIEWPOINT", "expected 7 numbers") from None
+        if len(viewpoint) != 7:
+            raise _bad(path, "VIEWPOINT", f"expected 7 numbers, got {len(viewpoint)}")
+    for axis in ("x", "y", "z"):
+        if axis not in fields:
+            raise _bad(path, "FIELDS", f"has no {axis!r} field (fields: {' '.join(fields)})")
+        if count[fields.index(axis)] != 1:
+            raise _bad(path, "COUNT", f"field {axis!r} must have COUNT 1")
+    if "intensity" in fields and count[fields.index("intensity")] != 1:
+        raise _bad(path, "COUNT", "field 'intensity' must have COUNT 1")
+    return _Header(fields, size, types, count, width, height, points, data, viewpoint, pos)
+
+
+def _check_body(path: Path, header: _Header, body: bytes) -> bytes:
+    """Checks that the data holds exactly POINTS rows; returns the body pypcd4 should see."""
+    row = header.dtype().itemsize
+    expected = header.points * row
+    if header.data == "binary":
+        if len(body) < expected:
+            raise _bad(path, "DATA", f"binary data truncated: {len(body)} bytes for "
+                       f"POINTS {header.points} x {row} bytes per point = {expected}")
+        tail = body[expected:]
+        if tail.strip(b"\0 \t\r\n"):
+            raise _bad(path, "POINTS", f"{len(tail)} bytes of data after the {header.points} "
+                       "points the header announces (POINTS, WIDTH or SIZE is wrong)")
+        return body[:expected]
+    if header.data == "binary_compressed":
+        if header.points == 0:
+            return b""
+        if len(body) < 8:
+            raise _bad(path, "DATA", "binary_compressed data truncated (no size words)")
+        compressed, uncompressed = struct.unpack("<II", body[:8])
+        if uncompressed != expected:
+            raise _bad(path, "POINTS", f"compressed block holds {uncompressed} bytes but POINTS "
+                       f"{header.points} x {row} bytes per point = {expected} "
+                       "(POINTS, WIDTH or SIZE is wrong)")
+        if len(body) - 8 < compressed:
+            raise _bad(path, "DATA", f"binary_compressed data truncated: {len(body) - 8} of "
+                       f"{compressed} compressed bytes present")
+        tail = body[8 + compressed:]
+        if tail.strip(b"\0"):
+            raise _bad(path, "DATA", f"{len(tail)} unexpected bytes after the compressed block")
+        try:
+            out = lzf.decompress(body[8:8 + compressed], uncompressed)
+        except ValueError:
+            out = None
+        if out is None or len(out) != uncompressed:
+            raise _bad(path, "DATA", "corrupt LZF data in the binary_compressed block")
+        return body[:8 + compressed]
+    # ascii: one point per line, sum(COUNT) numbers each; normalise runs of whitespace, since
+    # pypcd4 splits on single spaces.
+    try:
+        text = body.decode("ascii")
+    except UnicodeDecodeError:
+        raise _bad(path, "DATA", "ascii data holds non-ASCII bytes") from None
+    lines = [ln.split() for ln in text.splitlines()]
+    lines = [ln for ln in lines if ln]
+    if len(lines) != header.points:
+        raise _bad(path, "POINTS", f"says {header.points} but the ascii data has "
+                   f"{len(lines)} lines")
+    width = sum(header.count)
+    for i, ln in enumerate(lines):
+        if len(ln) != width:
+            raise _bad(path, "DATA", f"ascii line {i + 1} of the data has {len(ln)} values; "
+                       f"FIELDS/COUNT want {width}")
+    return ("\n".join(" ".join(ln) for ln in lines) + "\n").encode("ascii")
+
+
+def _decode(path: Path, header: _Header, body: bytes) -> np.ndarray:
+    """Lets pypcd4 decode the checked body under a canonical header."""
+    meta = {
+        "fields": header.fields,
+        "size": header.size,
+        "type": header.type,
+        "count": header.count,
+        "width": header.width,
+        "height": header.height,
+        "points": header.points,
+        "viewpoint": header.viewpoint,
+        "data": header.data,
+    }
+    try:
+        canonical = pypcd4.MetaData.model_validate(meta).compose_header().encode("ascii")
+        pc = pypcd4.PointCloud.from_fileobj(io.BytesIO(canonical + body))
+    except Exception as e:  # pypcd4 raises ValueError, RuntimeError, pydantic errors, ...
+        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise _bad(path, "DATA", f"cannot decode the {header.data} point data ({reason})") from None
+    data = pc.pc_data
+    if data.shape != (header.points,):
+        data = np.reshape(data, (-1,))
+    if data.shape[0] != header.points:
+        raise _bad(path, "POINTS", f"says {header.points} but {data.shape[0]} points decoded")
+    return data
+
+
+def _intensity_scale(path: Path, values: np.ndarray, pcd_type: str) -> float:
+    if values.size == 0:
+        return 1.0
+    lo, hi = float(values.min()), float(values.max())
+    if lo < 0:
+        raise _bad(path, "intensity", f"negative values (min {lo:g}); expected reflectivity "
+                   "in [0, 1], 0-255 or 0-65535")
+    if pcd_type == "F" and hi <= 1.0:
+        return 1.0
+    if hi <= 255.0:
+        return 1.0 / 255.0
+    if hi <= 65535.0:
+        return 1.0 / 65535.0
+    raise _bad(path, "intensity", f"values up to {hi:g}; expected reflectivity in [0, 1], "
+               "0-255 or 0-65535")
+
+
+def read_pcd(
+    path: str | Path, *, missing_intensity: Literal["error", "zeros"] = "error"
+) -> PointCloud:
+    """Reads a PCD file (any DATA mode, any extra fields) as float32 points + [0, 1] intensity.
+
+    Args:
+      path: the ``.pcd`` file.
+      missing_intensity: what a cloud without an ``intensity`` field gets: ``"error"``
+        (default) raises; ``"zeros"`` returns zero intensity and a warning.
+
+    Raises:
+      MissingDataError: the file does not exist.
+      DataFormatError: malformed header, truncated or corrupt data, inconsistent
+        POINTS/WIDTH/HEIGHT/SIZE/TYPE, no x/y/z or intensity field, intensity out of range.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise MissingDataError("point cloud file not found", path=path, field="pointcloud_path") from None
+    except IsADirectoryError:
+        raise DataFormatError("is a directory, not a PCD file", path=path, field="pointcloud_path") from None
+    header = _parse_header(path, raw)
+    body = _check_body(path, header, raw[header.body_offset:])
+    data = _decode(path, header, body)
+    warnings: list[str] = []
+
+    xyz = np.stack([np.asarray(data[a], dtype=np.float64) for a in ("x", "y", "z")], axis=1)
+    finite = np.all(np.isfinite(xyz), axis=1)
+    has_intensity = "intensity" in header.fields
+    if has_intensity:
+        itype = header.type[header.fields.index("intensity")]
+        raw_i = np.asarray(data["intensity"], dtype=np.float64)
+        finite &= np.isfinite(raw_i)
+    elif missing_intensity == "zeros":
+        raw_i = np.zeros(header.points)
+        itype = "F"
+        warnings.append(f"{path}: intensity: no intensity field (fields: "
+                        f"{' '.join(header.fields)}); intensity set to 0")
+    else:
+        raise _bad(path, "intensity", f"no intensity field (fields: {' '.join(header.fields)}); "
+                   "irujax needs x y z intensity")
+    num_dropped = int(header.points - np.count_nonzero(finite))
+    if num_dropped:
+        warnings.append(f"{path}: {num_dropped} of {header.points} points have non-finite "
+                        "coordinates or intensity; dropped")
+    kept_i = raw_i[finite]
+    scale = _intensity_scale(path, kept_i, itype) if has_intensity else 0.0
+    intensity = np.clip(kept_i * scale, 0.0, 1.0).astype(np.float32)
+    if scale == 1.0:  # keep the stored float32 bits exactly
+        intensity = np.asarray(data["intensity"])[finite].astype(np.float32)
+
+    points = np.ascontiguousarray(xyz[finite].astype(np.float32))
+    if all(data.dtype[a] == np.float32 for a in ("x", "y", "z")):  # exact bits, no detour
+        points = np.stack([np.asarray(data[a])[finite] for a in ("x", "y", "z")], axis=1)
+        points = np.ascontiguousarray(points, dtype=np.float32)
+    extra: dict[str, np.ndarray] = {}
+    names = data.dtype.names or ()
+    for f, c in zip(header.fields, header.count):
+        if f in ("x", "y", "z", "intensity"):
+            continue
+        if c == 1:
+            extra[f] = np.asarray(data[f])[finite]
+        else:
+            cols = [np.asarray(data[n])[finite] for n in names if n.startswith(f + "__")]
+            extra[f] = np.stack(cols, axis=1)
+    for w in warnings:
+        log.debug(w)
+    return PointCloud(
+        points=points,
+        intensity=intensity,
+        num_nan_dropped=num_dropped,
+        fields=header.fields,
+        data_mode=header.data,
+        width=header.width,
+        height=header.height,
+        intensity_scale=float(scale),
+        extra=MappingProxyType(extra),
+        warnings=tuple(warnings),
+    )
+
+
+def encode_pcd(
+    points: ArrayLike,
+    intensity: ArrayLike,
+    *,
+    data: Literal["ascii", "binary", "binary_compressed"] = "binary_compressed",
+) -> bytes:
+    """The bytes of a PCD file holding float32 ``x y z intensity`` (see ``write_pcd``)."""
+    if data not in DATA_MODES:
+        raise ValueError(f"data must be one of {DATA_MODES}, got {data!r}")
+    pts = np.asarray(points)
+    inten = np.asarray(intensity)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points: expected (N, 3), got {pts.shape}")
+    if inten.shape != (pts.shape[0],):
+        raise ValueError(f"intensity: expected ({pts.shape[0]},), got {inten.shape}")
+    pts = pts.astype(np.float32)
+    inten = inten.astype(np.float32)
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("points: non-finite coordinates")
+    if inten.size and not (np.all(np.isfinite(inten)) and inten.min() >= 0 and inten.max() <= 1):
+        raise ValueError("intensity: expected finite values in [0, 1]")
+    n = int(pts.shape[0])
+    cloud = pypcd4.PointCloud.from_points(
+        [pts[:, 0], pts[:, 1], pts[:, 2], inten],
+        ("x", "y", "z", "intensity"),
+        (np.float32,) * 4,
+    )
+    header = (
+        "# .PCD v0.7 - Point Cloud Data file format\n"
+        "VERSION 0.7\n"
+        "FIELDS x y z intensity\n"
+        "SIZE 4 4 4 4\n"
+        "TYPE F F F F\n"
+        "COUNT 1 1 1 1\n"
+        f"WIDTH {n}\n"
+        "HEIGHT 1\n"
+        "VIEWPOINT 0 0 0 1 0 0 0\n"
+        f"POINTS {n}\n"
+        f"DATA {data}\n"
+    ).encode("ascii")
+    records = cloud.pc_data
+    if n == 0:
+        return header
+    if data == "binary":
+        body = np.ascontiguousarray(records).tobytes()
+    elif data == "binary_compressed":
+        plain = b"".join(np.ascontiguousarray(records[f]).tobytes() for f in records.dtype.names)
+        # LZF's worst case grows the input by about 1/32; give it room so that it never
+        # refuses (python-lzf returns None when the output does not fit).
+        packed = lzf.compress(plain, len(plain) + len(plain) // 16 + 64)
+        body = struct.pack("<II", len(packed), len(plain)) + packed
+    else:
+        buf = io.BytesIO()
+        np.savetxt(buf, np.stack([pts[:, 0], pts[:, 1], pts[:, 2], inten], axis=1).astype(np.float64),
+                   fmt="%.9g", delimiter=" ")
+        body = buf.getvalue()
+    return header + body
+
+
+def write_pcd(
+    path: str | Path,
+    points: ArrayLike,
+    intensity: ArrayLike,
+    *,
+    data: Literal["ascii", "binary", "binary_compressed"] = "binary_compressed",
+) -> Path:
+    """Writes float32 ``x y z intensity`` as a PCD file, atomically and byte-deterministically.
+
+    The header is the one of the real DAIR-V2X infrastructure scans (module docstring).
+
+    Args:
+      path: the output file.
+      points: (N, 3) finite coordinates (cast to float32).
+      intensity: (N,) reflectivity in [0, 1] (cast to float32).
+      data: ``binary_compressed`` (default, as the real scans), ``binary`` or ``ascii``.
+
+    Raises:
+      ValueError: wrong shapes, non-finite points, intensity outside [0, 1], unknown ``data``.
+    """
+    return atomic.write_bytes(path, encode_pcd(points, intensity, data=data))
