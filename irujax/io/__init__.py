@@ -12,12 +12,32 @@ from irujax.io.calib import (
     read_extrinsic,
     read_intrinsics,
 )
+from irujax.io.dataset import (
+    LAYOUT_DAIR_C,
+    LAYOUT_DAIR_I,
+    LAYOUT_SPD,
+    DatasetIndex,
+    find_side,
+    index_dataset,
+    load_frame,
+    open_dataset,
+)
 from irujax.io.images import encode_jpeg, image_size, read_image
+from irujax.io.pairing import pair_by_timestamp
 from irujax.io.pcd import PointCloud, encode_pcd, read_pcd, write_pcd
 from irujax.io.spd_writer import SpdWriter
 from irujax.io.v2x_map import parse_point, read_v2x_map, write_v2x_map
 
 __all__ = [
+    "LAYOUT_DAIR_C",
+    "LAYOUT_DAIR_I",
+    "LAYOUT_SPD",
+    "DatasetIndex",
+    "find_side",
+    "index_dataset",
+    "load_frame",
+    "open_dataset",
+    "pair_by_timestamp",
     "Extrinsic",
     "Intrinsics",
     "PointCloud",

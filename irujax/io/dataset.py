@@ -1,0 +1,523 @@
+"""Opening V2X-Seq-SPD, DAIR-V2X-C and DAIR-V2X-I infrastructure-side folders (FORMATS.md §1).
+
+``open_dataset(path)`` accepts the dataset root (``V2X-Seq-SPD/``,
+``cooperative-vehicle-infrastructure/``, the folder holding ``single-infrastructure-side/``) or
+the side folder itself, reads its ``data_info.json`` (a JSON list of per-frame objects), checks
+every entry and returns paired ``Sequence``s.
+
+Rules:
+
+- Layout: ``sequence_id`` in the entries -> V2X-Seq-SPD; ``batch_id`` / ``valid_batch_splits``
+  / flat ``batch_start_id`` or a ``calib_virtuallidar_to_world_path`` without sequences ->
+  DAIR-V2X-C; otherwise DAIR-V2X-I.
+- Key names: the data's and the documentation's variants (§1.5, quirk §8.13) are all accepted:
+  ``calib_camera_intrinsic_path`` / ``calib_camera_intrisinc_path``,
+  ``calib_virtuallidar_to_camera_path`` / ``calib_virtuallidar_to_cam_path``,
+  ``image_path`` / ``infrastructure_image_path`` and so on. Label keys are not needed (label
+  files may be missing, as for the unreleased test split, quirk §8.9).
+- Paths are relative to the side folder; a path starting with the side folder's name
+  (DAIR-V2X-C's root-relative ``infrastructure-side/image/000084.jpg``) is taken relative to
+  the dataset root. Every path must stay inside the dataset root after normalisation (``..``
+  and absolute paths elsewhere are errors); symbolic links inside the root are followed, so
+  relinked image folders work.
+- Timestamps: integer microseconds, as strings (or ints) parsed with Python ``int`` (never
+  through JAX). Within a sequence, in frame-id order, both time series must increase.
+- Sequences: SPD by ``sequence_id``, DAIR-V2X-C by ``batch_id`` (else its batch split start),
+  DAIR-V2X-I (no sequences) by ``intersection_loc``, one sequence per intersection (one for
+  all entries when it is absent). ``valid_frames_splits`` / ``valid_batch_splits`` (or their
+  flat variants) and ``num_frames`` (int or string) are checked against the entries: frames
+  outside every split or a frame count that disagrees are reported, not dropped.
+- Pairing (``irujax.io.pairing``): image <-> point cloud by nearest timestamp within the
+  tolerance, one-to-one, per sequence; a record takes the id, point cloud and calibration of
+  the entry whose point cloud it uses. Layouts without timestamps (DAIR-V2X-I) pair each
+  entry's own image and point cloud, and say so. A sequence where nothing pairs is a
+  ``PairingError``.
+- Map: ``maps/<intersection_loc>.json`` next to the side folder (``Sequence.map_path``).
+- Errors (one line, naming the file and the field, e.g. ``data_info.json: [12].image_path``):
+  missing keys, malformed values, duplicate frame ids, timestamps going backwards, missing
+  referenced files, paths leaving the root, unusable calibrations.
+"""
+
+import collections
+import dataclasses
+import logging
+import os
+import re
+from pathlib import Path, PurePosixPath
+from typing import Any, Literal
+
+from irujax.errors import ConfigError, DataFormatError, MissingDataError, PairingError
+from irujax.io.calib import read_calibration, read_json
+from irujax.io.images import image_size, read_image
+from irujax.io.pairing import closest_offset_us, pair_by_timestamp, tolerance_us_from_ms
+from irujax.io.pcd import read_pcd
+from irujax.types import Calibration, Frame, FrameRecord, PairingReport, Sequence
+
+log = logging.getLogger(__name__)
+
+LAYOUT_SPD = "V2X-Seq-SPD"
+LAYOUT_DAIR_C = "DAIR-V2X-C"
+LAYOUT_DAIR_I = "DAIR-V2X-I"
+
+SIDE_NAMES = ("infrastructure-side", "single-infrastructure-side")
+
+# canonical name -> accepted data_info keys, canonical first (FORMATS.md §1.5, §8.13)
+PATH_KEYS: dict[str, tuple[str, ...]] = {
+    "image_path": ("image_path", "infrastructure_image_path"),
+    "pointcloud_path": ("pointcloud_path", "infrastructure_pointcloud_path"),
+    "calib_camera_intrinsic_path": ("calib_camera_intrinsic_path", "calib_camera_intrisinc_path"),
+    "calib_virtuallidar_to_camera_path": ("calib_virtuallidar_to_camera_path",
+                                          "calib_virtuallidar_to_cam_path"),
+    "calib_virtuallidar_to_world_path": ("calib_virtuallidar_to_world_path",),
+}
+REQUIRED_PATHS = ("image_path", "pointcloud_path", "calib_camera_intrinsic_path",
+                  "calib_virtuallidar_to_camera_path")
+_BATCH_KEYS = ("batch_id", "valid_batch_splits", "batch_start_id", "batch_end_id")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DatasetIndex:
+    """What ``index_dataset`` found.
+
+    Attributes:
+      root: the dataset root (paths must stay inside it).
+      side_root: the side folder that holds ``data_info.json``.
+      data_info_path: the ``data_info.json`` read.
+      layout: ``LAYOUT_SPD``, ``LAYOUT_DAIR_C`` or ``LAYOUT_DAIR_I``.
+      num_entries: entries in ``data_info.json``.
+      sequences: the paired sequences.
+      warnings: dataset-level notes, one line each (sequence notes are in the sequences).
+    """
+
+    root: Path
+    side_root: Path
+    data_info_path: Path
+    layout: str
+    num_entries: int
+    sequences: tuple[Sequence, ...]
+    warnings: tuple[str, ...] = ()
+
+
+@dataclasses.dataclass
+class _Entry:
+    index: int
+    frame_id: str
+    sequence_key: str
+    intersection: str
+    paths: dict[str, Path]
+    image_timestamp_us: int | None
+    pointcloud_timestamp_us: int | None
+    splits: tuple[tuple[str, str], ...]
+    num_frames: int | None
+
+
+def _abspath(p: str | Path) -> Path:
+    return Path(os.path.normpath(os.path.abspath(p)))
+
+
+def find_side(path: str | Path) -> tuple[Path, Path]:
+    """(side folder, dataset root) for a dataset root, a side folder or a ``data_info.json``.
+
+    Raises:
+      MissingDataError: no ``data_info.json`` in the folder, in ``infrastructure-side/`` or in
+        ``single-infrastructure-side/`` (or one level further down).
+    """
+    p = _abspath(path)
+    if not p.exists():
+        raise MissingDataError("no such file or directory", path=p, field="DATA_DIR")
+    if p.is_file():
+        if p.name != "data_info.json":
+            raise DataFormatError("expected a dataset directory or its data_info.json", path=p,
+                                  field="DATA_DIR")
+        side = p.parent
+    elif (p / "data_info.json").is_file() and p.name != "cooperative":
+        side = p
+    else:
+        found = [p / n for n in SIDE_NAMES if (p / n / "data_info.json").is_file()]
+        if not found:
+            found = sorted(c / n for c in p.iterdir() if c.is_dir() for n in SIDE_NAMES
+                           if (c / n / "data_info.json").is_file())
+        if not found:
+            raise MissingDataError(
+                "no data_info.json here, in infrastructure-side/ or in single-infrastructure-side/",
+                path=p, field="data_info.json")
+        if len(found) > 1:
+            log.warning("several infrastructure sides under %s; reading %s", p, found[0])
+        side = found[0]
+    parent = side.parent
+    if side.name in SIDE_NAMES or (parent / "maps").is_dir() or (parent / "cooperative").is_dir():
+        return side, parent
+    return side, side
+
+
+def _id_key(fid: str) -> tuple[int, str]:
+    return (int(fid), fid) if fid.isdigit() else (-1, fid)
+
+
+def _timestamp(info: Path, i: int, fid: str, e: dict, key: str) -> int | None:
+    v = e.get(key)
+    if v is None or v == "":
+        return None
+    if isinstance(v, bool):
+        v = None
+    elif isinstance(v, int):
+        t = v
+    elif isinstance(v, str) and v.strip().isdigit():
+        t = int(v.strip())
+    else:
+        v = None
+    if v is None:
+        raise DataFormatError(f"expected integer microseconds (e.g. \"1626155124002000\"), got "
+                              f"{e.get(key)!r} (frame {fid})", path=info, field=f"[{i}].{key}")
+    if t < 0:
+        raise DataFormatError(f"negative timestamp {t} (frame {fid})", path=info, field=f"[{i}].{key}")
+    return t
+
+
+def _splits(info: Path, i: int, e: dict) -> tuple[tuple[str, str], ...]:
+    out: list[tuple[str, str]] = []
+    for key, a, b in (("valid_frames_splits", "start_frame_id", "end_frame_id"),
+                      ("valid_batch_splits", "batch_start_id", "batch_end_id")):
+        if key in e and e[key] not in (None, ""):
+            v = e[key]
+            if not isinstance(v, list):
+                raise DataFormatError(f"expected a list of {{{a}, {b}}} objects, got "
+                                      f"{type(v).__name__}", path=info, field=f"[{i}].{key}")
+            for k, s in enumerate(v):
+                if not (isinstance(s, dict) and isinstance(s.get(a), str | int)
+                        and isinstance(s.get(b), str | int)):
+                    raise DataFormatError(f"expected {{{a}, {b}}}, got {s!r}", path=info,
+                                          field=f"[{i}].{key}[{k}]")
+                out.append((str(s[a]), str(s[b])))
+        elif a in e and b in e:  # the documentation's flat variant (quirk §8.13)
+            out.append((str(e[a]), str(e[b])))
+    return tuple(out)
+
+
+def _num_frames(info: Path, i: int, e: dict) -> int | None:
+    v = e.get("num_frames")
+    if v is None or v == "":
+        return None
+    if isinstance(v, int) and not isinstance(v, bool):
+        return v
+    if isinstance(v, str) and v.strip().isdigit():
+        return int(v.strip())
+    raise DataFormatError(f"expected an integer (or a string of digits), got {v!r}", path=info,
+                          field=f"[{i}].num_frames")
+
+
+def _in_split(fid: str, split: tuple[str, str]) -> bool:
+    a, b = split
+    if fid.isdigit() and a.isdigit() and b.isdigit():
+        return int(a) <= int(fid) <= int(b)
+    return a <= fid <= b
+
+
+def _relink_hint(root: Path) -> str:
+    for base in (root, root.parent):
+        try:
+            hits = sorted(c.name for c in base.iterdir()
+                          if c.is_dir() and c.name.endswith("infrastructure-side-image"))
+        except OSError:
+            continue
+        if hits:
+            return f"; images may be in {base / hits[0]} (link it as image/)"
+    return ""
+
+
+class _Reader:
+    def __init__(self, path: str | Path, tolerance_ms: float):
+        try:
+            self.tolerance_us = tolerance_us_from_ms(tolerance_ms)
+        except ValueError as e:
+            raise ConfigError(str(e), field="--tolerance-ms") from None
+        self.side, self.root = find_side(path)
+        self.info = self.side / "data_info.json"
+        self.warnings: list[str] = []
+        self._calib_cache: dict[tuple, tuple[Calibration, tuple[str, ...]]] = {}
+        self._content_cache: dict[tuple, tuple[Calibration, tuple[str, ...]]] = {}
+
+    # -- paths ----------------------------------------------------------------------------
+
+    def resolve(self, i: int, fid: str, key: str, value: Any) -> Path:
+        if not isinstance(value, str) or not value.strip():
+            raise DataFormatError(f"expected a relative path, got {value!r} (frame {fid})",
+                                  path=self.info, field=f"[{i}].{key}")
+        rel = value.strip()
+        if os.path.isabs(rel):
+            cand = _abspath(rel)
+        else:
+            parts = PurePosixPath(rel).parts
+            base = self.root if (self.root != self.side and parts and parts[0] == self.side.name) \
+                else self.side
+            cand = _abspath(base / rel)
+        if cand != self.root and self.root not in cand.parents:
+            raise DataFormatError(f"{rel!r} resolves to {cand}, outside the dataset root "
+                                  f"{self.root} (frame {fid})", path=self.info, field=f"[{i}].{key}")
+        return cand
+
+    # -- entries --------------------------------------------------------------------------
+
+    def parse_entries(self) -> tuple[str, list[_Entry]]:
+        doc = read_json(self.info, field="data_info.json")
+        if isinstance(doc, dict) and isinstance(doc.get("data_info"), list):
+            doc = doc["data_info"]
+        if not isinstance(doc, list):
+            raise DataFormatError(f"expected a JSON list of per-frame objects, got "
+                                  f"{type(doc).__name__}", path=self.info)
+        if not doc:
+            raise MissingDataError("lists no frames", path=self.info)
+        for i, e in enumerate(doc):
+            if not isinstance(e, dict):
+                raise DataFormatError(f"expected an object, got {type(e).__name__}",
+                                      path=self.info, field=f"[{i}]")
+        if any("sequence_id" in e for e in doc):
+            layout = LAYOUT_SPD
+        elif any(k in e for e in doc for k in _BATCH_KEYS) or any(
+                "calib_virtuallidar_to_world_path" in e for e in doc):
+            layout = LAYOUT_DAIR_C
+        else:
+            layout = LAYOUT_DAIR_I
+        entries = []
+        first_index: dict[str, int] = {}
+        for i, e in enumerate(doc):
+            paths_raw: dict[str, Any] = {}
+            for canon, aliases in PATH_KEYS.items():
+                for k in aliases:
+                    if k in e:
+                        paths_raw[canon] = (k, e[k])
+                        break
+            fid = e.get("frame_id")
+            if fid is None:
+                src = paths_raw.get("pointcloud_path") or paths_raw.get("image_path")
+                fid = PurePosixPath(str(src[1])).stem if src else None
+            if isinstance(fid, int) and not isinstance(fid, bool):
+                fid = f"{fid:06d}"
+            if not isinstance(fid, str) or not fid:
+                raise MissingDataError("missing (and no pointcloud_path to take it from)",
+                                       path=self.info, field=f"[{i}].frame_id")
+            for canon in REQUIRED_PATHS:
+                if canon not in paths_raw:
+                    alt = " or ".join(PATH_KEYS[canon][1:])
+                    raise MissingDataError(f"missing{f' (nor {alt})' if alt else ''} (frame {fid})",
+                                           path=self.info, field=f"[{i}].{canon}")
+            if fid in first_index:
+                raise DataFormatError(f"duplicate frame id {fid!r} (also entry [{first_index[fid]}])",
+                                      path=self.info, field=f"[{i}].frame_id")
+            first_index[fid] = i
+            paths = {canon: self.resolve(i, fid, k, v) for canon, (k, v) in paths_raw.items()}
+            intersection = e.get("intersection_loc", "")
+            if not isinstance(intersection, str):
+                raise DataFormatError(f"expected a string, got {intersection!r}", path=self.info,
+                                      field=f"[{i}].intersection_loc")
+            splits = _splits(self.info, i, e)
+            if layout == LAYOUT_SPD:
+                seq = e.get("sequence_id")
+                if seq is None:
+                    raise MissingDataError(f"missing (other entries have one) (frame {fid})",
+                                           path=self.info, field=f"[{i}].sequence_id")
+            elif layout == LAYOUT_DAIR_C:
+                seq = e.get("batch_id")
+                if seq is None and splits:
+                    seq = splits[0][0]
+                if seq is None:
+                    seq = intersection
+            else:
+                seq = intersection
+            if not isinstance(seq, str | int) or isinstance(seq, bool):
+                raise DataFormatError(f"expected a string, got {seq!r}", path=self.info,
+                                      field=f"[{i}].sequence_id")
+            entries.append(_Entry(
+                index=i, frame_id=fid, sequence_key=str(seq), intersection=intersection.strip(),
+                paths=paths,
+                image_timestamp_us=_timestamp(self.info, i, fid, e, "image_timestamp"),
+                pointcloud_timestamp_us=_timestamp(self.info, i, fid, e, "pointcloud_timestamp"),
+                splits=splits, num_frames=_num_frames(self.info, i, e)))
+        return layout, entries
+
+    def check_files(self, e: _Entry) -> None:
+        for canon, p in e.paths.items():
+            if not p.is_file():
+                hint = _relink_hint(self.root) if canon == "image_path" else ""
+                what = "missing" if not p.exists() else "not a file"
+                raise MissingDataError(f"{what}; referenced by {self.info} entry [{e.index}] "
+                                       f"(frame {e.frame_id}){hint}", path=p, field=canon)
+
+    # -- calibration ----------------------------------------------------------------------
+
+    def calibration(self, e: _Entry) -> tuple[Calibration, tuple[str, ...]]:
+        keys = (e.paths["calib_camera_intrinsic_path"], e.paths["calib_virtuallidar_to_camera_path"],
+                e.paths.get("calib_virtuallidar_to_world_path"))
+        if keys in self._calib_cache:
+            return self._calib_cache[keys]
+        content = tuple(None if p is None else p.read_bytes() for p in keys)
+        if content not in self._content_cache:
+            notes: list[str] = []
+            try:
+                cal = read_calibration(*keys, notes=notes)
+            except MissingDataError as err:
+                if err.field not in ("width", "height"):
+                    raise
+                cal = read_calibration(*keys, image_size=image_size(e.paths["image_path"]),
+                                       notes=notes)
+            self._content_cache[content] = (cal, tuple(notes))
+        self._calib_cache[keys] = self._content_cache[content]
+        return self._calib_cache[keys]
+
+    # -- sequences ------------------------------------------------------------------------
+
+    def sequence(self, layout: str, key: str, entries: list[_Entry]) -> Sequence:
+        entries = sorted(entries, key=lambda e: _id_key(e.frame_id))
+        warnings: list[str] = []
+        label = f"sequence {key!r}" if layout != LAYOUT_DAIR_I else \
+            f"intersection {key!r}" if key else "all frames"
+        for e in entries:
+            self.check_files(e)
+        if layout != LAYOUT_DAIR_I:
+            for name in ("pointcloud_timestamp", "image_timestamp"):
+                prev = None
+                for e in entries:
+                    t = getattr(e, f"{name}_us")
+                    if t is None:
+                        continue
+                    if prev is not None and t <= getattr(prev, f"{name}_us"):
+                        raise DataFormatError(
+                            f"timestamps go backwards in {label}: frame {e.frame_id} at {t} is "
+                            f"not after frame {prev.frame_id} at {getattr(prev, f'{name}_us')}",
+                            path=self.info, field=f"[{e.index}].{name}")
+                    prev = e
+        places = collections.Counter(e.intersection for e in entries if e.intersection)
+        intersection = ""
+        if places:
+            intersection = sorted(places.items(), key=lambda kv: (-kv[1], kv[0]))[0][0]
+            if len(places) > 1:
+                warnings.append(f"{label}: entries name several intersections "
+                                f"{dict(sorted(places.items()))}; using {intersection!r}")
+        splits = sorted({s for e in entries for s in e.splits})
+        if splits:
+            outside = [e.frame_id for e in entries if not any(_in_split(e.frame_id, s) for s in splits)]
+            if outside:
+                warnings.append(f"{label}: {len(outside)} frame(s) outside every valid split "
+                                f"{splits}: {', '.join(outside[:10])}{' ...' if len(outside) > 10 else ''}")
+        counts = sorted({e.num_frames for e in entries if e.num_frames is not None})
+        if counts and counts != [len(entries)]:
+            warnings.append(f"{label}: num_frames says {', '.join(map(str, counts))} but "
+                            f"data_info lists {len(entries)} entries")
+
+        has_img = [e.image_timestamp_us is not None for e in entries]
+        has_pc = [e.pointcloud_timestamp_us is not None for e in entries]
+        if all(has_img) and all(has_pc):
+            images = [(e.frame_id, e.image_timestamp_us) for e in entries]
+            clouds = [(e.frame_id, e.pointcloud_timestamp_us) for e in entries]
+            pairs, report = pair_by_timestamp(images, clouds, tolerance_us=self.tolerance_us)
+            if not pairs:
+                best = closest_offset_us(images, clouds)
+                raise PairingError(
+                    f"no image of {label} has a point cloud within {self.tolerance_us / 1000:g} ms "
+                    f"(closest: {best / 1000:g} ms); check the timestamps or raise --tolerance-ms",
+                    path=self.info, field="image_timestamp/pointcloud_timestamp")
+            moved = sum(1 for i, j in pairs if i != j)
+            if moved:
+                warnings.append(f"{label}: {moved} image(s) paired with the point cloud of "
+                                "another data_info entry (nearest timestamp)")
+            if report.dropped_image_ids or report.dropped_pointcloud_ids:
+                warnings.append(
+                    f"{label}: dropped {len(report.dropped_image_ids)} image(s) and "
+                    f"{len(report.dropped_pointcloud_ids)} point cloud(s) with no partner within "
+                    f"{self.tolerance_us / 1000:g} ms")
+        elif not any(has_img) and not any(has_pc):
+            pairs = [(k, k) for k in range(len(entries))]
+            report = PairingReport(tolerance_us=self.tolerance_us, num_images=len(entries),
+                                   num_pointclouds=len(entries), num_pairs=len(entries))
+            warnings.append(f"{label}: no timestamps; each entry's image and point cloud "
+                            "paired by frame")
+        else:
+            e = next(e for e, a, b in zip(entries, has_img, has_pc) if not (a and b))
+            name = "image_timestamp" if e.image_timestamp_us is None else "pointcloud_timestamp"
+            raise MissingDataError(f"missing while other entries of {label} have timestamps "
+                                   f"(frame {e.frame_id})", path=self.info, field=f"[{e.index}].{name}")
+
+        records = []
+        notes: dict[str, int] = {}
+        differing = 0
+        for i, j in pairs:
+            img_e, pc_e = entries[i], entries[j]
+            cal, cal_notes = self.calibration(pc_e)
+            for n in cal_notes:
+                notes[n] = notes.get(n, 0) + 1
+            if i != j and self.calibration(img_e)[0] is not cal:
+                differing += 1
+            records.append(FrameRecord(
+                frame_id=pc_e.frame_id, sequence_id=key if layout != LAYOUT_DAIR_I else "",
+                intersection=intersection, image_path=img_e.paths["image_path"],
+                pointcloud_path=pc_e.paths["pointcloud_path"],
+                image_timestamp_us=img_e.image_timestamp_us,
+                pointcloud_timestamp_us=pc_e.pointcloud_timestamp_us, calibration=cal))
+        for n, c in notes.items():
+            warnings.append(n if c == 1 else f"{n} (used by {c} frames)")
+        if differing:
+            warnings.append(f"{label}: {differing} re-paired frame(s) whose image entry has a "
+                            "different calibration; using the point cloud entry's")
+        ncal = len({id(r.calibration) for r in records})
+        if ncal > 1:
+            warnings.append(f"{label}: {ncal} different calibrations among its frames")
+        map_path = None
+        if intersection and re.fullmatch(r"[A-Za-z0-9_.\-]+", intersection) and ".." not in intersection:
+            cand = self.side.parent / "maps" / f"{intersection}.json"
+            if cand.is_file():
+                map_path = cand
+        for w in warnings:
+            log.debug(w)
+        return Sequence(sequence_id=key if layout != LAYOUT_DAIR_I else "", intersection=intersection,
+                        side_root=self.side, records=tuple(records), pairing=report,
+                        map_path=map_path, warnings=tuple(warnings))
+
+
+def index_dataset(path: str | Path, *, tolerance_ms: float = 50.0) -> DatasetIndex:
+    """Reads and checks a dataset's ``data_info.json``; pairs its sequences (module docstring).
+
+    Raises:
+      MissingDataError, DataFormatError, CalibrationError, PairingError: one-line errors
+        naming the file and the field.
+    """
+    r = _Reader(path, tolerance_ms)
+    layout, entries = r.parse_entries()
+    groups: dict[str, list[_Entry]] = {}
+    for e in entries:
+        groups.setdefault(e.sequence_key, []).append(e)
+    seqs = [r.sequence(layout, k, groups[k]) for k in sorted(groups, key=lambda k: _id_key(k))]
+    return DatasetIndex(root=r.root, side_root=r.side, data_info_path=r.info, layout=layout,
+                        num_entries=len(entries), sequences=tuple(seqs), warnings=tuple(r.warnings))
+
+
+def open_dataset(path: str | Path, *, tolerance_ms: float = 50.0) -> list[Sequence]:
+    """The paired sequences of an SPD / DAIR-V2X-C / DAIR-V2X-I infrastructure side.
+
+    Args:
+      path: the dataset root, the side folder, or its ``data_info.json``.
+      tolerance_ms: largest image - LiDAR time difference a pair may have.
+    """
+    return list(index_dataset(path, tolerance_ms=tolerance_ms).sequences)
+
+
+def load_frame(record: FrameRecord, *,
+               missing_intensity: Literal["error", "zeros"] = "error") -> Frame:
+    """Reads a record's point cloud and image; the image size must match the calibration.
+
+    Raises:
+      MissingDataError, DataFormatError: unreadable files, an image whose size disagrees with
+        the calibration's ``width``/``height``.
+    """
+    points = intensity = image = None
+    if record.pointcloud_path is not None:
+        pc = read_pcd(record.pointcloud_path, missing_intensity=missing_intensity)
+        for w in pc.warnings:
+            log.info(w)
+        points, intensity = pc.points, pc.intensity
+    if record.image_path is not None:
+        notes: list[str] = []
+        image = read_image(record.image_path, expected_size=record.calibration.image_size,
+                           size_source=f"frame {record.frame_id}", notes=notes)
+        for w in notes:
+            log.info(w)
+    return Frame(record=record, points=points, intensity=intensity, image=image)
