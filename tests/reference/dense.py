@@ -1,0 +1,282 @@
+"""float64 references for the dense stages (``irujax.{ground,project,bev,outliers,cluster}``).
+
+Each function is the plainest correct statement of what the stage computes: loops or
+``np.add.at`` for scatters, ``scipy.spatial.cKDTree`` for neighbours, ``np.linalg.svd`` for
+plane fits, ``scipy.sparse.csgraph.connected_components`` for clusters. No tricks, no speed.
+
+Float32 boundary cases: the stages compute in float32, so a point within float32 rounding of a
+cell edge, pixel edge, inlier band or link distance may fall either way. The ``*_margin``
+helpers return, per point, how far (in the relevant unit) it is from such an edge, so tests can
+exclude or construct around the ambiguous ones.
+"""
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+# --------------------------------------------------------------------------------------------
+# BEV gridding
+# --------------------------------------------------------------------------------------------
+
+
+def cell_indices(points, valid, x_min, y_min, cell, nx, ny):
+    """(N, 2) int64 cell (i, j) (-1 if not inside) and (N,) bool inside, in float64."""
+    p = np.asarray(points, np.float64)
+    fi = np.floor((p[:, 0] - x_min) / cell)
+    fj = np.floor((p[:, 1] - y_min) / cell)
+    inside = np.asarray(valid, bool) & (fi >= 0) & (fi < nx) & (fj >= 0) & (fj < ny)
+    ij = np.where(inside[:, None], np.stack([fi, fj], 1), -1).astype(np.int64)
+    return ij, inside
+
+
+def cell_edge_margin(points, x_min, y_min, cell):
+    """Distance (metres) from each point to the nearest cell edge line in x or y."""
+    p = np.asarray(points, np.float64)
+    fx = (p[:, 0] - x_min) / cell
+    fy = (p[:, 1] - y_min) / cell
+    mx = np.abs(fx - np.round(fx)) * cell
+    my = np.abs(fy - np.round(fy)) * cell
+    return np.minimum(mx, my)
+
+
+def scatter_sum(points, values, valid, x_min, y_min, cell, nx, ny):
+    """Per-cell sum (float64) and count (int64) with ``np.add.at``."""
+    ij, inside = cell_indices(points, valid, x_min, y_min, cell, nx, ny)
+    s = np.zeros((nx, ny))
+    n = np.zeros((nx, ny), np.int64)
+    np.add.at(s, (ij[inside, 0], ij[inside, 1]), np.asarray(values, np.float64)[inside])
+    np.add.at(n, (ij[inside, 0], ij[inside, 1]), 1)
+    return s, n
+
+
+def bev_accumulate(points, intensity, valid, camera_class, x_min, y_min, cell, nx, ny, num_classes):
+    """All ``BevState`` fields for a flat list of points (any number of frames concatenated)."""
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    inten = np.asarray(intensity, np.float64).reshape(-1)
+    valid = np.asarray(valid, bool).reshape(-1)
+    cls = np.asarray(camera_class).reshape(-1)
+    ij, inside = cell_indices(p, valid, x_min, y_min, cell, nx, ny)
+    i, j = ij[inside, 0], ij[inside, 1]
+    out = {}
+    for name, vals in (
+        ("sum_intensity", inten),
+        ("sum_dx", p[:, 0] - (x_min + ij[:, 0] * cell)),
+        ("sum_dy", p[:, 1] - (y_min + ij[:, 1] * cell)),
+        ("sum_z", p[:, 2]),
+    ):
+        a = np.zeros((nx, ny))
+        np.add.at(a, (i, j), vals[inside])
+        out[name] = a
+    n = np.zeros((nx, ny), np.int64)
+    np.add.at(n, (i, j), 1)
+    out["count"] = n
+    votes = np.zeros((nx, ny, num_classes), np.int64)
+    seen = inside & (cls >= 0) & (cls < num_classes)
+    np.add.at(votes, (ij[seen, 0], ij[seen, 1], cls[seen]), 1)
+    out["votes"] = votes
+    return out
+
+
+def lookup_cells(cell_map, points, valid, x_min, y_min, cell):
+    nx, ny = cell_map.shape
+    ij, inside = cell_indices(points, valid, x_min, y_min, cell, nx, ny)
+    out = np.full(len(ij), -1, np.int64)
+    out[inside] = cell_map[ij[inside, 0], ij[inside, 1]]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Projection
+# --------------------------------------------------------------------------------------------
+
+
+def project_points(points, valid, P, width, height, near):
+    """float64 (uv, visible, w) with the stage's rules (u = u'/w, visible if w > near, in image)."""
+    p = np.asarray(points, np.float64)
+    h = np.c_[p, np.ones(len(p))] @ np.asarray(P, np.float64).T
+    w = h[:, 2]
+    front = np.asarray(valid, bool) & (w > near)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.where(front, h[:, 0] / np.where(front, w, 1.0), -1.0)
+        v = np.where(front, h[:, 1] / np.where(front, w, 1.0), -1.0)
+    visible = front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    return np.stack([u, v], 1), visible, w
+
+
+def pixel_edge_margin(uv):
+    """Distance (pixels) from each (u, v) to the nearest integer line."""
+    f = np.asarray(uv, np.float64)
+    return np.min(np.abs(f - np.round(f)), axis=1)
+
+
+def lookup_classes(class_map, uv, visible):
+    out = np.full(len(uv), -1, np.int64)
+    vis = np.asarray(visible, bool)
+    col = np.floor(uv[vis, 0]).astype(np.int64)
+    row = np.floor(uv[vis, 1]).astype(np.int64)
+    out[vis] = class_map[row, col]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Planes / RANSAC
+# --------------------------------------------------------------------------------------------
+
+
+def plane_inlier_counts(points, valid, planes, threshold):
+    """(H,) counts of valid points with |a x + b y + c z + d| <= threshold, in float64."""
+    p = np.asarray(points, np.float64)[np.asarray(valid, bool)]
+    pl = np.asarray(planes, np.float64)
+    out = np.zeros(len(pl), np.int64)
+    for h, (a, b, c, d) in enumerate(pl):
+        out[h] = np.count_nonzero(np.abs(p @ np.array([a, b, c]) + d) <= threshold)
+    return out
+
+
+def plane_distance_margin(points, planes, threshold):
+    """(H, N) | |dist| - threshold |: how far each point is from each band's edge (metres)."""
+    p = np.asarray(points, np.float64)
+    pl = np.asarray(planes, np.float64)
+    dist = np.abs(p @ pl[:, :3].T + pl[:, 3])
+    return np.abs(dist - threshold).T
+
+
+def plane_through(p0, p1, p2):
+    """Unit-normal plane through three points, oriented c >= 0 (float64)."""
+    n = np.cross(p1 - p0, p2 - p0)
+    n = n / np.linalg.norm(n)
+    if n[2] < 0:
+        n = -n
+    return np.r_[n, -n @ p0]
+
+
+def fit_plane_svd(points):
+    """Total-least-squares plane ``[a, b, c, d]`` (c >= 0) through (M, 3) points, via SVD."""
+    p = np.asarray(points, np.float64)
+    c = p.mean(0)
+    _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+    n = vt[-1]
+    if n[2] < 0:
+        n = -n
+    return np.r_[n, -n @ c]
+
+
+def ransac_ground(points, valid, triples, threshold, max_tilt_deg, refine_iterations):
+    """The ground stage's algorithm in float64 given the sampled index triples.
+
+    Returns ``(plane, inliers, counts)`` with counts -1 for discarded hypotheses.
+    """
+    p = np.asarray(points, np.float64)
+    valid = np.asarray(valid, bool)
+    cos_tilt = np.cos(np.radians(max_tilt_deg))
+    counts = np.full(len(triples), -1, np.int64)
+    planes = np.zeros((len(triples), 4))
+    if valid.sum() >= 3:
+        for h, (i, j, k) in enumerate(triples):
+            e1, e2 = p[j] - p[i], p[k] - p[i]
+            raw = np.linalg.norm(np.cross(e1, e2))
+            if not raw > 1e-4 * np.linalg.norm(e1) * np.linalg.norm(e2):
+                continue
+            planes[h] = plane_through(p[i], p[j], p[k])
+            if planes[h, 2] < cos_tilt:
+                continue
+            counts[h] = plane_inlier_counts(p, valid, planes[h : h + 1], threshold)[0]
+    if counts.max(initial=-1) < 0:
+        return np.array([0.0, 0.0, 1.0, 0.0]), np.zeros(len(p), bool), counts
+    plane = planes[int(np.argmax(counts))]
+    inl = valid & (np.abs(p @ plane[:3] + plane[3]) <= threshold)
+    for _ in range(refine_iterations):
+        if inl.sum() >= 3:
+            plane = fit_plane_svd(p[inl])
+        inl = valid & (np.abs(p @ plane[:3] + plane[3]) <= threshold)
+    return plane, inl, counts
+
+
+# --------------------------------------------------------------------------------------------
+# k-NN and statistical outlier removal (Open3D's rules)
+# --------------------------------------------------------------------------------------------
+
+
+def knn_mean_distances(points, valid, k):
+    """(N,) mean distance to the min(k, n) nearest valid points, self included; 0 if invalid."""
+    p = np.asarray(points, np.float64)
+    valid = np.asarray(valid, bool)
+    out = np.zeros(len(p))
+    q = p[valid]
+    if len(q) == 0:
+        return out
+    kk = min(k, len(q))
+    d, _ = cKDTree(q).query(q, k=kk)
+    d = np.asarray(d).reshape(len(q), kk)
+    out[valid] = d.mean(axis=1)
+    return out
+
+
+def sor_open3d(points, valid, nb_neighbors, std_ratio):
+    """Open3D's ``RemoveStatisticalOutliers`` on the valid points, as a keep mask.
+
+    Returns ``(keep, mean_distance, threshold)``.
+    """
+    valid = np.asarray(valid, bool)
+    m = knn_mean_distances(points, valid, nb_neighbors)
+    n = int(valid.sum())
+    keep = np.zeros(len(valid), bool)
+    if n == 0:
+        return keep, m, np.nan
+    pos = valid & (m > 0)
+    mu = m[pos].sum() / n
+    sq = ((m[pos] - mu) ** 2).sum()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sigma = np.sqrt(np.float64(sq) / np.float64(n - 1))
+    thr = mu + std_ratio * sigma
+    keep = pos & (m < thr)
+    return keep, m, thr
+
+
+# --------------------------------------------------------------------------------------------
+# Clustering
+# --------------------------------------------------------------------------------------------
+
+
+def euclidean_clusters(points, valid, eps, min_points):
+    """Connected components of the ``<= eps`` graph (cKDTree.query_pairs), small ones -> -1.
+
+    Clusters are numbered 0.. in the order of their smallest point index.
+    Returns ``(labels, num_clusters)``.
+    """
+    p = np.asarray(points, np.float64)
+    valid = np.asarray(valid, bool)
+    labels = np.full(len(p), -1, np.int64)
+    idx = np.flatnonzero(valid)
+    if len(idx) == 0:
+        return labels, 0
+    pairs = cKDTree(p[idx]).query_pairs(eps, output_type="ndarray").reshape(-1, 2)
+    m = len(idx)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    _, comp = connected_components(graph, directed=False)
+    sizes = np.bincount(comp)
+    next_id = 0
+    mapping = {}
+    for r, c in enumerate(comp):  # r ascending = smallest original index first
+        if sizes[c] < min_points:
+            continue
+        if c not in mapping:
+            mapping[c] = next_id
+            next_id += 1
+        labels[idx[r]] = mapping[c]
+    return labels, next_id
+
+
+def pair_distance_margin(points, valid, eps):
+    """Smallest | |p_i - p_j| - eps | over valid pairs (metres); inf if there is none near eps."""
+    p = np.asarray(points, np.float64)[np.asarray(valid, bool)]
+    if len(p) < 2:
+        return np.inf
+    tree = cKDTree(p)
+    lo = tree.query_pairs(eps * (1 - 1e-3), output_type="ndarray")
+    hi = tree.query_pairs(eps * (1 + 1e-3), output_type="ndarray")
+    if len(hi) == len(lo):
+        return np.inf
+    d = np.linalg.norm(p[hi[:, 0]] - p[hi[:, 1]], axis=1)
+    return float(np.min(np.abs(d - eps)))
