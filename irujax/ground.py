@@ -168,8 +168,8 @@ def _refit(p: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Total-least-squares plane through the points with weights w (0/1): (normal, d)."""
     total = jnp.maximum(jnp.sum(w), 1.0)
     centroid = jnp.sum(p * w[:, None], axis=0) / total
-    q = (p - centroid) * w[:, None]
-    cov = q.T @ (p - centroid) / total
+    r = p - centroid[None, :]
+    cov = (r * w[:, None]).T @ r / total
     _, vecs = jnp.linalg.eigh(cov)
     normal = vecs[:, 0]
     normal = normal * jnp.where(normal[2] < 0, -1.0, 1.0)
