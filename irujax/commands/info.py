@@ -47,7 +47,7 @@ def _sample_indices(n: int, k: int) -> list[int]:
     return sorted({round(i * (n - 1) / (k - 1)) for i in range(k)})
 
 
-def describe(path: str | Path, *, tolerance_ms: float = 50.0, sample: int = 3,
+def describe(path: str | Path, *, tolerance_ms: float | int = 50.0, sample: int = 3,
              read_all: bool = False) -> dict[str, Any]:
     """What ``irujax info`` reports, as a JSON-able dict."""
     import numpy as np

@@ -226,7 +226,7 @@ def _relink_hint(root: Path) -> str:
 
 
 class _Reader:
-    def __init__(self, path: str | Path, tolerance_ms: float):
+    def __init__(self, path: str | Path, tolerance_ms: float | int):
         try:
             self.tolerance_us = tolerance_us_from_ms(tolerance_ms)
         except ValueError as e:
@@ -473,7 +473,7 @@ class _Reader:
                         map_path=map_path, warnings=tuple(warnings))
 
 
-def index_dataset(path: str | Path, *, tolerance_ms: float = 50.0) -> DatasetIndex:
+def index_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0) -> DatasetIndex:
     """Reads and checks a dataset's ``data_info.json``; pairs its sequences (module docstring).
 
     Raises:
@@ -490,7 +490,7 @@ def index_dataset(path: str | Path, *, tolerance_ms: float = 50.0) -> DatasetInd
                         num_entries=len(entries), sequences=tuple(seqs), warnings=tuple(r.warnings))
 
 
-def open_dataset(path: str | Path, *, tolerance_ms: float = 50.0) -> list[Sequence]:
+def open_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0) -> list[Sequence]:
     """The paired sequences of an SPD / DAIR-V2X-C / DAIR-V2X-I infrastructure side.
 
     Args:

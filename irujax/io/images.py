@@ -32,6 +32,19 @@ def _note(notes: list[str] | None, line: str) -> None:
         notes.append(line)
 
 
+def _magic_format(path: Path) -> str:
+    try:
+        with open(path, "rb") as f:
+            head = f.read(8)
+    except OSError:
+        return "image"
+    if head.startswith(b"\xff\xd8\xff"):
+        return "JPEG"
+    if head.startswith(b"\x89PNG\r\n\x1a\n"):
+        return "PNG"
+    return "image"
+
+
 def _open(path: Path) -> Image.Image:
     try:
         return Image.open(path)
@@ -43,8 +56,10 @@ def _open(path: Path) -> Image.Image:
         head = path.read_bytes()[:8]
         raise DataFormatError(f"not a JPEG/PNG image (first bytes {head!r})", path=path,
                               field="image data") from None
-    except (OSError, ValueError, Image.DecompressionBombError) as e:
-        raise DataFormatError(f"unreadable image ({e})", path=path, field="image data") from None
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as e:
+        fmt = _magic_format(path)
+        raise DataFormatError(f"truncated or corrupt {fmt} data ({e})", path=path,
+                              field=f"{fmt} data") from None
 
 
 def image_size(path: str | Path) -> tuple[int, int]:

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from irujax.types import PairingReport
 
 
-def tolerance_us_from_ms(tolerance_ms: float) -> int:
+def tolerance_us_from_ms(tolerance_ms: float | int) -> int:
     """The tolerance in integer microseconds (``ValueError`` if negative or not finite)."""
     t = float(tolerance_ms)
     if not (t >= 0.0 and t < float("inf")):

@@ -116,7 +116,7 @@ def _to_lidar(xy: np.ndarray, T_world_lidar: np.ndarray, ground_z: float) -> np.
 
 
 def read_v2x_map(
-    path: str | Path, *, T_world_lidar: ArrayLike | None = None, ground_z: float = 0.0
+    path: str | Path, *, T_world_lidar: ArrayLike | None = None, ground_z: float | int = 0.0
 ) -> VectorMap:
     """Reads a V2X-Seq map JSON as a ``VectorMap`` (module docstring for the rules).
 

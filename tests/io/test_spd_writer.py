@@ -161,3 +161,23 @@ def test_refuses_existing_side_and_bad_input(tmp_path):
     with pytest.raises(ValueError, match="not after"):
         w.close()
     assert not (tmp_path / "new" / "infrastructure-side" / "data_info.json").exists()
+
+
+def test_round_trip_through_open_dataset_and_load_frame(tmp_path):
+    from irujax.io import index_dataset, load_frame
+
+    cal, clouds, _ = write_dataset(tmp_path / "spd")
+    idx = index_dataset(tmp_path / "spd")
+    assert idx.layout == "V2X-Seq-SPD"
+    (seq,) = idx.sequences
+    assert (seq.sequence_id, seq.intersection, len(seq)) == ("0000", "yizhuang06", 4)
+    assert seq.map_path == tmp_path / "spd" / "maps" / "yizhuang06.json"
+    assert seq.pairing.offsets_us == (40_000,) * 4 and seq.warnings == ()
+    for k, rec in enumerate(seq):
+        assert rec.pointcloud_timestamp_us == T0 + 100_000 * k
+        frame = load_frame(rec)
+        assert frame.points.tobytes() == clouds[k][0].tobytes()
+        assert frame.intensity.tobytes() == clouds[k][1].tobytes()
+        assert frame.image.shape == (48, 64, 3)
+        assert np.array_equal(rec.calibration.T_cam_lidar, cal.T_cam_lidar)
+        assert np.array_equal(rec.calibration.T_world_lidar, cal.T_world_lidar)
