@@ -21,8 +21,8 @@ Decisions:
   focal length, or a K whose last row is not (0, 0, 1) is a ``CalibrationError``.
 - Numbers written as JSON strings (``"2183.4"``) are accepted; booleans are not.
 
-Warnings are one-line strings appended to the ``notes`` list a caller passes (and logged at
-debug level); the dataset reader collects them into ``Sequence.warnings``.
+Warnings are one-line strings appended to the ``notes`` list a caller passes (logged as
+warnings when no list is passed); the dataset reader collects them into ``Sequence.warnings``.
 """
 
 import dataclasses
@@ -106,8 +106,11 @@ def _positive_int(path: Path, field: str, value: Any) -> int:
 
 
 def _note(notes: list[str] | None, line: str) -> None:
-    log.debug(line)
-    if notes is not None:
+    """Appends a warning line to ``notes``; without a list to collect it, logs it as a warning."""
+    if notes is None:
+        log.warning(line)
+    else:
+        log.debug(line)
         notes.append(line)
 
 

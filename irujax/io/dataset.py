@@ -21,7 +21,7 @@ Rules:
   and absolute paths elsewhere are errors); symbolic links inside the root are followed, so
   relinked image folders work.
 - Timestamps: integer microseconds, as strings (or ints) parsed with Python ``int`` (never
-  through JAX). Within a sequence, in frame-id order, both time series must increase.
+  through JAX). Within a sequence, in frame-id order, neither time series may go backwards.
 - Sequences: SPD by ``sequence_id``, DAIR-V2X-C by ``batch_id`` (else its batch split start),
   DAIR-V2X-I (no sequences) by ``intersection_loc``, one sequence per intersection (one for
   all entries when it is absent). ``valid_frames_splits`` / ``valid_batch_splits`` (or their
@@ -122,6 +122,12 @@ def find_side(path: str | Path) -> tuple[Path, Path]:
       MissingDataError: no ``data_info.json`` in the folder, in ``infrastructure-side/`` or in
         ``single-infrastructure-side/`` (or one level further down).
     """
+    side, root, _ = _find_side(path)
+    return side, root
+
+
+def _find_side(path: str | Path) -> tuple[Path, Path, list[str]]:
+    notes: list[str] = []
     p = _abspath(path)
     if not p.exists():
         raise MissingDataError("no such file or directory", path=p, field="DATA_DIR")
@@ -142,12 +148,13 @@ def find_side(path: str | Path) -> tuple[Path, Path]:
                 "no data_info.json here, in infrastructure-side/ or in single-infrastructure-side/",
                 path=p, field="data_info.json")
         if len(found) > 1:
-            log.warning("several infrastructure sides under %s; reading %s", p, found[0])
+            notes.append(f"{p}: several infrastructure sides ({', '.join(map(str, found))}); "
+                         f"reading {found[0]}")
         side = found[0]
     parent = side.parent
     if side.name in SIDE_NAMES or (parent / "maps").is_dir() or (parent / "cooperative").is_dir():
-        return side, parent
-    return side, side
+        return side, parent, notes
+    return side, side, notes
 
 
 def _id_key(fid: str) -> tuple[int, str]:
@@ -231,11 +238,12 @@ class _Reader:
             self.tolerance_us = tolerance_us_from_ms(tolerance_ms)
         except ValueError as e:
             raise ConfigError(str(e), field="--tolerance-ms") from None
-        self.side, self.root = find_side(path)
+        self.side, self.root, self.warnings = _find_side(path)
         self.info = self.side / "data_info.json"
-        self.warnings: list[str] = []
-        self._calib_cache: dict[tuple, tuple[Calibration, tuple[str, ...]]] = {}
-        self._content_cache: dict[tuple, tuple[Calibration, tuple[str, ...]]] = {}
+        # calibration file paths -> (calibration, notes, the paths the notes name); files with
+        # identical content share one parsed Calibration (and one set of notes)
+        self._calib_cache: dict[tuple, tuple[Calibration, tuple[str, ...], tuple]] = {}
+        self._content_cache: dict[tuple, tuple[Calibration, tuple[str, ...], tuple]] = {}
 
     # -- paths ----------------------------------------------------------------------------
 
@@ -333,6 +341,9 @@ class _Reader:
                 image_timestamp_us=_timestamp(self.info, i, fid, e, "image_timestamp"),
                 pointcloud_timestamp_us=_timestamp(self.info, i, fid, e, "pointcloud_timestamp"),
                 splits=splits, num_frames=_num_frames(self.info, i, e)))
+        if layout == LAYOUT_DAIR_I:
+            self.warnings.append(f"{self.info}: DAIR-V2X-I layout (no sequence ids): one "
+                                 "sequence per intersection_loc")
         return layout, entries
 
     def check_files(self, e: _Entry) -> None:
@@ -345,7 +356,12 @@ class _Reader:
 
     # -- calibration ----------------------------------------------------------------------
 
-    def calibration(self, e: _Entry) -> tuple[Calibration, tuple[str, ...]]:
+    @staticmethod
+    def _calib_keys(e: _Entry) -> tuple:
+        return (e.paths["calib_camera_intrinsic_path"], e.paths["calib_virtuallidar_to_camera_path"],
+                e.paths.get("calib_virtuallidar_to_world_path"))
+
+    def calibration(self, e: _Entry) -> tuple[Calibration, tuple[str, ...], tuple]:
         keys = (e.paths["calib_camera_intrinsic_path"], e.paths["calib_virtuallidar_to_camera_path"],
                 e.paths.get("calib_virtuallidar_to_world_path"))
         if keys in self._calib_cache:
@@ -360,7 +376,7 @@ class _Reader:
                     raise
                 cal = read_calibration(*keys, image_size=image_size(e.paths["image_path"]),
                                        notes=notes)
-            self._content_cache[content] = (cal, tuple(notes))
+            self._content_cache[content] = (cal, tuple(notes), keys)
         self._calib_cache[keys] = self._content_cache[content]
         return self._calib_cache[keys]
 
@@ -380,10 +396,10 @@ class _Reader:
                     t = getattr(e, f"{name}_us")
                     if t is None:
                         continue
-                    if prev is not None and t <= getattr(prev, f"{name}_us"):
+                    if prev is not None and t < getattr(prev, f"{name}_us"):
                         raise DataFormatError(
                             f"timestamps go backwards in {label}: frame {e.frame_id} at {t} is "
-                            f"not after frame {prev.frame_id} at {getattr(prev, f'{name}_us')}",
+                            f"before frame {prev.frame_id} at {getattr(prev, f'{name}_us')}",
                             path=self.info, field=f"[{e.index}].{name}")
                     prev = e
         places = collections.Counter(e.intersection for e in entries if e.intersection)
@@ -438,13 +454,13 @@ class _Reader:
                                    f"(frame {e.frame_id})", path=self.info, field=f"[{e.index}].{name}")
 
         records = []
-        notes: dict[str, int] = {}
+        notes: dict[str, list] = {}  # note -> [count, the paths it names, this sequence's paths]
         differing = 0
         for i, j in pairs:
             img_e, pc_e = entries[i], entries[j]
-            cal, cal_notes = self.calibration(pc_e)
+            cal, cal_notes, named = self.calibration(pc_e)
             for n in cal_notes:
-                notes[n] = notes.get(n, 0) + 1
+                notes.setdefault(n, [0, named, self._calib_keys(pc_e)])[0] += 1
             if i != j and self.calibration(img_e)[0] is not cal:
                 differing += 1
             records.append(FrameRecord(
@@ -453,8 +469,12 @@ class _Reader:
                 pointcloud_path=pc_e.paths["pointcloud_path"],
                 image_timestamp_us=img_e.image_timestamp_us,
                 pointcloud_timestamp_us=pc_e.pointcloud_timestamp_us, calibration=cal))
-        for n, c in notes.items():
-            warnings.append(n if c == 1 else f"{n} (used by {c} frames)")
+        for n, (c, named, mine) in notes.items():
+            for a, b in zip(named, mine):  # name a file of this sequence, not of another one
+                if a is not None and b is not None:
+                    n = n.replace(str(a), str(b))
+            warnings.append(n if c == 1 else f"{n} (and {c - 1} more frame(s) with the same "
+                            "calibration)")
         if differing:
             warnings.append(f"{label}: {differing} re-paired frame(s) whose image entry has a "
                             "different calibration; using the point cloud entry's")

@@ -27,8 +27,11 @@ _EXT_FORMATS = {".jpg": "JPEG", ".jpeg": "JPEG", ".png": "PNG", ".bmp": "BMP", "
 
 
 def _note(notes: list[str] | None, line: str) -> None:
-    log.debug(line)
-    if notes is not None:
+    """Appends a warning line to ``notes``; without a list to collect it, logs it as a warning."""
+    if notes is None:
+        log.warning(line)
+    else:
+        log.debug(line)
         notes.append(line)
 
 

@@ -38,9 +38,25 @@ def test_spd_sequences_pairing_calibration_map(tmp_path):
     assert np.array_equal(cal.T_world_lidar[:3, 3], [3390.14, 2087.31, 20.67])
     assert s0.map_path == root / "maps" / "yizhuang06.json"
     # the world rotation of the sample pose is not orthonormal to 1e-4: reported once per content
-    assert any("virtuallidar_to_world" in w and "not orthonormal" in w and "used by 4 frames" in w
-               for w in s0.warnings)
+    assert any("virtuallidar_to_world/000000.json" in w and "not orthonormal" in w
+               and "and 3 more frame(s)" in w for w in s0.warnings)
+    # the second sequence's note names its own file, not the first sequence's
+    assert any("virtuallidar_to_world/000004.json" in w and "and 2 more frame(s)" in w
+               for w in s1.warnings)
     assert all(s.records[0].calibration is s0.records[0].calibration for s in idx.sequences)
+
+
+def test_equal_timestamps_are_not_backwards(tmp_path):
+    def edit(entries):
+        entries[2]["image_timestamp"] = entries[1]["image_timestamp"]  # a repeated camera time
+        return entries
+
+    seq = open_dataset(make_spd(tmp_path / "spd", sequences=(("0000", "a1", 4),), edit=edit))[0]
+    # images at 40, 140, 140, 340 ms, scans at 0, 100, 200, 300: the two 140 ms images compete
+    # for the 100 ms scan (the 200 ms one is 60 ms away); one of them is dropped, not an error
+    assert seq.pairing.num_pairs == 3 and seq.pairing.offsets_us == (40_000,) * 3
+    assert seq.pairing.dropped_image_ids == ("000002",)
+    assert seq.pairing.dropped_pointcloud_ids == ("000002",)
 
 
 def test_spd_16_digit_timestamps_are_exact_ints(tmp_path):

@@ -106,6 +106,7 @@ def test_degenerate_elements_are_skipped_with_warning(tmp_path):
 
 
 def test_tfd_frame_is_flagged(tmp_path):
+    """Quirk §8.5: TFD maps sit ~(415837, 4730400) m away from the SPD world frame."""
     shifted = {"STOPLINE": {"s": {"centerline": pts([(419849.0, 4730993.0), (419850.0, 4730994.0)])}}}
     m = read_v2x_map(write_json(tmp_path / "m.json", shifted))
     assert any("TFD" in w for w in m.meta["warnings"])
