@@ -92,7 +92,9 @@ def ten_point_ap(
         return None
     if len(confidence) == 0:
         return 0.0
-    order = np.lexsort((np.asarray(pred_index), np.asarray(sample_index), -np.asarray(confidence, np.float64)))
+    order = np.lexsort(
+        (np.asarray(pred_index), np.asarray(sample_index), -np.asarray(confidence, np.float64))
+    )
     flags = np.asarray(is_tp, bool)[order]
     tp = np.cumsum(flags).astype(np.int64)
     fp = np.cumsum(~flags).astype(np.int64)
@@ -119,7 +121,10 @@ def torch_linspace_recalls() -> np.ndarray:
     start, end, steps = _F32(0.1), _F32(1.0), 10
     step = (end - start) / _F32(steps - 1)
     half = steps // 2
-    vals = [start + step * _F32(i) if i < half else end - step * _F32(steps - i - 1) for i in range(steps)]
+    vals = [
+        start + step * _F32(i) if i < half else end - step * _F32(steps - i - 1)
+        for i in range(steps)
+    ]
     return np.array(vals, dtype=_F32)
 
 

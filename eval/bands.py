@@ -108,21 +108,29 @@ class SectorArea:
         if self.azimuth_deg is not None:
             a0, a1 = (float(v) for v in self.azimuth_deg)
             if not (-180.0 <= a0 < a1 <= 180.0):
-                raise ValueError(f"azimuth_deg needs -180 <= min < max <= 180, got {self.azimuth_deg}")
+                raise ValueError(
+                    f"azimuth_deg needs -180 <= min < max <= 180, got {self.azimuth_deg}"
+                )
             object.__setattr__(self, "azimuth_deg", (a0, a1))
 
     def _region(self, lo: float, hi: float):
         n = 4096
         fix = math.sqrt((2 * math.pi / n) / math.sin(2 * math.pi / n))  # polygon area = circle area
         outer = shapely.Point(0.0, 0.0).buffer(hi * fix, quad_segs=n // 4)
-        region = outer.difference(shapely.Point(0.0, 0.0).buffer(lo * fix, quad_segs=n // 4)) if lo > 0 else outer
+        region = (
+            outer.difference(shapely.Point(0.0, 0.0).buffer(lo * fix, quad_segs=n // 4))
+            if lo > 0
+            else outer
+        )
         if self.patch is not None:
             region = region.intersection(shapely.box(*self.patch.bounds))
         if self.azimuth_deg is not None and self.azimuth_deg[1] - self.azimuth_deg[0] < 360.0:
             a0, a1 = np.radians(self.azimuth_deg)
             t = np.linspace(a0, a1, 2048)
             rr = 2.0 * hi
-            fan = shapely.Polygon(np.concatenate([[[0.0, 0.0]], np.c_[rr * np.cos(t), rr * np.sin(t)]]))
+            fan = shapely.Polygon(
+                np.concatenate([[[0.0, 0.0]], np.c_[rr * np.cos(t), rr * np.sin(t)]])
+            )
             region = region.intersection(fan)
         return region
 
@@ -173,7 +181,9 @@ class CellArea:
 
     def area(self, band: tuple[float, float]) -> float:
         r = self._cell_range()
-        return float(np.count_nonzero(self.mask & (r >= band[0]) & (r < band[1]))) * self.grid.cell**2
+        return (
+            float(np.count_nonzero(self.mask & (r >= band[0]) & (r < band[1]))) * self.grid.cell**2
+        )
 
     def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         g = self.grid
@@ -219,7 +229,8 @@ def ground_point_density(
       (None when the band's area is 0).
 
     >>> pts = np.array([[20.0, 0.0], [30.0, 0.0], [30.0, 1.0], [100.0, 0.0]])
-    >>> d = ground_point_density(pts, area=SectorArea(patch=None), bands=[(15.0, 25.0), (25.0, 35.0)])
+    >>> ring = SectorArea(patch=None)
+    >>> d = ground_point_density(pts, area=ring, bands=[(15.0, 25.0), (25.0, 35.0)])
     >>> d["15-25"]["points"], d["25-35"]["points"], round(d["15-25"]["area_m2"], 3)
     (1, 2, 1256.637)
     """
@@ -229,7 +240,9 @@ def ground_point_density(
         chunks = [points]
     else:
         chunks = list(points)
-    xy = np.concatenate([np.asarray(c, np.float64).reshape(len(c), -1)[:, :2] for c in chunks] or [np.zeros((0, 2))])
+    xy = np.concatenate(
+        [np.asarray(c, np.float64).reshape(len(c), -1)[:, :2] for c in chunks] or [np.zeros((0, 2))]
+    )
     keep = area.contains(xy)
     r = area.range_of(xy[keep])
     bands = validate_bands(bands)

@@ -63,9 +63,7 @@ def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
     return inter / union if union else 0.0
 
 
-def instance_chamfer(
-    pred: PixelCloud, gt: PixelCloud, resolution: float
-) -> tuple[float, float]:
+def instance_chamfer(pred: PixelCloud, gt: PixelCloud, resolution: float) -> tuple[float, float]:
     """(mean_a d(a, G), mean_b d(b, P)) in metres for two non-empty instance pixel clouds."""
     d_pg = float(np.mean(gt.distances_from(pred))) * resolution
     d_gp = float(np.mean(pred.distances_from(gt))) * resolution

@@ -37,7 +37,9 @@ GATED_OUT = 100.0
 """Distance reported for pairs the buffer gate rejects (MapTR stores a score of -100)."""
 
 
-def resample(xy: np.ndarray, num: int = NUM_SAMPLE_POINTS, *, keep_if_num: bool = False) -> np.ndarray:
+def resample(
+    xy: np.ndarray, num: int = NUM_SAMPLE_POINTS, *, keep_if_num: bool = False
+) -> np.ndarray:
     """``num`` points equally spaced in arc length along the polyline ``xy``, ends included.
 
     >>> resample(np.array([[0.0, 0.0], [3.0, 0.0]]), 4)

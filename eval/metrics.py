@@ -127,8 +127,14 @@ class MetricParams:
             raise ValueError(f"MetricParams.patch must be a Patch, got {self.patch!r}")
         set_(self, "resolution", _num(self.resolution, "resolution"))
         canvas_shape(self.patch, self.resolution)  # validates whole pixels
-        if isinstance(self.thickness, bool) or int(self.thickness) != self.thickness or not 1 <= self.thickness <= 255:
-            raise ValueError(f"MetricParams.thickness must be an integer in [1, 255], got {self.thickness!r}")
+        if (
+            isinstance(self.thickness, bool)
+            or int(self.thickness) != self.thickness
+            or not 1 <= self.thickness <= 255
+        ):
+            raise ValueError(
+                f"MetricParams.thickness must be an integer in [1, 255], got {self.thickness!r}"
+            )
         set_(self, "thickness", int(self.thickness))
         set_(self, "fill_polygons", bool(self.fill_polygons))
         set_(self, "cd_cap", _thresholds([self.cd_cap], "cd_cap")[0])
@@ -139,7 +145,10 @@ class MetricParams:
                 raise ValueError(f"MetricParams.iou_threshold must be in [0, 1) or None, got {v}")
             set_(self, "iou_threshold", v)
         if self.instance_cd not in INSTANCE_CD_MODES:
-            raise ValueError(f"MetricParams.instance_cd must be one of {INSTANCE_CD_MODES}, got {self.instance_cd!r}")
+            raise ValueError(
+                f"MetricParams.instance_cd must be one of {INSTANCE_CD_MODES}, "
+                f"got {self.instance_cd!r}"
+            )
         if self.mode not in MODES:
             raise ValueError(f"MetricParams.mode must be one of {MODES}, got {self.mode!r}")
         set_(self, "sweep_thresholds", _thresholds(self.sweep_thresholds, "sweep_thresholds"))
@@ -284,7 +293,9 @@ def evaluate(
     num_cls = len(METRIC_CLASSES)
     thresholds = p.ap_thresholds
     prune_at = max(thresholds)
-    band_raster = bands_lib.band_index_raster(p.patch, p.resolution, shape, p.distance_bands).reshape(-1)
+    band_raster = bands_lib.band_index_raster(
+        p.patch, p.resolution, shape, p.distance_bands
+    ).reshape(-1)
     num_bands = len(p.distance_bands)
 
     inter = np.zeros(num_cls, np.int64)
@@ -303,7 +314,9 @@ def evaluate(
     pool_conf: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
     pool_sample: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
     pool_index: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
-    pool_tp: list[dict[float, list[np.ndarray]]] = [{t: [] for t in thresholds} for _ in range(num_cls)]
+    pool_tp: list[dict[float, list[np.ndarray]]] = [
+        {t: [] for t in thresholds} for _ in range(num_cls)
+    ]
     # compat mode: float32 sums of per-sample APs, and counts
     compat_sum = np.zeros((num_cls, len(thresholds)), np.float32)
     compat_count = np.zeros(num_cls, np.int64)
@@ -422,7 +435,11 @@ def evaluate(
             row["num_tp_by_threshold"] = tps
         else:
             aps = {
-                key(t): (float(np.float32(compat_sum[c, t_i] / np.float32(compat_count[c]))) if compat_count[c] else None)
+                key(t): (
+                    float(np.float32(compat_sum[c, t_i] / np.float32(compat_count[c])))
+                    if compat_count[c]
+                    else None
+                )
                 for t_i, t in enumerate(thresholds)
             }
             row["AP"] = aps[key(p.cd_threshold)]
@@ -437,7 +454,8 @@ def evaluate(
         "mIoU": _mean_defined(r["iou"] for r in per_class.values()),
         "mAP": _mean_defined(r["AP"] for r in per_class.values()),
         "mAP_by_threshold": {
-            key(t): _mean_defined(r["AP_by_threshold"][key(t)] for r in per_class.values()) for t in thresholds
+            key(t): _mean_defined(r["AP_by_threshold"][key(t)] for r in per_class.values())
+            for t in thresholds
         },
     }
     if p.sweep_thresholds:
@@ -538,7 +556,9 @@ def _maptr_block(samples_per_class: list[list], thresholds: Sequence[float]) -> 
 # --------------------------------------------------------------------------------------------
 
 
-def pairwise_instances(pred: VectorMap, gt: VectorMap, *, params: MetricParams = MetricParams()) -> dict:
+def pairwise_instances(
+    pred: VectorMap, gt: VectorMap, *, params: MetricParams = MetricParams()
+) -> dict:
     """Full, uncapped instance pair matrices of one sample, per class, for debugging.
 
     Instances are those of ``params.mode``: elements rasterised alone (default), or the ids of
@@ -575,7 +595,9 @@ def pairwise_instances(pred: VectorMap, gt: VectorMap, *, params: MetricParams =
             gnum, gc, _ = _compat_instances(gid, gconf, c, width)
             pids = [pe[pown[v]].element_id if v < len(pown) else str(v) for v in pnum]
             gids = [ge[gown[v]].element_id if v < len(gown) else str(v) for v in gnum]
-        d_pg, d_gp, iou = _pair_matrices(pc, gc, resolution=p.resolution, prune_at=None, iou_gate=None)
+        d_pg, d_gp, iou = _pair_matrices(
+            pc, gc, resolution=p.resolution, prune_at=None, iou_gate=None
+        )
         out[name] = {
             "pred_ids": pids,
             "gt_ids": gids,

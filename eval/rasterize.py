@@ -60,7 +60,9 @@ class Patch:
                 raise ValueError(f"Patch.{name} must be a finite number, got {v!r}")
             object.__setattr__(self, name, float(v))
         if not (self.width > 0 and self.height > 0):
-            raise ValueError(f"Patch width and height must be > 0, got {self.width} x {self.height}")
+            raise ValueError(
+                f"Patch width and height must be > 0, got {self.width} x {self.height}"
+            )
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -184,8 +186,10 @@ def clip_map(vmap: VectorMap, patch: Patch, *, with_areas: bool = False) -> list
         elif len(xy) < 2:
             continue
         inside = bool(
-            np.all(xy[:, 0] >= -hw) and np.all(xy[:, 0] <= hw)
-            and np.all(xy[:, 1] >= -hh) and np.all(xy[:, 1] <= hh)
+            np.all(xy[:, 0] >= -hw)
+            and np.all(xy[:, 0] <= hw)
+            and np.all(xy[:, 1] >= -hh)
+            and np.all(xy[:, 1] <= hh)
         )
         if inside:
             length = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
@@ -327,7 +331,10 @@ def hdmapnet_id_rasters(
             confidences.append(e.confidence)
             for part in e.parts:
                 cv2.polylines(
-                    masks[c], [pixel_coords(part, patch, shape)], False, color=idx,
+                    masks[c],
+                    [pixel_coords(part, patch, shape)],
+                    False,
+                    color=idx,
                     thickness=int(thickness),
                 )
                 owners.append(k)

@@ -7,8 +7,10 @@ import numpy as np
 from irujax.types import MapElement, VectorMap
 
 
-def random_gt(rng: np.random.Generator, *, center=(40.0, 0.0), half=30.0, n_div=4, n_stop=2, n_cross=2) -> VectorMap:
-    """Dividers (2-4 vertices, some leaving the patch), stop lines and rotated-rectangle crossings."""
+def random_gt(
+    rng: np.random.Generator, *, center=(40.0, 0.0), half=30.0, n_div=4, n_stop=2, n_cross=2
+) -> VectorMap:
+    """Dividers (2-4 vertices, some leave the patch), stop lines, rotated-rectangle crossings."""
     cx, cy = center
     els = []
     for k in range(n_div):
@@ -38,9 +40,14 @@ def random_gt(rng: np.random.Generator, *, center=(40.0, 0.0), half=30.0, n_div=
     return VectorMap(els)
 
 
-def perturb(gt: VectorMap, rng: np.random.Generator, *, p_drop=0.2, max_shift=1.2, n_false=2) -> VectorMap:
-    """A prediction: GT elements shifted by up to ``max_shift`` m, some dropped, some fragments,
-    plus false positives; distinct random confidences."""
+def perturb(
+    gt: VectorMap, rng: np.random.Generator, *, p_drop=0.2, max_shift=1.2, n_false=2
+) -> VectorMap:
+    """A prediction made from a GT map, with distinct random confidences.
+
+    GT elements shifted by up to ``max_shift`` m, some dropped, some cut to fragments, plus
+    false positives.
+    """
     els = []
     for e in gt.elements:
         if rng.random() < p_drop:
@@ -50,7 +57,10 @@ def perturb(gt: VectorMap, rng: np.random.Generator, *, p_drop=0.2, max_shift=1.
             pts = np.stack([pts[0], pts[0] + 0.45 * (pts[-1] - pts[0])])
         els.append(dataclasses.replace(e, points=pts, source="fusion"))
     fake = random_gt(rng, n_div=n_false, n_stop=1, n_cross=1)
-    els.extend(dataclasses.replace(e, element_id="F" + e.element_id, source="fusion") for e in fake.elements)
+    els.extend(
+        dataclasses.replace(e, element_id="F" + e.element_id, source="fusion")
+        for e in fake.elements
+    )
     conf = rng.uniform(0.05, 0.95, len(els))  # distinct (almost surely), across samples too
     els = [dataclasses.replace(e, confidence=float(c)) for e, c in zip(els, conf, strict=True)]
     return VectorMap(els)

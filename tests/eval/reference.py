@@ -33,7 +33,12 @@ def fixture_map(elems: list[dict], shift: tuple[float, float] = (0.0, 0.0)) -> V
         if e["cls"] == "ped_crossing" and np.array_equal(pts[0], pts[-1]):
             pts = pts[:-1]
         out.append(
-            MapElement(e["cls"], pts + np.asarray(shift), confidence=e.get("confidence", 1.0), element_id=e["id"])
+            MapElement(
+                e["cls"],
+                pts + np.asarray(shift),
+                confidence=e.get("confidence", 1.0),
+                element_id=e["id"],
+            )
         )
     return VectorMap(out)
 
@@ -53,7 +58,11 @@ def _instances(vmap: VectorMap, center, W, H, res, T):
         elif len(xy) < 2:
             continue
         g = shapely.intersection(shapely.LineString(xy), clip)
-        parts = [g] if g.geom_type == "LineString" else [q for q in getattr(g, "geoms", []) if q.geom_type == "LineString"]
+        parts = (
+            [g]
+            if g.geom_type == "LineString"
+            else [q for q in getattr(g, "geoms", []) if q.geom_type == "LineString"]
+        )
         parts = [q for q in parts if not q.is_empty and q.length > 0]
         if not parts:
             continue
@@ -72,10 +81,12 @@ def _cloud(mask):
     return np.stack([r, c], -1).astype(np.float64)
 
 
-def reference_evaluate(preds, gts, *, center, W, H, res, T, cd_thr=1.0, iou_thr=0.1, one_way=False, cap=5.0):
+def reference_evaluate(
+    preds, gts, *, center, W, H, res, T, cd_thr=1.0, iou_thr=0.1, one_way=False, cap=5.0
+):
     """Default-mode per-class iou, CD_pred, CD_label, CD, AP, num_tp (METRICS.md §2-4)."""
     acc = {c: dict(I=0, U=0, spg=0.0, npg=0, sgp=0.0, ngp=0, recs=[], ngt=0) for c in range(3)}
-    for s, (pm, gm) in enumerate(zip(preds, gts)):
+    for s, (pm, gm) in enumerate(zip(preds, gts, strict=True)):
         pi = _instances(pm, center, W, H, res, T)
         gi = _instances(gm, center, W, H, res, T)
         for c in range(3):
@@ -118,8 +129,11 @@ def reference_evaluate(preds, gts, *, center, W, H, res, T, cd_thr=1.0, iou_thr=
             taken = set()
             for i in order:
                 elig = [
-                    j for j in range(m)
-                    if j not in taken and cd[i, j] < cd_thr and (iou_thr is None or iou[i, j] > iou_thr)
+                    j
+                    for j in range(m)
+                    if j not in taken
+                    and cd[i, j] < cd_thr
+                    and (iou_thr is None or iou[i, j] > iou_thr)
                 ]
                 tp = bool(elig)
                 if tp:
@@ -138,12 +152,20 @@ def reference_evaluate(preds, gts, *, center, W, H, res, T, cd_thr=1.0, iou_thr=
                 tp += r[3]
                 fp += not r[3]
                 curve.append((Fraction(tp, tp + fp), Fraction(tp, a["ngt"])))
-            ap = float(sum(max([p for p, rc in curve if rc >= Fraction(k, 10)], default=Fraction(0)) for k in range(1, 11)) / 10)
+            ap = float(
+                sum(
+                    max([p for p, rc in curve if rc >= Fraction(k, 10)], default=Fraction(0))
+                    for k in range(1, 11)
+                )
+                / 10
+            )
         out[CLASSES[c]] = {
             "iou": a["I"] / a["U"] if a["U"] else None,
             "CD_pred": min(a["spg"] / a["npg"], cap) if a["npg"] else None,
             "CD_label": min(a["sgp"] / a["ngp"], cap) if a["ngp"] else None,
-            "CD": min((a["spg"] + a["sgp"]) / (a["npg"] + a["ngp"]), cap) if a["npg"] + a["ngp"] else None,
+            "CD": min((a["spg"] + a["sgp"]) / (a["npg"] + a["ngp"]), cap)
+            if a["npg"] + a["ngp"]
+            else None,
             "AP": ap,
             "num_tp": sum(r[3] for r in recs),
             "num_gt": a["ngt"],

@@ -16,7 +16,13 @@ def _fraction_ap(confidence, is_tp, sample, index, num_gt):
         tp += bool(is_tp[k])
         fp += not is_tp[k]
         curve.append((Fraction(tp, tp + fp), Fraction(tp, num_gt)))
-    return float(sum(max([p for p, r in curve if r >= Fraction(j, 10)], default=Fraction(0)) for j in range(1, 11)) / 10)
+    return float(
+        sum(
+            max([p for p, r in curve if r >= Fraction(j, 10)], default=Fraction(0))
+            for j in range(1, 11)
+        )
+        / 10
+    )
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -37,9 +43,17 @@ def test_ten_point_ap_vs_fractions(seed):
 
 def test_ten_point_ap_integer_recall_levels():
     # 10 GT, 7 TP in a row: recall exactly 0.7 reaches level 0.7 (in float, 7/10 < 0.7 can bite)
-    assert ap.ten_point_ap(np.linspace(1, 0.1, 7), np.ones(7, bool), np.zeros(7, int), np.arange(7), 10) == pytest.approx(0.7)
-    assert ap.ten_point_ap(np.zeros(0), np.zeros(0, bool), np.zeros(0, int), np.zeros(0, int), 0) is None
-    assert ap.ten_point_ap(np.zeros(0), np.zeros(0, bool), np.zeros(0, int), np.zeros(0, int), 3) == 0.0
+    assert ap.ten_point_ap(
+        np.linspace(1, 0.1, 7), np.ones(7, bool), np.zeros(7, int), np.arange(7), 10
+    ) == pytest.approx(0.7)
+    assert (
+        ap.ten_point_ap(np.zeros(0), np.zeros(0, bool), np.zeros(0, int), np.zeros(0, int), 0)
+        is None
+    )
+    assert (
+        ap.ten_point_ap(np.zeros(0), np.zeros(0, bool), np.zeros(0, int), np.zeros(0, int), 3)
+        == 0.0
+    )
 
 
 def test_match_by_confidence_rules():
@@ -50,14 +64,26 @@ def test_match_by_confidence_rules():
     m = ap.match_by_confidence(np.array([0.1, 0.9]), cd, iou, cd_threshold=1.0, iou_threshold=0.1)
     np.testing.assert_array_equal(m, [1, 0])
     # strict inequalities: CD == threshold and IoU == gate are not eligible
-    m = ap.match_by_confidence(np.array([0.5]), np.array([[1.0]]), np.array([[0.5]]), cd_threshold=1.0, iou_threshold=0.1)
+    m = ap.match_by_confidence(
+        np.array([0.5]), np.array([[1.0]]), np.array([[0.5]]), cd_threshold=1.0, iou_threshold=0.1
+    )
     assert m[0] == -1
-    m = ap.match_by_confidence(np.array([0.5]), np.array([[0.5]]), np.array([[0.1]]), cd_threshold=1.0, iou_threshold=0.1)
+    m = ap.match_by_confidence(
+        np.array([0.5]), np.array([[0.5]]), np.array([[0.1]]), cd_threshold=1.0, iou_threshold=0.1
+    )
     assert m[0] == -1
-    m = ap.match_by_confidence(np.array([0.5]), np.array([[0.5]]), np.array([[0.0]]), cd_threshold=1.0, iou_threshold=None)
+    m = ap.match_by_confidence(
+        np.array([0.5]), np.array([[0.5]]), np.array([[0.0]]), cd_threshold=1.0, iou_threshold=None
+    )
     assert m[0] == 0
     # equal confidences keep input order; equal CDs go to the lowest GT index
-    m = ap.match_by_confidence(np.array([0.5, 0.5]), np.array([[0.4, 0.4], [0.4, 0.4]]), np.ones((2, 2)), cd_threshold=1.0, iou_threshold=0.1)
+    m = ap.match_by_confidence(
+        np.array([0.5, 0.5]),
+        np.array([[0.4, 0.4], [0.4, 0.4]]),
+        np.ones((2, 2)),
+        cd_threshold=1.0,
+        iou_threshold=0.1,
+    )
     np.testing.assert_array_equal(m, [0, 1])
 
 
@@ -131,9 +157,13 @@ def test_maptr_area_ap():
     assert got == pytest.approx(0.5 + 1 / 3, abs=1e-6)
     # no detection: 0; missing_L2-like: 3 TP of 4 GT -> 0.75 (10-point AP would say 0.7)
     assert maptr.area_ap(np.zeros(0), np.zeros(0), np.zeros(0), 3) == 0.0
-    assert maptr.area_ap(np.ones(3), np.zeros(3), np.array([0.9, 0.8, 0.7]), 4) == pytest.approx(0.75)
+    assert maptr.area_ap(np.ones(3), np.zeros(3), np.array([0.9, 0.8, 0.7]), 4) == pytest.approx(
+        0.75
+    )
 
 
 def test_maptr_chamfer_ap_no_gt_is_null():
-    out = maptr.chamfer_ap([([np.array([[0.0, 0.0], [1.0, 0.0]])], np.array([0.5]), [])], [0.5, 1.0])
+    out = maptr.chamfer_ap(
+        [([np.array([[0.0, 0.0], [1.0, 0.0]])], np.array([0.5]), [])], [0.5, 1.0]
+    )
     assert out["0.5"] == {"ap": None, "num_gts": 0, "num_dets": 1}

@@ -21,9 +21,9 @@ def test_band_iou_vs_per_pixel_reference():
     x = 10.0 + (col + 0.5) * 0.5
     y = -30.0 + (row + 0.5) * 0.5
     rng_m = np.sqrt(x**2 + y**2)
-    I = np.zeros((5, 3), int)
-    U = np.zeros((5, 3), int)
-    for pm, gm in zip(preds, gts):
+    inter = np.zeros((5, 3), int)
+    union = np.zeros((5, 3), int)
+    for pm, gm in zip(preds, gts, strict=True):
         pi = _instances(pm, (40.0, 0.0), 60.0, 60.0, 0.5, 3)
         gi = _instances(gm, (40.0, 0.0), 60.0, 60.0, 0.5, 3)
         for c in range(3):
@@ -35,19 +35,20 @@ def test_band_iou_vs_per_pixel_reference():
                 b |= mask if k == c else False
             for k, (lo, hi) in enumerate(bands.DISTANCE_BANDS):
                 inb = (rng_m >= lo) & (rng_m < hi)
-                I[k, c] += int((a & b & inb).sum())
-                U[k, c] += int(((a | b) & inb).sum())
+                inter[k, c] += int((a & b & inb).sum())
+                union[k, c] += int(((a | b) & inb).sum())
     for k, band in enumerate(bands.DISTANCE_BANDS):
         block = r["distance_bands"][bands.band_key(band)]
         for c, name in enumerate(CLASSES):
-            assert block["per_class"][name]["intersect_pixels"] == I[k, c]
-            assert block["per_class"][name]["union_pixels"] == U[k, c]
-            assert block["per_class"][name]["iou"] == (I[k, c] / U[k, c] if U[k, c] else None)
-        ious = [I[k, c] / U[k, c] for c in range(3) if U[k, c]]
+            assert block["per_class"][name]["intersect_pixels"] == inter[k, c]
+            assert block["per_class"][name]["union_pixels"] == union[k, c]
+            want = inter[k, c] / union[k, c] if union[k, c] else None
+            assert block["per_class"][name]["iou"] == want
+        ious = [inter[k, c] / union[k, c] for c in range(3) if union[k, c]]
         assert block["mIoU"] == pytest.approx(np.mean(ious) if ious else None)
     # bands partition part of the canvas: band counts never exceed the totals
     for c, name in enumerate(CLASSES):
-        assert U[:, c].sum() <= r["per_class"][name]["union_pixels"]
+        assert union[:, c].sum() <= r["per_class"][name]["union_pixels"]
 
 
 def test_sector_area_full_ring_and_patch():
@@ -102,7 +103,9 @@ def test_cell_area_density():
     out = bands.ground_point_density(pts, area=area)
     for lo, hi in bands.DISTANCE_BANDS:
         row = out[bands.band_key((lo, hi))]
-        assert row["area_m2"] == pytest.approx(np.count_nonzero(mask & (rr >= lo) & (rr < hi)) * 0.01)
+        assert row["area_m2"] == pytest.approx(
+            np.count_nonzero(mask & (rr >= lo) & (rr < hi)) * 0.01
+        )
         i = np.floor((pts[:, 0] - 10) / 0.1).astype(int)
         j = np.floor((pts[:, 1] + 30) / 0.1).astype(int)
         ok = mask[i, j] & (rr[i, j] >= lo) & (rr[i, j] < hi)
@@ -114,7 +117,9 @@ def test_cell_area_density():
 def test_evaluate_reports_density():
     preds, gts = dataset(2, n=1)
     pts = np.random.default_rng(0).uniform([10, -30], [70, 30], (3000, 2))
-    r = metrics.evaluate(preds, gts, params=metrics.MetricParams(maptr_thresholds=()), ground_points=[pts])
+    r = metrics.evaluate(
+        preds, gts, params=metrics.MetricParams(maptr_thresholds=()), ground_points=[pts]
+    )
     gd = r["ground_density"]
     assert gd["area"]["kind"] == "sector" and gd["num_frames"] == 1
     assert sum(v["points"] for v in gd["per_band"].values()) <= 3000

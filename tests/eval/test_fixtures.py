@@ -57,7 +57,9 @@ def _check_default(result, ref):
 @pytest.mark.parametrize("name", NAMES)
 def test_default_mode_matches_adopted_default(name):
     f = _fixture(name)
-    r = metrics.evaluate([fixture_map(f["pred"])], [_gt()], params=metrics.MetricParams(patch=CENTRED))
+    r = metrics.evaluate(
+        [fixture_map(f["pred"])], [_gt()], params=metrics.MetricParams(patch=CENTRED)
+    )
     _check_default(r, f["own_reference_spec"]["adopted_default"])
     json.dumps(r, allow_nan=False)
 
@@ -74,7 +76,8 @@ def test_shift_into_sensor_frame_patch_changes_nothing():
     """The default patch (centre (40, 0)) on maps shifted by +40 m gives the centred results."""
     f = _fixture("shift_0.8")
     r = metrics.evaluate(
-        [fixture_map(f["pred"], (40.0, 0.0))], [fixture_map(FIX["gt"], (40.0, 0.0))],
+        [fixture_map(f["pred"], (40.0, 0.0))],
+        [fixture_map(FIX["gt"], (40.0, 0.0))],
         params=metrics.MetricParams(),
     )
     _check_default(r, f["own_reference_spec"]["adopted_default"])
@@ -86,11 +89,16 @@ def test_hdmapnet_compat(name, thickness):
     f = _fixture(name)
     block = f["hdmapnet"][f"thickness_{thickness}px"]
     params = metrics.MetricParams(
-        patch=CENTRED, thickness=thickness, mode="hdmapnet_compat", sweep_thresholds=HD_THRESHOLDS,
+        patch=CENTRED,
+        thickness=thickness,
+        mode="hdmapnet_compat",
+        sweep_thresholds=HD_THRESHOLDS,
         maptr_thresholds=(),
     )
     r = metrics.evaluate([fixture_map(f["pred"])], [_gt()], params=params)
-    assert [r["per_class"][c]["pred_pixels"] for c in CLASSES] == block["raster_pixel_counts"]["pred"]
+    assert [r["per_class"][c]["pred_pixels"] for c in CLASSES] == block["raster_pixel_counts"][
+        "pred"
+    ]
     assert [r["per_class"][c]["gt_pixels"] for c in CLASSES] == block["raster_pixel_counts"]["gt"]
     for c in CLASSES:
         got, ref = r["per_class"][c], block["per_class"][c]
@@ -149,8 +157,11 @@ def test_maptr_pair_distances(name):
 @pytest.mark.parametrize("thickness", [5, 1])
 @pytest.mark.parametrize("name", NAMES)
 def test_pairwise_instances(name, thickness):
-    """The oracle's instance pairs are the elements rasterised alone (float32 cdist in HDMapNet:
-    its identity pairs read up to 7.4e-3 m instead of 0, hence the 1e-2 tolerance)."""
+    """The oracle's instance pairs are the elements rasterised alone.
+
+    HDMapNet's float32 cdist reads identity pairs up to 7.4e-3 m instead of 0, hence the 1e-2
+    tolerance on the distances.
+    """
     f = _fixture(name)
     params = metrics.MetricParams(patch=CENTRED, thickness=thickness)
     r = metrics.pairwise_instances(fixture_map(f["pred"]), _gt(), params=params)
@@ -178,7 +189,10 @@ def test_dataset_aggregate_compat(thickness):
     """Pooled IoU / CD and HDMapNet's per-sample AP mean follow from the per-fixture oracle."""
     preds, gts = _all_fixtures()
     params = metrics.MetricParams(
-        patch=CENTRED, thickness=thickness, mode="hdmapnet_compat", sweep_thresholds=HD_THRESHOLDS,
+        patch=CENTRED,
+        thickness=thickness,
+        mode="hdmapnet_compat",
+        sweep_thresholds=HD_THRESHOLDS,
         maptr_thresholds=(),
     )
     r = metrics.evaluate(preds, gts, params=params)
@@ -206,7 +220,9 @@ def test_dataset_aggregate_compat(thickness):
 
 def test_dataset_aggregate_default_vs_reference():
     preds, gts = _all_fixtures()
-    r = metrics.evaluate(preds, gts, params=metrics.MetricParams(patch=CENTRED, maptr_thresholds=()))
+    r = metrics.evaluate(
+        preds, gts, params=metrics.MetricParams(patch=CENTRED, maptr_thresholds=())
+    )
     ref = reference_evaluate(preds, gts, center=(0.0, 0.0), W=60.0, H=60.0, res=0.15, T=5)
     blocks = [f["own_reference_spec"]["adopted_default"] for f in FIX["fixtures"]]
     for c in CLASSES:

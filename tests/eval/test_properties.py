@@ -45,7 +45,9 @@ def test_random_dataset_vs_reference(seed, one_way):
     preds, gts = dataset(seed)
     p = _params(instance_cd="one_way" if one_way else "bidirectional")
     r = metrics.evaluate(preds, gts, params=p)
-    ref = reference_evaluate(preds, gts, center=(40.0, 0.0), W=60.0, H=60.0, res=0.5, T=3, one_way=one_way)
+    ref = reference_evaluate(
+        preds, gts, center=(40.0, 0.0), W=60.0, H=60.0, res=0.5, T=3, one_way=one_way
+    )
     for c in CLASSES:
         for k in ("iou", "CD_pred", "CD_label", "CD", "AP", "num_tp", "num_gt", "num_pred"):
             assert _close(r["per_class"][c][k], ref[c][k]), (c, k, r["per_class"][c][k], ref[c][k])
@@ -55,7 +57,9 @@ def test_random_dataset_vs_reference_without_iou_gate_and_other_threshold():
     preds, gts = dataset(7)
     p = _params(iou_threshold=None, cd_threshold=1.5)
     r = metrics.evaluate(preds, gts, params=p)
-    ref = reference_evaluate(preds, gts, center=(40.0, 0.0), W=60.0, H=60.0, res=0.5, T=3, cd_thr=1.5, iou_thr=None)
+    ref = reference_evaluate(
+        preds, gts, center=(40.0, 0.0), W=60.0, H=60.0, res=0.5, T=3, cd_thr=1.5, iou_thr=None
+    )
     for c in CLASSES:
         for k in ("AP", "num_tp"):
             assert _close(r["per_class"][c][k], ref[c][k]), (c, k)
@@ -158,7 +162,11 @@ def test_low_confidence_false_positive_never_lowers_ap():
     p = _params(sweep_thresholds=(0.5, 1.5))
     base = metrics.evaluate(preds, gts, params=p)
     for c in CLASSES:
-        far = np.array([[12.0, 28.0], [12.5, 28.5], [13.0, 28.0]]) if c == "ped_crossing" else np.array([[12.0, 28.0], [14.0, 28.0]])
+        far = (
+            np.array([[12.0, 28.0], [12.5, 28.5], [13.0, 28.0]])
+            if c == "ped_crossing"
+            else np.array([[12.0, 28.0], [14.0, 28.0]])
+        )
         fp = MapElement(c, far, confidence=0.0, source="fusion", element_id="FP")
         for s in range(len(preds)):
             extra = list(preds)
@@ -169,13 +177,16 @@ def test_low_confidence_false_positive_never_lowers_ap():
                 assert r["per_class"][c]["AP_by_threshold"][t] == v
 
 
-@pytest.mark.parametrize("fn", [lambda c: c * c, lambda c: 0.2 + 0.5 * c, lambda c: np.sqrt(c) * 0.9])
+@pytest.mark.parametrize(
+    "fn", [lambda c: c * c, lambda c: 0.2 + 0.5 * c, lambda c: np.sqrt(c) * 0.9]
+)
 def test_monotone_confidence_map_leaves_ap_unchanged(fn):
     preds, gts = dataset(9)
     p = _params(sweep_thresholds=(0.5, 1.5), maptr_thresholds=(0.5, 1.0, 1.5))
     base = metrics.evaluate(preds, gts, params=p)
     mapped = [
-        VectorMap([dataclasses.replace(e, confidence=float(fn(e.confidence))) for e in m.elements]) for m in preds
+        VectorMap([dataclasses.replace(e, confidence=float(fn(e.confidence))) for e in m.elements])
+        for m in preds
     ]
     r = metrics.evaluate(mapped, gts, params=p)
     _assert_same_metrics(base, r, tol=0.0)
@@ -211,14 +222,21 @@ def test_empty_cases_are_null_not_nan(mode):
     r = metrics.evaluate([empty], [gt], params=p)
     for c in CLASSES:
         row = r["per_class"][c]
-        assert row["iou"] == 0.0 and row["CD_pred"] is None and row["CD_label"] == 5.0 and row["AP"] == 0.0
+        assert (
+            row["iou"] == 0.0
+            and row["CD_pred"] is None
+            and row["CD_label"] == 5.0
+            and row["AP"] == 0.0
+        )
         assert r["maptr"]["1.0"][c]["ap"] == 0.0
     json.dumps(r, allow_nan=False)
 
 
 def test_clipped_element_stays_one_instance():
-    """A U-shaped divider that leaves the patch and comes back is one instance (HDMapNet's
-    shared raster would make it two, with misaligned confidences)."""
+    """A U-shaped divider that leaves the patch and comes back is one instance.
+
+    HDMapNet's shared raster would make it two, with misaligned confidences.
+    """
     u = np.array([[20.0, 25.0], [20.0, 35.0], [30.0, 35.0], [30.0, 25.0]])  # y > 30 is outside
     gt = VectorMap([MapElement("lane_divider", u)])
     pred = VectorMap([MapElement("lane_divider", u + [0.1, 0.0], confidence=0.7, source="fusion")])
@@ -244,13 +262,21 @@ def test_elements_outside_or_degenerate_are_dropped():
 
 
 def test_pixels_stay_on_the_canvas_edge_after_clipping():
-    """Clipped vertices map into [0, Cw] x [0, Ch]: OpenCV 4 and 5 draw such polylines alike
-    (they differ for vertices further off the canvas)."""
+    """Clipped vertices map into [0, Cw] x [0, Ch].
+
+    OpenCV 4.10 and 5.1 draw such polylines alike; they differ for vertices further off the
+    canvas.
+    """
     rng = np.random.default_rng(3)
     patch = Patch()
     shape = canvas_shape(patch, 0.15)
     for _ in range(20):
-        vm = VectorMap([MapElement("lane_divider", rng.uniform([-10, -50], [90, 50], (4, 2))) for _ in range(10)])
+        vm = VectorMap(
+            [
+                MapElement("lane_divider", rng.uniform([-10, -50], [90, 50], (4, 2)))
+                for _ in range(10)
+            ]
+        )
         for e in clip_map(vm, patch):
             for part in e.parts:
                 px = pixel_coords(part, patch, shape)
@@ -271,7 +297,9 @@ def test_pixel_mapping_is_float64_multiply_and_truncate():
 
 
 def test_fill_option_fills_crossings():
-    gt = VectorMap([MapElement("ped_crossing", [[30.0, -5.0], [36.0, -5.0], [36.0, 5.0], [30.0, 5.0]])])
+    gt = VectorMap(
+        [MapElement("ped_crossing", [[30.0, -5.0], [36.0, -5.0], [36.0, 5.0], [30.0, 5.0]])]
+    )
     outline = metrics.evaluate([gt], [gt], params=metrics.MetricParams())
     filled = metrics.evaluate([gt], [gt], params=metrics.MetricParams(fill_polygons=True))
     n_out = outline["per_class"]["ped_crossing"]["gt_pixels"]
@@ -288,24 +316,33 @@ def test_hdmapnet_compat_quirks():
     # a split element takes two ids but one confidence entry (pitfall P8)
     u = np.array([[20.0, 25.0], [20.0, 35.0], [30.0, 35.0], [30.0, 25.0]])
     vm = VectorMap(
-        [MapElement("lane_divider", u, confidence=0.3), MapElement("lane_divider", [[40.0, 0.0], [50.0, 0.0]], confidence=0.9)]
+        [
+            MapElement("lane_divider", u, confidence=0.3),
+            MapElement("lane_divider", [[40.0, 0.0], [50.0, 0.0]], confidence=0.9),
+        ]
     )
     masks, conf, owners = hdmapnet_id_rasters(clip_map(vm, patch), patch, (400, 400), thickness=5)
     assert sorted(np.unique(masks[0]).tolist()) == [0, 1, 2, 3]
     assert conf == [-1.0, 0.3, 0.9] and owners == [-1, 0, 0, 1]
     # ids above 255 saturate (uint8, pitfall P9)
-    many = VectorMap([MapElement("stop_line", [[12.0 + 0.2 * k, -29.0], [12.0 + 0.2 * k, -28.0]]) for k in range(260)])
+    many = VectorMap(
+        [
+            MapElement("stop_line", [[12.0 + 0.2 * k, -29.0], [12.0 + 0.2 * k, -28.0]])
+            for k in range(260)
+        ]
+    )
     masks, conf, _ = hdmapnet_id_rasters(clip_map(many, patch), patch, (400, 400), thickness=1)
     assert masks[1].max() == 255 and len(conf) == 261
 
 
 def test_compat_ascending_sort_bug_and_per_sample_mean():
-    """A far FP with the top confidence: the default AP is 0.5; HDMapNet's ascending sort puts
-    the TP first and reports 1.0."""
+    """A far FP with the top confidence: default AP 0.5, HDMapNet's ascending sort 1.0."""
     gt = VectorMap([MapElement("stop_line", [[30.0, 0.0], [30.0, 6.0]])])
     pred = VectorMap(
         [
-            MapElement("stop_line", [[60.0, -20.0], [60.0, -14.0]], confidence=0.9, source="fusion"),
+            MapElement(
+                "stop_line", [[60.0, -20.0], [60.0, -14.0]], confidence=0.9, source="fusion"
+            ),
             MapElement("stop_line", [[30.0, 0.0], [30.0, 6.0]], confidence=0.1, source="fusion"),
         ]
     )
@@ -315,8 +352,13 @@ def test_compat_ascending_sort_bug_and_per_sample_mean():
     assert c["per_class"]["stop_line"]["AP"] == pytest.approx(1.0)
     # per-sample mean: a perfect sample and an all-miss sample average to 0.5 in compat mode
     empty = VectorMap([])
-    c2 = metrics.evaluate([gt, empty], [gt, gt], params=metrics.MetricParams(mode="hdmapnet_compat"))
-    assert c2["per_class"]["stop_line"]["AP"] == pytest.approx(0.5) and c2["per_class"]["stop_line"]["AP_count"] == 2
+    c2 = metrics.evaluate(
+        [gt, empty], [gt, gt], params=metrics.MetricParams(mode="hdmapnet_compat")
+    )
+    assert (
+        c2["per_class"]["stop_line"]["AP"] == pytest.approx(0.5)
+        and c2["per_class"]["stop_line"]["AP_count"] == 2
+    )
     d2 = metrics.evaluate([gt, empty], [gt, gt], params=metrics.MetricParams())
     assert d2["per_class"]["stop_line"]["AP"] == 0.5  # pooled: recall 1/2 at precision 1
 
