@@ -268,6 +268,18 @@ def euclidean_clusters(points, valid, eps, min_points):
     return labels, next_id
 
 
+def ambiguous_pairs(points, valid, eps, edge):
+    """(M, 2) indices (into ``points``) of valid pairs with | |p_i - p_j| - eps | <= edge."""
+    idx = np.flatnonzero(np.asarray(valid, bool))
+    p = np.asarray(points, np.float64)[idx]
+    if len(p) < 2:
+        return np.zeros((0, 2), np.int64)
+    tree = cKDTree(p)
+    hi = tree.query_pairs(eps + edge, output_type="ndarray").reshape(-1, 2)
+    d = np.linalg.norm(p[hi[:, 0]] - p[hi[:, 1]], axis=1)
+    return idx[hi[np.abs(d - eps) <= edge]]
+
+
 def pair_distance_margin(points, valid, eps):
     """Smallest | |p_i - p_j| - eps | over valid pairs (metres); inf if there is none near eps."""
     p = np.asarray(points, np.float64)[np.asarray(valid, bool)]
