@@ -21,12 +21,14 @@ from typing import Any
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("data_dir", metavar="DATA_DIR",
-                        help="dataset root, side folder (infrastructure-side/) or its data_info.json")
+                        help="dataset root, side folder (infrastructure-side/) or its "
+                        "data_info.json")
     parser.add_argument("--json", action="store_true", help="machine-readable JSON on stdout")
     parser.add_argument("--all", action="store_true",
                         help="read every frame's point cloud and image (default: a sample)")
     parser.add_argument("--sample", type=int, default=3, metavar="N",
-                        help="frames read per sequence without --all (default 3: first, middle, last)")
+                        help="frames read per sequence without --all "
+                        "(default 3: first, middle, last)")
     parser.add_argument("--tolerance-ms", type=float, default=50.0, metavar="MS",
                         help="image <-> point cloud pairing tolerance (default 50 ms)")
 
@@ -191,12 +193,14 @@ def format_text(d: dict[str, Any]) -> str:
             lines.append(f"  dropped point clouds: {_ids(p['dropped_pointcloud_ids'])}")
         c = s["calibration"]
         f = c["first"]
-        lines.append(f"  calibration: {c['num_distinct']} distinct; fx {f['fx']:.1f} fy {f['fy']:.1f} "
+        lines.append(f"  calibration: {c['num_distinct']} distinct; "
+                     f"fx {f['fx']:.1f} fy {f['fy']:.1f} "
                      f"cx {f['cx']:.1f} cy {f['cy']:.1f}, {f['width']}x{f['height']}")
         det = c["cam_lidar_det"]
         lines.append(f"    virtuallidar_to_camera det {det['min']:.4f}..{det['max']:.4f}, "
                      f"max |R·Rᵀ - I| {c['cam_lidar_orthonormality_error_max']:.2g}; camera at "
-                     f"({', '.join(f'{v:.2f}' for v in f['camera_center_lidar'])}) m in the lidar frame")
+                     f"({', '.join(f'{v:.2f}' for v in f['camera_center_lidar'])}) m in the "
+                     "lidar frame")
         if c["world_lidar_det"] is not None:
             w = c["world_lidar_det"]
             lines.append(f"    virtuallidar_to_world det {w['min']:.4f}..{w['max']:.4f}")
@@ -206,12 +210,14 @@ def format_text(d: dict[str, Any]) -> str:
         pts = pc["points"]
         if pts is not None:
             lines.append(
-                f"  point clouds ({len(s['frames_read'])} read): {int(pts['min'])}..{int(pts['max'])} "
+                f"  point clouds ({len(s['frames_read'])} read): "
+                f"{int(pts['min'])}..{int(pts['max'])} "
                 f"points (median {int(pts['median'])}), intensity "
                 + ("-" if pc["intensity_min"] is None else
                    f"{pc['intensity_min']:.3f}..{pc['intensity_max']:.3f}")
                 + f" after scale {', '.join(f'{v:.6g}' for v in pc['intensity_scales'])}, "
-                f"DATA {', '.join(pc['data_modes'])}, {pc['non_finite_rows_dropped']} non-finite rows dropped")
+                f"DATA {', '.join(pc['data_modes'])}, "
+                f"{pc['non_finite_rows_dropped']} non-finite rows dropped")
         if s["images"]["sizes"]:
             lines.append(f"  images: {', '.join(s['images']['sizes'])} (match the calibration)")
         m = s["map"]

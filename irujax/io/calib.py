@@ -101,7 +101,8 @@ def _positive_int(path: Path, field: str, value: Any) -> int:
         raise CalibrationError(f"expected a positive integer, got {value!r}", path=path,
                                field=field) from None
     if not (math.isfinite(f) and f == int(f) and f > 0):
-        raise CalibrationError(f"expected a positive integer, got {value!r}", path=path, field=field)
+        raise CalibrationError(f"expected a positive integer, got {value!r}", path=path,
+                               field=field)
     return int(f)
 
 
@@ -140,7 +141,8 @@ def _check_K(path: Path, field: str, K: np.ndarray) -> None:
                                path=path, field=field)
     if abs(K[1, 0]) > 1e-9 or np.max(np.abs(K[2] - (0.0, 0.0, 1.0))) > 1e-9:
         raise CalibrationError(f"not a pinhole matrix [[fx,s,cx],[0,fy,cy],[0,0,1]]: "
-                               f"rows 2-3 are {K[1].tolist()}, {K[2].tolist()}", path=path, field=field)
+                               f"rows 2-3 are {K[1].tolist()}, {K[2].tolist()}", path=path,
+                               field=field)
 
 
 def read_intrinsics(path: str | Path, *, notes: list[str] | None = None) -> Intrinsics:
@@ -224,7 +226,8 @@ def read_extrinsic(path: str | Path, *, field: str | None = None,
     try:
         geometry.orthonormalize(R)
     except ValueError as e:
-        raise CalibrationError(f"{e}; not a usable rotation", path=path, field=prefix + "rotation") from None
+        raise CalibrationError(f"{e}; not a usable rotation", path=path,
+                               field=prefix + "rotation") from None
     err = float(np.max(np.abs(R @ R.T - np.eye(3))))
     if err > ORTHONORMAL_TOLERANCE:
         _note(notes, f"{path}: {prefix}rotation: not orthonormal (det {det:.4f}, max |R·Rᵀ - I| "
@@ -279,7 +282,8 @@ def read_calibration(
         size = (int(image_size[0]), int(image_size[1]))
         _note(notes, f"{intrinsic_path}: width/height: missing; taken from the image "
               f"({size[0]}x{size[1]})")
-    cam = read_extrinsic(lidar_to_camera_path, field="calib_virtuallidar_to_camera_path", notes=notes)
+    cam = read_extrinsic(lidar_to_camera_path, field="calib_virtuallidar_to_camera_path",
+                         notes=notes)
     world = None
     if lidar_to_world_path is not None:
         world = read_extrinsic(lidar_to_world_path, field="calib_virtuallidar_to_world_path",

@@ -177,7 +177,8 @@ def _timestamp(info: Path, i: int, fid: str, e: dict, key: str) -> int | None:
         raise DataFormatError(f"expected integer microseconds (e.g. \"1626155124002000\"), got "
                               f"{e.get(key)!r} (frame {fid})", path=info, field=f"[{i}].{key}")
     if t < 0:
-        raise DataFormatError(f"negative timestamp {t} (frame {fid})", path=info, field=f"[{i}].{key}")
+        raise DataFormatError(f"negative timestamp {t} (frame {fid})", path=info,
+                              field=f"[{i}].{key}")
     return t
 
 
@@ -261,7 +262,8 @@ class _Reader:
             cand = _abspath(base / rel)
         if cand != self.root and self.root not in cand.parents:
             raise DataFormatError(f"{rel!r} resolves to {cand}, outside the dataset root "
-                                  f"{self.root} (frame {fid})", path=self.info, field=f"[{i}].{key}")
+                                  f"{self.root} (frame {fid})", path=self.info,
+                                  field=f"[{i}].{key}")
         return cand
 
     # -- entries --------------------------------------------------------------------------
@@ -310,7 +312,8 @@ class _Reader:
                     raise MissingDataError(f"missing{f' (nor {alt})' if alt else ''} (frame {fid})",
                                            path=self.info, field=f"[{i}].{canon}")
             if fid in first_index:
-                raise DataFormatError(f"duplicate frame id {fid!r} (also entry [{first_index[fid]}])",
+                raise DataFormatError(f"duplicate frame id {fid!r} (also entry "
+                                      f"[{first_index[fid]}])",
                                       path=self.info, field=f"[{i}].frame_id")
             first_index[fid] = i
             paths = {canon: self.resolve(i, fid, k, v) for canon, (k, v) in paths_raw.items()}
@@ -358,12 +361,12 @@ class _Reader:
 
     @staticmethod
     def _calib_keys(e: _Entry) -> tuple:
-        return (e.paths["calib_camera_intrinsic_path"], e.paths["calib_virtuallidar_to_camera_path"],
+        return (e.paths["calib_camera_intrinsic_path"],
+                e.paths["calib_virtuallidar_to_camera_path"],
                 e.paths.get("calib_virtuallidar_to_world_path"))
 
     def calibration(self, e: _Entry) -> tuple[Calibration, tuple[str, ...], tuple]:
-        keys = (e.paths["calib_camera_intrinsic_path"], e.paths["calib_virtuallidar_to_camera_path"],
-                e.paths.get("calib_virtuallidar_to_world_path"))
+        keys = self._calib_keys(e)
         if keys in self._calib_cache:
             return self._calib_cache[keys]
         content = tuple(None if p is None else p.read_bytes() for p in keys)
@@ -411,10 +414,12 @@ class _Reader:
                                 f"{dict(sorted(places.items()))}; using {intersection!r}")
         splits = sorted({s for e in entries for s in e.splits})
         if splits:
-            outside = [e.frame_id for e in entries if not any(_in_split(e.frame_id, s) for s in splits)]
+            outside = [e.frame_id for e in entries
+                       if not any(_in_split(e.frame_id, s) for s in splits)]
             if outside:
                 warnings.append(f"{label}: {len(outside)} frame(s) outside every valid split "
-                                f"{splits}: {', '.join(outside[:10])}{' ...' if len(outside) > 10 else ''}")
+                                f"{splits}: {', '.join(outside[:10])}"
+                                f"{' ...' if len(outside) > 10 else ''}")
         counts = sorted({e.num_frames for e in entries if e.num_frames is not None})
         if counts and counts != [len(entries)]:
             warnings.append(f"{label}: num_frames says {', '.join(map(str, counts))} but "
@@ -451,7 +456,8 @@ class _Reader:
             e = next(e for e, a, b in zip(entries, has_img, has_pc) if not (a and b))
             name = "image_timestamp" if e.image_timestamp_us is None else "pointcloud_timestamp"
             raise MissingDataError(f"missing while other entries of {label} have timestamps "
-                                   f"(frame {e.frame_id})", path=self.info, field=f"[{e.index}].{name}")
+                                   f"(frame {e.frame_id})", path=self.info,
+                                   field=f"[{e.index}].{name}")
 
         records = []
         notes: dict[str, list] = {}  # note -> [count, the paths it names, this sequence's paths]
@@ -482,13 +488,15 @@ class _Reader:
         if ncal > 1:
             warnings.append(f"{label}: {ncal} different calibrations among its frames")
         map_path = None
-        if intersection and re.fullmatch(r"[A-Za-z0-9_.\-]+", intersection) and ".." not in intersection:
+        safe = re.fullmatch(r"[A-Za-z0-9_.\-]+", intersection) and ".." not in intersection
+        if intersection and safe:
             cand = self.side.parent / "maps" / f"{intersection}.json"
             if cand.is_file():
                 map_path = cand
         for w in warnings:
             log.debug(w)
-        return Sequence(sequence_id=key if layout != LAYOUT_DAIR_I else "", intersection=intersection,
+        return Sequence(sequence_id=key if layout != LAYOUT_DAIR_I else "",
+                        intersection=intersection,
                         side_root=self.side, records=tuple(records), pairing=report,
                         map_path=map_path, warnings=tuple(warnings))
 

@@ -54,7 +54,8 @@ def _open(path: Path) -> Image.Image:
     except FileNotFoundError:
         raise MissingDataError("image file not found", path=path, field="image_path") from None
     except IsADirectoryError:
-        raise DataFormatError("is a directory, not an image", path=path, field="image_path") from None
+        raise DataFormatError("is a directory, not an image", path=path,
+                              field="image_path") from None
     except Image.UnidentifiedImageError:
         head = path.read_bytes()[:8]
         raise DataFormatError(f"not a JPEG/PNG image (first bytes {head!r})", path=path,
@@ -124,7 +125,8 @@ def read_image(
             what = "grayscale" if mode in ("1", "L", "LA") else mode
             _note(notes, f"{path}: {what} image converted to RGB")
         else:
-            raise DataFormatError(f"unsupported image mode {mode!r}", path=path, field=f"{fmt} data")
+            raise DataFormatError(f"unsupported image mode {mode!r}", path=path,
+                                  field=f"{fmt} data")
     return np.ascontiguousarray(rgb)
 
 

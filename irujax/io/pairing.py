@@ -81,7 +81,8 @@ def pair_by_timestamp(
         num_images=len(images),
         num_pointclouds=len(pointclouds),
         num_pairs=len(pairs),
-        dropped_image_ids=tuple(sorted(images[i][0] for i in range(len(images)) if i not in used_img)),
+        dropped_image_ids=tuple(
+            sorted(images[i][0] for i in range(len(images)) if i not in used_img)),
         dropped_pointcloud_ids=tuple(
             sorted(pointclouds[j][0] for j in range(len(pointclouds)) if j not in used_pc)),
         offsets_us=tuple(int(images[i][1] - pointclouds[j][1]) for i, j in pairs),

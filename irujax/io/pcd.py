@@ -36,7 +36,6 @@ prints floats with ``%.9g`` so that float32 values survive exactly (``pypcd4`` u
 import dataclasses
 import io
 import logging
-import re
 import struct
 from collections.abc import Mapping
 from pathlib import Path
@@ -163,7 +162,8 @@ def _parse_header(path: Path, raw: bytes) -> _Header:
         try:
             line = line_bytes.decode("ascii").strip()
         except UnicodeDecodeError:
-            raise _bad(path, "header", "not a PCD file (binary bytes before the DATA line)") from None
+            raise _bad(path, "header",
+                       "not a PCD file (binary bytes before the DATA line)") from None
         if not line or line.startswith("#"):
             continue
         key, _, rest = line.partition(" ")
@@ -192,7 +192,8 @@ def _parse_header(path: Path, raw: bytes) -> _Header:
     n = len(fields)
     size = _ints(path, "SIZE", entries["SIZE"], positive=True)
     types = tuple(t.upper() for t in entries["TYPE"])
-    count = _ints(path, "COUNT", entries["COUNT"], positive=True) if "COUNT" in entries else (1,) * n
+    count = (_ints(path, "COUNT", entries["COUNT"], positive=True) if "COUNT" in entries
+             else (1,) * n)
     for key, vals in (("SIZE", size), ("TYPE", types), ("COUNT", count)):
         if len(vals) != n:
             raise _bad(path, key, f"has {len(vals)} entries for {n} FIELDS ({' '.join(fields)})")
@@ -351,9 +352,11 @@ def read_pcd(
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
-        raise MissingDataError("point cloud file not found", path=path, field="pointcloud_path") from None
+        raise MissingDataError("point cloud file not found", path=path,
+                               field="pointcloud_path") from None
     except IsADirectoryError:
-        raise DataFormatError("is a directory, not a PCD file", path=path, field="pointcloud_path") from None
+        raise DataFormatError("is a directory, not a PCD file", path=path,
+                              field="pointcloud_path") from None
     header = _parse_header(path, raw)
     body = _check_body(path, header, raw[header.body_offset:])
     data = _decode(path, header, body)
@@ -467,8 +470,8 @@ def encode_pcd(
         body = struct.pack("<II", len(packed), len(plain)) + packed
     else:
         buf = io.BytesIO()
-        np.savetxt(buf, np.stack([pts[:, 0], pts[:, 1], pts[:, 2], inten], axis=1).astype(np.float64),
-                   fmt="%.9g", delimiter=" ")
+        table = np.stack([pts[:, 0], pts[:, 1], pts[:, 2], inten], axis=1).astype(np.float64)
+        np.savetxt(buf, table, fmt="%.9g", delimiter=" ")
         body = buf.getvalue()
     return header + body
 

@@ -119,7 +119,8 @@ class SpdWriter:
             raise ValueError(f"jpeg_quality must be in [1, 95], got {jpeg_quality}")
         self.root = Path(root)
         self.side_root = self.root / SIDE
-        if self.side_root.exists() and (not self.side_root.is_dir() or any(self.side_root.iterdir())):
+        side = self.side_root
+        if side.exists() and (not side.is_dir() or any(side.iterdir())):
             raise OutputExistsError("already holds files; write a new dataset into an empty "
                                     "directory", path=self.side_root, field="root")
         self.jpeg_quality = int(jpeg_quality)
@@ -175,8 +176,10 @@ class SpdWriter:
         if not (isinstance(sequence_id, str) and _SEQUENCE_ID.fullmatch(sequence_id)):
             raise ValueError(f"sequence_id: expected 4 digits, got {sequence_id!r}")
         if not (isinstance(intersection, str) and _NAME.fullmatch(intersection)):
-            raise ValueError(f"intersection: expected letters, digits, '_' or '-', got {intersection!r}")
-        for name, value in (("camera_ip", camera_ip), ("camera_id", camera_id), ("lidar_id", lidar_id)):
+            raise ValueError(f"intersection: expected letters, digits, '_' or '-', got "
+                             f"{intersection!r}")
+        for name, value in (("camera_ip", camera_ip), ("camera_id", camera_id),
+                            ("lidar_id", lidar_id)):
             if not isinstance(value, str):
                 raise ValueError(f"{name}: expected a string, got {type(value).__name__}")
         t_img = _check_timestamp("image_timestamp_us", image_timestamp_us)
@@ -190,7 +193,8 @@ class SpdWriter:
         else:
             arr = np.asarray(image)
             if arr.dtype != np.uint8 or arr.ndim != 3 or arr.shape[2] != 3:
-                raise ValueError(f"image: expected (H, W, 3) uint8 RGB, got {arr.shape} {arr.dtype}")
+                raise ValueError(f"image: expected (H, W, 3) uint8 RGB, got {arr.shape} "
+                                 f"{arr.dtype}")
             size = (arr.shape[1], arr.shape[0])
             jpeg = None
         if size != (width, height):
@@ -247,7 +251,8 @@ class SpdWriter:
         """
         self._check_open()
         if not (isinstance(intersection, str) and _NAME.fullmatch(intersection)):
-            raise ValueError(f"intersection: expected letters, digits, '_' or '-', got {intersection!r}")
+            raise ValueError(f"intersection: expected letters, digits, '_' or '-', got "
+                             f"{intersection!r}")
         if intersection in self._maps:
             raise ValueError(f"map {intersection!r} was written already")
         path = self.root / "maps" / f"{intersection}.json"

@@ -69,7 +69,9 @@ TFD_MINUS_SPD = (415837.234278, 4730400.970672)
 """TFD map frame minus SPD world frame (user-measured, FORMATS.md §5.3)."""
 
 
-def parse_point(value: Any, *, path: str | Path | None = None, field: str = "") -> tuple[float, float]:
+def parse_point(
+    value: Any, *, path: str | Path | None = None, field: str = ""
+) -> tuple[float, float]:
     """Parses one map point ``"(x, y)"`` (or ``[x, y]``) into two finite floats.
 
     >>> parse_point("(2650.120000, 1740.330000)")

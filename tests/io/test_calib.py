@@ -99,10 +99,11 @@ def test_extrinsic_shapes_transform_wrapper_relative_error(tmp_path):
 
 
 def test_non_orthonormal_rotation_is_kept_and_reported(tmp_path):
-    """Quirk §8.1: an unconstrained secondary calibration (det ~0.81) is a warning, not an error."""
+    """Quirk §8.1: an unconstrained secondary calibration (det ~0.81) warns, it is no error."""
     R = np.array(TO_CAMERA["rotation"]) * np.array([[1.0], [0.83], [0.98]])  # row norm 0.83
     assert 0.79 < np.linalg.det(R) < 0.83
-    p = write_json(tmp_path / "r.json", {"rotation": R.tolist(), "translation": [[1.0], [2.0], [3.0]]})
+    p = write_json(tmp_path / "r.json",
+                   {"rotation": R.tolist(), "translation": [[1.0], [2.0], [3.0]]})
     notes = []
     ex = read_extrinsic(p, notes=notes)
     assert np.array_equal(ex.T[:3, :3], R) and ex.det == pytest.approx(np.linalg.det(R))

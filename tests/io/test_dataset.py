@@ -20,7 +20,8 @@ from tests.io.builders import T0, TO_CAMERA, jpeg, make_dair_c, make_dair_i, mak
 
 def test_spd_sequences_pairing_calibration_map(tmp_path):
     root = make_spd(tmp_path / "V2X-Seq-SPD", map_doc={"STOPLINE": {}})
-    for path in (root, root / "infrastructure-side", root / "infrastructure-side" / "data_info.json"):
+    side = root / "infrastructure-side"
+    for path in (root, side, side / "data_info.json"):
         idx = index_dataset(path)
         assert idx.layout == LAYOUT_SPD and idx.root == root and idx.num_entries == 7
         assert [(s.sequence_id, s.intersection, len(s)) for s in idx.sequences] == [
@@ -94,12 +95,13 @@ def test_image_offsets_are_repaired_by_repairing(tmp_path):
 
 
 def test_quirk_8_root_relative_paths_and_flat_batch_keys(tmp_path):
-    """Quirk §8.8 / §1.4: DAIR-V2X-C paths relative to the dataset root; §8.13 flat batch keys."""
+    """Quirk §8.8 / §1.4: DAIR-V2X-C root-relative paths; §8.13: flat batch keys."""
     root = make_dair_c(tmp_path / "c", root_relative=True, flat_batch_keys=True,
                        image_offsets_us=(30_000,) * 4)
     (seq,) = open_dataset(root)
     assert seq.sequence_id == "019816" and len(seq) == 4
-    assert seq.records[0].pointcloud_path == root / "infrastructure-side" / "velodyne" / "019816.pcd"
+    side = root / "infrastructure-side"
+    assert seq.records[0].pointcloud_path == side / "velodyne" / "019816.pcd"
     assert seq.records[0].calibration.T_world_lidar is not None  # relative_error "" read as 0
 
 
@@ -128,7 +130,7 @@ def test_quirk_13_documentation_key_names(tmp_path):
 
 
 def test_quirk_9_and_10_label_files_not_needed(tmp_path):
-    """Quirks §8.9/§8.10: label files (and their keys) may be missing; mapping does not need them."""
+    """Quirks §8.9/§8.10: label files (and their keys) may be missing; mapping needs none."""
     root = make_spd(tmp_path / "spd", sequences=(("0000", "a1", 2),))
     assert not (root / "infrastructure-side" / "label").exists()
     assert len(open_dataset(root)[0]) == 2

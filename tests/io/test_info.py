@@ -44,8 +44,10 @@ def test_spd_report(tmp_path, capsys):
     assert c["cam_lidar_det"]["min"] == pytest.approx(np.linalg.det(TO_CAMERA["rotation"]))
     assert c["world_lidar_det"]["max"] == pytest.approx(np.linalg.det(TO_WORLD["rotation"]))
     R = np.array(TO_CAMERA["rotation"])
-    assert c["cam_lidar_orthonormality_error_max"] == pytest.approx(np.abs(R @ R.T - np.eye(3)).max())
-    assert s0["pointclouds"]["points"] == {"min": 20.0, "median": 21.5, "max": 23.0}  # 20 + k points
+    ortho = np.abs(R @ R.T - np.eye(3)).max()
+    assert c["cam_lidar_orthonormality_error_max"] == pytest.approx(ortho)
+    # frame k has 20 + k points
+    assert s0["pointclouds"]["points"] == {"min": 20.0, "median": 21.5, "max": 23.0}
     assert s0["frames_read"] == ["000000", "000001", "000002", "000003"]
     pc1 = s1["pointclouds"]
     assert pc1["non_finite_rows_dropped"] == 1

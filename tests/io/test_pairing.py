@@ -7,7 +7,7 @@ from irujax.io.pairing import closest_offset_us, pair_by_timestamp, tolerance_us
 
 
 def reference_pairs(images, clouds, tol):
-    """Repeatedly take the globally closest unused couple within tol (ties: scan time, image time)."""
+    """Repeatedly take the closest unused couple within tol (ties: scan time, image time)."""
     free_i, free_j, out = set(range(len(images))), set(range(len(clouds))), []
     while True:
         best = None
@@ -39,7 +39,8 @@ def test_matches_reference_and_invariants(seed):
     assert len({i for i, _ in pairs}) == len(pairs) == len({j for _, j in pairs}) == rep.num_pairs
     assert all(abs(imgs[i][1] - clouds[j][1]) <= tol for i, j in pairs)
     assert rep.offsets_us == tuple(imgs[i][1] - clouds[j][1] for i, j in pairs)
-    assert set(rep.dropped_image_ids) == {imgs[i][0] for i in range(n_img)} - {imgs[i][0] for i, _ in pairs}
+    kept = {imgs[i][0] for i, _ in pairs}
+    assert set(rep.dropped_image_ids) == {imgs[i][0] for i in range(n_img)} - kept
     assert len(rep.dropped_pointcloud_ids) == n_pc - len(pairs)
     assert (rep.num_images, rep.num_pointclouds, rep.tolerance_us) == (n_img, n_pc, tol)
     # input order does not matter (pairs compared by ids)

@@ -36,7 +36,8 @@ def test_reads_every_data_mode_exactly(tmp_path, rng, mode):
 
 
 def test_vehicle_side_extra_fields_uint8_intensity(tmp_path, rng):
-    """DAIR-V2X-C vehicle scans: FIELDS x y z intensity timestamp, SIZE 4 4 4 1 8, TYPE F F F U F."""
+    """DAIR-V2X-C vehicle scans: FIELDS x y z intensity timestamp, SIZE 4 4 4 1 8, TYPE F F F U F.
+    """
     n = 40
     cols = cloud(rng, n)
     cols["intensity"] = rng.integers(1, 255, size=n).astype(np.uint8)

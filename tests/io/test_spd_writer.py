@@ -59,7 +59,8 @@ def test_layout_and_data_info_keys(tmp_path):
     side = tmp_path / "spd" / "infrastructure-side"
     files = all_files(tmp_path / "spd")
     for sub in ("image/000003.jpg", "velodyne/000003.pcd", "calib/camera_intrinsic/000003.json",
-                "calib/virtuallidar_to_camera/000003.json", "calib/virtuallidar_to_world/000003.json",
+                "calib/virtuallidar_to_camera/000003.json",
+                "calib/virtuallidar_to_world/000003.json",
                 "label/camera/000003.json", "label/virtuallidar/000003.json", "data_info.json",
                 "label/camera_mask/000000.png"):
         assert f"infrastructure-side/{sub}" in files, sub

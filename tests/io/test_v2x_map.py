@@ -28,7 +28,8 @@ def lane(left, right, **kw):
     return {"has_traffic_control": True, "lane_type": "CITY_DRIVING", "turn_direction": "NONE",
             "is_intersection": False, "l_neighbor_id": "None", "r_neighbor_id": "None",
             "predecessors": [], "successors": ["23179403_1_-5"],
-            "centerline": pts(centre), "left_boundary": pts(left), "right_boundary": pts(right), **kw}
+            "centerline": pts(centre), "left_boundary": pts(left), "right_boundary": pts(right),
+            **kw}
 
 
 MAP = {
@@ -107,7 +108,8 @@ def test_degenerate_elements_are_skipped_with_warning(tmp_path):
 
 def test_tfd_frame_is_flagged(tmp_path):
     """Quirk §8.5: TFD maps sit ~(415837, 4730400) m away from the SPD world frame."""
-    shifted = {"STOPLINE": {"s": {"centerline": pts([(419849.0, 4730993.0), (419850.0, 4730994.0)])}}}
+    tfd = [(419849.0, 4730993.0), (419850.0, 4730994.0)]
+    shifted = {"STOPLINE": {"s": {"centerline": pts(tfd)}}}
     m = read_v2x_map(write_json(tmp_path / "m.json", shifted))
     assert any("TFD" in w for w in m.meta["warnings"])
 
