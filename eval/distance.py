@@ -57,7 +57,11 @@ class PixelCloud:
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
-    """IoU of two sorted flat pixel-index sets; 0.0 when both are empty."""
+    """IoU of two sorted flat pixel-index sets; 0.0 when both are empty.
+
+    >>> mask_iou(np.array([1, 2, 3]), np.array([2, 3, 4, 5]))
+    0.4
+    """
     inter = np.intersect1d(a, b, assume_unique=True).size
     union = a.size + b.size - inter
     return inter / union if union else 0.0

@@ -313,7 +313,8 @@ def hdmapnet_id_rasters(
     the element's confidence is appended to the list only once, after the ``-1`` placeholder
     for id 0: ids and confidences drift apart after a split (pitfall P8), as in HDMapNet.
     Later ids overwrite earlier ones where they overlap; ids above 255 saturate to 255 in
-    OpenCV (pitfall P9).
+    OpenCV (pitfall P9). One difference remains: an element that only touches the patch (its
+    clip is a point) is dropped here, while HDMapNet would append its confidence without an id.
 
     Returns:
       ``(masks (C, Ch, Cw) uint8, confidence_levels, owners)``: ``confidence_levels[0] == -1``;

@@ -89,7 +89,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--iou-threshold",
-        default="0.1",
+        default=None,
         metavar="X",
         help="instance-mask IoU gate of the TP rule, or 'none' (default 0.1)",
     )
@@ -254,7 +254,7 @@ def _fmt(v, digits: int = 3) -> str:
 def _table(result: dict) -> str:
     p = result["params"]
     patch = p["patch"]
-    thr = f"{p['cd_threshold']:g}"
+    thr = f"{p['cd_threshold']}m"
     lines = [
         f"mode {result['mode']}: {result['num_samples']} sample(s), patch {patch['width']:g} x "
         f"{patch['height']:g} m at ({patch['center_x']:g}, {patch['center_y']:g}), "
@@ -278,7 +278,7 @@ def _table(result: dict) -> str:
     if "maptr" in result:
         mt = result["maptr"]
         per = ", ".join(
-            f"{t:g} m {_fmt(mt[f'{float(t)}']['mAP_over_classes_with_gt'])}"
+            f"{float(t)} m {_fmt(mt[f'{float(t)}']['mAP_over_classes_with_gt'])}"
             for t in mt["thresholds_m"]
         )
         lines.append(f"MapTR Chamfer mAP: {_fmt(mt['mAP'])} ({per})")
@@ -300,11 +300,14 @@ def run(args: argparse.Namespace) -> int:
         patch = Patch(cx, cy, w, h)
     except ValueError as e:
         raise ConfigError(str(e), field="--patch") from None
-    iou = (
-        None
-        if args.iou_threshold.strip().lower() == "none"
-        else _floats(args.iou_threshold, 1, "--iou-threshold")[0]
-    )
+    if args.mode == "hdmapnet_compat" and (args.one_way_cd or args.iou_threshold is not None):
+        raise ConfigError(
+            "HDMapNet's code has no IoU gate and uses the bidirectional CD; drop "
+            "--iou-threshold / --one-way-cd or use --mode default",
+            field="--mode",
+        )
+    iou_text = "0.1" if args.iou_threshold is None else args.iou_threshold
+    iou = None if iou_text.strip().lower() == "none" else _floats(iou_text, 1, "--iou-threshold")[0]
     maptr = (
         () if args.maptr.strip().lower() == "none" else tuple(_floats(args.maptr, None, "--maptr"))
     )

@@ -219,6 +219,8 @@ def test_options_reach_the_metrics(tmp_path, capsys):
         (["--resolution", "0.13"], "whole number"),
         (["--sweep", "0.5,abc"], "--sweep"),
         (["--iou-threshold", "2"], "iou_threshold"),
+        (["--mode", "hdmapnet_compat", "--one-way-cd"], "no IoU gate"),
+        (["--mode", "hdmapnet_compat", "--iou-threshold", "0.2"], "no IoU gate"),
     ],
 )
 def test_bad_options_are_one_line_errors(tmp_path, capsys, extra, needle):
