@@ -250,6 +250,15 @@ def fit_polyline(
             corners.insert(0, 0)
         if corners[-1] != k - 1:
             corners.append(k - 1)
+        # A corner's cross-section mixes both arms, so DP often keeps two neighbouring nodes
+        # there; a piece must span at least two bins, else its line is meaningless.
+        thinned = [corners[0]]
+        for c in corners[1:-1]:
+            if c - thinned[-1] >= 2:
+                thinned.append(c)
+        if len(thinned) > 1 and corners[-1] - thinned[-1] < 2:
+            thinned.pop()
+        corners = thinned + [corners[-1]]
 
     # 3. Orthogonal least squares per piece, pieces joined at line intersections.
     if len(corners) <= 2:

@@ -111,7 +111,7 @@ def group_clusters(
     points: ArrayIn,
     labels: ArrayIn,
     *,
-    max_distance: float = 1.5,
+    max_distance: float = 2.0,
     max_angle_deg: float = 20.0,
     min_elongation: float = 2.0,
 ) -> np.ndarray:
@@ -120,8 +120,8 @@ def group_clusters(
     Two clusters are linked when their convex hulls are within ``max_distance`` of each other
     and, if both are elongated (principal-axis elongation ``sqrt(l1/l2) >= min_elongation``),
     their axes differ by at most ``max_angle_deg``. Groups are the connected components of the
-    links (single linkage). Bars of one crossing are parallel and 0.6 m apart (up to 1.65 m
-    with one bar hidden); bars of crossings on perpendicular legs stay apart.
+    links (single linkage). Bars of one crossing are parallel and 0.6 m apart (1.65 m with
+    one bar hidden); bars of crossings on perpendicular legs stay apart.
 
     Args:
       points: (N, 2).
@@ -186,7 +186,7 @@ def crossing_outline(
     points: ArrayIn,
     *,
     alpha_radius: float = 1.0,
-    closing_radius: float = 0.75,
+    closing_radius: float = 1.0,
     dilation: float = 0.05,
     simplify_tolerance: float = 0.1,
 ) -> np.ndarray | None:

@@ -106,7 +106,7 @@ class VectorizeParams:
 
     Crossings:
       crossing_group_distance: bars whose convex hulls are this close belong to one crossing,
-        metres (0.6 m gaps; 1.65 m with one bar hidden).
+        metres (0.6 m gaps; 1.65 m with one bar hidden, 1.75 m between cell centres).
       crossing_group_max_angle_deg: bars of one crossing are parallel within this, degrees.
       alpha_radius: alpha-shape circumradius limit, metres (``alphashape``'s alpha = 1 / this).
       crossing_simplify_tolerance: Douglas-Peucker tolerance of the outline, metres.
@@ -140,7 +140,7 @@ class VectorizeParams:
     stop_line_join_max_gap: float = 4.0
     stop_line_join_max_lateral: float = 0.5
     stop_line_join_max_angle_deg: float = 10.0
-    crossing_group_distance: float = 1.5
+    crossing_group_distance: float = 2.0
     crossing_group_max_angle_deg: float = 20.0
     alpha_radius: float = 1.0
     crossing_simplify_tolerance: float = 0.1
