@@ -256,7 +256,7 @@ def read_calibration(
     lidar_to_camera_path: str | Path,
     lidar_to_world_path: str | Path | None = None,
     *,
-    image_size: tuple[int, int] | None = None,
+    image_size: tuple[int, int] | list[int] | None = None,
     notes: list[str] | None = None,
 ) -> Calibration:
     """Reads the calibration files of one frame into a ``Calibration``.

@@ -317,7 +317,7 @@ class _Reader:
                                       path=self.info, field=f"[{i}].frame_id")
             first_index[fid] = i
             paths = {canon: self.resolve(i, fid, k, v) for canon, (k, v) in paths_raw.items()}
-            intersection = e.get("intersection_loc", "")
+            intersection = e.get("intersection_loc") or ""
             if not isinstance(intersection, str):
                 raise DataFormatError(f"expected a string, got {intersection!r}", path=self.info,
                                       field=f"[{i}].intersection_loc")

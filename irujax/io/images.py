@@ -76,7 +76,7 @@ def image_size(path: str | Path) -> tuple[int, int]:
 def read_image(
     path: str | Path,
     *,
-    expected_size: tuple[int, int] | None = None,
+    expected_size: tuple[int, int] | list[int] | None = None,
     size_source: str | None = None,
     notes: list[str] | None = None,
 ) -> np.ndarray:

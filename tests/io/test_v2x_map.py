@@ -162,6 +162,13 @@ def test_write_read_round_trip_exact_and_idempotent(tmp_path, rng):
     assert lane_["l_neighbor_id"] == "None" and lane_["is_intersection"] is False
     assert lane_["lane_type"] == "CITY_DRIVING"  # a type UniV2X's converter maps
     assert all(s.startswith("(") and ", " in s for s in lane_["centerline"])
+    # UniV2X's converter parses points as s.split(", ") with [0][1:] / [1][:-1] and builds the
+    # lane polygon from left + reversed right boundary: its outline is our divider
+    univ2x = [(float(a[1:]), float(b[:-1])) for a, b in
+              (q.split(", ") for q in lane_["left_boundary"] + lane_["right_boundary"][::-1])]
+    n = len(lane_["left_boundary"])
+    assert np.array_equal(univ2x[:n], vmap.elements[1].xy)
+    assert np.array_equal(univ2x[n:], vmap.elements[1].xy[::-1])
     with pytest.raises(ValueError, match="world frame"):
         write_v2x_map(tmp_path / "c.json", VectorMap(vmap.elements, frame=FRAME_LIDAR))
     dup = VectorMap((vmap.elements[0], vmap.elements[0]), frame=FRAME_WORLD)
