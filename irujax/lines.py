@@ -11,10 +11,11 @@ Three building blocks, composed by ``irujax.vectorize``:
   the extent of the points' projections onto the axis.
 - ``fit_polyline``: a polyline for a point set ordered by a 1-D chain parameter ``t`` (arc length
   along the marking). The points are binned along ``t`` into cross-sections whose means form a
-  skeleton; Douglas-Peucker (``shapely.simplify``) keeps the skeleton's corners; each piece
-  between two kept corners is then refitted by ``fit_line`` and neighbouring pieces meet at the
-  intersection of their lines. A straight marking therefore comes out as exactly one
-  orthogonal least-squares segment; a bent one as a polyline within ``tolerance`` of it.
+  skeleton; Douglas-Peucker (``shapely.simplify``) keeps the skeleton's corners. A straight
+  marking comes out as exactly one orthogonal least-squares segment; a bent one as a polyline
+  within about ``tolerance`` of it (pieces refitted by ``fit_line`` meeting at their lines'
+  intersections, or, across the gaps of a dashed curve, a smoothing spline through the
+  skeleton).
 - ``join_collinear``: links line pieces end to end into chains (one lane divider painted as
   2 m dashes with 4 m gaps becomes one chain) by a greedy, gap-ordered matching of piece ends
   under gap, lateral-offset and angle limits.
@@ -28,6 +29,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike
+from scipy.interpolate import make_smoothing_spline
 from scipy.spatial import cKDTree
 
 ArrayIn = ArrayLike | Sequence[Any] | float | int
@@ -175,6 +177,7 @@ def fit_polyline(
     tolerance: float = 0.08,
     weights: ArrayIn | None = None,
     extend: float = 0.0,
+    gap_factor: float = 3.0,
 ) -> np.ndarray:
     """A least-squares polyline through ``points`` ordered by the chain parameter ``t``.
 
@@ -182,14 +185,18 @@ def fit_polyline(
        non-empty bin is a skeleton node (a cross-section centre of the marking).
     2. Douglas-Peucker (``shapely.simplify``, ``tolerance`` metres) keeps the skeleton's
        corners; first and last nodes are always kept.
-    3. Each run of bins between two kept corners is refitted by ``fit_line`` (orthogonal least
-       squares on its points). Inner vertices are the intersections of neighbouring lines
-       (or, when those are nearly parallel or the intersection lies far from the corner, the
-       mean of the corner's projections onto both); the two ends are the extents of the first
-       and last piece's projections, pushed out by ``extend`` along the piece.
-
-    A point set that is straight within ``tolerance`` therefore yields exactly the two ends of
-    its ``fit_line`` segment.
+    3. Straight (two corners): the ``fit_line`` segment of all points, i.e. exactly the
+       orthogonal least-squares fit. Bent, with a gap of more than ``gap_factor * bin_length``
+       between skeleton nodes (a dashed curve) and at least 5 nodes: the Douglas-Peucker
+       polyline of a smoothing spline through the nodes (``scipy.interpolate.
+       make_smoothing_spline`` on x(t) and y(t), weights = points per bin, smoothing chosen by
+       generalised cross-validation), which carries the curvature across the gaps where no
+       point constrains the line. Bent and dense: each run of bins between two kept corners
+       is refitted by ``fit_line``; inner vertices are the intersections of neighbouring
+       lines (or, when those are nearly parallel or the intersection lies far from the
+       corner, the mean of the corner's projections onto both), which keeps sharp corners.
+       The two ends reach the extreme points' positions along ``t``, pushed out by
+       ``extend``.
 
     Args:
       points: (N, 2), N >= 1.
@@ -201,6 +208,7 @@ def fit_polyline(
       weights: (N,) optional non-negative point weights.
       extend: metres added at both ends along the end directions (half the point spacing
         when points are grid-cell centroids, which sit half a cell inside a marking's ends).
+      gap_factor: node gaps longer than this many bins make a bent line a dashed curve.
 
     Returns:
       (V, 2) float64 vertices, V >= 2, ordered by increasing ``t``.
@@ -260,7 +268,7 @@ def fit_polyline(
             thinned.pop()
         corners = thinned + [corners[-1]]
 
-    # 3. Orthogonal least squares per piece, pieces joined at line intersections.
+    # 3a. Straight: one orthogonal least-squares segment.
     if len(corners) <= 2:
         ref = chord_ref if chord_ref is not None and np.linalg.norm(chord_ref) > 0 else None
         if ref is None:
@@ -269,6 +277,12 @@ def fit_polyline(
         f = fit_line(p, w, reference=ref)
         verts = np.stack([f.start - extend * f.direction, f.end + extend * f.direction])
         return verts
+    # 3b. Bent with gaps (a dashed curve): nothing constrains the line inside a gap, so the
+    # curve is continued there by a smoothing spline through the skeleton.
+    tn = np.bincount(b, weights=w * tt, minlength=k) / wb
+    if k >= 5 and float(np.max(np.diff(tn))) > gap_factor * bin_length:
+        return _spline_polyline(tn, nodes, wb, tt, tolerance, bin_length, extend)
+    # 3c. Bent and dense: orthogonal least squares per piece, joined at line intersections.
     fits = []
     for a, c in zip(corners[:-1], corners[1:]):
         sel = (b >= a) & (b <= c)
@@ -293,6 +307,32 @@ def fit_polyline(
     if len(out) < 2:
         out = np.stack([out[0], out[0]])
     return out
+
+
+def _spline_polyline(
+    tn: np.ndarray,
+    nodes: np.ndarray,
+    wb: np.ndarray,
+    t: np.ndarray,
+    tolerance: float,
+    bin_length: float,
+    extend: float,
+) -> np.ndarray:
+    """Douglas-Peucker polyline of the smoothing spline through skeleton nodes (x(t), y(t))."""
+    sx = make_smoothing_spline(tn, nodes[:, 0], w=wb)
+    sy = make_smoothing_spline(tn, nodes[:, 1], w=wb)
+    step = min(0.1, bin_length / 5.0)
+    ts = np.linspace(tn[0], tn[-1], max(2, int(math.ceil((tn[-1] - tn[0]) / step)) + 1))
+    curve = np.stack([sx(ts), sy(ts)], axis=1)
+    v = np.asarray(shapely.simplify(shapely.linestrings(curve), tolerance, preserve_topology=False).coords)
+    # The end nodes are bin means; reach out to the extreme points along the end directions.
+    d0 = v[0] - v[1]
+    d1 = v[-1] - v[-2]
+    d0 = d0 / max(float(np.linalg.norm(d0)), 1e-12)
+    d1 = d1 / max(float(np.linalg.norm(d1)), 1e-12)
+    v[0] = v[0] + (tn[0] - float(t.min()) + extend) * d0
+    v[-1] = v[-1] + (float(t.max()) - tn[-1] + extend) * d1
+    return v
 
 
 def polyline_length(vertices: ArrayIn) -> float:
@@ -360,8 +400,8 @@ class JoinLimits:
       max_gap: largest end-to-end distance, metres (a 4 m dash gap plus shortened dashes).
       max_lateral: largest offset of either end from the other piece's end tangent line,
         metres (neighbouring lane dividers are 3-3.75 m apart).
-      max_angle_deg: largest angle between either end tangent and the connecting vector, and
-        between the two end tangents (reversed), degrees.
+      max_angle_deg: largest angle between either end tangent and the connecting vector,
+        degrees.
       touch_distance: ends closer than this are linked on tangent agreement alone (the
         connecting vector's direction is meaningless), metres.
       touch_angle_deg: tangent agreement needed for touching ends, degrees.
@@ -394,10 +434,12 @@ def join_collinear(pieces: "list[np.ndarray]", limits: JoinLimits) -> list[list[
     and an end ``B`` (``b``, ``v``) of another piece, with ``c = b - a`` and ``g = |c|``:
 
     - ``g <= touch_distance``: linked if ``angle(u, -v) <= touch_angle_deg``;
-    - otherwise ``g <= max_gap``, ``angle(u, c) <= max_angle``, ``angle(-v, c) <= max_angle``,
-      ``angle(u, -v) <= max_angle``, and the lateral offsets ``|u x c|`` and ``|v x c|`` are at
-      most ``max_lateral`` (tangent tests involving an undirected piece are skipped; two
-      undirected pieces are never linked).
+    - otherwise ``g <= max_gap``, ``angle(u, c) <= max_angle``, ``angle(-v, c) <= max_angle``
+      (so the tangents turn by at most twice that: a dashed curve of radius R turns by
+      ``(dash + gap) / R`` from dash to dash, while each tangent meets the gap at about half
+      of it), and the lateral offsets ``|u x c|`` and ``|v x c|`` are at most ``max_lateral``
+      (tests of an undirected piece's own tangent are skipped; two undirected pieces are never
+      linked).
 
     Candidates are accepted greedily in order of increasing gap (ties: lateral offset, then
     piece index), skipping those whose ends are taken or that would close a cycle. The result
@@ -448,7 +490,7 @@ def join_collinear(pieces: "list[np.ndarray]", limits: JoinLimits) -> list[list[
     lat_b = np.abs(v[:, 0] * c[:, 1] - v[:, 1] * c[:, 0])
     ok_a = ~da | ((np.einsum("ij,ij->i", u, ch) >= cos_max) & (lat_a <= limits.max_lateral))
     ok_b = ~db | ((np.einsum("ij,ij->i", -v, ch) >= cos_max) & (lat_b <= limits.max_lateral))
-    ok_gap = ~touch & (da | db) & ok_a & ok_b & (~both | (facing >= cos_max))
+    ok_gap = ~touch & (da | db) & ok_a & ok_b
     lateral = np.where(touch, 0.0, np.maximum(np.where(da, lat_a, 0.0), np.where(db, lat_b, 0.0)))
     sel = ok_touch | ok_gap
     # Greedy order: gap, lateral offset, then the (smaller) end index for determinism.

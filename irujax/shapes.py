@@ -216,14 +216,25 @@ def crossing_outline(
     if dilation > 0:
         poly = largest_polygon(shapely.buffer(poly, dilation, join_style="mitre", mitre_limit=2.0))
     if simplify_tolerance > 0:
-        poly = largest_polygon(shapely.simplify(poly, simplify_tolerance, preserve_topology=True))
+        # Douglas-Peucker keeps a ring's first vertex; start at an intrinsic vertex (the one
+        # farthest from the centroid) so that the result does not depend on how the union
+        # happened to order the ring, and stays equivariant under rigid motions.
+        poly = largest_polygon(shapely.simplify(_canonical_start(poly), simplify_tolerance, preserve_topology=True))
     if poly.is_empty or poly.area <= 0:
         return None
-    poly = shapely.orient_polygons(shapely.Polygon(poly.exterior), exterior_cw=False)
+    poly = shapely.orient_polygons(_canonical_start(poly), exterior_cw=False)
     ring = np.asarray(poly.exterior.coords)[:-1]
     if len(ring) < 3:
         return None
     return ring
+
+
+def _canonical_start(poly: shapely.Polygon) -> shapely.Polygon:
+    """``poly`` (no holes) with its exterior ring starting at the vertex farthest from the centroid."""
+    ring = np.asarray(poly.exterior.coords)[:-1]
+    c = np.asarray(poly.centroid.coords)[0]
+    k = int(np.argmax(np.linalg.norm(ring - c, axis=1)))
+    return shapely.Polygon(np.roll(ring, -k, axis=0))
 
 
 def ring_polygon(ring: ArrayIn) -> shapely.Polygon:
