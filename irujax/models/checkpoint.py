@@ -1,0 +1,170 @@
+"""Inference checkpoints of the segmentation networks: write, read, and the shipped defaults.
+
+A checkpoint is a directory::
+
+    meta.json      what the network is and how it was made (see ``REQUIRED_META``)
+    params/        the model's variables, an orbax ``StandardCheckpointer`` tree
+    MODEL_CARD.md  human-readable provenance (written by ``python -m train.segnet``)
+
+``meta.json`` holds at least ``format`` (``"irujax-segnet/1"``), ``architecture`` (a key of
+``irujax.models.ARCHITECTURES``), ``sizes`` (its size keywords), ``modality`` (``"camera"`` or
+``"bev"``), ``in_channels``, ``num_classes``, ``class_names`` and ``input_size`` ((width,
+height) the camera net expects, or the BEV grid's (ny, nx) image size as (width, height)),
+plus the training provenance (``training``: command, seed, steps, device, wall time;
+``metrics``: validation IoU per class). ``load`` restores the variables onto an
+``nnx.eval_shape`` model, so nothing is initialised twice, and never touches the network.
+"""
+
+import json
+import logging
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from flax import nnx
+
+from irujax.errors import DataFormatError, MissingDataError
+from irujax.types import CLASS_NAMES
+
+log = logging.getLogger(__name__)
+
+FORMAT = "irujax-segnet/1"
+MODALITIES: tuple[str, ...] = ("camera", "bev")
+REQUIRED_META: tuple[str, ...] = (
+    "format", "architecture", "sizes", "modality", "in_channels", "num_classes",
+    "class_names", "input_size",
+)
+
+
+def _abstract_model(meta: dict[str, Any], where: Path) -> nnx.Module:
+    from irujax.models import build  # the package imports this module
+
+    try:
+        return nnx.eval_shape(lambda: build(
+            meta["architecture"], in_channels=int(meta["in_channels"]),
+            num_classes=int(meta["num_classes"]), rngs=nnx.Rngs(0), **meta["sizes"]))
+    except Exception as e:  # ConfigError from build, TypeError from odd sizes
+        raise DataFormatError(f"cannot build the network it describes: {e}", path=where,
+                              field="architecture") from None
+
+
+def check_meta(meta: Any, where: Path) -> dict[str, Any]:
+    """Validates a checkpoint's ``meta.json`` content; returns it.
+
+    Raises:
+      DataFormatError: a key is missing or has an unusable value (names the key).
+    """
+    if not isinstance(meta, dict):
+        raise DataFormatError("expected a JSON object", path=where)
+    for key in REQUIRED_META:
+        if key not in meta:
+            raise DataFormatError("missing key", path=where, field=key)
+    if meta["format"] != FORMAT:
+        raise DataFormatError(f"expected {FORMAT!r}, got {meta['format']!r}", path=where,
+                              field="format")
+    if meta["modality"] not in MODALITIES:
+        raise DataFormatError(f"expected one of {MODALITIES}, got {meta['modality']!r}",
+                              path=where, field="modality")
+    if not isinstance(meta["sizes"], dict):
+        raise DataFormatError("expected an object of size keywords", path=where, field="sizes")
+    size = meta["input_size"]
+    if (not isinstance(size, list) or len(size) != 2
+            or not all(isinstance(v, int) and v > 0 for v in size)):
+        raise DataFormatError(f"expected [width, height] positive integers, got {size!r}",
+                              path=where, field="input_size")
+    if list(meta["class_names"]) != list(CLASS_NAMES)[: int(meta["num_classes"])]:
+        raise DataFormatError(f"classes {meta['class_names']} differ from irujax's "
+                              f"{list(CLASS_NAMES)}", path=where, field="class_names")
+    return meta
+
+
+def save(path: str | Path, model: nnx.Module, meta: dict[str, Any], *,
+         files: dict[str, str] | None = None, force: bool = False) -> Path:
+    """Writes ``model`` and ``meta`` (plus text ``files`` by name) as a checkpoint directory.
+
+    The directory appears complete or not at all (``irujax.atomic.output_directory``); an
+    existing one is replaced only with ``force=True``.
+    """
+    import orbax.checkpoint as ocp
+
+    from irujax.atomic import output_directory, write_json, write_text
+
+    path = Path(path).absolute()
+    meta = {"format": FORMAT, **meta}
+    check_meta(meta, path / "meta.json")
+    state = nnx.to_pure_dict(nnx.state(model))
+    with output_directory(path, force=force) as tmp:
+        ck = ocp.StandardCheckpointer()
+        ck.save(Path(tmp).absolute() / "params", state)
+        ck.wait_until_finished()
+        ck.close()
+        write_json(Path(tmp) / "meta.json", meta)
+        for name, text in (files or {}).items():
+            write_text(Path(tmp) / name, text)
+    return path
+
+
+def load(path: str | Path) -> tuple[nnx.Module, dict[str, Any]]:
+    """Restores a checkpoint directory written by ``save``; returns ``(model, meta)``.
+
+    Raises:
+      MissingDataError: the directory, ``meta.json`` or ``params/`` is missing.
+      DataFormatError: ``meta.json`` is malformed or the stored variables do not fit the
+        network it describes.
+    """
+    import jax
+    import orbax.checkpoint as ocp
+
+    path = Path(path).absolute()
+    meta_path = path / "meta.json"
+    if not path.is_dir():
+        raise MissingDataError("no such checkpoint directory", path=path)
+    if not meta_path.is_file():
+        raise MissingDataError("missing (not an irujax checkpoint?)", path=meta_path)
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DataFormatError(f"not valid JSON: {e}", path=meta_path) from None
+    check_meta(meta, meta_path)
+    if not (path / "params").is_dir():
+        raise MissingDataError("missing", path=path / "params")
+    abstract = _abstract_model(meta, meta_path)
+    graphdef, abs_state = nnx.split(abstract)
+    device = jax.devices()[0]
+    target = jax.tree.map(
+        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype,
+                                       sharding=jax.sharding.SingleDeviceSharding(device)),
+        nnx.to_pure_dict(abs_state))
+    ck = ocp.StandardCheckpointer()
+    try:
+        restored = ck.restore(path / "params", target)
+    except (ValueError, KeyError, TypeError) as e:
+        raise DataFormatError(f"stored variables do not fit the {meta['architecture']} "
+                              f"it describes: {e}", path=path / "params") from None
+    finally:
+        ck.close()
+    nnx.replace_by_pure_dict(abs_state, restored)
+    return nnx.merge(graphdef, abs_state), meta
+
+
+def default_path(branch: str) -> Path:
+    """Where the shipped default checkpoint of ``branch`` ("camera" or "bev") lives."""
+    if branch not in MODALITIES:
+        raise ValueError(f"branch: expected one of {MODALITIES}, got {branch!r}")
+    return Path(str(resources.files("irujax") / "checkpoints" / branch))
+
+
+def load_default(branch: str) -> tuple[nnx.Module, dict[str, Any]]:
+    """The default network of ``branch`` ("camera" or "bev") shipped with irujax.
+
+    Raises:
+      MissingDataError: this installation ships no default for ``branch`` (the message says
+        how to train one).
+    """
+    path = default_path(branch)
+    if not (path / "meta.json").is_file():
+        raise MissingDataError(
+            f"no default {branch} network is shipped; train one with 'python -m train.segnet "
+            f"--config train/configs/{branch}_default.py --workdir runs/{branch}' and copy its "
+            f"model/ directory here", path=path)
+    return load(path)
