@@ -13,7 +13,7 @@ The paper finds the ground points "by the RANSAC plane fitting method". Here all
    Roadside scans hold walls, vehicle sides and poles; restricting normals to near-horizontal
    planes makes the dominant low plane, the road, win.
 3. Scoring. ``count_h = #{valid p : |n_h . p + d_h| <= distance_threshold}``, computed for all
-   hypotheses as a (chunked) matmul ``[n | d] @ [p | 1]^T``.
+   hypotheses in blocks of ``chunk`` (one fused pass over the points per block).
 4. Selection. The hypothesis with the most inliers (the first one on ties).
 5. Refinement (``refine_iterations`` times). Total least squares on the current inliers: the
    plane through their centroid whose normal is the covariance's eigenvector of the smallest
@@ -156,9 +156,11 @@ def score_hypotheses(
     pad = (-H) % c
     blocks = jnp.concatenate([pl, jnp.zeros((pad, 4), jnp.float32)]).reshape(-1, c, 4)
     thr = jnp.float32(distance_threshold)
+    x, y, z = p[None, :, 0], p[None, :, 1], p[None, :, 2]
 
     def count(block: jax.Array) -> jax.Array:
-        dist = block[:, :3] @ p.T + block[:, 3:4]  # (c, N)
+        # elementwise, not a K=4 matmul: XLA fuses distance, test and count into one pass
+        dist = block[:, 0:1] * x + block[:, 1:2] * y + block[:, 2:3] * z + block[:, 3:4]
         return jnp.sum((jnp.abs(dist) <= thr) & v[None, :], axis=1, dtype=jnp.int32)
 
     return jax.lax.map(count, blocks).reshape(-1)[:H]
@@ -215,3 +217,19 @@ def fit_ground_plane(
     plane = jnp.concatenate([normal, d[None]])
     plane = jnp.where(found, plane, jnp.array(_FALLBACK_PLANE, jnp.float32))
     return plane, inl & found
+
+
+def fit_ground_plane_batch(
+    points: Float[_In, "b n 3"], valid: Bool[_In, "b n"], *, params: GroundParams
+) -> tuple[Float[Array, "b 4"], Bool[Array, "b n"]]:
+    """``fit_ground_plane`` for each of B frames (``jax.lax.map``: one frame at a time).
+
+    ``jax.vmap(fit_ground_plane)`` gives the same result but scores every frame's hypotheses
+    at once (B x chunk x N temporaries), which is slower on CPU; this keeps the memory of one
+    frame.
+    """
+    p = jnp.asarray(points, dtype=jnp.float32)
+    v = jnp.asarray(valid)
+    if p.ndim != 3 or p.shape[2] != 3 or v.shape != p.shape[:2]:
+        raise ValueError(f"points (B, N, 3) and valid (B, N) expected, got {p.shape} {v.shape}")
+    return jax.lax.map(lambda a: fit_ground_plane(a[0], a[1], params=params), (p, v))

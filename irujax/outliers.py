@@ -63,15 +63,16 @@ class OutlierParams:
       nb_neighbors: k, neighbours per point, the point itself included (Open3D's rule).
       std_ratio: the threshold is ``mean + std_ratio * std`` of the per-point mean distances.
       backend: ``"warp"`` (hash-grid k-NN) or ``"jnp"`` (blocked brute force).
-      search_radius: first query radius of the ``"warp"`` k-NN, metres (grown as needed; it
-        only affects speed, never the result).
+      search_radius: first query radius of the ``"warp"`` k-NN, metres (doubled for the points
+        that have fewer than k neighbours inside it; it only affects speed, never the result).
+        1 m suits one raw roadside frame (k = 20) and 0.1 m BEV cell centroids alike.
       block_size: queries per block of the ``"jnp"`` brute force.
     """
 
     nb_neighbors: int = 20
     std_ratio: float = 2.0
     backend: str = "warp"
-    search_radius: float = 0.5
+    search_radius: float = 1.0
     block_size: int = 256
 
     def __post_init__(self):

@@ -180,10 +180,12 @@ def test_vmap_over_frames_equals_loop(device):
     valid = rng.random(pts.shape[:2]) < 0.9
     fit = functools.partial(ground.fit_ground_plane, params=PARAMS)
     planes, inls = jax.jit(jax.vmap(fit))(pts, valid)
+    planes_m, inls_m = jax.jit(functools.partial(ground.fit_ground_plane_batch, params=PARAMS))(pts, valid)
     for b in range(3):
         p, i = fit(pts[b], valid[b])
-        np.testing.assert_allclose(np.asarray(planes[b]), np.asarray(p), atol=1e-5)
-        np.testing.assert_array_equal(np.asarray(inls[b]), np.asarray(i))
+        for got_p, got_i in ((planes[b], inls[b]), (planes_m[b], inls_m[b])):
+            np.testing.assert_allclose(np.asarray(got_p), np.asarray(p), atol=1e-5)
+            np.testing.assert_array_equal(np.asarray(got_i), np.asarray(i))
 
 
 def test_compiles_once_for_repeated_shapes(device):
