@@ -1,0 +1,610 @@
+"""The mapping pipeline: roadside frames -> vector map (DESIGN.md's data flow, in code).
+
+One chunk of B frames (points padded to a bucketed capacity + masks, images at one size)
+goes through one jitted program, ``chunk_update``::
+
+    class_map = camera_net(images)                      # Flax segnet, per pixel, unsure -> -1
+    plane, ground = ransac(points)                      # per frame, jitted RANSAC
+    cam_cls = lookup(class_map, project(ground))        # data-level fusion
+    state = bev.update(state, ground, intensity, cam_cls)   # running sums + votes on the grid
+
+so memory stays bounded however many frames are mapped. After the last chunk, ``finish``
+segments the BEV intensity image with the BEV net (the LiDAR branch), turns the camera votes
+into a class per cell (the camera branch), takes their union per class (result-level fusion)
+and compacts the labelled cells (their point centroids) into padded per-class point sets;
+``denoise_and_cluster`` runs statistical outlier removal and Euclidean clustering on them in
+one more program; the host then fits lines and polygons (``irujax.vectorize``).
+
+Modalities (the paper's tables): ``camera`` (camera branch only), ``lidar`` (BEV branch
+only), ``fusion`` (both). ``fusion_method="vectors"`` vectorizes each branch on its own and
+merges the two vector maps instead (the paper's second result-level fusion).
+"""
+
+import dataclasses
+import functools
+import logging
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from irujax import bev, cluster, fusion, ground, outliers, project, vectorize
+from irujax.cluster import ClusterParams
+from irujax.ground import GroundParams
+from irujax.outliers import OutlierParams
+from irujax.project import ProjectParams
+from irujax.vectorize import VectorizeParams
+from irujax.config import to_dict
+from irujax.errors import ConfigError
+from irujax.timing import StageTimer
+from irujax.types import (
+    CLASS_NAMES,
+    FRAME_LIDAR,
+    MAP_CLASSES,
+    NUM_CLASSES,
+    GridSpec,
+    VectorMap,
+)
+
+log = logging.getLogger(__name__)
+
+MODALITIES = ("camera", "lidar", "fusion")
+FUSION_METHODS = ("points", "vectors")
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraParams:
+    """The camera branch: per-pixel classes, then votes of projected ground points per cell.
+
+    Attributes:
+      min_confidence: pixels whose top softmax probability is below this are "unsure" and
+        cast no vote (the branch degrades to no evidence rather than wrong evidence).
+      min_votes: a cell needs at least this many votes for its winning map class.
+      min_fraction: ... and that class must hold at least this fraction of all the votes
+        (background included) the cell received from the camera.
+      min_intensity_contrast: the LiDAR intensity gate of data-level fusion (beyond the
+        paper): a camera-labelled cell is kept only if its mean LiDAR intensity is at least
+        this multiple of the mean intensity of the occupied cells around it
+        (``contrast_window`` cells square). Paint returns several times brighter than asphalt,
+        so this removes what the camera's coarse ground footprint smears onto asphalt (far
+        stop lines and crossing edges span a metre of road in one pixel row). 0 turns the
+        gate off (the paper's plain union). Cells without LiDAR neighbours are not gated.
+      contrast_window: side of the square window of the local background, cells (odd).
+    """
+
+    min_confidence: float = 0.5
+    min_votes: int = 1
+    min_fraction: float = 0.5
+    min_intensity_contrast: float = 1.5
+    contrast_window: int = 21
+
+    def __post_init__(self):
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise ValueError(f"camera.min_confidence must be in [0, 1], got {self.min_confidence}")
+        if self.min_votes < 1:
+            raise ValueError(f"camera.min_votes must be >= 1, got {self.min_votes}")
+        if not 0.0 < self.min_fraction <= 1.0:
+            raise ValueError(f"camera.min_fraction must be in (0, 1], got {self.min_fraction}")
+        if self.min_intensity_contrast < 0:
+            raise ValueError(
+                f"camera.min_intensity_contrast must be >= 0, got {self.min_intensity_contrast}"
+            )
+        if self.contrast_window < 1 or self.contrast_window % 2 == 0:
+            raise ValueError(f"camera.contrast_window must be odd, got {self.contrast_window}")
+
+
+@dataclasses.dataclass(frozen=True)
+class LidarParams:
+    """The LiDAR branch: the BEV net's class per occupied cell.
+
+    Attributes:
+      min_confidence: cells whose top softmax probability is below this stay background.
+    """
+
+    min_confidence: float = 0.5
+
+    def __post_init__(self):
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise ValueError(f"lidar.min_confidence must be in [0, 1], got {self.min_confidence}")
+
+
+@dataclasses.dataclass(frozen=True)
+class PipelineConfig:
+    """Everything that decides a map, written as JSON next to every result.
+
+    Attributes:
+      modality: ``camera``, ``lidar`` or ``fusion``.
+      fusion_method: ``points`` (union of labelled points before clustering; default) or
+        ``vectors`` (union of the two branches' vector maps, duplicates merged).
+      max_frames: map at most this many frames (the first ones); None = all.
+      chunk_size: frames per jitted chunk (B). Larger is faster on a GPU, uses more memory.
+      point_bucket: point capacities are rounded up to a multiple of this (fewer compiles).
+      min_labelled_capacity: smallest per-class capacity of the labelled-point program.
+      grid: the BEV grid (cells, bounds).
+      ground, project, camera, lidar, outliers, cluster, vectorize: stage parameters.
+      accumulate_backend: ``warp`` or ``jnp`` for the BEV accumulation.
+    """
+
+    modality: str = "fusion"
+    fusion_method: str = "points"
+    max_frames: int | None = None
+    chunk_size: int = 10
+    point_bucket: int = 16384
+    min_labelled_capacity: int = 4096
+    grid: GridSpec = GridSpec()
+    ground: GroundParams = GroundParams()
+    project: ProjectParams = ProjectParams()
+    camera: CameraParams = CameraParams()
+    lidar: LidarParams = LidarParams()
+    outliers: OutlierParams = OutlierParams()
+    cluster: ClusterParams = ClusterParams()
+    vectorize: VectorizeParams = VectorizeParams()
+    accumulate_backend: str = "warp"
+
+    def __post_init__(self):
+        if self.modality not in MODALITIES:
+            raise ValueError(f"modality must be one of {MODALITIES}, got {self.modality!r}")
+        if self.fusion_method not in FUSION_METHODS:
+            raise ValueError(
+                f"fusion_method must be one of {FUSION_METHODS}, got {self.fusion_method!r}"
+            )
+        if self.max_frames is not None and self.max_frames < 1:
+            raise ValueError(f"max_frames must be >= 1 or None, got {self.max_frames}")
+        if self.chunk_size < 1 or self.point_bucket < 1 or self.min_labelled_capacity < 1:
+            raise ValueError("chunk_size, point_bucket and min_labelled_capacity must be >= 1")
+        if self.accumulate_backend not in bev.BACKENDS:
+            raise ValueError(f"accumulate_backend must be one of {bev.BACKENDS}")
+
+    @property
+    def uses_camera(self) -> bool:
+        return self.modality in ("camera", "fusion")
+
+    @property
+    def uses_lidar(self) -> bool:
+        return self.modality in ("lidar", "fusion")
+
+
+# --------------------------------------------------------------------------------------------
+# Networks
+# --------------------------------------------------------------------------------------------
+
+
+@jax.tree_util.register_pytree_node_class
+class SegNet:
+    """A segmentation network split for jit: static graph + parameter state (+ metadata).
+
+    A pytree whose only leaves are the parameters; the graph definition and the input size
+    are static (part of the compiled program's cache key), ``meta`` stays on the host.
+    """
+
+    def __init__(self, graphdef: Any, state: Any, input_size: tuple[int, int] = (0, 0),
+                 meta: dict | None = None):
+        self.graphdef = graphdef
+        self.state = state
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        self.meta = dict(meta or {})
+
+    def tree_flatten(self):
+        return (self.state,), (self.graphdef, self.input_size)
+
+    @classmethod
+    def tree_unflatten(cls, aux, children):
+        return cls(aux[0], children[0], aux[1])
+
+
+def split_network(model: Any, meta: dict) -> SegNet:
+    """A Flax NNX module -> ``SegNet`` (``nnx.split``), ready to pass into jitted programs.
+
+    ``meta["input_size"]`` = (width, height) of a camera net's input; BEV nets take the grid.
+    """
+    from flax import nnx
+
+    graphdef, state = nnx.split(model)
+    size = meta.get("input_size") or (0, 0)
+    return SegNet(graphdef, state, (int(size[0]), int(size[1])), meta)
+
+
+def _apply(net: SegNet, x: jax.Array) -> jax.Array:
+    from flax import nnx
+
+    return nnx.merge(net.graphdef, net.state)(x)
+
+
+def _classes_and_confidence(logits: jax.Array, min_confidence: float) -> jax.Array:
+    """Argmax class per pixel, -1 where the top softmax probability is below the threshold."""
+    prob = jax.nn.softmax(logits.astype(jnp.float32), axis=-1)
+    cls = jnp.argmax(prob, axis=-1).astype(jnp.int32)
+    conf = jnp.max(prob, axis=-1)
+    return jnp.where(conf >= jnp.float32(min_confidence), cls, -1)
+
+
+def segment_camera(
+    net: SegNet, images: Any, *, min_confidence: float
+) -> Int[Array, "b h w"]:
+    """Camera class maps at the network's input size, -1 where unsure.
+
+    Args:
+      net: the camera network.
+      images: (B, H, W, 3) uint8 RGB at any size (resized to the network's input size here).
+      min_confidence: see ``CameraParams``.
+    """
+    from irujax.models import preprocess_camera
+
+    x = preprocess_camera(images, size=net.input_size)
+    return _classes_and_confidence(_apply(net, x), min_confidence)
+
+
+def _pad_to(x: jax.Array, multiple: int) -> jax.Array:
+    nx, ny = x.shape[-3], x.shape[-2]
+    px, py = (-nx) % multiple, (-ny) % multiple
+    return jnp.pad(x, ((0, 0), (0, px), (0, py), (0, 0)))
+
+
+def segment_bev(
+    net: SegNet, image: Float[Array, "nx ny 2"], *, min_confidence: float
+) -> Int[Array, "nx ny"]:
+    """BEV class per cell from the intensity image (padded to a multiple of 32 for the net)."""
+    nx, ny = image.shape[:2]
+    logits = _apply(net, _pad_to(image[None], 32))[0, :nx, :ny]
+    return jnp.maximum(_classes_and_confidence(logits, min_confidence), 0)
+
+
+# --------------------------------------------------------------------------------------------
+# The per-chunk program
+# --------------------------------------------------------------------------------------------
+
+
+class Chunk(NamedTuple):
+    """A chunk of B frames, padded: what the host hands to the device.
+
+    Attributes:
+      points: (B, N, 3) float32, sensor frame, metres.
+      intensity: (B, N) float32 in [0, 1].
+      valid: (B, N) bool (padding points and frames without a point cloud are False).
+      images: (B, H, W, 3) uint8 RGB (zeros for frames without an image).
+      has_image: (B,) bool.
+      P: (B, 3, 4) float32 projection into the *network-resolution* class map.
+    """
+
+    points: Any
+    intensity: Any
+    valid: Any
+    images: Any
+    has_image: Any
+    P: Any
+
+
+class ChunkOutput(NamedTuple):
+    """What a chunk leaves behind besides the accumulated state (diagnostics only)."""
+
+    planes: Float[Array, "b 4"]
+    ground_points: Int[Array, " b"]
+    camera_votes: Int[Array, " b"]
+
+
+def chunk_update(
+    state: bev.BevState,
+    chunk: Chunk,
+    camera: SegNet | None,
+    *,
+    cfg: PipelineConfig,
+) -> tuple[bev.BevState, ChunkOutput]:
+    """Adds a chunk of frames to the BEV statistics (the hot path; jitted as a whole)."""
+    points = jnp.asarray(chunk.points, jnp.float32)
+    valid = jnp.asarray(chunk.valid)
+    # ground: RANSAC plane per frame (the unit does not move, but vehicles come and go)
+    fit = functools.partial(ground.fit_ground_plane, params=cfg.ground)
+    planes, is_ground = jax.vmap(fit)(points, valid)
+    if camera is not None and cfg.uses_camera:
+        # camera net: a class per pixel at the network's resolution, -1 where unsure
+        class_map = segment_camera(camera, chunk.images, min_confidence=cfg.camera.min_confidence)
+        # data-level fusion: ground points -> pixels -> class; frames without image see nothing
+        cam_cls, _ = project.camera_classes_batch(
+            points, is_ground, chunk.P, class_map, params=cfg.project
+        )
+        cam_cls = jnp.where(jnp.asarray(chunk.has_image)[:, None], cam_cls, -1)
+    else:
+        cam_cls = jnp.full(points.shape[:2], -1, jnp.int32)
+    # gridding: scatter-mean intensity, centroids and camera votes per BEV cell
+    state = bev.update(
+        state, points, chunk.intensity, is_ground, cam_cls,
+        grid=cfg.grid, backend=cfg.accumulate_backend,
+    )  # fmt: skip
+    out = ChunkOutput(
+        planes=planes,
+        ground_points=jnp.sum(is_ground, axis=1, dtype=jnp.int32),
+        camera_votes=jnp.sum(cam_cls > 0, axis=1, dtype=jnp.int32),
+    )
+    return state, out
+
+
+# --------------------------------------------------------------------------------------------
+# After the last chunk: branches, fusion, labelled points
+# --------------------------------------------------------------------------------------------
+
+
+class CellLabels(NamedTuple):
+    """Per-cell results of the two branches and their fusion.
+
+    Attributes:
+      bev_image: (nx, ny, 2) the BEV net's input (mean intensity, occupancy).
+      camera: (nx, ny) int32 class from the camera votes (0 = none).
+      lidar: (nx, ny) int32 class from the BEV net on occupied cells (0 = none).
+      selected: (3, nx, ny) bool, per map class, the cells the configured modality keeps.
+      support: (3, nx, ny) float32 evidence per map class (camera votes + 1 for a LiDAR label).
+      centroid: (nx, ny, 3) float32 mean position of the ground points of each cell.
+      counts: (3,) int32 number of selected cells per map class.
+    """
+
+    bev_image: Float[Array, "nx ny 2"]
+    camera: Int[Array, "nx ny"]
+    lidar: Int[Array, "nx ny"]
+    selected: Bool[Array, "3 nx ny"]
+    support: Float[Array, "3 nx ny"]
+    centroid: Float[Array, "nx ny 3"]
+    counts: Int[Array, " 3"]
+
+
+def camera_cell_classes(votes: Int[Array, "nx ny c"], params: CameraParams) -> Int[Array, "nx ny"]:
+    """The camera branch's class per cell from accumulated votes (0 = no decision).
+
+    The winning map class (ties -> the lower class id) must have at least ``min_votes``
+    votes and at least ``min_fraction`` of all the cell's votes, background votes included.
+    """
+    total = jnp.sum(votes, axis=-1)
+    best = jnp.argmax(votes[..., 1:], axis=-1).astype(jnp.int32) + 1
+    best_votes = jnp.take_along_axis(votes, best[..., None], axis=-1)[..., 0]
+    ok = (best_votes >= params.min_votes) & (
+        best_votes.astype(jnp.float32) >= jnp.float32(params.min_fraction) * total.astype(jnp.float32)
+    )
+    return jnp.where(ok, best, 0)
+
+
+def intensity_contrast(
+    image: Float[Array, "nx ny 2"], window: int
+) -> tuple[Float[Array, "nx ny"], Bool[Array, "nx ny"]]:
+    """Each occupied cell's mean intensity over the mean of the occupied cells in the
+    ``window`` x ``window`` square around it; and where that background is defined."""
+    inten, occ = image[..., 0], image[..., 1]
+
+    def box(a: jax.Array) -> jax.Array:
+        return jax.lax.reduce_window(
+            a, 0.0, jax.lax.add, (window, window), (1, 1), padding="SAME"
+        )
+
+    n = box(occ)
+    background = box(inten * occ) / jnp.maximum(n, 1.0)
+    ok = (n > 0) & (background > 0)
+    return jnp.where(ok, inten / jnp.where(ok, background, 1.0), 0.0), ok
+
+
+def finish(
+    state: bev.BevState, bev_net: SegNet | None, *, cfg: PipelineConfig
+) -> CellLabels:
+    """The two branches on the accumulated grid and their union (result-level fusion)."""
+    image = bev.bev_image(state.sum_intensity, state.count)
+    occupied = state.count > 0
+    if cfg.uses_camera:
+        cam = jnp.where(occupied, camera_cell_classes(state.votes, cfg.camera), 0)
+        if cfg.camera.min_intensity_contrast > 0:
+            # LiDAR gate: the camera may not call a cell paint that the LiDAR sees as asphalt
+            contrast, defined = intensity_contrast(image, cfg.camera.contrast_window)
+            bright = contrast >= jnp.float32(cfg.camera.min_intensity_contrast)
+            cam = jnp.where(defined & ~bright, 0, cam)
+    else:
+        cam = jnp.zeros(cfg.grid.shape, jnp.int32)
+    if bev_net is not None and cfg.uses_lidar:
+        lid = jnp.where(occupied, segment_bev(bev_net, image, min_confidence=cfg.lidar.min_confidence), 0)
+    else:
+        lid = jnp.zeros(cfg.grid.shape, jnp.int32)
+    classes = jnp.arange(1, NUM_CLASSES, dtype=jnp.int32)[:, None, None]
+    cam_c = cam[None] == classes
+    lid_c = lid[None] == classes
+    selected = cam_c | lid_c
+    votes = jnp.moveaxis(state.votes[..., 1:], -1, 0).astype(jnp.float32)
+    support = jnp.where(cam_c, votes, 0.0) + lid_c.astype(jnp.float32)
+    centroid, _ = bev.cell_centroids(state, grid=cfg.grid)
+    counts = jnp.sum(selected, axis=(1, 2), dtype=jnp.int32)
+    return CellLabels(image, cam, lid, selected, support, centroid, counts)
+
+
+class LabelledPoints(NamedTuple):
+    """Per-class padded point sets after outlier removal and clustering.
+
+    Attributes:
+      points: (3, M, 3) float32 centroids of the selected cells, per map class.
+      valid: (3, M) bool, points that survived outlier removal.
+      support: (3, M) float32 evidence per point.
+      cluster: (3, M) int32 cluster label within its class, -1 = noise / invalid.
+    """
+
+    points: Float[Array, "3 m 3"]
+    valid: Bool[Array, "3 m"]
+    support: Float[Array, "3 m"]
+    cluster: Int[Array, "3 m"]
+
+
+def denoise_and_cluster(labels: CellLabels, *, capacity: int, cfg: PipelineConfig) -> LabelledPoints:
+    """SOR and Euclidean clustering of each map class's selected cells (one program)."""
+    flat_centroid = labels.centroid.reshape(-1, 3)
+    pts, val, sup, lab = [], [], [], []
+    for k in range(len(MAP_CLASSES)):
+        mask = labels.selected[k].reshape(-1)
+        (idx,) = jnp.nonzero(mask, size=capacity, fill_value=0)
+        v = jnp.arange(capacity) < jnp.minimum(labels.counts[k], capacity)
+        p = flat_centroid[idx]
+        # statistical outlier removal (k-NN mean distance > mean + std_ratio * std)
+        keep = outliers.remove_statistical_outliers(p, v, params=cfg.outliers)
+        # Euclidean clustering at eps (the paper's 0.5 m)
+        c, _ = cluster.euclidean_clusters(p, keep, params=cfg.cluster)
+        pts.append(p)
+        val.append(keep)
+        sup.append(labels.support[k].reshape(-1)[idx])
+        lab.append(c)
+    return LabelledPoints(jnp.stack(pts), jnp.stack(val), jnp.stack(sup), jnp.stack(lab))
+
+
+# module-level jitted entries (one per use case; STYLE.md 3.2)
+chunk_update_jit = jax.jit(chunk_update, static_argnames=("cfg",))
+finish_jit = jax.jit(finish, static_argnames=("cfg",))
+denoise_and_cluster_jit = jax.jit(denoise_and_cluster, static_argnames=("capacity", "cfg"))
+
+
+def labelled_capacity(counts: np.ndarray, cfg: PipelineConfig) -> int:
+    """Static capacity of the labelled-point program: the next power of two >= the largest
+    per-class count (at least ``cfg.min_labelled_capacity``), so compiles stay few."""
+    need = max(int(np.max(counts)) if len(counts) else 0, cfg.min_labelled_capacity)
+    return 1 << (need - 1).bit_length()
+
+
+# --------------------------------------------------------------------------------------------
+# Vectorization on the host
+# --------------------------------------------------------------------------------------------
+
+
+def _vectorize_points(
+    lp: LabelledPoints, *, cfg: PipelineConfig, source: str, frames_used: int
+) -> VectorMap:
+    pts, val, sup, lab = (np.asarray(a) for a in jax.device_get(tuple(lp)))
+    xy, cls, support, clusters = [], [], [], []
+    offset = 0
+    for k, c in enumerate(MAP_CLASSES):
+        m = val[k] & (lab[k] >= 0)
+        xy.append(pts[k][m, :2])
+        cls.append(np.full(int(m.sum()), int(c), np.int64))
+        support.append(sup[k][m])
+        clusters.append(lab[k][m].astype(np.int64) + offset)
+        offset += int(lab[k].max(initial=-1)) + 1
+    return vectorize.vectorize(
+        np.concatenate(xy) if xy else np.zeros((0, 2)),
+        np.concatenate(cls),
+        params=cfg.vectorize,
+        support_N=np.concatenate(support),
+        cluster_N=np.concatenate(clusters),
+        source=source,
+        frames_used=frames_used,
+        frame=FRAME_LIDAR,
+    )
+
+
+def _branch_labels(labels: CellLabels, branch: str) -> CellLabels:
+    """The cell labels restricted to one branch (for vector-level fusion)."""
+    classes = jnp.arange(1, NUM_CLASSES, dtype=jnp.int32)[:, None, None]
+    own = (labels.camera if branch == "camera" else labels.lidar)[None] == classes
+    selected = labels.selected & own
+    support = jnp.where(own, labels.support, 0.0)
+    counts = jnp.sum(selected, axis=(1, 2), dtype=jnp.int32)
+    return labels._replace(selected=selected, support=support, counts=counts)
+
+
+# --------------------------------------------------------------------------------------------
+# Driving a whole sequence
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class MapResult:
+    """A mapped sequence.
+
+    Attributes:
+      vector_map: the map, sensor frame.
+      labels: per-cell branch results (device arrays; for pictures and diagnostics).
+      state: the accumulated BEV statistics.
+      frames_used: frames that went into the map.
+      frames_without_image / frames_without_points: of those, how many lacked one sensor.
+      planes: (F, 4) the ground plane fitted in each frame.
+      seconds: wall-clock seconds per stage (blocking on device results).
+      modality_note: what the pipeline actually did when a sensor was missing, or "".
+    """
+
+    vector_map: VectorMap
+    labels: CellLabels
+    state: bev.BevState
+    frames_used: int
+    frames_without_image: int
+    frames_without_points: int
+    planes: np.ndarray
+    seconds: dict[str, float]
+    modality_note: str = ""
+
+
+def map_chunks(
+    chunks: Iterable[tuple[Chunk, int]],
+    *,
+    cfg: PipelineConfig,
+    camera: SegNet | None,
+    bev_net: SegNet | None,
+    timer: StageTimer | None = None,
+    on_chunk: Callable[[int], None] | None = None,
+    counts: tuple[int, int] = (0, 0),
+    meta: dict | None = None,
+) -> MapResult:
+    """Maps a stream of prepared chunks (``(chunk, real_frames_in_it)``).
+
+    ``counts`` = (frames without image, frames without points) among them, for the summary.
+    """
+    timer = timer or StageTimer()
+    if cfg.uses_camera and camera is None and cfg.modality == "camera":
+        raise ConfigError("the camera modality needs a camera network", field="--camera-model")
+    if cfg.uses_lidar and bev_net is None and cfg.modality == "lidar":
+        raise ConfigError("the lidar modality needs a BEV network", field="--bev-model")
+    state = bev.init(cfg.grid, NUM_CLASSES)
+    planes, frames = [], 0
+    it: Iterator = iter(chunks)
+    while True:
+        with timer.stage("read"):
+            try:
+                chunk, real = next(it)
+            except StopIteration:
+                break
+        with timer.stage("chunk"):
+            state, out = chunk_update_jit(state, chunk, camera, cfg=cfg)
+            timer.mark(state)
+        planes.append(np.asarray(out.planes)[:real])
+        frames += real
+        if on_chunk is not None:
+            on_chunk(real)
+    with timer.stage("branches"):
+        labels = finish_jit(state, bev_net, cfg=cfg)
+        timer.mark(labels)
+    counts_host = np.asarray(labels.counts)
+    capacity = labelled_capacity(counts_host, cfg)
+    if cfg.fusion_method == "vectors" and cfg.modality == "fusion":
+        maps = []
+        for branch in ("camera", "lidar"):
+            with timer.stage("denoise+cluster"):
+                lp = denoise_and_cluster_jit(_branch_labels(labels, branch), capacity=capacity, cfg=cfg)
+                timer.mark(lp)
+            with timer.stage("vectorize"):
+                maps.append(_vectorize_points(lp, cfg=cfg, source=branch, frames_used=frames))
+        with timer.stage("vectorize"):
+            vmap = fusion.merge_maps(maps[0], maps[1])
+    else:
+        with timer.stage("denoise+cluster"):
+            lp = denoise_and_cluster_jit(labels, capacity=capacity, cfg=cfg)
+            timer.mark(lp)
+        source = {"camera": "camera", "lidar": "lidar", "fusion": "fusion"}[cfg.modality]
+        with timer.stage("vectorize"):
+            vmap = _vectorize_points(lp, cfg=cfg, source=source, frames_used=frames)
+    meta = dict(meta or {})
+    meta.update(
+        modality=cfg.modality,
+        fusion_method=cfg.fusion_method,
+        frames_used=frames,
+        labelled_cells={CLASS_NAMES[c]: int(n) for c, n in zip(MAP_CLASSES, counts_host)},
+        config=to_dict(cfg),
+    )
+    vmap = VectorMap(vmap.elements, frame=FRAME_LIDAR, meta={**dict(vmap.meta), **meta})
+    return MapResult(
+        vector_map=vmap,
+        labels=labels,
+        state=state,
+        frames_used=frames,
+        frames_without_image=counts[0],
+        frames_without_points=counts[1],
+        planes=np.concatenate(planes) if planes else np.zeros((0, 4), np.float32),
+        seconds=dict(timer.seconds),
+    )

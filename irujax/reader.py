@@ -1,0 +1,162 @@
+"""Prefetching frame reader: decodes JPEG + PCD in worker threads while the device computes.
+
+``iter_chunks`` reads the records of a sequence with a thread pool (Pillow's JPEG decoder and
+the LZF decompression of binary_compressed PCDs release the GIL), keeps a bounded number of
+frames in flight, and assembles fixed-shape ``pipeline.Chunk``s: points padded to a bucketed
+capacity with a validity mask, images resized on the host to the camera network's input
+size, and the projection matrix of each frame scaled to that size. Frames whose files are
+missing or unreadable are skipped and counted (``ReadStats``); a sensor that is missing in a
+frame (no image, or no point cloud) leaves that frame to the other sensor.
+"""
+
+import concurrent.futures
+import dataclasses
+import logging
+from collections import deque
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+from PIL import Image
+
+from irujax import io
+from irujax.errors import IrujaxError
+from irujax.pipeline import Chunk
+from irujax.types import Frame, FrameRecord
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass
+class ReadStats:
+    """What reading did: frames read, and frames or sensors skipped (with reasons)."""
+
+    frames: int = 0
+    without_image: int = 0
+    without_points: int = 0
+    skipped: list[str] = dataclasses.field(default_factory=list)
+
+
+def _bucket(n: int, multiple: int) -> int:
+    return max(multiple, -(-n // multiple) * multiple)
+
+
+def _load(record: FrameRecord, size: tuple[int, int] | None) -> tuple[Frame | None, list[str]]:
+    """Loads one frame, tolerating a broken sensor: returns what could be read + problems."""
+    problems: list[str] = []
+    points = intensity = image = None
+    if record.pointcloud_path is not None:
+        try:
+            pc = io.read_pcd(record.pointcloud_path)
+            points, intensity = pc.points, pc.intensity
+            if len(points) == 0:
+                problems.append(f"{record.pointcloud_path}: no points")
+                points = intensity = None
+        except IrujaxError as e:
+            problems.append(str(e))
+    if record.image_path is not None:
+        try:
+            image = io.read_image(record.image_path, expected_size=record.calibration.image_size)
+            if size is not None and (image.shape[1], image.shape[0]) != tuple(size):
+                image = np.asarray(
+                    Image.fromarray(image).resize(size, Image.Resampling.BILINEAR, reducing_gap=2.0)
+                )
+        except IrujaxError as e:
+            problems.append(str(e))
+    if points is None and image is None:
+        return None, problems
+    return Frame(record=record, points=points, intensity=intensity, image=image), problems
+
+
+def iter_chunks(
+    records: Sequence[FrameRecord],
+    *,
+    chunk_size: int,
+    point_bucket: int,
+    image_size: tuple[int, int] | None,
+    workers: int = 4,
+    stats: ReadStats | None = None,
+) -> Iterator[tuple[Chunk, int]]:
+    """Yields ``(chunk, real_frames)`` over ``records`` in order.
+
+    Args:
+      records: the frames to read, in time order.
+      chunk_size: frames per chunk; the last chunk is padded with empty frames.
+      point_bucket: point capacity is the chunk's largest cloud rounded up to a multiple.
+      image_size: (width, height) to resize images to (the camera net's input), or None to
+        keep the calibrated size.
+      workers: decoding threads.
+      stats: filled with what was read and skipped.
+    """
+    stats = stats if stats is not None else ReadStats()
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, workers))
+    pending: deque = deque()
+    it = iter(records)
+    lookahead = max(2 * chunk_size, workers)
+
+    def fill():
+        while len(pending) < lookahead:
+            try:
+                rec = next(it)
+            except StopIteration:
+                return
+            pending.append(pool.submit(_load, rec, image_size))
+
+    try:
+        fill()
+        while pending:
+            frames: list[Frame] = []
+            while pending and len(frames) < chunk_size:
+                frame, problems = pending.popleft().result()
+                fill()
+                for p in problems:
+                    log.warning("skipped: %s", p)
+                    stats.skipped.append(p)
+                if frame is None:
+                    continue
+                frames.append(frame)
+            if frames:
+                stats.frames += len(frames)
+                stats.without_image += sum(f.image is None for f in frames)
+                stats.without_points += sum(f.points is None for f in frames)
+                yield assemble_chunk(frames, chunk_size=chunk_size, point_bucket=point_bucket,
+                                     image_size=image_size), len(frames)  # fmt: skip
+    finally:
+        for f in pending:
+            f.cancel()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def assemble_chunk(
+    frames: Sequence[Frame],
+    *,
+    chunk_size: int,
+    point_bucket: int,
+    image_size: tuple[int, int] | None,
+) -> Chunk:
+    """Pads ``frames`` (at most ``chunk_size``) into one fixed-shape ``Chunk``."""
+    if not 0 < len(frames) <= chunk_size:
+        raise ValueError(f"expected 1..{chunk_size} frames, got {len(frames)}")
+    n = max((len(f.points) for f in frames if f.points is not None), default=0)
+    cap = _bucket(n, point_bucket)
+    cal0 = frames[0].calibration
+    w, h = image_size if image_size is not None else cal0.image_size
+    points = np.zeros((chunk_size, cap, 3), np.float32)
+    intensity = np.zeros((chunk_size, cap), np.float32)
+    valid = np.zeros((chunk_size, cap), bool)
+    images = np.zeros((chunk_size, h, w, 3), np.uint8)
+    has_image = np.zeros(chunk_size, bool)
+    P = np.zeros((chunk_size, 3, 4), np.float32)
+    for b, f in enumerate(frames):
+        if f.points is not None:
+            k = len(f.points)
+            points[b, :k] = f.points
+            intensity[b, :k] = f.intensity
+            valid[b, :k] = True
+        if f.image is not None:
+            if f.image.shape[:2] != (h, w):
+                raise ValueError(f"frame {f.frame_id}: image is {f.image.shape[1]}x{f.image.shape[0]}, "
+                                 f"the chunk's size is {w}x{h}")  # fmt: skip
+            images[b] = f.image
+            has_image[b] = True
+        P[b] = f.calibration.scaled(w, h).projection
+    return Chunk(points, intensity, valid, images, has_image, P)

@@ -1,0 +1,137 @@
+"""The pipeline's plumbing on an analytic scene with fixed-weight networks.
+
+Checks that data-level fusion (ground points -> pixels -> class), the BEV branch, their union,
+SOR, clustering and vectorization put the dividers and the stop line where the scene has
+them, per modality, and that chunking does not change the accumulated result.
+"""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+from shapely.geometry import LineString
+
+from irujax import pipeline
+from irujax.reader import assemble_chunk
+from irujax.types import Frame, FrameRecord, MapClass
+from tests import pipeline_scene as scene
+
+
+@pytest.fixture(scope="module")
+def frames():
+    rng = np.random.default_rng(0)
+    cal = scene.calibration()
+    img = scene.render_image(cal)
+    out = []
+    for i in range(3):
+        pts, inten = scene.lidar_points(rng)
+        rec = FrameRecord(f"{i:06d}", "0000", "test", None, None, None, None, cal)
+        out.append(Frame(rec, pts, inten, img))
+    return out
+
+
+@pytest.fixture(scope="module")
+def nets(frames):
+    return scene.networks(frames[0].calibration)
+
+
+def _cfg(**kw):
+    return pipeline.PipelineConfig(grid=scene.GRID, chunk_size=2, point_bucket=4096, **kw)
+
+
+def _chunks(frames, cfg):
+    size = frames[0].calibration.image_size
+    for s in range(0, len(frames), cfg.chunk_size):
+        part = frames[s : s + cfg.chunk_size]
+        yield assemble_chunk(part, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
+                             image_size=size), len(part)  # fmt: skip
+
+
+def _run(frames, nets, **kw):
+    cfg = _cfg(**kw)
+    cam, bev_net = nets
+    return pipeline.map_chunks(_chunks(frames, cfg), cfg=cfg, camera=cam, bev_net=bev_net)
+
+
+def _dividers(vmap):
+    return [e for e in vmap.elements if e.cls == MapClass.LANE_DIVIDER]
+
+
+def test_fusion_maps_dividers_and_stop_line(frames, nets):
+    res = _run(frames, nets)
+    divs = _dividers(res.vector_map)
+    assert len(divs) == 2
+    for e, y in zip(sorted(divs, key=lambda e: e.xy[0, 1]), scene.DIVIDERS_Y):
+        truth = LineString([(scene.X_RANGE[0], y), (scene.X_RANGE[1], y)])
+        assert truth.hausdorff_distance(LineString(e.xy)) < 0.6  # ends within a cell or two
+        assert np.all(np.abs(e.xy[:, 1] - y) < 0.1)
+    stops = res.vector_map.of_class(MapClass.STOP_LINE)
+    assert len(stops) == 1
+    xy = stops[0].xy
+    assert np.all(np.abs(xy[:, 0] - scene.STOP_LINE_X) < 0.25)
+    assert np.ptp(xy[:, 1]) > 5.0
+    assert res.frames_used == 3
+    np.testing.assert_allclose(res.planes[:, :3], [[0, 0, 1]] * 3, atol=2e-3)
+    # plane a x + b y + c z + d = 0 with (a, b, c) ~ (0, 0, 1): z = -d
+    np.testing.assert_allclose(-res.planes[:, 3], scene.GROUND_Z, atol=0.02)
+
+
+def test_camera_branch_only_sees_its_field_of_view(frames, nets):
+    res = _run(frames, nets, modality="camera")
+    labels = jax.device_get(res.labels)
+    assert not np.any(labels.lidar)
+    # the camera branch labels cells exactly where projected ground points are paint pixels
+    xs, ys = scene.GRID.cell_centers()
+    cam_paint = labels.camera == 1
+    truth = scene.paint_class(xs[:, None] + 0 * ys[None], ys[None, :] + 0 * xs[:, None]) > 0
+    occupied = np.asarray(res.state.count) > 0
+    precision = (cam_paint & truth).sum() / max(cam_paint.sum(), 1)
+    assert precision > 0.8
+    assert cam_paint.sum() > 0.3 * (truth & occupied).sum()
+    assert all(e.source == "camera" for e in res.vector_map.elements)
+    assert len(_dividers(res.vector_map)) == 2
+
+
+def test_intensity_gate_removes_camera_smear(frames, nets):
+    """Without the LiDAR gate the camera's stop line is a pixel row deep (~0.9 m of road);
+    with it, the stop-line cells stay on the paint."""
+    xs, _ = scene.GRID.cell_centers()
+    off_paint = {}
+    for contrast in (0.0, 1.5):
+        res = _run(frames, nets, modality="camera",
+                   camera=pipeline.CameraParams(min_intensity_contrast=contrast))  # fmt: skip
+        ii, _ = np.nonzero(np.asarray(res.labels.camera) == 2)
+        # paint covers |x - 30| < 0.2; a cell centre beyond 0.25 holds no paint at all
+        off_paint[contrast] = np.mean(np.abs(xs[ii] - scene.STOP_LINE_X) > 0.25)
+    assert off_paint[0.0] > 0.2
+    assert off_paint[1.5] < 0.05
+
+
+def test_lidar_branch_only(frames, nets):
+    res = _run(frames, nets, modality="lidar")
+    labels = jax.device_get(res.labels)
+    assert not np.any(labels.camera)
+    assert len(res.vector_map.of_class(MapClass.STOP_LINE)) == 1
+    assert len(_dividers(res.vector_map)) >= 2
+
+
+def test_chunking_does_not_change_the_accumulation(frames, nets):
+    a = _run(frames, nets, modality="lidar")
+    cfg = dataclasses.replace(_cfg(modality="lidar"), chunk_size=3)
+    b = pipeline.map_chunks(_chunks(frames, cfg), cfg=cfg, camera=nets[0], bev_net=nets[1])
+    np.testing.assert_array_equal(np.asarray(a.state.count), np.asarray(b.state.count))
+    np.testing.assert_allclose(np.asarray(a.state.sum_intensity), np.asarray(b.state.sum_intensity),
+                               rtol=1e-5, atol=1e-5)  # fmt: skip
+
+
+def test_camera_cell_classes_rule():
+    votes = np.zeros((1, 4, 4), np.int32)
+    votes[0, 0] = [0, 3, 0, 0]  # all for class 1
+    votes[0, 1] = [4, 3, 0, 0]  # 3/7 < 0.5
+    votes[0, 2] = [1, 2, 2, 0]  # tie 1 vs 2 -> 1, 2/5 < 0.5 -> none
+    votes[0, 3] = [0, 1, 0, 2]  # class 3 wins
+    got = np.asarray(pipeline.camera_cell_classes(votes, pipeline.CameraParams()))
+    assert got.tolist() == [[1, 0, 0, 3]]
+    got = np.asarray(pipeline.camera_cell_classes(votes, pipeline.CameraParams(min_fraction=0.4)))
+    assert got.tolist() == [[1, 1, 1, 3]]
