@@ -8,9 +8,9 @@ Expected: about 2 minutes on a 2-core CPU; unchanged on a GPU (the device is JAX
 and every Warp bridge runs on the device of its JAX inputs).
 
 For every stage and frame count B the benchmark builds one synthetic chunk of B frames of
-``--points`` points (a road plane at z = -1.7 m, gently sloped, 2 cm noise; dashed dividers, a
-stop line and a zebra crossing painted brighter than asphalt; walls, vehicle boxes and poles as off-ground structure; a fresh
-noise draw per frame), jits the stage once, and reports:
+``--points`` points (a road plane at z = -1.7 m, gently sloped, 2 cm noise; dashed dividers,
+a stop line and a zebra crossing painted brighter than asphalt; walls and vehicle boxes as
+off-ground structure; a fresh noise draw per frame), jits the stage once, and reports:
 
 - ``first_s``: the first call (trace + XLA compile + Warp module load + one run);
 - ``steady_s``: the median of ``--repeats`` further calls (compile excluded), with
@@ -64,18 +64,26 @@ def synthetic_frames(num_frames: int, num_points: int, seed: int = 0):
     lane = np.abs(((xy[:, 1] + 1.75) % 3.5) - 1.75) < 0.075  # dividers every 3.5 m
     dashed = ((xy[:, 0] % 6.0) < 2.0) | (np.abs(xy[:, 1]) < 0.1)
     stop = (np.abs(xy[:, 0] - 30.0) < 0.2) & (xy[:, 1] > 0)
-    zebra = (xy[:, 0] > 32.0) & (xy[:, 0] < 36.0) & (np.abs(xy[:, 1]) < 15) & ((xy[:, 1] % 1.0) < 0.4)
+    zebra = (
+        (xy[:, 0] > 32.0) & (xy[:, 0] < 36.0) & (np.abs(xy[:, 1]) < 15) & ((xy[:, 1] % 1.0) < 0.4)
+    )
     paint = (lane & dashed) | stop | zebra
     inten_g = np.where(paint, scene.uniform(0.6, 0.9, ng), scene.uniform(0.05, 0.3, ng))
     no = num_points - ng
-    walls = np.c_[scene.uniform(10, 70, no // 2), np.full(no // 2, 31.0), scene.uniform(-1.7, 6, no // 2)]
+    walls = np.c_[
+        scene.uniform(10, 70, no // 2), np.full(no // 2, 31.0), scene.uniform(-1.7, 6, no // 2)
+    ]
     boxes = scene.uniform([15, -20, -1.4], [60, 20, 0.0], (no - no // 2, 3))
     base = np.concatenate([np.c_[xy, z], walls, boxes])
     inten = np.concatenate([inten_g, scene.uniform(0.0, 0.5, no)])
     pts = base[None] + rng.normal(0, 0.02, (num_frames, num_points, 3))
     valid = np.ones((num_frames, num_points), bool)
     valid[:, -num_points // 50 :] = False  # padding at the end of each frame
-    return pts.astype(np.float32), np.broadcast_to(inten, (num_frames, num_points)).astype(np.float32), valid
+    return (
+        pts.astype(np.float32),
+        np.broadcast_to(inten, (num_frames, num_points)).astype(np.float32),
+        valid,
+    )
 
 
 def roadside_projection(width: int = 512, height: int = 288) -> np.ndarray:
@@ -145,6 +153,8 @@ def load_reference():
 
 @dataclasses.dataclass
 class Row:
+    """One measurement: seconds, or None where the run or the reference was skipped."""
+
     stage: str
     backend: str
     frames: int
@@ -155,6 +165,19 @@ class Row:
     note: str = ""
 
 
+def _ground_reference(ref, pts, valid, triples, params) -> None:
+    for b in range(len(pts)):
+        thr, tilt, refine = params.distance_threshold, params.max_tilt_deg, params.refine_iterations
+        ref.ransac_ground(pts[b], valid[b], triples[b], thr, tilt, refine)
+
+
+def _project_reference(ref, pts, valid, Ps, cmaps) -> None:
+    H, W = cmaps.shape[1:]
+    for b in range(len(pts)):
+        uv, vis, _ = ref.project_points(pts[b], valid[b], Ps[b], W, H, 0.1)
+        ref.lookup_classes(cmaps[b], uv, vis)
+
+
 def painted_cells(pts, inten, valid, grid):
     """Centroids of the occupied cells whose mean intensity is paint-bright, padded to a bucket."""
     import jax
@@ -163,7 +186,9 @@ def painted_cells(pts, inten, valid, grid):
     from irujax import bev
 
     cls = jnp.full(valid.shape, -1, jnp.int32)
-    state = jax.jit(functools.partial(bev.update, grid=grid))(bev.init(grid, 4), pts, inten, valid, cls)
+    state = jax.jit(functools.partial(bev.update, grid=grid))(
+        bev.init(grid, 4), pts, inten, valid, cls
+    )
     cen, occ = bev.cell_centroids(state, grid=grid)
     mean = np.asarray(bev.bev_image(state.sum_intensity, state.count)[..., 0])
     sel = np.asarray(occ) & (mean > 0.45)
@@ -178,7 +203,6 @@ def painted_cells(pts, inten, valid, grid):
 
 def run_kernels(args) -> list[Row]:
     import jax
-    import jax.numpy as jnp
 
     from irujax import bev, cluster, ground, outliers, project
     from irujax.types import GridSpec
@@ -209,15 +233,12 @@ def run_kernels(args) -> list[Row]:
             first, steady = time_jitted(fn, (pts, valid), args.repeats)
             t_ref = None
             if ref is not None:
-                triples = [np.asarray(ground.sample_hypotheses(pts_np[b], valid_np[b], params=params)[0])
-                           for b in range(B)]  # fmt: skip
+                triples = [
+                    np.asarray(ground.sample_hypotheses(pts_np[b], valid_np[b], params=params)[0])
+                    for b in range(B)
+                ]
 
-                def ground_ref():
-                    for b in range(B):
-                        ref.ransac_ground(pts_np[b], valid_np[b], triples[b], params.distance_threshold,
-                                          params.max_tilt_deg, params.refine_iterations)  # fmt: skip
-
-                t_ref = time_once(ground_ref)
+                t_ref = time_once(_ground_reference, ref, pts_np, valid_np, triples, params)
             rows.append(Row("ground", "jnp", B, n_total, first, steady, t_ref))
 
         if "project" in stages:
@@ -227,13 +248,7 @@ def run_kernels(args) -> list[Row]:
             cmaps, Ps = put(cmaps_np, Ps_np)
             t_ref = None
             if ref is not None:
-
-                def project_ref():
-                    for b in range(B):
-                        uv, vis, _ = ref.project_points(pts_np[b], valid_np[b], Ps_np[b], W, H, 0.1)
-                        ref.lookup_classes(cmaps_np[b], uv, vis)
-
-                t_ref = time_once(project_ref)
+                t_ref = time_once(_project_reference, ref, pts_np, valid_np, Ps_np, cmaps_np)
             for backend in project.BACKENDS:
                 params = project.ProjectParams(backend=backend)
                 fn = jax.jit(functools.partial(project.camera_classes_batch, params=params))
@@ -245,11 +260,24 @@ def run_kernels(args) -> list[Row]:
             (cls,) = put(cls_np)
             t_ref = None
             if ref is not None:
-                t_ref = time_once(ref.bev_accumulate, pts_np, inten_np, valid_np, cls_np, grid.x_min,
-                                  grid.y_min, grid.cell, grid.nx, grid.ny, 4)  # fmt: skip
+                t_ref = time_once(
+                    ref.bev_accumulate,
+                    pts_np,
+                    inten_np,
+                    valid_np,
+                    cls_np,
+                    grid.x_min,
+                    grid.y_min,
+                    grid.cell,
+                    grid.nx,
+                    grid.ny,
+                    4,
+                )
             for backend in bev.BACKENDS:
                 fn = jax.jit(functools.partial(bev.update, grid=grid, backend=backend))
-                first, steady = time_jitted(fn, (bev.init(grid, 4), pts, inten, valid, cls), args.repeats)
+                first, steady = time_jitted(
+                    fn, (bev.init(grid, 4), pts, inten, valid, cls), args.repeats
+                )
                 rows.append(Row("bev", backend, B, n_total, first, steady, t_ref))
 
         if "outliers" in stages or "cluster" in stages:
@@ -258,38 +286,76 @@ def run_kernels(args) -> list[Row]:
             n_cells = int(cvalid_np.sum())
             note = "painted-cell centroids"
             if "outliers" in stages:
-                t_ref = None if ref is None else time_once(ref.sor_open3d, cells_np, cvalid_np, 20, 2.0)
+                t_ref = (
+                    None if ref is None else time_once(ref.sor_open3d, cells_np, cvalid_np, 20, 2.0)
+                )
                 for backend in outliers.BACKENDS:
                     if backend == "jnp" and on_cpu and len(cells_np) > args.jnp_knn_max:
-                        rows.append(Row("outliers", backend, B, n_cells, None, None, t_ref,
-                                        f"{note}; skipped: O(N^2) on CPU"))  # fmt: skip
+                        rows.append(
+                            Row(
+                                "outliers",
+                                backend,
+                                B,
+                                n_cells,
+                                None,
+                                None,
+                                t_ref,
+                                f"{note}; skipped: O(N^2) on CPU",
+                            )
+                        )
                         continue
                     params = outliers.OutlierParams(backend=backend)
-                    fn = jax.jit(functools.partial(outliers.remove_statistical_outliers, params=params))
+                    fn = jax.jit(
+                        functools.partial(outliers.remove_statistical_outliers, params=params)
+                    )
                     first, steady = time_jitted(fn, (cells, cvalid), args.repeats)
                     rows.append(Row("outliers", backend, B, n_cells, first, steady, t_ref, note))
             if "cluster" in stages:
                 params = cluster.ClusterParams()
                 t_ref = None
                 if ref is not None:
-                    t_ref = time_once(ref.euclidean_clusters, cells_np, cvalid_np, params.eps, params.min_points)
+                    t_ref = time_once(
+                        ref.euclidean_clusters, cells_np, cvalid_np, params.eps, params.min_points
+                    )
                 fn = jax.jit(functools.partial(cluster.euclidean_clusters, params=params))
                 first, steady = time_jitted(fn, (cells, cvalid), args.repeats)
                 rows.append(Row("cluster", "warp", B, n_cells, first, steady, t_ref, note))
 
         if "outliers_frame" in stages and B == 1:
             p1, v1 = pts[0], valid[0]
-            t_ref = None if ref is None else time_once(ref.sor_open3d, pts_np[0], valid_np[0], 20, 2.0)
+            t_ref = (
+                None if ref is None else time_once(ref.sor_open3d, pts_np[0], valid_np[0], 20, 2.0)
+            )
             for backend in outliers.BACKENDS:
                 if backend == "jnp" and on_cpu and args.points > args.jnp_knn_max:
-                    rows.append(Row("outliers_frame", backend, 1, int(valid_np[0].sum()), None, None, t_ref,
-                                    "raw frame; skipped: O(N^2) on CPU"))  # fmt: skip
+                    rows.append(
+                        Row(
+                            "outliers_frame",
+                            backend,
+                            1,
+                            int(valid_np[0].sum()),
+                            None,
+                            None,
+                            t_ref,
+                            "raw frame; skipped: O(N^2) on CPU",
+                        )
+                    )
                     continue
                 params = outliers.OutlierParams(backend=backend)
                 fn = jax.jit(functools.partial(outliers.remove_statistical_outliers, params=params))
                 first, steady = time_jitted(fn, (p1, v1), args.repeats)
-                rows.append(Row("outliers_frame", backend, 1, int(valid_np[0].sum()), first, steady, t_ref,
-                                "raw frame"))  # fmt: skip
+                rows.append(
+                    Row(
+                        "outliers_frame",
+                        backend,
+                        1,
+                        int(valid_np[0].sum()),
+                        first,
+                        steady,
+                        t_ref,
+                        "raw frame",
+                    )
+                )
         print(f"  frames={B}: done", file=sys.stderr, flush=True)
     return rows
 
@@ -300,25 +366,39 @@ def _fmt(x: float | None) -> str:
 
 def print_table(rows: list[Row], device: str) -> None:
     print(f"irujax dense stages on {device} (times in ms; first = trace + compile + first run)")
-    head = f"{'stage':<15}{'backend':<8}{'frames':>7}{'points':>10}{'first':>11}{'steady':>11}{'reference':>11}  note"
+    head = (
+        f"{'stage':<15}{'backend':<8}{'frames':>7}{'points':>10}"
+        f"{'first':>11}{'steady':>11}{'reference':>11}  note"
+    )
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r.stage:<15}{r.backend:<8}{r.frames:>7}{r.points:>10}{_fmt(r.first_s):>11}"
-              f"{_fmt(r.steady_s):>11}{_fmt(r.reference_s):>11}  {r.note}")  # fmt: skip
+        print(
+            f"{r.stage:<15}{r.backend:<8}{r.frames:>7}{r.points:>10}{_fmt(r.first_s):>11}"
+            f"{_fmt(r.steady_s):>11}{_fmt(r.reference_s):>11}  {r.note}"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m eval.bench", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    parser = argparse.ArgumentParser(
+        prog="python -m eval.bench",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest="suite", metavar="SUITE", required=True)
     k = sub.add_parser("kernels", help="dense stages: ground, project, bev, outliers, cluster")
-    k.add_argument("--frames", type=int, nargs="+", default=[1, 10, 50], help="frame counts (1 10 50)")
+    k.add_argument(
+        "--frames", type=int, nargs="+", default=[1, 10, 50], help="frame counts (1 10 50)"
+    )
     k.add_argument("--points", type=int, default=55_000, help="points per frame (55000)")
     k.add_argument("--repeats", type=int, default=3, help="steady-state calls per measurement (3)")
     k.add_argument("--stages", default="", help=f"comma-separated subset of {','.join(STAGES)}")
-    k.add_argument("--jnp-knn-max", type=int, default=20_000,
-                   help="largest cloud for the O(N^2) jnp k-NN on CPU (20000)")  # fmt: skip
+    k.add_argument(
+        "--jnp-knn-max",
+        type=int,
+        default=20_000,
+        help="largest cloud for the O(N^2) jnp k-NN on CPU (20000)",
+    )
     k.add_argument("--no-reference", action="store_true", help="skip the NumPy/SciPy references")
     k.add_argument("--out", type=Path, help="write the results as JSON here")
     args = parser.parse_args(argv)

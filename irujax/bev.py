@@ -128,11 +128,17 @@ def scatter_sum(
     v = _mask(valid, p.shape[:1])
     if backend == "warp":
         s, n = _kbev.scatter_sum_count(
-            p[None], val[None], v[None],
-            float(grid.x_min), float(grid.y_min), float(grid.cell), grid.nx, grid.ny,
+            p[None],
+            val[None],
+            v[None],
+            float(grid.x_min),
+            float(grid.y_min),
+            float(grid.cell),
+            grid.nx,
+            grid.ny,
             jnp.zeros((1, grid.nx, grid.ny), jnp.float32),
             jnp.zeros((1, grid.nx, grid.ny), jnp.int32),
-        )  # fmt: skip
+        )
         return s[0], n[0]
     cells = _flat_cells(p, v, grid)
     num = grid.nx * grid.ny
@@ -312,11 +318,18 @@ def update(
     num_classes = state.votes.shape[-1]
     if backend == "warp":
         out = _kbev.accumulate_bev(
-            p[None], inten[None], cls[None], v[None],
-            float(grid.x_min), float(grid.y_min), float(grid.cell), grid.nx, grid.ny,
+            p[None],
+            inten[None],
+            cls[None],
+            v[None],
+            float(grid.x_min),
+            float(grid.y_min),
+            float(grid.cell),
+            grid.nx,
+            grid.ny,
             num_classes,
             *(a[None] for a in state),
-        )  # fmt: skip
+        )
         return BevState(*(a[0] for a in out))
     ij, inside = cell_indices(p, v, grid=grid)
     cells = jnp.where(inside, ij[:, 0] * grid.ny + ij[:, 1], grid.nx * grid.ny)
@@ -360,8 +373,10 @@ def cell_centroids(
 
 
 class BevAccumulator(NamedTuple):
-    """``init() -> BevState`` and ``update(state, points, intensity, valid, camera_class)``
-    bound to one grid, class count and backend (optax's NamedTuple-of-functions)."""
+    """The accumulation stage bound to one grid, class count and backend (optax style).
+
+    ``init() -> BevState``; ``update(state, points, intensity, valid, camera_class) -> BevState``.
+    """
 
     init: Callable[[], BevState]
     update: Callable[..., BevState]
@@ -377,8 +392,9 @@ class _Bound:
         return init(self.grid, self.num_classes)
 
     def update(self, state, points, intensity, valid, camera_class) -> BevState:
-        return update(state, points, intensity, valid, camera_class, grid=self.grid,
-                      backend=self.backend)  # fmt: skip
+        return update(
+            state, points, intensity, valid, camera_class, grid=self.grid, backend=self.backend
+        )
 
 
 def accumulator(grid: GridSpec, num_classes: int, *, backend: str = "warp") -> BevAccumulator:

@@ -59,7 +59,7 @@ class ClusterParams:
 def connected_components(
     points: Float[_In, "n 3"], valid: Bool[_In, " n"], *, eps: float
 ) -> Int[Array, " n"]:
-    """Component id of every valid point: the smallest point index of its component; -1 if invalid."""
+    """Component id per valid point: the smallest point index of its component; -1 if invalid."""
     packed, pos, num_valid = compact(points, valid)
     n = packed.shape[0]
     v = jnp.asarray(valid)
@@ -67,8 +67,10 @@ def connected_components(
         return jnp.zeros((0,), jnp.int32)
     (root_packed,) = _knb.connected_components(packed, num_valid, float(eps))
     # packed index -> original index: packed row r holds the point whose rank is r
-    original = jnp.zeros(n, jnp.int32).at[jnp.where(v, pos, n)].set(
-        jnp.arange(n, dtype=jnp.int32), mode="drop"
+    original = (
+        jnp.zeros(n, jnp.int32)
+        .at[jnp.where(v, pos, n)]
+        .set(jnp.arange(n, dtype=jnp.int32), mode="drop")
     )
     root = root_packed[jnp.clip(pos, 0, n - 1)]
     return jnp.where(v, original[jnp.clip(root, 0, n - 1)], -1)

@@ -71,13 +71,19 @@ class GroundParams:
 
     def __post_init__(self):
         if not self.distance_threshold > 0:
-            raise ValueError(f"GroundParams.distance_threshold must be > 0, got {self.distance_threshold}")
+            raise ValueError(
+                f"GroundParams.distance_threshold must be > 0, got {self.distance_threshold}"
+            )
         if self.num_iterations < 1:
             raise ValueError(f"GroundParams.num_iterations must be >= 1, got {self.num_iterations}")
         if not 0.0 <= self.max_tilt_deg <= 90.0:
-            raise ValueError(f"GroundParams.max_tilt_deg must be in [0, 90], got {self.max_tilt_deg}")
+            raise ValueError(
+                f"GroundParams.max_tilt_deg must be in [0, 90], got {self.max_tilt_deg}"
+            )
         if self.refine_iterations < 0:
-            raise ValueError(f"GroundParams.refine_iterations must be >= 0, got {self.refine_iterations}")
+            raise ValueError(
+                f"GroundParams.refine_iterations must be >= 0, got {self.refine_iterations}"
+            )
         if self.chunk < 1:
             raise ValueError(f"GroundParams.chunk must be >= 1, got {self.chunk}")
 
@@ -108,8 +114,10 @@ def sample_hypotheses(
     n_valid = jnp.sum(v, dtype=jnp.int32)
     # indices of the valid points, in order, at the front
     pos = jnp.cumsum(v, dtype=jnp.int32) - 1
-    order = jnp.zeros(max(n, 1), jnp.int32).at[jnp.where(v, pos, n)].set(
-        jnp.arange(n, dtype=jnp.int32), mode="drop"
+    order = (
+        jnp.zeros(max(n, 1), jnp.int32)
+        .at[jnp.where(v, pos, n)]
+        .set(jnp.arange(n, dtype=jnp.int32), mode="drop")
     )
     key = jax.random.key(params.seed)
     u = jax.random.randint(key, (H, 3), 0, jnp.maximum(n_valid, 1), dtype=jnp.int32)
@@ -195,8 +203,9 @@ def fit_ground_plane(
     """
     p, v = _inputs(points, valid)
     _, planes, ok = sample_hypotheses(p, v, params=params)
-    counts = score_hypotheses(p, v, planes, distance_threshold=params.distance_threshold,
-                              chunk=params.chunk)  # fmt: skip
+    counts = score_hypotheses(
+        p, v, planes, distance_threshold=params.distance_threshold, chunk=params.chunk
+    )
     counts = jnp.where(ok, counts, -1)
     best = jnp.argmax(counts)
     found = counts[best] >= 0

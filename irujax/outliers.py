@@ -81,7 +81,9 @@ class OutlierParams:
         if not self.std_ratio > 0:
             raise ValueError(f"OutlierParams.std_ratio must be > 0, got {self.std_ratio}")
         if self.backend not in BACKENDS:
-            raise ValueError(f"OutlierParams.backend must be one of {BACKENDS}, got {self.backend!r}")
+            raise ValueError(
+                f"OutlierParams.backend must be one of {BACKENDS}, got {self.backend!r}"
+            )
         if not self.search_radius > 0:
             raise ValueError(f"OutlierParams.search_radius must be > 0, got {self.search_radius}")
         if self.block_size < 1:

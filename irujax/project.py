@@ -60,7 +60,9 @@ class ProjectParams:
         if not self.near >= 0.0:
             raise ValueError(f"ProjectParams.near must be >= 0, got {self.near}")
         if self.backend not in BACKENDS:
-            raise ValueError(f"ProjectParams.backend must be one of {BACKENDS}, got {self.backend!r}")
+            raise ValueError(
+                f"ProjectParams.backend must be one of {BACKENDS}, got {self.backend!r}"
+            )
 
 
 def _inputs(points: _In, valid: _In) -> tuple[jax.Array, jax.Array]:
@@ -105,8 +107,9 @@ def project_points(
     if width <= 0 or height <= 0:
         raise ValueError(f"width/height must be positive, got {(width, height)}")
     if params.backend == "warp":
-        uv, vis = _kproj.project_points(p[None], v[None], Pm[None], width, height,
-                                        float(params.near))  # fmt: skip
+        uv, vis = _kproj.project_points(
+            p[None], v[None], Pm[None], width, height, float(params.near)
+        )
         return uv[0], vis[0]
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
     a = Pm[0, 0] * x + Pm[0, 1] * y + Pm[0, 2] * z + Pm[0, 3]
@@ -144,7 +147,9 @@ def lookup_classes(
     q = jnp.asarray(uv, dtype=jnp.float32)
     vis = jnp.asarray(visible)
     if m.ndim != 2 or q.ndim != 2 or q.shape[1] != 2 or vis.shape != q.shape[:1]:
-        raise ValueError(f"class_map (H, W), uv (N, 2), visible (N,); got {m.shape} {q.shape} {vis.shape}")
+        raise ValueError(
+            f"class_map (H, W), uv (N, 2), visible (N,); got {m.shape} {q.shape} {vis.shape}"
+        )
     if backend == "warp":
         (out,) = _kproj.lookup_classes(q[None], vis[None], m[None])
         return out[0]
@@ -183,9 +188,11 @@ def camera_classes_batch(
     """``camera_classes`` over a batch of B frames (``jax.vmap``; padded points + masks)."""
     fn = functools.partial(camera_classes, params=params)
     return jax.vmap(fn)(
-        jnp.asarray(points, jnp.float32), jnp.asarray(valid), jnp.asarray(P, jnp.float32),
+        jnp.asarray(points, jnp.float32),
+        jnp.asarray(valid),
+        jnp.asarray(P, jnp.float32),
         jnp.asarray(class_map, jnp.int32),
-    )  # fmt: skip
+    )
 
 
 def project_points_batch(

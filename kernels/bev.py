@@ -110,9 +110,7 @@ def _gather_cells(
     value_out[frame, point_id] = -1
     if not valid[frame, point_id]:
         return
-    ij = _cell_of(
-        points[frame, point_id], x_min, y_min, cell, cell_map.shape[1], cell_map.shape[2]
-    )
+    ij = _cell_of(points[frame, point_id], x_min, y_min, cell, cell_map.shape[1], cell_map.shape[2])
     if ij[0] < 0:
         return
     value_out[frame, point_id] = cell_map[frame, ij[0], ij[1]]

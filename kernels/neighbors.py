@@ -68,9 +68,9 @@ def _knn_query(
     point_id = query_ids[slot]
     p = points[point_id]
     r2 = radius * radius
-    found = int(0)
+    found = int(0)  # noqa: UP018  (Warp: a dynamic variable, mutated in the loop)
     query = wp.hash_grid_query(grid, p, radius * _QUERY_INFLATE)
-    other = int(0)
+    other = int(0)  # noqa: UP018  (Warp: written by hash_grid_query_next)
     while wp.hash_grid_query_next(query, other):
         d = points[other] - p
         d2 = wp.dot(d, d)
@@ -92,7 +92,7 @@ def _knn_query(
         out = wp.atomic_add(num_incomplete_out, 0, 1)
         incomplete_ids_out[out] = point_id
         return
-    total = float(0.0)
+    total = float(0.0)  # noqa: UP018  (Warp: a dynamic variable)
     for m in range(found):
         total += wp.sqrt(best_d2[point_id, m])
     mean_distance_out[point_id] = total / float(found)
@@ -153,7 +153,7 @@ def _hook_neighbors(
     eps2 = eps * eps
     root = _find_root(parent, point_id)
     query = wp.hash_grid_query(grid, p, eps * _QUERY_INFLATE)
-    other = int(0)
+    other = int(0)  # noqa: UP018  (Warp: written by hash_grid_query_next)
     while wp.hash_grid_query_next(query, other):
         if other <= point_id:
             continue  # each link is handled once, from its smaller end
@@ -217,8 +217,13 @@ def _knn_mean_distance(
     device = points.device
     capacity = points.shape[0]
     n = min(_read_int(num_valid), capacity)
-    wp.launch(_fill_tail, dim=capacity, inputs=[n, 0.0, 0], outputs=[mean_distance, num_neighbors],
-              device=device)
+    wp.launch(
+        _fill_tail,
+        dim=capacity,
+        inputs=[n, 0.0, 0],
+        outputs=[mean_distance, num_neighbors],
+        device=device,
+    )
     if n == 0:
         return
     valid_points = points[:n]
@@ -264,8 +269,12 @@ def _connected_components(
     changed = wp.zeros(1, dtype=wp.int32, device=device)
     while True:
         changed.zero_()
-        wp.launch(_hook_neighbors, dim=n, inputs=[grid.id, valid_points, float(eps), parent, changed],
-                  device=device)
+        wp.launch(
+            _hook_neighbors,
+            dim=n,
+            inputs=[grid.id, valid_points, float(eps), parent, changed],
+            device=device,
+        )
         wp.launch(_compress, dim=n, inputs=[parent], device=device)
         if _read_int(changed) == 0:
             break
@@ -281,7 +290,8 @@ knn_mean_distance = wp.jax_callable(
     graph_mode=wp.JaxCallableGraphMode.NONE,
     vmap_method="sequential",
 )
-"""``(points (N,3) f32, num_valid (1,) i32, k, radius) -> (mean_distance (N,) f32, num_neighbors (N,) i32)``.
+"""``(points (N,3) f32, num_valid (1,) i32, k, radius) -> (mean_distance (N,) f32,
+num_neighbors (N,) i32)``.
 
 ``k`` (int) and ``radius`` (float, first search radius in metres) are static. Rows past
 ``num_valid`` get 0 / 0.

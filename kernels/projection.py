@@ -40,8 +40,8 @@ def _project_points(
     b = m[1, 0] * p[0] + m[1, 1] * p[1] + m[1, 2] * p[2] + m[1, 3]
     w = m[2, 0] * p[0] + m[2, 1] * p[1] + m[2, 2] * p[2] + m[2, 3]
     visible = valid[frame, point_id] and w > near
-    u = float(-1.0)
-    v = float(-1.0)
+    u = float(-1.0)  # noqa: UP018  (Warp: dynamic variables, reassigned below)
+    v = float(-1.0)  # noqa: UP018
     if visible:
         u = a / w
         v = b / w
@@ -74,7 +74,8 @@ def _lookup_classes(
 # --------------------------------------------------------------------------------------------
 
 project_points = wp.jax_kernel(_project_points, num_outputs=2)
-"""``(points (B,N,3), valid (B,N), P (B,3,4), width, height, near) -> [uv (B,N,2), visible (B,N)]``."""
+"""``(points (B,N,3), valid (B,N), P (B,3,4), width, height, near)`` ->
+``[uv (B,N,2), visible (B,N)]``."""
 
 lookup_classes = wp.jax_kernel(_lookup_classes, num_outputs=1)
 """``(uv (B,N,2), visible (B,N), class_map (B,H,W) i32) -> [class (B,N) i32]`` (-1 = not seen)."""

@@ -96,15 +96,18 @@ def test_paper_cell_size_on_cropped_grid(device):
 
 
 def test_boundary_points_agree_between_backends_and_reference_off_edge(device):
-    """Uniform points (no margin): backends agree with each other exactly on counts; with the
-    float64 reference everywhere except points within 1e-4 m of a cell edge."""
+    """Uniform points (no margin): the backends' counts agree exactly.
+
+    Cell indices agree with the float64 reference except within 1e-4 m of a cell edge.
+    """
     rng = np.random.default_rng(5)
     g = GRID
     n = 5000
     pts = np.c_[
-        rng.uniform(g.x_min - 0.2, g.x_max + 0.2, n), rng.uniform(g.y_min - 0.2, g.y_max + 0.2, n),
+        rng.uniform(g.x_min - 0.2, g.x_max + 0.2, n),
+        rng.uniform(g.y_min - 0.2, g.y_max + 0.2, n),
         rng.normal(-1.7, 0.1, n),
-    ].astype(np.float32)  # fmt: skip
+    ].astype(np.float32)
     valid = np.ones(n, bool)
     ij = np.asarray(jax.jit(functools.partial(bev.cell_indices, grid=g))(pts, valid)[0])
     ij_ref, _ = ref.cell_indices(pts, valid, *grid_args(g))
@@ -121,8 +124,9 @@ def test_boundary_points_agree_between_backends_and_reference_off_edge(device):
 def test_nan_and_huge_coordinates_are_dropped(device):
     pts = np.array([[np.nan, 0.0, 0.0], [1e30, -1e30, 0.0], [10.05, -29.95, 0.0]], np.float32)
     for backend in bev.BACKENDS:
-        _, c = bev.scatter_sum(pts, np.ones(3, np.float32), np.ones(3, bool), grid=GRID,
-                               backend=backend)  # fmt: skip
+        _, c = bev.scatter_sum(
+            pts, np.ones(3, np.float32), np.ones(3, bool), grid=GRID, backend=backend
+        )
         assert int(c.sum()) == 1 and int(c[0, 0]) == 1
 
 
@@ -159,12 +163,16 @@ def test_vmap_equals_loop_over_reference(device, backend):
         np.testing.assert_array_equal(np.asarray(c[b]), c_ref)
         np.testing.assert_allclose(np.asarray(s[b]), s_ref, **TOL["sum_intensity"])
     cmap = rng.integers(0, 4, GRID.shape).astype(np.int32)
-    look = jax.jit(jax.vmap(functools.partial(bev.lookup_cells, grid=GRID, backend=backend),
-                            in_axes=(None, 0, 0)))  # fmt: skip
+    look = jax.jit(
+        jax.vmap(
+            functools.partial(bev.lookup_cells, grid=GRID, backend=backend), in_axes=(None, 0, 0)
+        )
+    )
     out = look(cmap, pts, valid)
     for b in range(B):
         np.testing.assert_array_equal(
-            np.asarray(out[b]), ref.lookup_cells(cmap, pts[b], valid[b], GRID.x_min, GRID.y_min, GRID.cell)
+            np.asarray(out[b]),
+            ref.lookup_cells(cmap, pts[b], valid[b], GRID.x_min, GRID.y_min, GRID.cell),
         )
 
 
@@ -238,8 +246,13 @@ def test_bev_image_is_invariant_to_frame_count(device):
     cls = np.full(n, -1, np.int32)
     upd = jax.jit(functools.partial(bev.update, grid=GRID))
     one = upd(bev.init(GRID, 4), pts, inten, valid, cls)
-    many = upd(bev.init(GRID, 4), np.stack([pts] * 5), np.stack([inten] * 5),
-               np.stack([valid] * 5), np.stack([cls] * 5))  # fmt: skip
+    many = upd(
+        bev.init(GRID, 4),
+        np.stack([pts] * 5),
+        np.stack([inten] * 5),
+        np.stack([valid] * 5),
+        np.stack([cls] * 5),
+    )
     a = np.asarray(bev.bev_image(one.sum_intensity, one.count))
     b = np.asarray(bev.bev_image(many.sum_intensity, many.count))
     assert a.shape == (*GRID.shape, 2) and a.dtype == np.float32
@@ -260,7 +273,9 @@ def test_lookup_cells(device, backend, n):
     valid = rng.random(n) < 0.7
     cmap = rng.integers(0, 4, GRID.shape).astype(np.int32)
     for mode in MODES.values():
-        got = mode(functools.partial(bev.lookup_cells, grid=GRID, backend=backend))(cmap, pts, valid)
+        got = mode(functools.partial(bev.lookup_cells, grid=GRID, backend=backend))(
+            cmap, pts, valid
+        )
         np.testing.assert_array_equal(
             np.asarray(got), ref.lookup_cells(cmap, pts, valid, GRID.x_min, GRID.y_min, GRID.cell)
         )
@@ -278,8 +293,12 @@ def test_compiles_once_for_repeated_shapes(device, backend):
     jf = jax.jit(fn)
     rng = np.random.default_rng(0)
     for _ in range(3):
-        jf(grid_points(rng, 64, GRID), rng.random(64).astype(np.float32), np.ones(64, bool),
-           np.zeros(64, np.int32))  # fmt: skip
+        jf(
+            grid_points(rng, 64, GRID),
+            rng.random(64).astype(np.float32),
+            np.ones(64, bool),
+            np.zeros(64, np.int32),
+        )
     assert traces == 1
 
 
@@ -290,14 +309,27 @@ BAD = (ValueError, TypeError)
 
 def test_bad_inputs_raise():
     with pytest.raises(BAD, match="points"):
-        bev.scatter_sum(np.zeros((4, 2), np.float32), np.zeros(4, np.float32), np.ones(4, bool),
-                        grid=GRID)  # fmt: skip
+        bev.scatter_sum(
+            np.zeros((4, 2), np.float32), np.zeros(4, np.float32), np.ones(4, bool), grid=GRID
+        )
     with pytest.raises(BAD, match="valid"):
-        bev.scatter_sum(np.zeros((4, 3), np.float32), np.zeros(4, np.float32), np.ones(4, np.int32),
-                        grid=GRID)  # fmt: skip
+        bev.scatter_sum(
+            np.zeros((4, 3), np.float32), np.zeros(4, np.float32), np.ones(4, np.int32), grid=GRID
+        )
     with pytest.raises(ValueError, match="backend"):
-        bev.scatter_sum(np.zeros((4, 3), np.float32), np.zeros(4, np.float32), np.ones(4, bool),
-                        grid=GRID, backend="cuda")  # fmt: skip
+        bev.scatter_sum(
+            np.zeros((4, 3), np.float32),
+            np.zeros(4, np.float32),
+            np.ones(4, bool),
+            grid=GRID,
+            backend="cuda",
+        )
     with pytest.raises(ValueError, match="grid"):
-        bev.update(bev.init(GridSpec(nx=3, ny=3), 2), np.zeros((4, 3), np.float32),
-                   np.zeros(4, np.float32), np.ones(4, bool), np.zeros(4, np.int32), grid=GRID)  # fmt: skip
+        bev.update(
+            bev.init(GridSpec(nx=3, ny=3), 2),
+            np.zeros((4, 3), np.float32),
+            np.zeros(4, np.float32),
+            np.ones(4, bool),
+            np.zeros(4, np.int32),
+            grid=GRID,
+        )

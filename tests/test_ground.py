@@ -1,9 +1,8 @@
-"""irujax.ground: RANSAC scoring and the full fit against float64 references given the same samples."""
+"""irujax.ground: RANSAC scoring and the fit vs float64 references given the same samples."""
 
 import functools
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -26,7 +25,8 @@ PARAMS = ground.GroundParams()
 def road_scene(rng, n, *, z0=-1.7, slope_deg=2.0, noise=0.02, frac_ground=0.7, frac_wall=None):
     """A sloped road at z ~ z0 plus a wall, boxes (vehicles) and scattered clutter.
 
-    Returns (points, is_ground, true_plane)."""
+    Returns (points, is_ground, true_plane).
+    """
     ng = int(n * frac_ground)
     s = np.tan(np.radians(slope_deg))
     xy = np.c_[rng.uniform(10, 70, ng), rng.uniform(-30, 30, ng)]
@@ -35,8 +35,13 @@ def road_scene(rng, n, *, z0=-1.7, slope_deg=2.0, noise=0.02, frac_ground=0.7, f
     rest = n - ng
     nw = rest // 2 if frac_wall is None else int(n * frac_wall)
     if nw:
-        pts.append(np.c_[rng.uniform(10, 70, nw), np.full(nw, 28.0) + rng.normal(0, 0.02, nw),
-                         rng.uniform(z0, z0 + 8, nw)])  # fmt: skip
+        pts.append(
+            np.c_[
+                rng.uniform(10, 70, nw),
+                np.full(nw, 28.0) + rng.normal(0, 0.02, nw),
+                rng.uniform(z0, z0 + 8, nw),
+            ]
+        )
         rest -= nw
     if rest:
         c = rng.uniform([15, -20, z0 + 0.3], [65, 20, z0 + 1.8], (rest, 3))
@@ -65,8 +70,9 @@ def test_hypothesis_counts_match_reference(device, rng, n, mask, mode):
     assert triples.shape == (PARAMS.num_iterations, 3) and planes.dtype == np.float32
     if valid.sum() >= 1:
         assert valid[triples].all()  # only valid points are sampled
-    score = MODES[mode](functools.partial(ground.score_hypotheses,
-                                          distance_threshold=PARAMS.distance_threshold))  # fmt: skip
+    score = MODES[mode](
+        functools.partial(ground.score_hypotheses, distance_threshold=PARAMS.distance_threshold)
+    )
     counts = np.asarray(score(pts, valid, planes))
     want = ref.plane_inlier_counts(pts, valid, planes, PARAMS.distance_threshold)
     ambiguous = ref.plane_distance_margin(pts, planes, PARAMS.distance_threshold) < BAND_EPS
@@ -86,13 +92,20 @@ def test_fit_matches_reference_given_same_samples(device, rng, n, mask, mode):
     plane, inl = (np.asarray(a) for a in fit(pts, valid))
     triples = np.asarray(ground.sample_hypotheses(pts, valid, params=PARAMS)[0])
     plane_ref, inl_ref, counts_ref = ref.ransac_ground(
-        pts, valid, triples, PARAMS.distance_threshold, PARAMS.max_tilt_deg, PARAMS.refine_iterations
+        pts,
+        valid,
+        triples,
+        PARAMS.distance_threshold,
+        PARAMS.max_tilt_deg,
+        PARAMS.refine_iterations,
     )
     assert plane.dtype == np.float32 and inl.dtype == bool
     np.testing.assert_allclose(plane[:3], plane_ref[:3], atol=NORMAL_ATOL)
     np.testing.assert_allclose(plane[3], plane_ref[3], atol=OFFSET_ATOL)
     assert abs(np.linalg.norm(plane[:3]) - 1) < 1e-5 and plane[2] > 0
-    margin = np.abs(np.abs(pts.astype(np.float64) @ plane_ref[:3] + plane_ref[3]) - PARAMS.distance_threshold)
+    margin = np.abs(
+        np.abs(pts.astype(np.float64) @ plane_ref[:3] + plane_ref[3]) - PARAMS.distance_threshold
+    )
     ok = margin > BAND_EPS
     np.testing.assert_array_equal(inl[ok], inl_ref[ok])
     assert not inl[~valid].any()
@@ -105,8 +118,9 @@ def test_fit_matches_reference_given_same_samples(device, rng, n, mask, mode):
 def test_finds_the_road_not_the_wall(device, slope_deg, z0):
     """The wall holds more points than the road; the tilt limit makes the road win."""
     rng = np.random.default_rng(1)
-    pts, is_ground, plane_true = road_scene(rng, 20_000, z0=z0, slope_deg=slope_deg,
-                                            frac_ground=0.35, frac_wall=0.45)  # fmt: skip
+    pts, is_ground, plane_true = road_scene(
+        rng, 20_000, z0=z0, slope_deg=slope_deg, frac_ground=0.35, frac_wall=0.45
+    )
     plane, inl = jax.jit(functools.partial(ground.fit_ground_plane, params=PARAMS))(
         pts, np.ones(len(pts), bool)
     )
@@ -133,7 +147,7 @@ def test_invalid_points_are_ignored(device):
     valid = np.r_[np.ones(len(pts), bool), np.zeros(6000, bool)]
     plane, inl = ground.fit_ground_plane(allp, valid, params=PARAMS)
     assert abs(float(plane[3]) - plane_true[3]) < 0.02
-    assert not np.asarray(inl)[len(pts):].any()
+    assert not np.asarray(inl)[len(pts) :].any()
 
 
 def test_deterministic_for_a_seed(device):
@@ -168,7 +182,9 @@ def test_rigid_transform_equivariance(device):
     d_expected = plane[3] - n_expected @ t
     np.testing.assert_allclose(plane_m[:3], n_expected, atol=NORMAL_ATOL)
     np.testing.assert_allclose(plane_m[3], d_expected, atol=OFFSET_ATOL)
-    margin = np.abs(np.abs(pts.astype(np.float64) @ plane[:3] + plane[3]) - PARAMS.distance_threshold)
+    margin = np.abs(
+        np.abs(pts.astype(np.float64) @ plane[:3] + plane[3]) - PARAMS.distance_threshold
+    )
     ok = margin > 1e-3
     np.testing.assert_array_equal(inl[ok], inl_m[ok])
 
@@ -180,7 +196,9 @@ def test_vmap_over_frames_equals_loop(device):
     valid = rng.random(pts.shape[:2]) < 0.9
     fit = functools.partial(ground.fit_ground_plane, params=PARAMS)
     planes, inls = jax.jit(jax.vmap(fit))(pts, valid)
-    planes_m, inls_m = jax.jit(functools.partial(ground.fit_ground_plane_batch, params=PARAMS))(pts, valid)
+    planes_m, inls_m = jax.jit(functools.partial(ground.fit_ground_plane_batch, params=PARAMS))(
+        pts, valid
+    )
     for b in range(3):
         p, i = fit(pts[b], valid[b])
         for got_p, got_i in ((planes[b], inls[b]), (planes_m[b], inls_m[b])):

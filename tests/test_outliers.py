@@ -41,7 +41,11 @@ def make_mask(rng, n, kind):
 
 def assert_keep_matches(keep, pts, valid, k, std_ratio):
     keep_ref, m_ref, thr = ref.sor_open3d(pts, valid, k, std_ratio)
-    ok = ~(np.abs(m_ref - thr) <= THR_RTOL * np.abs(thr)) if np.isfinite(thr) else np.ones(len(pts), bool)
+    ok = (
+        ~(np.abs(m_ref - thr) <= THR_RTOL * np.abs(thr))
+        if np.isfinite(thr)
+        else np.ones(len(pts), bool)
+    )
     np.testing.assert_array_equal(np.asarray(keep)[ok], keep_ref[ok])
     assert not np.asarray(keep)[~valid].any()
     return keep_ref
@@ -55,9 +59,12 @@ def test_sor_matches_open3d_rules(device, rng, n, mask, mode, backend):
     valid = make_mask(rng, n, mask)
     params = outliers.OutlierParams(nb_neighbors=20, std_ratio=2.0, backend=backend)
     mean = MODES[mode](functools.partial(outliers.knn_mean_distances, params=params))(pts, valid)
-    np.testing.assert_allclose(np.asarray(mean), ref.knn_mean_distances(pts, valid, 20),
-                               rtol=MEAN_RTOL, atol=MEAN_ATOL)  # fmt: skip
-    keep = MODES[mode](functools.partial(outliers.remove_statistical_outliers, params=params))(pts, valid)
+    np.testing.assert_allclose(
+        np.asarray(mean), ref.knn_mean_distances(pts, valid, 20), rtol=MEAN_RTOL, atol=MEAN_ATOL
+    )
+    keep = MODES[mode](functools.partial(outliers.remove_statistical_outliers, params=params))(
+        pts, valid
+    )
     keep_ref = assert_keep_matches(keep, pts, valid, 20, 2.0)
     if n >= 1000:
         assert 0 < (~keep_ref[valid]).sum() < 0.2 * valid.sum()  # some, not most, removed
@@ -66,12 +73,14 @@ def test_sor_matches_open3d_rules(device, rng, n, mask, mode, backend):
 @pytest.mark.parametrize("backend", outliers.BACKENDS)
 @pytest.mark.parametrize(("k", "ratio"), [(1, 2.0), (3, 0.5), (8, 1.0), (50, 3.0)])
 def test_neighbour_counts_and_ratios(device, backend, k, ratio):
-    """k = 1 (only self: mean 0, nothing kept), k > n_valid (all points used)."""
+    """K = 1 (only self: mean 0, nothing kept), k > n_valid (all points used)."""
     rng = np.random.default_rng(k)
     pts = marking_cloud(rng, 40)
     valid = rng.random(40) < 0.9
     params = outliers.OutlierParams(nb_neighbors=k, std_ratio=ratio, backend=backend)
-    keep = jax.jit(functools.partial(outliers.remove_statistical_outliers, params=params))(pts, valid)
+    keep = jax.jit(functools.partial(outliers.remove_statistical_outliers, params=params))(
+        pts, valid
+    )
     keep_ref = assert_keep_matches(keep, pts, valid, k, ratio)
     if k == 1:
         assert not keep_ref.any() and not np.asarray(keep).any()
@@ -85,7 +94,9 @@ def test_degenerate_clouds(device, backend):
     one = np.array([[1.0, 2.0, 3.0], [5.0, 5.0, 5.0]], np.float32)
     assert not np.asarray(sor(one, np.array([True, False]))).any()
     # duplicates: a point with k exact copies has mean distance 0 and is removed
-    dup = np.concatenate([np.repeat([[0.0, 0.0, 0.0]], 5, 0), np.random.default_rng(0).random((30, 3))])
+    dup = np.concatenate(
+        [np.repeat([[0.0, 0.0, 0.0]], 5, 0), np.random.default_rng(0).random((30, 3))]
+    )
     dup = dup.astype(np.float32)
     keep = np.asarray(sor(dup, np.ones(35, bool)))
     keep_ref, m_ref, _ = ref.sor_open3d(dup, np.ones(35, bool), 4, 2.0)
@@ -103,8 +114,9 @@ def test_radius_growth_keeps_knn_exact(device):
     for radius in (0.001, 0.5, 500.0):
         params = outliers.OutlierParams(nb_neighbors=10, search_radius=radius)
         got = np.asarray(outliers.knn_mean_distances(pts, valid, params=params))
-        np.testing.assert_allclose(got, ref.knn_mean_distances(pts, valid, 10), rtol=MEAN_RTOL,
-                                   atol=MEAN_ATOL)  # fmt: skip
+        np.testing.assert_allclose(
+            got, ref.knn_mean_distances(pts, valid, 10), rtol=MEAN_RTOL, atol=MEAN_ATOL
+        )
 
 
 def test_backends_agree(device):
@@ -112,7 +124,9 @@ def test_backends_agree(device):
     pts = marking_cloud(rng, 3000)
     valid = rng.random(3000) < 0.9
     got = [
-        np.asarray(outliers.knn_mean_distances(pts, valid, params=outliers.OutlierParams(backend=b)))
+        np.asarray(
+            outliers.knn_mean_distances(pts, valid, params=outliers.OutlierParams(backend=b))
+        )
         for b in outliers.BACKENDS
     ]
     np.testing.assert_allclose(got[0], got[1], rtol=MEAN_RTOL, atol=MEAN_ATOL)
@@ -125,13 +139,19 @@ def test_vmap_equals_loop_over_reference(device, backend):
     pts = np.stack([marking_cloud(rng, n) for _ in range(B)])
     valid = rng.random((B, n)) < np.array([[0.9], [0.5], [0.0]])  # frame 3 has no valid point
     params = outliers.OutlierParams(nb_neighbors=12, backend=backend)
-    keep = jax.jit(jax.vmap(functools.partial(outliers.remove_statistical_outliers, params=params)))(
+    keep = jax.jit(
+        jax.vmap(functools.partial(outliers.remove_statistical_outliers, params=params))
+    )(pts, valid)
+    mean = jax.jit(jax.vmap(functools.partial(outliers.knn_mean_distances, params=params)))(
         pts, valid
     )
-    mean = jax.jit(jax.vmap(functools.partial(outliers.knn_mean_distances, params=params)))(pts, valid)
     for b in range(B):
-        np.testing.assert_allclose(np.asarray(mean[b]), ref.knn_mean_distances(pts[b], valid[b], 12),
-                                   rtol=MEAN_RTOL, atol=MEAN_ATOL)  # fmt: skip
+        np.testing.assert_allclose(
+            np.asarray(mean[b]),
+            ref.knn_mean_distances(pts[b], valid[b], 12),
+            rtol=MEAN_RTOL,
+            atol=MEAN_ATOL,
+        )
         assert_keep_matches(keep[b], pts[b], valid[b], 12, 2.0)
 
 
@@ -142,8 +162,11 @@ def test_permutation_invariance_and_idempotent_calls(device, backend):
     pts = marking_cloud(rng, n)
     valid = rng.random(n) < 0.9
     perm = rng.permutation(n)
-    sor = jax.jit(functools.partial(outliers.remove_statistical_outliers,
-                                    params=outliers.OutlierParams(backend=backend)))  # fmt: skip
+    sor = jax.jit(
+        functools.partial(
+            outliers.remove_statistical_outliers, params=outliers.OutlierParams(backend=backend)
+        )
+    )
     keep = np.asarray(sor(pts, valid))
     keep_p = np.asarray(sor(pts[perm], valid[perm]))
     keep_ref, m_ref, thr = ref.sor_open3d(pts, valid, 20, 2.0)

@@ -54,7 +54,9 @@ def unambiguous(uv_ref, w_ref, near, width, height):
     """Points whose visibility and pixel cannot flip under float32 rounding."""
     front = np.any(uv_ref != -1.0, axis=1)  # valid and w > near
     edge = ref.pixel_edge_margin(uv_ref) > AMBIGUOUS_PX
-    edge &= (np.abs(uv_ref[:, 0] - width) > AMBIGUOUS_PX) & (np.abs(uv_ref[:, 1] - height) > AMBIGUOUS_PX)
+    edge &= (np.abs(uv_ref[:, 0] - width) > AMBIGUOUS_PX) & (
+        np.abs(uv_ref[:, 1] - height) > AMBIGUOUS_PX
+    )
     return (np.abs(w_ref - near) > AMBIGUOUS_W) & (edge | ~front)
 
 
@@ -95,8 +97,9 @@ def test_backends_agree_exactly_off_edges(device):
     cmap = rng.integers(0, 4, (H, W)).astype(np.int32)
     out = {}
     for backend in project.BACKENDS:
-        fn = jax.jit(functools.partial(project.camera_classes,
-                                       params=project.ProjectParams(backend=backend)))  # fmt: skip
+        fn = jax.jit(
+            functools.partial(project.camera_classes, params=project.ProjectParams(backend=backend))
+        )
         out[backend] = [np.asarray(a) for a in fn(pts, valid, P, cmap)]
     uv_ref, _, w_ref = ref.project_points(pts, valid, P, W, H, 0.1)
     ok = unambiguous(uv_ref, w_ref, 0.1, W, H)
@@ -117,22 +120,34 @@ def test_scaled_calibration_at_network_resolution(device):
     uv_ref, vis_ref, w_ref = ref.project_points(pts, valid, P, net_w, net_h, 0.1)
     ok = unambiguous(uv_ref, w_ref, 0.1, net_w, net_h)
     np.testing.assert_array_equal(np.asarray(vis)[ok], vis_ref[ok])
-    np.testing.assert_array_equal(np.asarray(cls)[ok], ref.lookup_classes(cmap, uv_ref, vis_ref)[ok])
+    np.testing.assert_array_equal(
+        np.asarray(cls)[ok], ref.lookup_classes(cmap, uv_ref, vis_ref)[ok]
+    )
     # a full-resolution point projects to the same place, scaled (pixel centres kept)
     # (float64 both ways: a full-resolution pixel maps to the scaled one, pixel centres kept)
     uv_net, _, _ = ref.project_points(pts, valid, calib.projection, net_w, net_h, 0.1)
     uv_full, _, _ = ref.project_points(pts, valid, roadside_calibration().projection, W, H, 0.1)
     sx, sy = net_w / W, net_h / H
-    np.testing.assert_allclose(uv_net[vis_ref, 0], (uv_full[vis_ref, 0] + 0.5) * sx - 0.5, atol=1e-6)
-    np.testing.assert_allclose(uv_net[vis_ref, 1], (uv_full[vis_ref, 1] + 0.5) * sy - 0.5, atol=1e-6)
+    np.testing.assert_allclose(
+        uv_net[vis_ref, 0], (uv_full[vis_ref, 0] + 0.5) * sx - 0.5, atol=1e-6
+    )
+    np.testing.assert_allclose(
+        uv_net[vis_ref, 1], (uv_full[vis_ref, 1] + 0.5) * sy - 0.5, atol=1e-6
+    )
 
 
 def test_points_behind_camera_or_at_near_plane_are_hidden(device):
     P = np.array([[100.0, 0, 50, 0], [0, 100.0, 40, 0], [0, 0, 1.0, 0]], np.float32)
     pts = np.array([[0, 0, 10.0], [0, 0, -10.0], [0, 0, 0.1], [0, 0, 0.0], [0, 0, 0.2]], np.float32)
     for backend in project.BACKENDS:
-        uv, vis = project.project_points(pts, np.ones(5, bool), P, 100, 80,
-                                         params=project.ProjectParams(near=0.1, backend=backend))  # fmt: skip
+        uv, vis = project.project_points(
+            pts,
+            np.ones(5, bool),
+            P,
+            100,
+            80,
+            params=project.ProjectParams(near=0.1, backend=backend),
+        )
         # w = z here: 10 in front, -10 behind, 0.1 on the (strict) near plane, 0, 0.2 in front
         assert np.asarray(vis).tolist() == [True, False, False, False, True]
         np.testing.assert_array_equal(np.asarray(uv)[1:4], -1.0)
@@ -141,8 +156,17 @@ def test_points_behind_camera_or_at_near_plane_are_hidden(device):
 def test_pixel_convention_floor(device):
     """Pixel (c, r) covers u in [c, c+1): u = 2.999 -> column 2, u = 3.0 -> column 3."""
     P = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]], np.float32)  # u = x, v = y
-    pts = np.array([[2.999, 0.5, 0], [3.0, 0.5, 0], [0.0, 0.0, 0], [9.999, 4.999, 0],
-                    [10.0, 1.0, 0], [-0.001, 1.0, 0]], np.float32)  # fmt: skip
+    pts = np.array(
+        [
+            [2.999, 0.5, 0],
+            [3.0, 0.5, 0],
+            [0.0, 0.0, 0],
+            [9.999, 4.999, 0],
+            [10.0, 1.0, 0],
+            [-0.001, 1.0, 0],
+        ],
+        np.float32,
+    )
     cmap = np.arange(50, dtype=np.int32).reshape(5, 10)  # value = 10 * row + col
     for backend in project.BACKENDS:
         params = project.ProjectParams(near=0.5, backend=backend)
@@ -154,25 +178,31 @@ def test_pixel_convention_floor(device):
 def test_vmap_batch_equals_loop_over_reference(device, backend):
     rng = np.random.default_rng(4)
     B, n = 3, 3000
-    Ps = np.stack([roadside_calibration(pitch_deg=8 + 4 * b, yaw_deg=-5 + 5 * b).projection
-                   for b in range(B)]).astype(np.float32)  # fmt: skip
+    Ps = np.stack(
+        [roadside_calibration(pitch_deg=8 + 4 * b, yaw_deg=-5 + 5 * b).projection for b in range(B)]
+    ).astype(np.float32)
     pts = np.stack([scene_points(rng, n) for _ in range(B)])
     valid = rng.random((B, n)) < 0.8
     cmaps = rng.integers(0, 4, (B, H, W)).astype(np.int32)
     params = project.ProjectParams(backend=backend)
-    cls, vis = jax.jit(functools.partial(project.camera_classes_batch, params=params))(pts, valid, Ps, cmaps)
-    uvb, visb = jax.jit(functools.partial(project.project_points_batch, width=W, height=H,
-                                          params=params))(pts, valid, Ps)  # fmt: skip
+    cls, vis = jax.jit(functools.partial(project.camera_classes_batch, params=params))(
+        pts, valid, Ps, cmaps
+    )
+    uvb, visb = jax.jit(
+        functools.partial(project.project_points_batch, width=W, height=H, params=params)
+    )(pts, valid, Ps)
     for b in range(B):
         uv_ref, vis_ref, w_ref = ref.project_points(pts[b], valid[b], Ps[b], W, H, 0.1)
         ok = unambiguous(uv_ref, w_ref, 0.1, W, H)
         assert vis_ref.sum() > 100
         np.testing.assert_array_equal(np.asarray(vis[b])[ok], vis_ref[ok])
         np.testing.assert_array_equal(np.asarray(visb[b])[ok], vis_ref[ok])
-        np.testing.assert_allclose(np.asarray(uvb[b])[vis_ref & ok], uv_ref[vis_ref & ok],
-                                   rtol=1e-5, atol=UV_ATOL)  # fmt: skip
-        np.testing.assert_array_equal(np.asarray(cls[b])[ok],
-                                      ref.lookup_classes(cmaps[b], uv_ref, vis_ref)[ok])  # fmt: skip
+        np.testing.assert_allclose(
+            np.asarray(uvb[b])[vis_ref & ok], uv_ref[vis_ref & ok], rtol=1e-5, atol=UV_ATOL
+        )
+        np.testing.assert_array_equal(
+            np.asarray(cls[b])[ok], ref.lookup_classes(cmaps[b], uv_ref, vis_ref)[ok]
+        )
 
 
 @pytest.mark.parametrize("backend", project.BACKENDS)

@@ -1,0 +1,1 @@
+"""Tests of the Warp kernels and their JAX bridges."""
