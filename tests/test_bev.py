@@ -95,10 +95,10 @@ def test_paper_cell_size_on_cropped_grid(device):
         np.testing.assert_allclose(np.asarray(s), s_ref, **TOL["sum_intensity"])
 
 
-def test_boundary_points_agree_between_backends_and_reference_off_edge(device):
-    """Uniform points (no margin): the backends' counts agree exactly.
-
-    Cell indices agree with the float64 reference except within 1e-4 m of a cell edge.
+def test_uniform_points_agree_off_cell_edges(device):
+    """Uniform points (no margin built in): per-point cells of both backends and the float64
+    reference agree for every point more than 1e-4 m from a cell edge (float32 resolution of
+    x ~ 70 m is 8e-6 m, so only the nearest ones may differ).
     """
     rng = np.random.default_rng(5)
     g = GRID
@@ -109,16 +109,16 @@ def test_boundary_points_agree_between_backends_and_reference_off_edge(device):
         rng.normal(-1.7, 0.1, n),
     ].astype(np.float32)
     valid = np.ones(n, bool)
-    ij = np.asarray(jax.jit(functools.partial(bev.cell_indices, grid=g))(pts, valid)[0])
-    ij_ref, _ = ref.cell_indices(pts, valid, *grid_args(g))
+    ij_ref, inside_ref = ref.cell_indices(pts, valid, *grid_args(g))
+    flat_ref = np.where(inside_ref, ij_ref[:, 0] * g.ny + ij_ref[:, 1], -1)
     safe = ref.cell_edge_margin(pts, g.x_min, g.y_min, g.cell) > 1e-4
-    assert safe.mean() > 0.99
+    assert safe.mean() > 0.99 and inside_ref.mean() > 0.6
+    ij = np.asarray(jax.jit(functools.partial(bev.cell_indices, grid=g))(pts, valid)[0])
     np.testing.assert_array_equal(ij[safe], ij_ref[safe])
-    counts = [
-        np.asarray(bev.scatter_sum(pts, np.ones(n, np.float32), valid, grid=g, backend=b)[1])
-        for b in bev.BACKENDS
-    ]
-    np.testing.assert_array_equal(counts[0], counts[1])
+    ids = np.arange(g.nx * g.ny, dtype=np.int32).reshape(g.shape)  # a cell map of flat ids
+    for backend in bev.BACKENDS:
+        flat = np.asarray(bev.lookup_cells(ids, pts, valid, grid=g, backend=backend))
+        np.testing.assert_array_equal(flat[safe], flat_ref[safe])
 
 
 def test_nan_and_huge_coordinates_are_dropped(device):
@@ -137,14 +137,18 @@ def test_calling_twice_does_not_accumulate(device, rng):
     fn = jax.jit(functools.partial(bev.scatter_sum, grid=GRID, backend="warp"))
     a = [np.asarray(x) for x in fn(pts, val, valid)]
     b = [np.asarray(x) for x in fn(pts, val, valid)]
-    np.testing.assert_array_equal(a[0], b[0])
+    # float atomics on a GPU add in any order: sums agree to rounding, counts exactly
+    np.testing.assert_allclose(a[0], b[0], **TOL["sum_intensity"])
     np.testing.assert_array_equal(a[1], b[1])
+    s_ref, c_ref = ref.scatter_sum(pts, val, valid, *grid_args(GRID))
+    np.testing.assert_array_equal(b[1], c_ref)
     st = bev.init(GRID, 4)
     upd = jax.jit(functools.partial(bev.update, grid=GRID, backend="warp"))
     cls = np.zeros(300, np.int32)
     s1 = upd(st, pts, val, valid, cls)
     s2 = upd(st, pts, val, valid, cls)
     np.testing.assert_array_equal(np.asarray(s1.count), np.asarray(s2.count))
+    np.testing.assert_array_equal(np.asarray(s2.count), c_ref)
     assert int(st.count.sum()) == 0  # the input state is untouched
 
 

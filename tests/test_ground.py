@@ -200,10 +200,15 @@ def test_vmap_over_frames_equals_loop(device):
         pts, valid
     )
     for b in range(3):
-        p, i = fit(pts[b], valid[b])
+        p, i = (np.asarray(a) for a in fit(pts[b], valid[b]))
+        # batched programs may round differently (e.g. on a GPU): flags only near the band edge
+        margin = np.abs(
+            np.abs(pts[b].astype(np.float64) @ p[:3] + p[3]) - PARAMS.distance_threshold
+        )
+        ok = margin > BAND_EPS
         for got_p, got_i in ((planes[b], inls[b]), (planes_m[b], inls_m[b])):
-            np.testing.assert_allclose(np.asarray(got_p), np.asarray(p), atol=1e-5)
-            np.testing.assert_array_equal(np.asarray(got_i), np.asarray(i))
+            np.testing.assert_allclose(np.asarray(got_p), p, atol=1e-5)
+            np.testing.assert_array_equal(np.asarray(got_i)[ok], i[ok])
 
 
 def test_compiles_once_for_repeated_shapes(device):
