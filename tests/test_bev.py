@@ -96,9 +96,10 @@ def test_paper_cell_size_on_cropped_grid(device):
 
 
 def test_uniform_points_agree_off_cell_edges(device):
-    """Uniform points (no margin built in): per-point cells of both backends and the float64
-    reference agree for every point more than 1e-4 m from a cell edge (float32 resolution of
-    x ~ 70 m is 8e-6 m, so only the nearest ones may differ).
+    """Uniform points: both backends and the float64 reference agree off the cell edges.
+
+    Every point more than 1e-4 m from a cell edge must land in the same cell (float32
+    resolution of x ~ 70 m is 8e-6 m, so only the nearest ones may differ).
     """
     rng = np.random.default_rng(5)
     g = GRID
