@@ -285,6 +285,40 @@ class ChunkOutput(NamedTuple):
     camera_votes: Int[Array, " b"]
 
 
+def ground_stage(chunk: Chunk, *, cfg: PipelineConfig) -> tuple[Float[Array, "b 4"], Bool[Array, "b n"]]:
+    """RANSAC ground plane and ground mask of every frame of the chunk."""
+    points = jnp.asarray(chunk.points, jnp.float32)
+    fit = functools.partial(ground.fit_ground_plane, params=cfg.ground)
+    return jax.vmap(fit)(points, jnp.asarray(chunk.valid))
+
+
+def camera_stage(chunk: Chunk, camera: SegNet, *, cfg: PipelineConfig) -> Int[Array, "b h w"]:
+    """Camera class maps of the chunk's frames at the network's resolution (-1 = unsure)."""
+    return segment_camera(camera, chunk.images, min_confidence=cfg.camera.min_confidence)
+
+
+def lookup_stage(
+    chunk: Chunk, is_ground: Bool[Array, "b n"], class_map: Int[Array, "b h w"], *,
+    cfg: PipelineConfig,
+) -> Int[Array, "b n"]:  # fmt: skip
+    """Data-level fusion: ground points -> pixels -> class (-1 = not seen / no image)."""
+    cam_cls, _ = project.camera_classes_batch(
+        chunk.points, is_ground, chunk.P, class_map, params=cfg.project
+    )
+    return jnp.where(jnp.asarray(chunk.has_image)[:, None], cam_cls, -1)
+
+
+def grid_stage(
+    state: bev.BevState, chunk: Chunk, is_ground: Bool[Array, "b n"], cam_cls: Int[Array, "b n"],
+    *, cfg: PipelineConfig,
+) -> bev.BevState:  # fmt: skip
+    """Scatter-mean intensity, centroids and camera votes of the ground points per cell."""
+    return bev.update(
+        state, chunk.points, chunk.intensity, is_ground, cam_cls,
+        grid=cfg.grid, backend=cfg.accumulate_backend,
+    )  # fmt: skip
+
+
 def chunk_update(
     state: bev.BevState,
     chunk: Chunk,
@@ -293,26 +327,17 @@ def chunk_update(
     cfg: PipelineConfig,
 ) -> tuple[bev.BevState, ChunkOutput]:
     """Adds a chunk of frames to the BEV statistics (the hot path; jitted as a whole)."""
-    points = jnp.asarray(chunk.points, jnp.float32)
-    valid = jnp.asarray(chunk.valid)
     # ground: RANSAC plane per frame (the unit does not move, but vehicles come and go)
-    fit = functools.partial(ground.fit_ground_plane, params=cfg.ground)
-    planes, is_ground = jax.vmap(fit)(points, valid)
+    planes, is_ground = ground_stage(chunk, cfg=cfg)
     if camera is not None and cfg.uses_camera:
         # camera net: a class per pixel at the network's resolution, -1 where unsure
-        class_map = segment_camera(camera, chunk.images, min_confidence=cfg.camera.min_confidence)
+        class_map = camera_stage(chunk, camera, cfg=cfg)
         # data-level fusion: ground points -> pixels -> class; frames without image see nothing
-        cam_cls, _ = project.camera_classes_batch(
-            points, is_ground, chunk.P, class_map, params=cfg.project
-        )
-        cam_cls = jnp.where(jnp.asarray(chunk.has_image)[:, None], cam_cls, -1)
+        cam_cls = lookup_stage(chunk, is_ground, class_map, cfg=cfg)
     else:
-        cam_cls = jnp.full(points.shape[:2], -1, jnp.int32)
+        cam_cls = jnp.full(is_ground.shape, -1, jnp.int32)
     # gridding: scatter-mean intensity, centroids and camera votes per BEV cell
-    state = bev.update(
-        state, points, chunk.intensity, is_ground, cam_cls,
-        grid=cfg.grid, backend=cfg.accumulate_backend,
-    )  # fmt: skip
+    state = grid_stage(state, chunk, is_ground, cam_cls, cfg=cfg)
     out = ChunkOutput(
         planes=planes,
         ground_points=jnp.sum(is_ground, axis=1, dtype=jnp.int32),
@@ -348,12 +373,13 @@ class CellLabels(NamedTuple):
     counts: Int[Array, " 3"]
 
 
-def camera_cell_classes(votes: Int[Array, "nx ny c"], params: CameraParams) -> Int[Array, "nx ny"]:
+def camera_cell_classes(votes: Int[Array | np.ndarray, "nx ny c"], params: CameraParams) -> Int[Array, "nx ny"]:
     """The camera branch's class per cell from accumulated votes (0 = no decision).
 
     The winning map class (ties -> the lower class id) must have at least ``min_votes``
     votes and at least ``min_fraction`` of all the cell's votes, background votes included.
     """
+    votes = jnp.asarray(votes, jnp.int32)
     total = jnp.sum(votes, axis=-1)
     best = jnp.argmax(votes[..., 1:], axis=-1).astype(jnp.int32) + 1
     best_votes = jnp.take_along_axis(votes, best[..., None], axis=-1)[..., 0]
@@ -381,10 +407,19 @@ def intensity_contrast(
     return jnp.where(ok, inten / jnp.where(ok, background, 1.0), 0.0), ok
 
 
-def finish(
-    state: bev.BevState, bev_net: SegNet | None, *, cfg: PipelineConfig
+def lidar_stage(
+    state: bev.BevState, bev_net: SegNet, *, cfg: PipelineConfig
+) -> Int[Array, "nx ny"]:
+    """The LiDAR branch: the BEV net's class per occupied cell (0 = none)."""
+    image = bev.bev_image(state.sum_intensity, state.count)
+    cls = segment_bev(bev_net, image, min_confidence=cfg.lidar.min_confidence)
+    return jnp.where(state.count > 0, cls, 0)
+
+
+def fuse_stage(
+    state: bev.BevState, lidar: Int[Array, "nx ny"] | None, *, cfg: PipelineConfig
 ) -> CellLabels:
-    """The two branches on the accumulated grid and their union (result-level fusion)."""
+    """The camera branch's cells from the votes, and the union with the LiDAR branch's."""
     image = bev.bev_image(state.sum_intensity, state.count)
     occupied = state.count > 0
     if cfg.uses_camera:
@@ -396,19 +431,25 @@ def finish(
             cam = jnp.where(defined & ~bright, 0, cam)
     else:
         cam = jnp.zeros(cfg.grid.shape, jnp.int32)
-    if bev_net is not None and cfg.uses_lidar:
-        lid = jnp.where(occupied, segment_bev(bev_net, image, min_confidence=cfg.lidar.min_confidence), 0)
-    else:
-        lid = jnp.zeros(cfg.grid.shape, jnp.int32)
+    lid = lidar if lidar is not None and cfg.uses_lidar else jnp.zeros(cfg.grid.shape, jnp.int32)
     classes = jnp.arange(1, NUM_CLASSES, dtype=jnp.int32)[:, None, None]
     cam_c = cam[None] == classes
     lid_c = lid[None] == classes
+    # result-level fusion: the union of both branches' labelled cells, per class
     selected = cam_c | lid_c
     votes = jnp.moveaxis(state.votes[..., 1:], -1, 0).astype(jnp.float32)
     support = jnp.where(cam_c, votes, 0.0) + lid_c.astype(jnp.float32)
     centroid, _ = bev.cell_centroids(state, grid=cfg.grid)
     counts = jnp.sum(selected, axis=(1, 2), dtype=jnp.int32)
     return CellLabels(image, cam, lid, selected, support, centroid, counts)
+
+
+def finish(
+    state: bev.BevState, bev_net: SegNet | None, *, cfg: PipelineConfig
+) -> CellLabels:
+    """The two branches on the accumulated grid and their union (result-level fusion)."""
+    lidar = lidar_stage(state, bev_net, cfg=cfg) if bev_net is not None and cfg.uses_lidar else None
+    return fuse_stage(state, lidar, cfg=cfg)
 
 
 class LabelledPoints(NamedTuple):

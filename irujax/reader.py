@@ -40,7 +40,9 @@ def _bucket(n: int, multiple: int) -> int:
     return max(multiple, -(-n // multiple) * multiple)
 
 
-def _load(record: FrameRecord, size: tuple[int, int] | None) -> tuple[Frame | None, list[str]]:
+def _load(
+    record: FrameRecord, size: tuple[int, int] | None, load_images: bool = True
+) -> tuple[Frame | None, list[str]]:
     """Loads one frame, tolerating a broken sensor: returns what could be read + problems."""
     problems: list[str] = []
     points = intensity = image = None
@@ -53,7 +55,7 @@ def _load(record: FrameRecord, size: tuple[int, int] | None) -> tuple[Frame | No
                 points = intensity = None
         except IrujaxError as e:
             problems.append(str(e))
-    if record.image_path is not None:
+    if record.image_path is not None and load_images:
         try:
             image = io.read_image(record.image_path, expected_size=record.calibration.image_size)
             if size is not None and (image.shape[1], image.shape[0]) != tuple(size):
@@ -62,7 +64,7 @@ def _load(record: FrameRecord, size: tuple[int, int] | None) -> tuple[Frame | No
                 )
         except IrujaxError as e:
             problems.append(str(e))
-    if points is None and image is None:
+    if points is None and (image is None or not load_images):
         return None, problems
     return Frame(record=record, points=points, intensity=intensity, image=image), problems
 
@@ -75,6 +77,7 @@ def iter_chunks(
     image_size: tuple[int, int] | None,
     workers: int = 4,
     stats: ReadStats | None = None,
+    load_images: bool = True,
 ) -> Iterator[tuple[Chunk, int]]:
     """Yields ``(chunk, real_frames)`` over ``records`` in order.
 
@@ -86,6 +89,8 @@ def iter_chunks(
         keep the calibrated size.
       workers: decoding threads.
       stats: filled with what was read and skipped.
+      load_images: False skips decoding images (the LiDAR modality needs none); chunks then
+        carry 1 x 1 placeholder images.
     """
     stats = stats if stats is not None else ReadStats()
     pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, workers))
@@ -99,7 +104,7 @@ def iter_chunks(
                 rec = next(it)
             except StopIteration:
                 return
-            pending.append(pool.submit(_load, rec, image_size))
+            pending.append(pool.submit(_load, rec, image_size, load_images))
 
     try:
         fill()
@@ -116,10 +121,10 @@ def iter_chunks(
                 frames.append(frame)
             if frames:
                 stats.frames += len(frames)
-                stats.without_image += sum(f.image is None for f in frames)
+                stats.without_image += sum(f.image is None for f in frames) if load_images else 0
                 stats.without_points += sum(f.points is None for f in frames)
                 yield assemble_chunk(frames, chunk_size=chunk_size, point_bucket=point_bucket,
-                                     image_size=image_size), len(frames)  # fmt: skip
+                                     image_size=image_size if load_images else (1, 1)), len(frames)  # fmt: skip
     finally:
         for f in pending:
             f.cancel()
@@ -146,13 +151,14 @@ def assemble_chunk(
     images = np.zeros((chunk_size, h, w, 3), np.uint8)
     has_image = np.zeros(chunk_size, bool)
     P = np.zeros((chunk_size, 3, 4), np.float32)
+    placeholder = (w, h) == (1, 1)
     for b, f in enumerate(frames):
         if f.points is not None:
             k = len(f.points)
             points[b, :k] = f.points
             intensity[b, :k] = f.intensity
             valid[b, :k] = True
-        if f.image is not None:
+        if f.image is not None and not placeholder:
             if f.image.shape[:2] != (h, w):
                 raise ValueError(f"frame {f.frame_id}: image is {f.image.shape[1]}x{f.image.shape[0]}, "
                                  f"the chunk's size is {w}x{h}")  # fmt: skip

@@ -1,0 +1,151 @@
+"""Build a vector map of an intersection from a roadside sequence.
+
+Reads a V2X-Seq-SPD / DAIR-V2X infrastructure-side directory (or one written by
+``irujax simulate``), pairs images with point clouds by timestamp, segments the camera images
+and the BEV intensity image with the shipped (or given) networks, fuses them, and writes the
+vector map in every export format with pictures, the resolved config and a summary.
+
+examples:
+  irujax map data/V2X-Seq-SPD --out maps/0007 --sequence 0007
+  irujax map sim/yizhuang-a --out out/a --modality lidar --frames 50
+  irujax map sim/yizhuang-a --out out/a --set camera.min_intensity_contrast=0 --force
+  irujax map sim/yizhuang-a --out out/a --origin 39.79,116.49   # lon/lat GeoJSON + Lanelet2
+
+With several sequences in DATA_DIR, each goes to OUT/<intersection>_<sequence>/ unless
+--sequence picks one (which then goes to OUT directly).
+"""
+
+import argparse
+import logging
+from pathlib import Path
+
+from irujax.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+
+def parse_origin(text: str | None) -> tuple[float, float] | None:
+    """``"LAT,LON"`` -> (lat, lon), validated."""
+    if text is None:
+        return None
+    try:
+        lat, lon = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"expected LAT,LON in degrees, got {text!r}", field="--origin") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise ConfigError(f"latitude/longitude out of range: {text!r}", field="--origin")
+    return lat, lon
+
+
+def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags that choose a ``PipelineConfig`` and the networks (shared with profile)."""
+    p.add_argument("--modality", choices=("camera", "lidar", "fusion"), default="fusion",
+                   help="which branches map (default: fusion)")  # fmt: skip
+    p.add_argument("--fusion", choices=("points", "vectors"), default="points",
+                   help="result-level fusion: union of labelled points before clustering "
+                        "(default) or union of the two vector maps")  # fmt: skip
+    p.add_argument("--frames", type=int, default=None, help="map at most N frames (the first)")
+    p.add_argument("--camera-model", default="default",
+                   help="camera checkpoint directory, or 'default' (shipped)")  # fmt: skip
+    p.add_argument("--bev-model", default="default",
+                   help="BEV checkpoint directory, or 'default' (shipped)")  # fmt: skip
+    p.add_argument("--config", type=Path, default=None,
+                   help="a Python file whose get_config() returns a PipelineConfig")  # fmt: skip
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field, e.g. --set outliers.std_ratio=1.5")  # fmt: skip
+    p.add_argument("--device", choices=("cpu", "gpu"), default=None,
+                   help="JAX device (default: JAX's default)")  # fmt: skip
+    p.add_argument("--tolerance-ms", type=float, default=50.0,
+                   help="image/point-cloud pairing tolerance (default 50 ms)")  # fmt: skip
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data_dir", type=Path, help="dataset root or infrastructure-side folder")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--sequence", default=None, help="map only this sequence id")
+    add_pipeline_arguments(p)
+    p.add_argument("--origin", default=None, metavar="LAT,LON",
+                   help="WGS84 origin of the sensor frame: RFC 7946 GeoJSON and Lanelet2 OSM")  # fmt: skip
+    p.add_argument("--no-pictures", action="store_true", help="skip the PNG pictures")
+    p.add_argument("--force", action="store_true", help="replace an existing output directory")
+
+
+def build_config(args: argparse.Namespace):
+    """The resolved ``PipelineConfig`` from ``--config``, the flags and ``--set``."""
+    import dataclasses
+    import importlib.util
+
+    from irujax.config import apply_overrides
+    from irujax.pipeline import PipelineConfig
+
+    cfg = PipelineConfig()
+    if args.config is not None:
+        if not args.config.is_file():
+            raise ConfigError("no such config file", path=args.config, field="--config")
+        spec = importlib.util.spec_from_file_location("irujax_user_config", args.config)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        if not hasattr(module, "get_config"):
+            raise ConfigError("defines no get_config()", path=args.config, field="--config")
+        cfg = module.get_config()
+        if not isinstance(cfg, PipelineConfig):
+            raise ConfigError("get_config() must return a PipelineConfig", path=args.config,
+                              field="--config")  # fmt: skip
+    try:
+        cfg = dataclasses.replace(cfg, modality=args.modality, fusion_method=args.fusion,
+                                  max_frames=args.frames)  # fmt: skip
+    except ValueError as e:
+        raise ConfigError(str(e), field="--frames") from None
+    return apply_overrides(cfg, args.set)
+
+
+def setup_runtime(device: str | None) -> None:
+    from irujax import runtime
+
+    runtime.enable_compilation_cache()
+    if device is not None:
+        runtime.select_device(device)
+
+
+def select_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float):
+    from irujax import io
+    from irujax.errors import MissingDataError
+
+    seqs = io.open_dataset(data_dir, tolerance_ms=tolerance_ms)
+    if sequence is not None:
+        seqs = [s for s in seqs if s.sequence_id == sequence]
+        if not seqs:
+            raise MissingDataError(f"no sequence {sequence!r}", path=data_dir, field="--sequence")
+    if not seqs:
+        raise MissingDataError("no sequences found", path=data_dir, field="data_info.json")
+    return seqs
+
+
+def sequence_dirname(seq) -> str:
+    return "_".join(p for p in (seq.intersection, seq.sequence_id) if p) or "sequence"
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from irujax import atomic, mapping
+
+    cfg = build_config(args)
+    origin = parse_origin(args.origin)
+    seqs = select_sequences(args.data_dir, args.sequence, args.tolerance_ms)
+    with atomic.output_directory(args.out, force=args.force) as tmp:
+        setup_runtime(args.device)
+        nets = mapping.load_networks(cfg, args.camera_model, args.bev_model)
+        for seq in seqs:
+            target = tmp if len(seqs) == 1 else tmp / sequence_dirname(seq)
+            n = min(len(seq), cfg.max_frames or len(seq))
+            with tqdm(total=n, unit="frame", desc=sequence_dirname(seq),
+                      disable=args.quiet, leave=False) as bar:  # fmt: skip
+                smap = mapping.map_sequence(seq, cfg, nets, on_frames=bar.update)
+            summ = mapping.write_outputs(target, smap, origin_latlon=origin,
+                                         pictures=not args.no_pictures)  # fmt: skip
+            if not args.quiet:
+                print(mapping.format_summary(summ))
+    if not args.quiet:
+        print(f"wrote {args.out}")
+    return 0
