@@ -17,8 +17,9 @@ k-NN (``knn_mean_distance``): for every point, the mean Euclidean distance to it
 radius ``r`` visits every point within ``r``; if at least ``k`` points lie within ``r`` (or all
 ``num_valid`` do), the ``k`` nearest are among them and the result is exact. Points for which
 neither holds are re-queried on a grid rebuilt with ``2 r``, until none is left (the loop ends
-at the latest when ``r`` exceeds the cloud's diameter). The caller picks the first radius; a
-good one holds about ``k`` points for most queries.
+at the latest when ``r`` exceeds the cloud's diameter; for finite coordinates). The caller
+picks the first radius; a good one holds about ``k`` points for most queries. Coordinates must
+be finite: a NaN or inf point has no neighbours (mean 0, count 0) and links to nothing.
 
 Connected components (``connected_components``): points ``i, j`` are linked when
 ``|p_i - p_j| <= eps``. Parallel union-find by hooking: every thread finds the roots of itself
@@ -38,6 +39,10 @@ _GRID_DIM = 128
 # at distance ``r`` is never lost to rounding in the cell-range computation; the exact test on
 # the squared distance then decides.
 _QUERY_INFLATE = 1.0 + 1e-5
+# The k-NN growth loop stops doubling here (metres, far beyond any scene): a last pass then
+# accepts what it found. Only non-finite coordinates can get that far (a NaN or inf point has
+# no neighbour; it gets mean distance 0 and 0 neighbours).
+_MAX_RADIUS = 1.0e6
 
 
 @wp.func
@@ -57,6 +62,7 @@ def _knn_query(
     num_valid: int,
     k: int,
     radius: float,
+    last_pass: int,
     # Outputs:
     best_d2: wp.array2d[float],
     mean_distance_out: wp.array[float],
@@ -74,7 +80,7 @@ def _knn_query(
     while wp.hash_grid_query_next(query, other):
         d = points[other] - p
         d2 = wp.dot(d, d)
-        if d2 > r2:
+        if not (d2 <= r2):  # also rejects NaN
             continue
         pos = found
         if found < k:
@@ -88,14 +94,14 @@ def _knn_query(
             best_d2[point_id, pos] = best_d2[point_id, pos - 1]
             pos -= 1
         best_d2[point_id, pos] = d2
-    if found < k and found < num_valid:
+    if found < k and found < num_valid and last_pass == 0:
         out = wp.atomic_add(num_incomplete_out, 0, 1)
         incomplete_ids_out[out] = point_id
         return
     total = float(0.0)  # noqa: UP018  (Warp: a dynamic variable)
     for m in range(found):
         total += wp.sqrt(best_d2[point_id, m])
-    mean_distance_out[point_id] = total / float(found)
+    mean_distance_out[point_id] = total / float(wp.max(found, 1))
     num_neighbors_out[point_id] = found
 
 
@@ -158,7 +164,7 @@ def _hook_neighbors(
         if other <= point_id:
             continue  # each link is handled once, from its smaller end
         d = points[other] - p
-        if wp.dot(d, d) > eps2:
+        if not (wp.dot(d, d) <= eps2):  # also rejects NaN
             continue
         other_root = _find_root(parent, other)
         if other_root != root:
@@ -234,20 +240,21 @@ def _knn_mean_distance(
     incomplete_ids = wp.empty(n, dtype=wp.int32, device=device)
     num_incomplete = wp.zeros(1, dtype=wp.int32, device=device)
     num_queries = n
-    r = float(radius)
+    r = min(float(radius), _MAX_RADIUS)
     while num_queries > 0:
+        last_pass = int(r >= _MAX_RADIUS)
         grid.build(valid_points, r)
         num_incomplete.zero_()
         wp.launch(
             _knn_query,
             dim=num_queries,
-            inputs=[grid.id, valid_points, query_ids, n, k, r],
+            inputs=[grid.id, valid_points, query_ids, n, k, r, last_pass],
             outputs=[best_d2, mean_distance, num_neighbors, num_incomplete, incomplete_ids],
             device=device,
         )
         num_queries = _read_int(num_incomplete)
         query_ids, incomplete_ids = incomplete_ids, query_ids
-        r *= 2.0
+        r = min(2.0 * r, _MAX_RADIUS)
 
 
 def _connected_components(

@@ -130,3 +130,23 @@ def test_bridges_pass_the_transfer_guard(device):
         m, r = f(pts, nv)
         m.block_until_ready()
     assert jax.device_get(m).shape == (500,)
+
+
+def test_non_finite_points_terminate_and_stay_alone(device):
+    """A NaN or inf point (which the stages' inputs should never hold) neither hangs the k-NN
+    growth loop nor links to anything; it gets mean distance 0 and no neighbours."""
+    rng = np.random.default_rng(3)
+    pts = rng.random((50, 3)).astype(np.float32)
+    pts[7] = np.nan
+    pts[8] = (np.inf, 0.0, 0.0)
+    nv = np.array([50], np.int32)
+    mean, count = knb.knn_mean_distance(jnp.asarray(pts), jnp.asarray(nv), 5, 0.1)
+    assert float(mean[7]) == 0.0 and int(count[7]) == 0
+    assert np.isfinite(np.asarray(mean)).all()
+    finite = np.isfinite(pts).all(1)
+    d, _ = cKDTree(pts[finite].astype(np.float64)).query(pts[finite].astype(np.float64), 5)
+    # finite points: exact k-NN among the finite points (the non-finite ones are never within r)
+    np.testing.assert_allclose(np.asarray(mean)[finite], d.mean(1), rtol=1e-5, atol=1e-6)
+    (root,) = knb.connected_components(jnp.asarray(pts), jnp.asarray(nv), 10.0)
+    root = np.asarray(root)
+    assert root[7] == 7 and root[8] == 8 and (root[finite] == 0).all()
