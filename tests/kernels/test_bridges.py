@@ -133,8 +133,10 @@ def test_bridges_pass_the_transfer_guard(device):
 
 
 def test_non_finite_points_terminate_and_stay_alone(device):
-    """A NaN or inf point (which the stages' inputs should never hold) neither hangs the k-NN
-    growth loop nor links to anything; it gets mean distance 0 and no neighbours."""
+    """A NaN or inf point neither hangs the k-NN growth loop nor links to anything.
+
+    (The stages' inputs should never hold one; it gets mean distance 0 and no neighbours.)
+    """
     rng = np.random.default_rng(3)
     pts = rng.random((50, 3)).astype(np.float32)
     pts[7] = np.nan
