@@ -1,0 +1,422 @@
+"""Roadside camera: pinhole rays, static precomputation, per-frame movers, image formation.
+
+Static parts are rendered once per sequence (``render_static``): every pixel's primary ray is
+cast against the ground and the street furniture; ground hits get the box-filtered surface
+(``irujax.sim.surface``) over the pixel's ground footprint (the ground points of the pixel's
+corner rays), object hits their face material; a shadow ray from every hit towards the sun
+(same hit routine) gives the static shadows. The result is split into a sun-lit and a sky-lit
+radiance image so that a frame only has to cast its moving objects (``render_frame``): the
+primary rays against the movers of the pixel's 16x16 tile (candidate lists from the movers'
+projected bounding boxes and their ground shadows), and one shadow ray per pixel against the
+same tiles' shadow candidates. Image formation (linear light, then the camera): aerial haze,
+auto exposure with a random offset, Poisson-Gaussian noise, vignetting, optics blur,
+white balance, saturation, an S-shaped tone curve with highlight clipping, sRGB, 8 bits; the
+JPEG is written by the caller.
+
+Labels (per pixel, uint8 class ids): the paint of map classes covering at least half of the
+pixel footprint on the ground, where the ground is the first thing the pixel sees; everything
+else (occluders, distractor paint, objects, sky) is background.
+"""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from irujax.sim import raycast as rc
+from irujax.sim import surface
+from irujax.sim import texture
+
+TILE = 16
+
+
+class StaticImage(NamedTuple):
+    """Per-pixel static render, tiled: arrays are (T, P) with T tiles of P = TILE² pixels."""
+
+    t: Float[Array, "t p"]  # distance to the static hit (inf for sky)
+    point: Float[Array, "t p 3"]  # static hit point
+    normal: Float[Array, "t p 3"]
+    sun_rad: Float[Array, "t p 3"]  # albedo * sun irradiance * cos * static visibility
+    sky_rad: Float[Array, "t p 3"]  # albedo * sky irradiance * sky factor (or sky radiance)
+    label: Int[Array, "t p"]
+    is_ground: Float[Array, "t p"]
+    dirs: Float[Array, "t p 3"]
+
+
+def pixel_rays(K: np.ndarray, R_lidar_cam: np.ndarray, width: int, height: int, du=0.0, dv=0.0):
+    """(H, W, 3) unit ray directions (sensor frame) through pixel centres ``(u + du, v + dv)``
+    (pixel centres at integer coordinates)."""
+    u, v = np.meshgrid(np.arange(width, dtype=np.float64) + du, np.arange(height, dtype=np.float64) + dv)
+    pix = np.stack([u, v, np.ones_like(u)], -1)
+    d_cam = pix @ np.linalg.inv(K).T
+    d = d_cam @ np.asarray(R_lidar_cam).T
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def to_tiles(a: np.ndarray, tile: int = TILE) -> np.ndarray:
+    """(H, W, ...) -> (T, tile*tile, ...) with H, W padded up to multiples of ``tile`` (edge)."""
+    H, W = a.shape[:2]
+    Hp, Wp = -(-H // tile) * tile, -(-W // tile) * tile
+    pad = [(0, Hp - H), (0, Wp - W)] + [(0, 0)] * (a.ndim - 2)
+    a = np.pad(a, pad, mode="edge")
+    a = a.reshape(Hp // tile, tile, Wp // tile, tile, *a.shape[2:])
+    a = np.moveaxis(a, 2, 1)
+    return a.reshape((Hp // tile) * (Wp // tile), tile * tile, *a.shape[4:])
+
+
+def from_tiles(a, height: int, width: int, tile: int = TILE):
+    """Inverse of ``to_tiles`` (crops the padding); works on NumPy or JAX arrays."""
+    Hp, Wp = -(-height // tile) * tile, -(-width // tile) * tile
+    rest = a.shape[2:]
+    a = a.reshape(Hp // tile, Wp // tile, tile, tile, *rest)
+    a = jnp.moveaxis(a, 2, 1) if isinstance(a, jax.Array) else np.moveaxis(a, 2, 1)
+    return a.reshape(Hp, Wp, *rest)[:height, :width]
+
+
+def _material_albedo(mat, n_z, z_rel):
+    """Albedo (n, 3) and LiDAR reflectivity (n,), retro (n,) of object hits from material rows."""
+    top = mat[:, 0:3]
+    side = mat[:, 3:6]
+    upper = mat[:, 6:9]
+    split = mat[:, 9]
+    is_top = n_z > 0.7
+    albedo = jnp.where(is_top[:, None], top, jnp.where((z_rel > split)[:, None], upper, side))
+    rho = jnp.where(z_rel > split, mat[:, 11], mat[:, 10])
+    return albedo, rho, mat[:, 12]
+
+
+def object_bottom(kind, index, prims: rc.Prims):
+    """z of the bottom of each hit primitive (for the window band of vehicles)."""
+    b = prims.boxes
+    bi = jnp.clip(index, 0, b.center.shape[0] - 1)
+    zb = b.center[bi, 2] - b.half[bi, 2]
+    c = prims.cylinders
+    ci = jnp.clip(index, 0, c.center.shape[0] - 1)
+    zc = c.z_range[ci, 0]
+    s = prims.spheres
+    si = jnp.clip(index, 0, s.center.shape[0] - 1)
+    zs = s.center[si, 2] - s.radius[si]
+    return jnp.where(kind == rc.KIND_BOX, zb, jnp.where(kind == rc.KIND_CYLINDER, zc, zs))
+
+
+def object_material(kind, index, box_mat, cyl_mat, sph_mat):
+    bm = box_mat[jnp.clip(index, 0, box_mat.shape[0] - 1)]
+    cm = cyl_mat[jnp.clip(index, 0, cyl_mat.shape[0] - 1)]
+    sm = sph_mat[jnp.clip(index, 0, sph_mat.shape[0] - 1)]
+    return jnp.where((kind == rc.KIND_BOX)[:, None], bm, jnp.where((kind == rc.KIND_CYLINDER)[:, None], cm, sm))
+
+
+def sky_radiance(dirs, light):
+    """Background radiance for rays that hit nothing (gradient, sun glow, clouds)."""
+    sun = light[0:3]
+    zen, hor = light[9:12], light[12:15]
+    cloud = light[16]
+    el = jnp.clip(dirs[..., 2], 0.0, 1.0)
+    w = jnp.sqrt(el)[..., None]
+    base = hor * (1 - w) + zen * w
+    cosg = jnp.clip(jnp.sum(dirs * sun, axis=-1), -1.0, 1.0)
+    glow = (0.6 * jnp.exp((cosg - 1.0) / 0.02) + 0.25 * jnp.exp((cosg - 1.0) / 0.3)) * (1.0 - cloud)
+    # clouds: noise on a plane 1 km up
+    tz = 1000.0 / jnp.maximum(dirs[..., 2], 0.02)
+    cx, cy = dirs[..., 0] * tz, dirs[..., 1] * tz
+    cn = texture.fbm(cx, cy, 600.0, 4, 71.0)
+    cov = jnp.clip((cn - (0.75 - 0.5 * cloud)) * 4.0, 0.0, 1.0)[..., None]
+    cloud_col = jnp.full_like(base, 0.85)
+    return base * (1 - cov) + cloud_col * cov + glow[..., None]
+
+
+def render_static(
+    origin: Float[Array, "3"],
+    dirs: Float[Array, "t p 3"],
+    dirs_u: Float[Array, "t p 3"],
+    dirs_v: Float[Array, "t p 3"],
+    ground: rc.Ground,
+    prims: rc.Prims,
+    box_mat: Float[Array, "nb 13"],
+    cyl_mat: Float[Array, "nc 13"],
+    sph_mat: Float[Array, "ns 13"],
+    tables: surface.SurfaceTables,
+    light: Float[Array, "20"],
+) -> StaticImage:
+    """The static part of the image (see the module docstring).
+
+    ``dirs_u`` / ``dirs_v`` are the rays through the pixel corners' offsets (+0.5, 0) and
+    (0, +0.5) minus (-0.5, 0) / (0, -0.5) are formed from ``dirs`` itself: the footprint is
+    ``ground(d_u) - ground(d_-u)``; here ``dirs_u`` holds the ``(+0.5, 0)`` rays and ``dirs_v``
+    the ``(0, +0.5)`` rays, the opposite corners are mirrored about the centre ray.
+    """
+    T, P = dirs.shape[:2]
+    n = T * P
+    d = dirs.reshape(n, 3)
+    o = jnp.broadcast_to(origin, d.shape)
+    hit = rc.cast(o, d, prims, ground, t_max=3000.0)
+    t = hit.t
+    finite = jnp.isfinite(t)
+    p = o + jnp.where(finite, t, 0.0)[:, None] * d
+    # ground footprint: ground hits of the half-pixel-offset rays (mirrored for the other side)
+    ox, oy, oz = origin[0], origin[1], origin[2]
+
+    def ground_point(dd):
+        tg = rc._ground_t(ox, oy, oz, dd[:, 0], dd[:, 1], dd[:, 2], ground.coef)
+        tg = jnp.where(jnp.isfinite(tg), tg, 3000.0)
+        return o + tg[:, None] * dd
+
+    du = dirs_u.reshape(n, 3)
+    dv = dirs_v.reshape(n, 3)
+    du_m = 2.0 * d - du
+    dv_m = 2.0 * d - dv
+    Ju = ground_point(du) - ground_point(du_m)
+    Jv = ground_point(dv) - ground_point(dv_m)
+    jac = jnp.stack([Ju[:, 0], Ju[:, 1], Jv[:, 0], Jv[:, 1]], axis=-1)
+    jac = jnp.clip(jac, -50.0, 50.0)
+    is_ground = hit.kind == rc.KIND_GROUND
+    surf = surface.evaluate(p[:, :2], jac, tables)
+    mat = object_material(hit.kind, hit.index, box_mat, cyl_mat, sph_mat)
+    z_rel = p[:, 2] - object_bottom(hit.kind, hit.index, prims)
+    obj_alb, _, _ = _material_albedo(mat, hit.normal[:, 2], z_rel)
+    # object texture: a little noise so boxes are not flat colour
+    grain = texture.value_noise(p[:, 0] + p[:, 2], p[:, 1] - p[:, 2], 0.5, jnp.float32(9.0))
+    obj_alb = obj_alb * (0.9 + 0.2 * grain)[:, None]
+    albedo = jnp.where(is_ground[:, None], surf.albedo, obj_alb)
+    # shadows of the static world (shadow rays through the same hit routine)
+    sun = light[0:3]
+    sdir = jnp.broadcast_to(sun, d.shape)
+    shadow = rc.cast(p, sdir, prims, None, t_max=3000.0)
+    vis = jnp.where(jnp.isfinite(shadow.t), 0.0, 1.0)
+    cos_sun = jnp.clip(jnp.sum(hit.normal * sun, axis=-1), 0.0, 1.0)
+    sky_fac = 0.5 * (1.0 + hit.normal[:, 2])
+    sun_rad = albedo * light[3:6] * (cos_sun * vis)[:, None]
+    sky_rad = albedo * light[6:9] * sky_fac[:, None]
+    sky_rad = jnp.where(finite[:, None], sky_rad, sky_radiance(d, light))
+    sun_rad = jnp.where(finite[:, None], sun_rad, 0.0)
+    label = jnp.where(is_ground, surf.label, 0)
+    return StaticImage(t.reshape(T, P), p.reshape(T, P, 3), hit.normal.reshape(T, P, 3),
+                       sun_rad.reshape(T, P, 3), sky_rad.reshape(T, P, 3), label.reshape(T, P),
+                       is_ground.astype(jnp.float32).reshape(T, P), dirs)
+
+
+# ------------------------------------------------------------------------------------------
+# Per-frame movers: tile binning
+# ------------------------------------------------------------------------------------------
+
+
+def _box_corners(center, half, yaw):
+    s = jnp.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], jnp.float32)
+    c, sn = jnp.cos(yaw), jnp.sin(yaw)
+    lx = s[None, :, 0] * half[:, None, 0]
+    ly = s[None, :, 1] * half[:, None, 1]
+    lz = s[None, :, 2] * half[:, None, 2]
+    x = center[:, None, 0] + c[:, None] * lx - sn[:, None] * ly
+    y = center[:, None, 1] + sn[:, None] * lx + c[:, None] * ly
+    z = center[:, None, 2] + lz
+    return jnp.stack([x, y, z], -1)  # (m, 8, 3)
+
+
+def _cyl_corners(center, z_range, radius):
+    s = jnp.array([[sx, sy] for sx in (-1, 1) for sy in (-1, 1)], jnp.float32)
+    x = center[:, None, 0] + s[None, :, 0] * radius[:, None]
+    y = center[:, None, 1] + s[None, :, 1] * radius[:, None]
+    lo = jnp.stack([x, y, jnp.broadcast_to(z_range[:, None, 0], x.shape)], -1)
+    hi = jnp.stack([x, y, jnp.broadcast_to(z_range[:, None, 1], x.shape)], -1)
+    return jnp.concatenate([lo, hi], axis=1)
+
+
+def _screen_boxes(corners, valid, P_34, width, height, sun, ground: rc.Ground, margin=2.0):
+    """Pixel bounding boxes (umin, umax, vmin, vmax) of primitives (body) and of body + ground
+    shadow, plus a depth key. Corners behind the camera make the box cover the whole image."""
+    m = corners.shape[0]
+    zg = rc.ground_height(corners[..., 0], corners[..., 1], ground)
+    h = jnp.maximum(corners[..., 2] - zg, 0.0)
+    sz = jnp.maximum(sun[2], 0.05)
+    shadow = corners - (h / sz)[..., None] * sun
+    pts = jnp.concatenate([corners, shadow], axis=1)  # (m, 16, 3)
+    hom = jnp.concatenate([pts, jnp.ones(pts.shape[:-1] + (1,), pts.dtype)], -1) @ P_34.T
+    zc = hom[..., 2]
+    behind = jnp.any(zc < 0.1, axis=1)
+    u = hom[..., 0] / jnp.maximum(zc, 0.1)
+    v = hom[..., 1] / jnp.maximum(zc, 0.1)
+    big = 1e7
+
+    def bbox(uu, vv, beh):
+        umin = jnp.where(beh, -big, jnp.min(uu, 1) - margin)
+        umax = jnp.where(beh, big, jnp.max(uu, 1) + margin)
+        vmin = jnp.where(beh, -big, jnp.min(vv, 1) - margin)
+        vmax = jnp.where(beh, big, jnp.max(vv, 1) + margin)
+        return jnp.stack([umin, umax, vmin, vmax], -1)
+
+    behind_body = jnp.any(zc[:, :8] < 0.1, axis=1)
+    body = bbox(u[:, :8], v[:, :8], behind_body)
+    both = bbox(u, v, behind)
+    # entirely behind the camera: cannot be seen (its shadow still can)
+    valid_body = valid & ~jnp.all(zc[:, :8] < 0.1, axis=1)
+    valid_both = valid & ~jnp.all(zc < 0.1, axis=1)
+    depth = jnp.min(jnp.where(zc[:, :8] > 0, zc[:, :8], 0.0), axis=1)
+    off = jnp.array([big, -big, big, -big], jnp.float32)
+    body = jnp.where(valid_body[:, None], body, off)
+    both = jnp.where(valid_both[:, None], both, off)
+    del m, width, height
+    return body, both, depth
+
+
+def _tile_candidates(bbox, depth, width: int, height: int, k: int, tile: int = TILE):
+    """(T, k) indices of the primitives whose box overlaps each tile, nearest first; -1 pads.
+    Also returns the number of overlapping primitives per tile (to detect overflow)."""
+    ntx, nty = -(-width // tile), -(-height // tile)
+    ty, tx = jnp.meshgrid(jnp.arange(nty), jnp.arange(ntx), indexing="ij")
+    u0 = (tx.reshape(-1) * tile).astype(jnp.float32) - 0.5
+    v0 = (ty.reshape(-1) * tile).astype(jnp.float32) - 0.5
+    u1, v1 = u0 + tile, v0 + tile
+    ov = ((bbox[None, :, 1] >= u0[:, None]) & (bbox[None, :, 0] <= u1[:, None])
+          & (bbox[None, :, 3] >= v0[:, None]) & (bbox[None, :, 2] <= v1[:, None]))
+    score = jnp.where(ov, 1e6 - depth[None, :], -1.0)
+    kk = min(k, bbox.shape[0])
+    top, idx = jax.lax.top_k(score, kk)
+    idx = jnp.where(top > 0, idx, -1).astype(jnp.int32)
+    if kk < k:
+        idx = jnp.pad(idx, ((0, 0), (0, k - kk)), constant_values=-1)
+    return idx, jnp.sum(ov, axis=1)
+
+
+class FrameImage(NamedTuple):
+    radiance: Float[Array, "t p 3"]
+    label: Int[Array, "t p"]
+    covered: Float[Array, "t p"]
+    overflow: Int[Array, ""]
+
+
+def render_movers(
+    static: StaticImage,
+    origin: Float[Array, "3"],
+    movers: rc.Prims,
+    box_mat: Float[Array, "nb 13"],
+    cyl_mat: Float[Array, "nc 13"],
+    ground: rc.Ground,
+    P_34: Float[Array, "3 4"],
+    light: Float[Array, "20"],
+    *,
+    width: int,
+    height: int,
+    k_box: int = 8,
+    k_cyl: int = 4,
+) -> FrameImage:
+    """Composites the moving objects (primary hits and cast shadows) over the static render."""
+    sun = light[0:3]
+    b, c = movers.boxes, movers.cylinders
+    bc = _box_corners(b.center, b.half, b.yaw)
+    cc = _cyl_corners(c.center, c.z_range, c.radius)
+    b_body, b_both, b_depth = _screen_boxes(bc, b.valid, P_34, width, height, sun, ground)
+    c_body, c_both, c_depth = _screen_boxes(cc, c.valid, P_34, width, height, sun, ground)
+    cand_b, nb = _tile_candidates(b_body, b_depth, width, height, k_box)
+    cand_c, nc = _tile_candidates(c_body, c_depth, width, height, k_cyl)
+    shad_b, sb = _tile_candidates(b_both, b_depth, width, height, k_box)
+    shad_c, sc = _tile_candidates(c_both, c_depth, width, height, k_cyl)
+    overflow = (jnp.sum(nb > k_box) + jnp.sum(nc > k_cyl) + jnp.sum(sb > k_box) + jnp.sum(sc > k_cyl)).astype(jnp.int32)
+    T, P = static.t.shape
+    o = jnp.broadcast_to(origin, (T, P, 3))
+    no_sph = rc.Spheres(jnp.zeros((1, 3)), jnp.ones((1,)), jnp.zeros((1,), bool))
+    mp = rc.Prims(b, c, no_sph)
+    hit = rc.cast_binned(o, static.dirs, mp, None, cand_b, cand_c, t_max=3000.0)
+    covered = hit.t < static.t
+    p_m = o + jnp.where(covered, hit.t, 0.0)[..., None] * static.dirs
+    # one shadow ray per pixel from whatever it sees first, against the movers
+    p_first = jnp.where(covered[..., None], p_m, static.point)
+    sdir = jnp.broadcast_to(sun, p_first.shape)
+    sh = rc.cast_binned(p_first, sdir, mp, None, shad_b, shad_c, t_max=3000.0)
+    vis = jnp.where(jnp.isfinite(sh.t), 0.0, 1.0)
+    # mover shading
+    kind = hit.kind.reshape(-1)
+    index = hit.index.reshape(-1)
+    mat = object_material(kind, index, box_mat, cyl_mat, cyl_mat[:1])
+    z_rel = p_m.reshape(-1, 3)[:, 2] - object_bottom(kind, index, mp)
+    n = hit.normal.reshape(-1, 3)
+    alb, _, _ = _material_albedo(mat, n[:, 2], z_rel)
+    cos_sun = jnp.clip(n @ sun, 0.0, 1.0)
+    sky_fac = 0.5 * (1.0 + n[:, 2])
+    visf = vis.reshape(-1)
+    mover_rad = alb * (light[3:6] * (cos_sun * visf)[:, None] + light[6:9] * sky_fac[:, None])
+    # glass and paint reflect some sky
+    spec = 0.04 * (1.0 - jnp.abs(jnp.sum(n * static.dirs.reshape(-1, 3), -1)))
+    mover_rad = mover_rad + spec[:, None] * light[12:15]
+    static_rad = static.sky_rad + static.sun_rad * vis[..., None]
+    rad = jnp.where(covered[..., None], mover_rad.reshape(T, P, 3), static_rad)
+    label = jnp.where(covered, 0, static.label)
+    return FrameImage(rad, label, covered.astype(jnp.float32), overflow)
+
+
+# ------------------------------------------------------------------------------------------
+# Image formation
+# ------------------------------------------------------------------------------------------
+
+
+def _gauss_kernel(sigma: float, radius: int):
+    x = np.arange(-radius, radius + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (x / max(sigma, 1e-3)) ** 2)
+    return (k / k.sum()).astype(np.float32)
+
+
+def blur(img, sigma: float):
+    """Separable Gaussian blur of an (H, W, 3) image (static ``sigma`` in pixels)."""
+    if sigma < 0.15:
+        return img
+    r = int(np.ceil(2.5 * sigma))
+    k = jnp.asarray(_gauss_kernel(sigma, r))
+    pad = jnp.pad(img, ((r, r), (r, r), (0, 0)), mode="edge")
+    H, W = img.shape[:2]
+    acc = jnp.zeros((H + 2 * r, W, 3), img.dtype)
+    for i in range(2 * r + 1):
+        acc = acc + k[i] * pad[:, i:i + W]
+    out = jnp.zeros((H, W, 3), img.dtype)
+    for i in range(2 * r + 1):
+        out = out + k[i] * acc[i:i + H]
+    return out
+
+
+def haze(radiance, t, light):
+    """Aerial perspective: attenuation towards the horizon colour with distance."""
+    tt = jnp.where(jnp.isfinite(t), t, 1e5)
+    tau = jnp.exp(-tt / light[15])[..., None]
+    air = light[12:15] * 0.9
+    return jnp.where(jnp.isfinite(t)[..., None], radiance * tau + air * (1.0 - tau), radiance)
+
+
+def develop(
+    radiance: Float[Array, "h w 3"],
+    exposure: Float[Array, ""],
+    style: Float[Array, "16"],
+    noise: Float[Array, "h w 3"],
+    *,
+    blur_sigma: float,
+) -> Float[Array, "h w 3"]:
+    """Camera: exposure, Poisson-Gaussian noise, vignetting, blur, colour, tone curve -> [0, 1]."""
+    H, W = radiance.shape[:2]
+    y = radiance * exposure
+    yy, xx = jnp.meshgrid(jnp.linspace(-1.0, 1.0, H), jnp.linspace(-1.0, 1.0, W), indexing="ij")
+    r2 = (xx * xx + yy * yy * (H / W) ** 2) / (1.0 + (H / W) ** 2)
+    y = y * (1.0 - style[10] * r2)[..., None]
+    y = y * style[1:4]  # white balance
+    var = style[7] * jnp.clip(y, 0.0, None) + style[8]
+    y = y + jnp.sqrt(var) * noise
+    y = blur(y, blur_sigma)
+    # saturation about the luminance
+    lum = (0.2126 * y[..., 0] + 0.7152 * y[..., 1] + 0.0722 * y[..., 2])[..., None]
+    y = lum + (y - lum) * style[4]
+    # filmic-ish tone curve with a soft shoulder, contrast and black lift, then sRGB
+    y = jnp.clip(y, 0.0, None)
+    y = y / (1.0 + 0.15 * y)  # highlight roll-off (still clips above ~1.2)
+    y = jnp.clip(y * 1.15, 0.0, 1.0)
+    g = jnp.where(y <= 0.0031308, 12.92 * y, 1.055 * jnp.power(jnp.maximum(y, 1e-8), 1 / 2.4) - 0.055)
+    c = style[5]
+    g = jnp.clip(0.5 + (g - 0.5) * c, 0.0, 1.0)
+    g = style[6] + (1.0 - style[6]) * g
+    return jnp.clip(g, 0.0, 1.0)
+
+
+def auto_exposure(static_sun: np.ndarray, static_sky: np.ndarray, is_ground: np.ndarray, ev: float) -> float:
+    """Exposure so that the ground's median radiance maps to mid-grey (0.18), times 2**ev."""
+    rad = static_sun + static_sky
+    lum = 0.2126 * rad[..., 0] + 0.7152 * rad[..., 1] + 0.0722 * rad[..., 2]
+    g = lum[is_ground > 0.5]
+    ref = float(np.median(g)) if g.size else float(np.median(lum))
+    return float(0.18 / max(ref, 1e-4) * 2.0**ev)

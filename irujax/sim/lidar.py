@@ -1,0 +1,157 @@
+"""Roadside LiDAR model: horizon-dense beam table, intensity, drop-outs, noise (SIMULATOR.md §2-3).
+
+**Beam table.** A static LiDAR at height ``h`` with elevation spacing ``dθ(d)`` and azimuth
+step ``dφ`` puts ``ρ(d) = h / ((h² + d²) · d · dθ · dφ)`` points per m² on flat ground at
+distance ``d``. ``elevation_table`` inverts that: starting at the lowest beam it places each next
+beam ``dθ(d) = h / ((h² + d²) d ρ(d) dφ)`` higher, for a target density ``ρ(d)`` (default: the
+exponential fitted to the paper's Table 5, ``A exp(-d / 25.5 m)``, scaled), until the ground
+band ends; the remaining lines are spread evenly up to the top of the field of view. The table
+is explicit (degrees, as firmware stores it).
+
+**Intensity** (calibrated reflectivity; the sensor removes the 1/R² term, the incidence term
+stays): ``r = ρ_d cos α + ρ_retro cos(α)^0.3`` (glass beads in paint retro-reflect towards
+grazing), reported as ``I = clip(gain · r^γ, 0, 1)`` with a per-sensor gain and a low-value
+boosting exponent, times log-normal noise, quantised to k/255.
+
+**Drop-outs.** A return needs raw power ``r / R² · exp(-2 κ R)`` above the power of a 10 %
+target at ``R_min`` (220-260 m); around the threshold the keep probability is logistic in the
+SNR (width 0.2), plus a random drop of 1-3 %.
+
+**Noise.** Range noise ``σ = σ0 + k R`` (1.5-2 cm + 2e-4 R), growing as the SNR falls;
+optional per-frame angular jitter of the beams (0.01-0.03°).
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class LidarSpec:
+    """One roadside LiDAR.
+
+    Attributes:
+      elevations_deg: (L,) beam elevations in the sensor frame, ascending (explicit table).
+      azimuths_deg: (C,) column azimuths, ascending (0 = sensor +x, positive = left).
+      origin: (3,) sensor centre in the virtual-LiDAR frame, metres.
+      R_tilt: (3, 3) sensor axes in the virtual-LiDAR frame (small tilt).
+      max_range: returns beyond this are dropped (280 m).
+      fov_deg: horizontal field of view the cloud is cropped to (±fov/2).
+      gain, gamma: intensity mapping ``clip(gain · r^gamma)``.
+      intensity_noise: log-normal sigma of the intensity.
+      rho_min, r_min: detection threshold: a ``rho_min`` target is just detected at ``r_min``.
+      threshold_width: logistic width of the keep probability in SNR units.
+      random_drop: probability of dropping any return.
+      range_sigma0, range_sigma_k: range noise ``σ0 + k R`` (metres).
+      atmosphere: two-way attenuation coefficient κ (1/m).
+      divergence_deg: beam divergence (spot size on the ground).
+      jitter_deg: per-frame angular jitter sigma (0 = a repeating scan pattern).
+    """
+
+    elevations_deg: np.ndarray
+    azimuths_deg: np.ndarray
+    origin: np.ndarray
+    R_tilt: np.ndarray
+    max_range: float = 280.0
+    fov_deg: float = 100.0
+    gain: float = 0.6
+    gamma: float = 0.5
+    intensity_noise: float = 0.15
+    rho_min: float = 0.1
+    r_min: float = 240.0
+    threshold_width: float = 0.2
+    random_drop: float = 0.02
+    range_sigma0: float = 0.017
+    range_sigma_k: float = 2e-4
+    atmosphere: float = 0.001
+    divergence_deg: float = 0.06
+    jitter_deg: float = 0.0
+
+    @property
+    def num_rays(self) -> int:
+        return len(self.elevations_deg) * len(self.azimuths_deg)
+
+    def directions(self) -> np.ndarray:
+        """(L*C, 3) unit ray directions in the virtual-LiDAR frame, row-major (line, column)."""
+        el = np.radians(np.asarray(self.elevations_deg, float))[:, None]
+        az = np.radians(np.asarray(self.azimuths_deg, float))[None, :]
+        d = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az),
+                      np.broadcast_to(np.sin(el), (el.shape[0], az.shape[1]))], -1).reshape(-1, 3)
+        return d @ np.asarray(self.R_tilt, float).T
+
+
+def paper_density(d: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """The exponential fit to the paper's Table 5 (54/42/25/20/11 pts/m² at 20..60 m):
+    ``126 exp(-d / 25.5)`` pts/m², times ``scale``."""
+    return scale * 126.0 * np.exp(-np.asarray(d, float) / 25.5)
+
+
+PAPER_TABLE5 = {"15-25": 54.0, "25-35": 42.0, "35-45": 25.0, "45-55": 20.0, "55-65": 11.0}
+"""The paper's single-intersection ground density per distance band (pts/m²)."""
+
+
+def elevation_table(
+    height: float,
+    *,
+    num_lines: int = 300,
+    fov_deg: tuple[float, float] = (-20.0, 20.0),
+    azimuth_step_deg: float = 0.2,
+    density=None,
+    d_far: float = 120.0,
+    min_step_deg: float = 0.02,
+    max_step_deg: float = 0.6,
+) -> np.ndarray:
+    """Beam elevations (degrees, ascending) whose single-frame flat-ground density follows
+    ``density(d)`` pts/m² for a sensor ``height`` m above the ground.
+
+    Integrates ``dN/dθ = 1/dθ(θ)`` from the bottom of the field of view up to the depression
+    angle of ``d_far``; the lines left over are spread evenly up to the top. Raises
+    ``ValueError`` if the ground band alone needs more than ``num_lines`` lines.
+    """
+    if density is None:
+        density = lambda d: paper_density(d, 0.6)  # noqa: E731
+    lo, hi = fov_deg
+    dphi = math.radians(azimuth_step_deg)
+    th = math.radians(lo)
+    top_ground = -math.atan2(height, d_far)
+    lines = [lo]
+    while True:
+        d = height / math.tan(-th) if th < -1e-6 else 1e9
+        step = height / ((height**2 + d**2) * d * float(density(d)) * dphi)
+        step = min(max(step, math.radians(min_step_deg)), math.radians(max_step_deg))
+        th += step
+        if th >= top_ground or th >= math.radians(hi):
+            break
+        lines.append(math.degrees(th))
+    if len(lines) > num_lines:
+        raise ValueError(f"the ground band needs {len(lines)} lines > {num_lines}")
+    rest = num_lines - len(lines)
+    start = lines[-1]
+    if rest > 0:
+        upper = np.linspace(start, hi, rest + 1)[1:]
+        lines += list(upper)
+    return np.asarray(lines, np.float64)
+
+
+def draw_lidar(rng: np.random.Generator, origin: np.ndarray, height: float, *,
+               num_lines: int = 300, azimuth_step_deg: float = 0.2,
+               density_scale: float = 0.6, jitter: bool = False) -> LidarSpec:
+    """A randomised DAIR-like roadside LiDAR (100° x 40°, 300 lines, horizon-dense)."""
+    tilt = np.radians(rng.uniform(-1.0, 1.0, 2))
+    cx, sx = math.cos(tilt[0]), math.sin(tilt[0])
+    cy, sy = math.cos(tilt[1]), math.sin(tilt[1])
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    scale = density_scale * float(rng.uniform(0.95, 1.1))
+    el = elevation_table(height, num_lines=num_lines, azimuth_step_deg=azimuth_step_deg,
+                         density=lambda d: paper_density(d, scale))
+    half = 50.0
+    az = np.arange(-half, half + 1e-9, azimuth_step_deg)
+    return LidarSpec(
+        elevations_deg=el, azimuths_deg=az, origin=np.asarray(origin, float), R_tilt=Ry @ Rx,
+        gain=float(rng.uniform(0.5, 0.7)), gamma=float(rng.uniform(0.45, 0.6)),
+        intensity_noise=float(rng.uniform(0.1, 0.2)), r_min=float(rng.uniform(220.0, 260.0)),
+        random_drop=float(rng.uniform(0.01, 0.03)), range_sigma0=float(rng.uniform(0.015, 0.02)),
+        atmosphere=float(rng.uniform(0.0005, 0.002)), divergence_deg=float(rng.uniform(0.04, 0.09)),
+        jitter_deg=float(rng.uniform(0.01, 0.03)) if jitter else 0.0)

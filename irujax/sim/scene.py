@@ -1,0 +1,343 @@
+"""A simulated roadside scene: intersection, sensors, lighting, camera look, traffic.
+
+``make_scene(seed | name)`` draws everything from one seed (independent sub-streams per
+part, so e.g. the traffic does not change when the layout code draws one more number), builds
+the static device tables once (ground surface, street furniture) and runs the traffic
+simulation for the requested number of frames.
+
+Frames (SIMULATOR.md §1, FORMATS.md §3.2): the virtual-LiDAR frame, x forward into the
+intersection, y left, z up; the ground is at about z = -1.7 m (randomised ±0.12 m, with a slight
+slope and a crown across the main road); the physical LiDAR sits on the pole 5-7.5 m above the
+ground at (0, 0), the camera 0.2-1 m above it, pitched 8-16° down. The map lies mostly in
+x in [15, 65] m, |y| < 30 m.
+"""
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from irujax import geometry
+from irujax.sim import layout as L
+from irujax.sim import lidar as lidar_mod
+from irujax.sim import raycast as rc
+from irujax.sim import surface
+from irujax.sim import traffic as traffic_mod
+from irujax.types import Calibration, VectorMap
+
+DAIR_FX = 2186.36
+DAIR_FY = 2332.16
+BASE_TIMESTAMP_US = 1_626_155_124_000_000
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneParams:
+    """What to simulate; ``None`` draws from the scene's generator.
+
+    Attributes:
+      layout: intersection parameters.
+      busy: traffic density in [0, 1].
+      lidar_jitter: per-frame angular jitter of the LiDAR beams (non-repeating pattern).
+      lidar_lines: number of beams (300 as DAIR's).
+      lidar_azimuth_step: degrees between columns.
+      lidar_density_scale: the beam table's target density relative to the paper's Table 5.
+    """
+
+    layout: L.LayoutParams = L.LayoutParams()
+    busy: float | None = None
+    lidar_jitter: bool = False
+    lidar_lines: int = 300
+    lidar_azimuth_step: float = 0.2
+    lidar_density_scale: float = 0.62
+
+    def __post_init__(self):
+        if self.busy is not None and not 0.0 <= self.busy <= 1.0:
+            raise ValueError(f"SceneParams.busy must be in [0, 1], got {self.busy}")
+        if self.lidar_lines < 50:
+            raise ValueError("SceneParams.lidar_lines must be >= 50")
+        if not 0.02 <= self.lidar_azimuth_step <= 2.0:
+            raise ValueError("SceneParams.lidar_azimuth_step must be in [0.02, 2] degrees")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Lighting:
+    """Sun and sky (linear RGB irradiance units; 1 = clear-sky direct sun)."""
+
+    sun_dir: np.ndarray  # (3,) unit, towards the sun
+    sun_rgb: np.ndarray  # (3,)
+    sky_rgb: np.ndarray  # (3,) diffuse irradiance on an up-facing surface
+    zenith_rgb: np.ndarray  # sky radiance colours for the background
+    horizon_rgb: np.ndarray
+    haze_distance: float  # metres (visibility / 3)
+    cloudiness: float  # 0 clear .. 1 overcast
+    weather: str
+
+    def vector(self) -> np.ndarray:
+        v = np.zeros(20, np.float32)
+        v[0:3], v[3:6], v[6:9] = self.sun_dir, self.sun_rgb, self.sky_rgb
+        v[9:12], v[12:15] = self.zenith_rgb, self.horizon_rgb
+        v[15], v[16] = self.haze_distance, self.cloudiness
+        return v
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CameraStyle:
+    """How the camera turns radiance into JPEG pixels (randomised per scene)."""
+
+    ev: float  # exposure offset in stops from auto exposure
+    wb: np.ndarray  # (3,) white-balance gains
+    saturation: float
+    contrast: float
+    black: float
+    noise_a: float  # Poisson-Gaussian: var = a*y + b (y in [0, 1])
+    noise_b: float
+    blur_sigma: float  # optics blur in 1920-wide pixels
+    vignette: float
+    jpeg_quality: int
+    image_offset_us: int  # image time minus LiDAR time
+
+    def vector(self) -> np.ndarray:
+        v = np.zeros(16, np.float32)
+        v[0], v[1:4], v[4], v[5], v[6] = self.ev, self.wb, self.saturation, self.contrast, self.black
+        v[7], v[8], v[9], v[10] = self.noise_a, self.noise_b, self.blur_sigma, self.vignette
+        return v
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CameraSpec:
+    K: np.ndarray  # (3, 3)
+    image_size: tuple[int, int]  # (width, height)
+    T_cam_lidar: np.ndarray  # (4, 4) rigid
+
+    @property
+    def center(self) -> np.ndarray:
+        return geometry.invert(self.T_cam_lidar)[:3, 3]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class StaticWorld:
+    """Street furniture as device primitives plus per-primitive materials (13 columns)."""
+
+    prims: rc.Prims
+    box_mat: np.ndarray
+    cyl_mat: np.ndarray
+    sph_mat: np.ndarray
+
+
+@dataclasses.dataclass(eq=False)
+class Scene:
+    """Everything a frame needs. ``gt_map`` is in the sensor frame; ``T_world_lidar`` maps it
+    into the SPD world frame."""
+
+    name: str
+    seed: int
+    intersection: str
+    params: SceneParams
+    layout: L.Layout
+    ground: rc.Ground
+    ground_coef: np.ndarray
+    tables: surface.SurfaceTables
+    materials: surface.BaseMaterials
+    static: StaticWorld
+    camera: CameraSpec
+    lidar: lidar_mod.LidarSpec
+    lighting: Lighting
+    style: CameraStyle
+    traffic: traffic_mod.TrafficPlan
+    gt_map: VectorMap
+    T_world_lidar: np.ndarray
+    start_time_us: int
+    num_frames: int
+
+    @property
+    def calibration(self) -> Calibration:
+        """The written calibration (``P = [K | 0]``, zero distortion, world pose)."""
+        K = self.camera.K
+        return Calibration(K=K, image_size=self.camera.image_size, T_cam_lidar=self.camera.T_cam_lidar,
+                           T_world_lidar=self.T_world_lidar, P=np.c_[K, np.zeros(3)])
+
+    def ground_z(self, x, y):
+        """Ground height at planar points (NumPy, float64)."""
+        z0, sx, sy, k, ax, ay, c = self.ground_coef
+        x = np.asarray(x, float)
+        y = np.asarray(y, float)
+        return z0 + sx * x + sy * y + k * (ax * x + ay * y - c) ** 2
+
+    def frame_timestamps_us(self, index: int) -> tuple[int, int]:
+        """(image, point cloud) timestamps of frame ``index`` (10 Hz, microseconds)."""
+        t = self.start_time_us + 100_000 * index
+        return t + self.style.image_offset_us, t
+
+
+def _pad_capacity(n: int, multiple: int) -> int:
+    return max(multiple, int(math.ceil(n / multiple) * multiple))
+
+
+def static_world(objects: L.StaticObjects, *, box_multiple=64, cyl_multiple=64, sph_multiple=32) -> StaticWorld:
+    """Device primitives of the street furniture, padded to bucketed capacities (few compiles
+    across scenes)."""
+    b, c, s = objects.boxes, objects.cylinders, objects.spheres
+    prims = rc.Prims(
+        rc.make_boxes([x[0] for x in b] or np.zeros((0, 3)), [x[1] for x in b] or np.zeros((0, 3)),
+                      [x[2] for x in b] or np.zeros(0), capacity=_pad_capacity(len(b), box_multiple)),
+        rc.make_cylinders([x[0] for x in c] or np.zeros((0, 2)), [x[1] for x in c] or np.zeros((0, 2)),
+                          [x[2] for x in c] or np.zeros(0), capacity=_pad_capacity(len(c), cyl_multiple)),
+        rc.make_spheres([x[0] for x in s] or np.zeros((0, 3)), [x[1] for x in s] or np.zeros(0),
+                        capacity=_pad_capacity(len(s), sph_multiple)),
+    )
+
+    def mats(items, idx, cap):
+        m = np.zeros((cap, L.MATERIAL_COLUMNS), np.float32)
+        for i, it in enumerate(items):
+            m[i] = it[idx].row()
+        return m
+
+    return StaticWorld(prims, mats(b, 3, prims.boxes.center.shape[0]), mats(c, 3, prims.cylinders.center.shape[0]),
+                       mats(s, 2, prims.spheres.center.shape[0]))
+
+
+def _lift_objects(objects: L.StaticObjects, ground_z) -> L.StaticObjects:
+    """Places furniture on the ground surface (object z given relative to the ground)."""
+    out = L.StaticObjects()
+    for c, h, yaw, m in objects.boxes:
+        z = float(ground_z(c[0], c[1]))
+        out.boxes.append((np.r_[c[:2], c[2] + z], h, yaw, m))
+    for xy, (z0, z1), r, m in objects.cylinders:
+        z = float(ground_z(xy[0], xy[1]))
+        out.cylinders.append((xy, (z0 + z - 0.05, z1 + z), r, m))
+    for c, r, m in objects.spheres:
+        z = float(ground_z(c[0], c[1]))
+        out.spheres.append((np.r_[c[:2], c[2] + z], r, m))
+    return out
+
+
+def _draw_lighting(rng) -> Lighting:
+    weather = str(rng.choice(["clear", "partly", "overcast"], p=[0.55, 0.25, 0.2]))
+    elev = math.radians(float(rng.uniform(10.0, 70.0)))
+    az = float(rng.uniform(0, 2 * math.pi))
+    sun_dir = np.array([math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)])
+    e = math.sin(elev)
+    sun_col = np.array([1.0, 0.9 + 0.08 * e, 0.75 + 0.2 * e])
+    if weather == "clear":
+        sun, sky, cloud = 1.0, float(rng.uniform(0.12, 0.3)), float(rng.uniform(0.0, 0.2))
+        sky_col = np.array([0.8, 0.9, 1.12])
+    elif weather == "partly":
+        sun, sky, cloud = float(rng.uniform(0.4, 0.8)), float(rng.uniform(0.25, 0.45)), float(rng.uniform(0.3, 0.7))
+        sky_col = np.array([0.9, 0.95, 1.05])
+    else:
+        sun, sky, cloud = 0.0, float(rng.uniform(0.5, 0.9)), 1.0
+        sky_col = np.array([0.97, 1.0, 1.03])
+    zenith = np.array([0.18, 0.3, 0.65]) * (1 - cloud) + np.array([0.6, 0.62, 0.65]) * cloud
+    horizon = np.array([0.65, 0.72, 0.85]) * (1 - cloud) + np.array([0.75, 0.76, 0.78]) * cloud
+    haze = float(np.exp(rng.uniform(math.log(400.0), math.log(4000.0))))
+    return Lighting(sun_dir, sun * sun_col, sky * sky_col, zenith * float(rng.uniform(0.7, 1.3)),
+                    horizon * float(rng.uniform(0.8, 1.2)), haze, cloud, weather)
+
+
+def _draw_style(rng) -> CameraStyle:
+    return CameraStyle(
+        ev=float(rng.normal(0.0, 0.35)), wb=np.array([rng.uniform(0.88, 1.12), 1.0, rng.uniform(0.88, 1.12)]),
+        saturation=float(rng.uniform(0.7, 1.2)), contrast=float(rng.uniform(0.85, 1.3)),
+        black=float(rng.uniform(0.0, 0.04)), noise_a=float(np.exp(rng.uniform(math.log(1e-4), math.log(1.5e-3)))),
+        noise_b=float(np.exp(rng.uniform(math.log(1e-6), math.log(2e-5)))),
+        blur_sigma=float(rng.uniform(0.3, 1.2)), vignette=float(rng.uniform(0.0, 0.3)),
+        jpeg_quality=int(rng.integers(70, 96)), image_offset_us=int(rng.integers(2000, 20000)))
+
+
+def _draw_camera(rng, image_size, lidar_origin, cam_height_above_lidar) -> CameraSpec:
+    W, H = image_size
+    fx = DAIR_FX * W / 1920.0 * float(rng.uniform(0.99, 1.01))
+    fy = fx / 0.9375 * (H / 1080.0) / (W / 1920.0)
+    cx = W / 2 + float(rng.uniform(-15, 15)) * W / 1920.0
+    cy = H / 2 + float(rng.uniform(-15, 15)) * H / 1080.0
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    yaw = math.radians(float(rng.uniform(-3.0, 3.0)))
+    pitch = math.radians(float(rng.uniform(8.0, 16.0)))
+    roll = math.radians(float(rng.uniform(-1.0, 1.0)))
+    fwd = np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch)])
+    right = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+    down = np.cross(fwd, right)
+    # roll about the optical axis
+    cr, sr = math.cos(roll), math.sin(roll)
+    right, down = cr * right + sr * down, -sr * right + cr * down
+    R_lidar_cam = np.stack([right, down, fwd], axis=1)
+    C = np.asarray(lidar_origin, float) + np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3),
+                                                     cam_height_above_lidar])
+    R = R_lidar_cam.T
+    return CameraSpec(K, (int(W), int(H)), geometry.make_transform(R, -R @ C))
+
+
+def make_scene(
+    seed: int,
+    *,
+    frames: int = 100,
+    image_size: tuple[int, int] = (1920, 1080),
+    params: SceneParams | None = None,
+    name: str | None = None,
+    intersection: str | None = None,
+) -> Scene:
+    """Draws a complete scene from ``seed`` (see the module docstring).
+
+    Args:
+      seed: non-negative integer; the same seed gives the same scene.
+      frames: number of 10 Hz frames the traffic is simulated for.
+      image_size: (width, height) of the camera.
+      params: what to draw (``SceneParams()``: everything random).
+      name: a display name (defaults to ``seed<N>``).
+      intersection: ``intersection_loc`` written into the dataset (defaults to ``simNNNNNN``).
+    """
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
+    if frames < 1:
+        raise ValueError(f"frames must be >= 1, got {frames}")
+    params = params or SceneParams()
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(8)]
+    r_layout, r_mat, r_sensor, r_light, r_style, r_traffic, r_world, _ = streams
+    layout = L.build_layout(r_layout, params.layout)
+
+    # ground: -1.7 m +- 0.12 at the pole, slight slope, crown across the main road
+    a0 = layout.arms[0]
+    n0 = a0.n
+    crown = -float(r_sensor.uniform(0.0, 1.2e-4))
+    z_pole = -1.7 + float(r_sensor.uniform(-0.12, 0.12))
+    sx, sy = (float(v) for v in r_sensor.uniform(-0.008, 0.008, 2))
+    c_axis = float(n0 @ layout.center)
+    coef = np.array([0.0, sx, sy, crown, n0[0], n0[1], c_axis])
+    coef[0] = z_pole - (crown * c_axis**2)  # z_g(0, 0) = z_pole
+    ground = rc.Ground(jnp.asarray(coef, jnp.float32))
+
+    def gz(x, y):
+        z0, sx_, sy_, k, ax, ay, c = coef
+        return z0 + sx_ * np.asarray(x) + sy_ * np.asarray(y) + k * (ax * np.asarray(x) + ay * np.asarray(y) - c) ** 2
+
+    materials = surface.draw_base_materials(r_mat, layout.sidewalk_width)
+    tables = surface.build_tables(layout, materials)
+    objects = _lift_objects(layout.objects, gz)
+    world = static_world(objects)
+
+    h_cam = float(r_sensor.uniform(5.5, 8.0))
+    dz = float(r_sensor.uniform(0.2, 1.0))
+    h_lidar = h_cam - dz
+    lidar_origin = np.array([0.0, 0.0, z_pole + h_lidar])
+    lidar = lidar_mod.draw_lidar(r_sensor, lidar_origin, h_lidar, num_lines=params.lidar_lines,
+                                 azimuth_step_deg=params.lidar_azimuth_step,
+                                 density_scale=params.lidar_density_scale, jitter=params.lidar_jitter)
+    camera = _draw_camera(r_sensor, image_size, lidar_origin, dz)
+    lighting = _draw_lighting(r_light)
+    style = _draw_style(r_style)
+    plan = traffic_mod.simulate_traffic(r_traffic, layout, frames, busy=params.busy)
+    gt = L.layout_vector_map(layout, gz)
+    yaw = float(r_world.uniform(0, 2 * math.pi))
+    t = np.array([r_world.uniform(2000, 3500), r_world.uniform(1000, 2000), r_world.uniform(19.0, 22.0)])
+    T_world_lidar = geometry.make_transform(geometry.rotation_z(yaw), t)
+    start = BASE_TIMESTAMP_US + int(r_world.integers(0, 200 * 86400)) * 1_000_000
+    name = name or f"seed{seed}"
+    meta = dict(gt.meta)
+    meta.update(intersection=intersection or f"sim{seed % 1_000_000:06d}", scene=name, seed=int(seed))
+    gt = VectorMap(gt.elements, frame=gt.frame, meta=meta)
+    return Scene(name=name, seed=int(seed), intersection=intersection or f"sim{seed % 1_000_000:06d}",
+                 params=params, layout=layout, ground=ground, ground_coef=coef, tables=tables,
+                 materials=materials, static=world, camera=camera, lidar=lidar, lighting=lighting,
+                 style=style, traffic=plan, gt_map=gt, T_world_lidar=T_world_lidar, start_time_us=start,
+                 num_frames=frames)
