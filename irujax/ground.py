@@ -23,7 +23,8 @@ The returned inliers are those of the final plane. The ground need not be at z =
 about -1.7 m in DAIR-V2X's virtual-LiDAR frame) and may be sloped up to ``max_tilt_deg``.
 
 Edge cases: with fewer than 3 valid points, or when no hypothesis survives filtering, the
-result is the plane ``(0, 0, 1, 0)`` (z = 0) with no inliers. The result depends only on the
+result is the plane ``(0, 0, 1, 0)`` (z = 0) with no inliers. A valid point with NaN
+coordinates is never an inlier and never enters a refit (its hypotheses are degenerate). The result depends only on the
 points, the mask and ``params`` (deterministic for a seed); moving a point that is not sampled
 changes only its own inlier flag and the refit.
 
@@ -174,12 +175,13 @@ def score_hypotheses(
     return jax.lax.map(count, blocks).reshape(-1)[:H]
 
 
-def _refit(p: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Total-least-squares plane through the points with weights w (0/1): (normal, d)."""
-    total = jnp.maximum(jnp.sum(w), 1.0)
-    centroid = jnp.sum(p * w[:, None], axis=0) / total
-    r = p - centroid[None, :]
-    cov = (r * w[:, None]).T @ r / total
+def _refit(p: jax.Array, use: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Total-least-squares plane through the points where ``use``: (normal, d)."""
+    total = jnp.maximum(jnp.sum(use, dtype=jnp.int32), 1).astype(jnp.float32)
+    # where, not a 0/1 weight: a masked-out NaN row must not poison the sums
+    centroid = jnp.sum(jnp.where(use[:, None], p, 0.0), axis=0) / total
+    r = jnp.where(use[:, None], p - centroid[None, :], 0.0)
+    cov = r.T @ r / total
     _, vecs = jnp.linalg.eigh(cov)
     normal = vecs[:, 0]
     normal = normal * jnp.where(normal[2] < 0, -1.0, 1.0)
@@ -217,7 +219,7 @@ def fit_ground_plane(
 
     inl = inliers_of(normal, d)
     for _ in range(params.refine_iterations):
-        new_normal, new_d = _refit(p, inl.astype(jnp.float32))
+        new_normal, new_d = _refit(p, inl)
         # a refit needs three points; otherwise keep the hypothesis
         use = jnp.sum(inl) >= 3
         normal = jnp.where(use, new_normal, normal)

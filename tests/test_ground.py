@@ -233,3 +233,13 @@ def test_bad_params_and_inputs():
         ground.GroundParams(max_tilt_deg=120.0)
     with pytest.raises((ValueError, TypeError), match="points"):
         ground.fit_ground_plane(np.zeros((5, 2), np.float32), np.ones(5, bool), params=PARAMS)
+
+
+def test_nan_points_do_not_poison_the_fit(device):
+    rng = np.random.default_rng(12)
+    pts, _, plane_true = road_scene(rng, 3000, frac_wall=0.0)
+    pts[::50] = np.nan
+    plane, inl = ground.fit_ground_plane(pts, np.ones(len(pts), bool), params=PARAMS)
+    plane, inl = np.asarray(plane), np.asarray(inl)
+    assert np.isfinite(plane).all() and abs(plane[3] - plane_true[3]) < 0.02
+    assert not inl[::50].any() and inl.mean() > 0.5
