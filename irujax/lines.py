@@ -363,6 +363,29 @@ def chain_parameter(points: ArrayIn, vertices: ArrayIn) -> np.ndarray:
     return shapely.line_locate_point(shapely.linestrings(v), shapely.points(p))
 
 
+def signed_offsets(points: ArrayIn, vertices: ArrayIn) -> np.ndarray:
+    """(N,) signed distance of each point from the polyline: positive to its left.
+
+    >>> signed_offsets([[1.0, 0.5], [2.0, -0.25]], [[0.0, 0.0], [4.0, 0.0]]).tolist()
+    [0.5, -0.25]
+    """
+    p = _as_points(points)
+    v = _as_points(vertices, "vertices")
+    if len(v) < 2 or polyline_length(v) == 0.0:
+        return np.linalg.norm(p - v[0], axis=1)
+    line = shapely.linestrings(v)
+    length = line.length
+    t = shapely.line_locate_point(line, shapely.points(p))
+    h = min(0.05, 0.25 * length)
+    q = shapely.get_coordinates(shapely.line_interpolate_point(line, t))
+    a = shapely.get_coordinates(shapely.line_interpolate_point(line, np.clip(t - h, 0.0, length)))
+    b = shapely.get_coordinates(shapely.line_interpolate_point(line, np.clip(t + h, 0.0, length)))
+    tang = b - a
+    d = p - q
+    side = np.sign(tang[:, 0] * d[:, 1] - tang[:, 1] * d[:, 0])
+    return np.where(side < 0, -1.0, 1.0) * np.linalg.norm(d, axis=1)
+
+
 def end_tangents(vertices: ArrayIn, *, tangent_length: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
     """Outward unit tangents at the first and last vertex, averaged over ``tangent_length``.
 

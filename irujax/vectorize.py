@@ -17,8 +17,11 @@ Per class, as the paper describes and made robust (``VectorizeParams`` holds eve
    (``line_min_elongation``) are dropped as blobs. Pieces are joined end to end into chains
    (``lines.join_collinear``: a dashed divider becomes one chain, while parallel neighbours
    3-3.75 m apart never join), and each chain is refitted as one polyline over all its points,
-   parametrised by arc length along the chain. A chain with a gap of at least
-   ``dash_min_gap`` is ``style="dashed"``, else ``"solid"``. Chains shorter than
+   parametrised by arc length along the chain. A chain is split where a run of two or more
+   dashes (pieces up to ``dash_max_length``) meets a solid run (a divider that turns solid
+   before the stop line is two elements, as in HD maps); runs of dashes are
+   ``style="dashed"``, the rest ``"solid"``. A cluster whose cross-section shows two parallel
+   lines (a double centre line) is split into both first. Runs shorter than
    ``divider_min_length`` are dropped.
 3. **Stop lines**: the same, but straight: a piece is the TLS segment of a cluster; clusters
    wider than ``stop_line_max_width``, or not elongated, cannot be a stop line and are dropped
@@ -97,7 +100,12 @@ class VectorizeParams:
         with 4 m gaps; about 2 m of slack for dash ends lost at range).
       divider_join_max_lateral: largest lateral offset of a joined dash, metres.
       divider_join_max_angle_deg: largest angle between dash tangents and the gap, degrees.
-      dash_min_gap: a chain with a gap at least this long is ``style="dashed"``, metres.
+      dash_max_length: pieces up to this long are dashes (2, 4 or 6 m), longer ones solid
+        runs; a chain is split where two or more consecutive dashes meet a solid run (the
+        dashed-then-solid divider before a stop line is two elements), metres.
+      parallel_valley_ratio: a divider cluster whose cross-section spans twice the nominal
+        width and whose point density across it falls to this fraction of the peaks on both
+        sides is two parallel lines (double centre lines 10-30 cm apart).
       stop_line_max_width: wider stop-line clusters are dropped, metres (0.2-0.4 m paint).
       stop_line_min_length: shorter stop lines are dropped, metres.
       stop_line_join_max_gap: longest gap bridged in a stop line (a queued car), metres.
@@ -134,7 +142,8 @@ class VectorizeParams:
     divider_join_max_gap: float = 8.0
     divider_join_max_lateral: float = 1.0
     divider_join_max_angle_deg: float = 15.0
-    dash_min_gap: float = 1.0
+    dash_max_length: float = 6.5
+    parallel_valley_ratio: float = 0.25
     stop_line_max_width: float = 1.0
     stop_line_min_length: float = 1.0
     stop_line_join_max_gap: float = 4.0
@@ -167,7 +176,8 @@ class VectorizeParams:
             if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
                 raise ValueError(f"VectorizeParams.{name} must be a finite number > 0, got {v!r}")
         nonneg = (
-            "polyline_tolerance", "line_min_elongation", "divider_min_length", "dash_min_gap",
+            "polyline_tolerance", "line_min_elongation", "divider_min_length", "dash_max_length",
+            "parallel_valley_ratio",
             "stop_line_min_length", "crossing_simplify_tolerance", "crossing_min_area",
             "divider_nominal_width", "stop_line_nominal_width",
         )  # fmt: skip
@@ -313,6 +323,20 @@ def _cluster_pieces(
                     dropped=dropped, depth=depth + 1,
                 )  # fmt: skip
         return out
+    if not straight and depth < 4:
+        sides = _parallel_split(pts, verts, params)
+        if sides is not None:
+            out = []
+            for side in sides:
+                sub = pts[side]
+                lab = euclidean_clusters(sub, eps=params.eps, min_cluster_size=params.min_cluster_size)
+                for c in range(int(lab.max()) + 1 if len(lab) else 0):
+                    m = lab == c
+                    out += _cluster_pieces(
+                        sub[m], index[side][m], params, straight=straight, max_width=max_width,
+                        dropped=dropped, depth=depth + 1,
+                    )  # fmt: skip
+            return out
     length = lines.polyline_length(verts)
     if length / max(width, params.point_spacing) < params.line_min_elongation:
         dropped["not_elongated"] = dropped.get("not_elongated", 0) + 1
@@ -320,14 +344,67 @@ def _cluster_pieces(
     return [_Piece(index, verts)]
 
 
-def _chain_gaps(pieces: list[_Piece], chain: list[tuple[int, bool]]) -> list[float]:
-    gaps = []
-    for (k0, r0), (k1, r1) in zip(chain[:-1], chain[1:]):
-        v0, v1 = pieces[k0].vertices, pieces[k1].vertices
-        a = v0[0] if r0 else v0[-1]
-        b = v1[-1] if r1 else v1[0]
-        gaps.append(float(np.linalg.norm(b - a)))
-    return gaps
+def _parallel_split(
+    pts: np.ndarray, verts: np.ndarray, params: VectorizeParams
+) -> "tuple[np.ndarray, np.ndarray] | None":
+    """Masks of the two lines of a double line (parallel markings in one cluster), or None.
+
+    The cross-section is the set of signed offsets ``r`` of the points from the cluster's
+    centre line. Its density is counted in a window one point spacing wide (a grid-aligned
+    band then has one row of cells in every window: flat), slid between the 20th and 80th
+    percentiles of ``r``. The cluster is two lines when the cross-section spans at least
+    twice the nominal divider width and the density there falls to at most
+    ``parallel_valley_ratio`` of its peak on either side; the cut is at the valley.
+    """
+    r = lines.signed_offsets(pts, verts)
+    lo, hi = np.quantile(r, [0.02, 0.98])
+    if hi - lo < 2.0 * params.divider_nominal_width:
+        return None
+    a, b = np.quantile(r, [0.2, 0.8])
+    h = 0.5 * params.point_spacing
+    rs = np.sort(r)
+    cs = np.arange(lo + h, hi - h + 1e-9, 0.1 * params.point_spacing)
+    if len(cs) < 3:
+        return None
+    dens = np.searchsorted(rs, cs + h) - np.searchsorted(rs, cs - h)
+    inner = np.flatnonzero((cs >= a) & (cs <= b))
+    if len(inner) == 0:
+        return None
+    i = int(inner[np.argmin(dens[inner])])
+    left_peak, right_peak = dens[: i + 1].max(), dens[i:].max()
+    if dens[i] > params.parallel_valley_ratio * min(left_peak, right_peak):
+        return None
+    left = r > cs[i]
+    return left, ~left
+
+
+def _style_runs(
+    pieces: list[_Piece], chain: list[tuple[int, bool]], params: VectorizeParams
+) -> list[tuple[list[tuple[int, bool]], str]]:
+    """Splits a divider chain into dashed and solid runs.
+
+    Pieces up to ``dash_max_length`` are dashes; two or more consecutive dashes form a dashed
+    run, everything else (solid pieces, and a lone short piece between or beside them, such as
+    a partly hidden solid line) a solid run.
+    """
+    short = [lines.polyline_length(pieces[k].vertices) <= params.dash_max_length for k, _ in chain]
+    n = len(chain)
+    dashed = [False] * n
+    i = 0
+    while i < n:
+        j = i
+        while j < n and short[j]:
+            j += 1
+        if j - i >= 2:
+            for k in range(i, j):
+                dashed[k] = True
+        i = max(j, i + 1)
+    runs, start = [], 0
+    for k in range(1, n + 1):
+        if k == n or dashed[k] != dashed[start]:
+            runs.append((chain[start:k], "dashed" if dashed[start] else "solid"))
+            start = k
+    return runs
 
 
 def _line_elements(
@@ -354,9 +431,12 @@ def _line_elements(
             pts[idx], idx, params, straight=straight, max_width=max_width, dropped=dropped
         )
     chains = lines.join_collinear([pc.vertices for pc in pieces], limits)
+    runs: list[tuple[list[tuple[int, bool]], str]] = []
+    for chain in chains:
+        runs += [(chain, "solid")] if straight else _style_runs(pieces, chain, params)
 
     out = []
-    for chain in chains:
+    for chain, style in runs:
         idx = np.concatenate([pieces[k].index for k, _ in chain])
         cp = pts[idx]
         w = None if support is None else support[idx]
@@ -385,7 +465,6 @@ def _line_elements(
         conf = _confidence_line(len(idx), s_mean, rms, nominal, params)
         if np.linalg.norm(verts[-1]) < np.linalg.norm(verts[0]):
             verts = verts[::-1]
-        gaps = _chain_gaps(pieces, chain)
         attrs = {
             "num_points": int(len(idx)),
             "support": float(len(idx) if support is None else support[idx].sum()),
@@ -395,7 +474,7 @@ def _line_elements(
             "pieces": len(chain),
         }
         if not straight:
-            attrs["style"] = "dashed" if gaps and max(gaps) >= params.dash_min_gap else "solid"
+            attrs["style"] = style
         out.append({"cls": cls, "points": verts, "confidence": conf, "attributes": attrs})
     return out
 

@@ -331,3 +331,76 @@ def test_params_round_trip_through_config_overrides():
     assert p.divider_join_max_gap == 10.0 and p.eps == 0.4
     assert config.from_dict(vz.VectorizeParams, config.to_dict(p)) == p
     assert dataclasses.asdict(p)["alpha_radius"] == 1.0
+
+
+# --------------------------------------------------------------------------------------------
+# Double lines, dashed-then-solid, and whole synthetic intersections
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("gap", [0.15, 0.3])
+def test_double_centre_line_gives_two_dividers(gap, rng):
+    off = 0.075 + gap / 2.0
+    a = ref.stripe((20.0, 1.0 + off), (50.0, 1.0 + off + 3.0), 0.15)
+    b = ref.stripe((20.0, 1.0 - off), (50.0, 1.0 - off + 3.0), 0.15)
+    pts, cls = _scene((ref.cells_in(shapely.union(a, b), rng=rng, jitter=0.04), DIV))
+    assert len(np.unique(vz.euclidean_clusters(pts, eps=0.5))) == 1  # one cluster
+    vm = vz.vectorize(pts, cls)
+    assert len(vm) == 2
+    truths = [shapely.LineString([(20.0, 1.0 + off), (50.0, 4.0 + off)]),
+              shapely.LineString([(20.0, 1.0 - off), (50.0, 4.0 - off)])]
+    for e, t in zip(sorted(vm, key=lambda e: -e.xy[0, 1]), truths):
+        assert ref.hausdorff(e.xy, t) < TOL_END
+        assert e.confidence > 0.8
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.3])
+def test_wide_single_band_is_not_split(angle, rng):
+    # A smeared 0.35 m band (segmentation bleeding) is one line, grid-aligned or not.
+    geom = ref.rigid(ref.stripe((20.0, 0.05), (45.0, 0.05), 0.35), angle, 0.0, 0.0)
+    pts, cls = _scene((ref.cells_in(geom, rng=rng, jitter=0.0 if angle == 0.0 else 0.04), DIV))
+    vm = vz.vectorize(pts, cls)
+    assert len(vm) == 1
+
+
+def test_dashed_then_solid_is_two_elements(rng):
+    ends, dashed = ref.dashes((10.0, 0.23), (40.0, 0.23), phase=0.0)  # dashes 10..38
+    solid = ref.stripe((44.0, 0.23), (70.0, 0.23), 0.15)  # solid run before the stop line
+    pts, cls = _scene((ref.cells_in(shapely.union(dashed, solid), rng=rng, jitter=0.04), DIV))
+    vm = vz.vectorize(pts, cls)
+    assert len(vm) == 2
+    by_style = {e.attributes["style"]: e for e in vm}
+    assert set(by_style) == {"dashed", "solid"}
+    assert _ends_close(by_style["dashed"].xy, ends[0][0], ends[-1][1], TOL_END)[0]
+    assert _ends_close(by_style["solid"].xy, np.array([44.0, 0.23]), np.array([70.0, 0.23]), TOL_END)[0]
+
+
+def _rasterize_layout(layout, rng):
+    """One point per 0.1 m cell centre (jittered) inside each labelled paint decal."""
+    from irujax.sim import layout as L
+
+    P, C = [], []
+    for d in layout.decals:
+        if d.kind != L.DECAL_PAINT or d.label == 0 or d.shape != L.SHAPE_POLY:
+            continue
+        p = ref.cells_in(shapely.Polygon(d.verts))
+        if d.pattern is not None:
+            dx, dy, off, period, on = d.pattern
+            p = p[np.mod(p @ np.array([dx, dy]) - off, period) < on]
+        P.append(p + rng.uniform(-0.04, 0.04, p.shape))
+        C.append(np.full(len(p), int(d.label), dtype=np.int64))
+    return np.concatenate(P), np.concatenate(C)
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_synthetic_intersection_with_perfect_labels(seed):
+    # Defaults on the simulator's intersections, untuned: labelled paint cells in, metrics out.
+    L = pytest.importorskip("irujax.sim.layout")
+    metrics = pytest.importorskip("eval.metrics")
+    rng = np.random.default_rng(seed)
+    layout = L.build_layout(rng, L.LayoutParams())
+    gt = L.layout_vector_map(layout, lambda x, y: np.zeros_like(x))
+    pts, cls = _rasterize_layout(layout, rng)
+    pred = vz.vectorize(pts, cls)
+    r = metrics.evaluate([pred], [gt])
+    assert r["mean"]["mIoU"] > 0.85 and r["mean"]["mAP"] > 0.9, r["mean"]
