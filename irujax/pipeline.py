@@ -319,19 +319,18 @@ def grid_stage(
     )  # fmt: skip
 
 
-def chunk_update(
+def geometry_update(
     state: bev.BevState,
     chunk: Chunk,
-    camera: SegNet | None,
+    class_map: Int[Array, "b h w"] | None,
     *,
     cfg: PipelineConfig,
 ) -> tuple[bev.BevState, ChunkOutput]:
-    """Adds a chunk of frames to the BEV statistics (the hot path; jitted as a whole)."""
+    """The geometric part of a chunk: ground, projection + lookup into given class maps
+    (None: no camera branch), gridding."""
     # ground: RANSAC plane per frame (the unit does not move, but vehicles come and go)
     planes, is_ground = ground_stage(chunk, cfg=cfg)
-    if camera is not None and cfg.uses_camera:
-        # camera net: a class per pixel at the network's resolution, -1 where unsure
-        class_map = camera_stage(chunk, camera, cfg=cfg)
+    if class_map is not None:
         # data-level fusion: ground points -> pixels -> class; frames without image see nothing
         cam_cls = lookup_stage(chunk, is_ground, class_map, cfg=cfg)
     else:
@@ -344,6 +343,21 @@ def chunk_update(
         camera_votes=jnp.sum(cam_cls > 0, axis=1, dtype=jnp.int32),
     )
     return state, out
+
+
+def chunk_update(
+    state: bev.BevState,
+    chunk: Chunk,
+    camera: SegNet | None,
+    *,
+    cfg: PipelineConfig,
+) -> tuple[bev.BevState, ChunkOutput]:
+    """Adds a chunk of frames to the BEV statistics (the hot path; jitted as a whole)."""
+    class_map = None
+    if camera is not None and cfg.uses_camera:
+        # camera net: a class per pixel at the network's resolution, -1 where unsure
+        class_map = camera_stage(chunk, camera, cfg=cfg)
+    return geometry_update(state, chunk, class_map, cfg=cfg)
 
 
 # --------------------------------------------------------------------------------------------
