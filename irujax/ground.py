@@ -24,9 +24,8 @@ about -1.7 m in DAIR-V2X's virtual-LiDAR frame) and may be sloped up to ``max_ti
 
 Edge cases: with fewer than 3 valid points, or when no hypothesis survives filtering, the
 result is the plane ``(0, 0, 1, 0)`` (z = 0) with no inliers. A valid point with NaN
-coordinates is never an inlier and never enters a refit (its hypotheses are degenerate). The result depends only on the
-points, the mask and ``params`` (deterministic for a seed); moving a point that is not sampled
-changes only its own inlier flag and the refit.
+coordinates is never an inlier and never enters a refit (its hypotheses are degenerate). The
+result depends only on the points, the mask and ``params`` (deterministic for a seed).
 
 >>> import jax.numpy as jnp, numpy as np
 >>> r = np.random.default_rng(0)
