@@ -15,7 +15,8 @@ deterministic and independent of the kernel's scheduling).
 The neighbour queries and the union-find run in Warp on a hash grid with cell size ``eps``
 (``kernels.neighbors.connected_components``, through ``wp.jax_callable``); the size filter and
 relabelling are jnp. A pair at distance within about 1e-6 m of ``eps`` may be linked
-differently from a float64 computation.
+differently from a float64 computation. A valid point with NaN/inf coordinates links to
+nothing (a singleton component).
 
 >>> import jax.numpy as jnp
 >>> pts = jnp.array([[0.0, 0, 0], [0.4, 0, 0], [0.8, 0, 0], [5.0, 0, 0], [5.3, 0, 0], [9.0, 0, 0]])

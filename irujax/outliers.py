@@ -18,6 +18,8 @@ Matches Open3D's ``PointCloud::remove_statistical_outlier(nb_neighbors, std_rati
    removed.
 
 Invalid points are not part of the cloud and are never kept; no valid point -> nothing kept.
+Coordinates should be finite: a valid NaN/inf point has no neighbours in either backend (mean
+distance 0), so it is removed.
 The statistics run in float32; a point whose ``m_i`` is within about 1e-5 relative of the
 threshold may be decided differently from a float64 computation.
 
@@ -129,7 +131,7 @@ def _knn_mean_jnp(p: jax.Array, v: jax.Array, k: int, block: int) -> jax.Array:
             + (q[:, None, 1] - p[None, :, 1]) ** 2
             + (q[:, None, 2] - p[None, :, 2]) ** 2
         )
-        d2 = jnp.where(v[None, :], d2, inf)
+        d2 = jnp.where(v[None, :] & jnp.isfinite(d2), d2, inf)  # NaN rows: no neighbours
         neg, _ = jax.lax.top_k(-d2, kk)  # the kk smallest squared distances, ascending
         d2k = -neg
         finite = d2k < inf

@@ -199,3 +199,14 @@ def test_bad_params():
         outliers.OutlierParams(std_ratio=0.0)
     with pytest.raises(ValueError, match="backend"):
         outliers.OutlierParams(backend="open3d")
+
+
+@pytest.mark.parametrize("backend", outliers.BACKENDS)
+def test_non_finite_point_is_removed(device, backend):
+    rng = np.random.default_rng(13)
+    pts = marking_cloud(rng, 300)
+    pts[5] = np.nan
+    params = outliers.OutlierParams(nb_neighbors=8, backend=backend)
+    mean = np.asarray(outliers.knn_mean_distances(pts, np.ones(300, bool), params=params))
+    keep = np.asarray(outliers.remove_statistical_outliers(pts, np.ones(300, bool), params=params))
+    assert mean[5] == 0.0 and not keep[5] and np.isfinite(mean).all()
