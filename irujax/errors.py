@@ -35,10 +35,26 @@ class IrujaxError(Exception):
         if self.field:
             parts.append(self.field)
         parts.append(self.message)
-        return ": ".join(parts)
+        return one_line(": ".join(parts))
 
     def __reduce__(self):
         return (_rebuild, (type(self), self.message, self.path, self.field))
+
+
+def one_line(text: str) -> str:
+    """``text`` with every non-printable character escaped, so that it is one line.
+
+    File names and JSON keys come from user data and may hold newlines, carriage returns,
+    terminal escapes or lone surrogates (undecodable file names); an error message must stay
+    a single printable line whatever they hold.
+
+    >>> one_line("image/\\n0.jpg: \\x1b[31mred")
+    'image/\\\\n0.jpg: \\\\x1b[31mred'
+    """
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
 
 
 def _rebuild(cls, message, path, field):

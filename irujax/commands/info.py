@@ -106,14 +106,16 @@ def describe(path: str | Path, *, tolerance_ms: float | int = 50.0, sample: int 
                                      if c["P_K_max_abs_diff"] is not None), default=None),
         }
         picks = range(len(recs)) if read_all else _sample_indices(len(recs), sample)
-        counts, lo, hi, scales, modes, nan = [], [], [], set(), set(), 0
+        counts, lo, hi, scales, modes, nan, far = [], [], [], set(), set(), 0, 0
         sizes = set()
         read_ids = []
+        frame_notes: list[str] = []  # what the readers repaired in the frames read
         for k in picks:
             r = recs[k]
             pc = read_pcd(r.pointcloud_path)
+            frame_notes.extend(pc.warnings)
             image = read_image(r.image_path, expected_size=r.calibration.image_size,
-                               size_source=f"frame {r.frame_id}")
+                               size_source=f"frame {r.frame_id}", notes=frame_notes)
             read_ids.append(r.frame_id)
             counts.append(len(pc))
             if len(pc):
@@ -122,6 +124,7 @@ def describe(path: str | Path, *, tolerance_ms: float | int = 50.0, sample: int 
             scales.add(pc.intensity_scale)
             modes.add(pc.data_mode)
             nan += pc.num_nan_dropped
+            far += pc.num_out_of_range_dropped
             sizes.add(f"{image.shape[1]}x{image.shape[0]}")
         s["frames_read"] = read_ids
         s["pointclouds"] = {
@@ -129,6 +132,7 @@ def describe(path: str | Path, *, tolerance_ms: float | int = 50.0, sample: int 
             "intensity_min": min(lo) if lo else None, "intensity_max": max(hi) if hi else None,
             "intensity_scales": sorted(scales), "data_modes": sorted(modes),
             "non_finite_rows_dropped": nan,
+            "out_of_range_rows_dropped": far,
         }
         s["images"] = {"sizes": sorted(sizes)}
         if seq.map_path is not None:
@@ -151,7 +155,7 @@ def describe(path: str | Path, *, tolerance_ms: float | int = 50.0, sample: int 
             s["map"] = m
         else:
             s["map"] = None
-        s["warnings"] = list(seq.warnings)
+        s["warnings"] = list(seq.warnings) + frame_notes
         out["sequences"].append(s)
     return out
 
@@ -217,7 +221,9 @@ def format_text(d: dict[str, Any]) -> str:
                    f"{pc['intensity_min']:.3f}..{pc['intensity_max']:.3f}")
                 + f" after scale {', '.join(f'{v:.6g}' for v in pc['intensity_scales'])}, "
                 f"DATA {', '.join(pc['data_modes'])}, "
-                f"{pc['non_finite_rows_dropped']} non-finite rows dropped")
+                f"{pc['non_finite_rows_dropped']} non-finite rows dropped"
+                + (f", {pc['out_of_range_rows_dropped']} out-of-range rows dropped"
+                   if pc.get("out_of_range_rows_dropped") else ""))
         if s["images"]["sizes"]:
             lines.append(f"  images: {', '.join(s['images']['sizes'])} (match the calibration)")
         m = s["map"]

@@ -19,7 +19,14 @@ Decisions:
   ``max |R Rᵀ - I| > ORTHONORMAL_TOLERANCE`` is reported as a warning (quirk §8.1), not an
   error. A reflected (det < 0) or singular rotation, a non-finite value, a zero or negative
   focal length, or a K whose last row is not (0, 0, 1) is a ``CalibrationError``.
-- Numbers written as JSON strings (``"2183.4"``) are accepted; booleans are not.
+- Numbers written as JSON strings (``"2183.4"``) are accepted; booleans are not; numbers too
+  large for a float (``1e400``, a 400-digit integer) are errors, like NaN.
+- ``virtuallidar_to_world``: the virtual-LiDAR frame has its x-y plane parallel to the ground
+  and z up (FORMATS.md §3.2), so a rotation whose (orthonormalized) z axis is more than
+  ``MAX_WORLD_TILT_DEG`` (60°) from world up, or points down, is a ``CalibrationError``.
+- JSON files are read through ``irujax.io._files`` (regular files only, at most
+  ``MAX_JSON_BYTES``); a document nested too deeply for the parser or holding an integer with
+  more digits than Python converts is a one-line ``DataFormatError`` like any invalid JSON.
 
 Warnings are one-line strings appended to the ``notes`` list a caller passes (logged as
 warnings when no list is passed); the dataset reader collects them into ``Sequence.warnings``.
@@ -36,6 +43,7 @@ import numpy as np
 
 from irujax import geometry
 from irujax.errors import CalibrationError, DataFormatError, MissingDataError
+from irujax.io._files import MiB, read_file_bytes
 from irujax.types import Calibration
 
 log = logging.getLogger(__name__)
@@ -44,34 +52,47 @@ P_TOLERANCE = 1e-4
 """Relative tolerance (of max(fx, fy)) for ``P[:, :3]`` to count as equal to ``cam_K``."""
 ORTHONORMAL_TOLERANCE = 1e-4
 """``max |R Rᵀ - I|`` above which a rotation is reported as not orthonormal."""
+MAX_WORLD_TILT_DEG = 60.0
+"""Largest angle between the virtual-LiDAR z axis and world up in ``virtuallidar_to_world``."""
+MAX_JSON_BYTES = 1024 * MiB
+"""Larger JSON files are refused unread (a whole-side ``data_info.json`` is a few MB)."""
 
 
 def read_json(path: str | Path, *, field: str | None = None) -> Any:
     """Parses a JSON file; a missing file or bad JSON is a one-line error naming the file."""
     path = Path(path)
+    raw = read_file_bytes(path, field=field, what="JSON file", max_bytes=MAX_JSON_BYTES)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MissingDataError("file not found", path=path, field=field) from None
-    except IsADirectoryError:
-        raise DataFormatError("is a directory, not a JSON file", path=path, field=field) from None
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise DataFormatError(f"not UTF-8 text ({e.reason} at byte {e.start})", path=path,
                               field=field) from None
+    if text.startswith("\ufeff"):  # a byte-order mark (Windows editors) is not an error
+        text = text[1:]
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
         raise DataFormatError(f"invalid JSON: {e.msg} (line {e.lineno}, column {e.colno})",
                               path=path, field=field) from None
+    except ValueError as e:  # an integer with more digits than int() converts
+        raise DataFormatError(f"invalid JSON: {str(e).split(':')[0]}", path=path,
+                              field=field) from None
+    except RecursionError:
+        raise DataFormatError("invalid JSON: nested too deeply to parse", path=path,
+                              field=field) from None
 
 
 def _number(v: Any) -> float:
+    """A JSON number (or a string holding one) as a float; TypeError / ValueError otherwise."""
     if isinstance(v, bool):
         raise TypeError("boolean")
     if isinstance(v, str):
         return float(v.strip())
     if isinstance(v, int | float):
-        return float(v)
+        try:
+            return float(v)
+        except OverflowError:  # an integer beyond float's range
+            raise ValueError("number too large") from None
     raise TypeError(type(v).__name__)
 
 
@@ -288,6 +309,13 @@ def read_calibration(
     if lidar_to_world_path is not None:
         world = read_extrinsic(lidar_to_world_path, field="calib_virtuallidar_to_world_path",
                                notes=notes).T
+        up = float(geometry.orthonormalize(world[:3, :3])[2, 2])  # world-z of the sensor's z
+        tilt = math.degrees(math.acos(min(1.0, max(-1.0, up))))
+        if tilt > MAX_WORLD_TILT_DEG:
+            raise CalibrationError(
+                f"the virtual-LiDAR z axis is {tilt:.0f}° from world up (more than "
+                f"{MAX_WORLD_TILT_DEG:g}°); the virtual-LiDAR frame has z up and its x-y plane "
+                "parallel to the ground", path=lidar_to_world_path, field="rotation")
     return Calibration(K=intr.K, image_size=size, T_cam_lidar=cam.T, distortion=intr.distortion,
                        T_world_lidar=world, P=intr.P)
 

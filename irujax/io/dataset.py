@@ -18,8 +18,12 @@ Rules:
 - Paths are relative to the side folder; a path starting with the side folder's name
   (DAIR-V2X-C's root-relative ``infrastructure-side/image/000084.jpg``) is taken relative to
   the dataset root. Every path must stay inside the dataset root after normalisation (``..``
-  and absolute paths elsewhere are errors); symbolic links inside the root are followed, so
-  relinked image folders work.
+  and absolute paths elsewhere are errors): the text of ``data_info.json`` never reaches
+  outside the root. Symbolic links *in the file system* are followed, so relinked image
+  folders work (DAIR-V2X-C ships images as a separate archive folder, FORMATS.md §1.2); a
+  referenced file that a link leads outside the root is read but reported in the sequence's
+  warnings (never silently). Only regular files are read: a link to a device or a FIFO is an
+  error, not an endless read.
 - Timestamps: integer microseconds, as strings (or ints) parsed with Python ``int`` (never
   through JAX). Within a sequence, in frame-id order, neither time series may go backwards.
 - Sequences: SPD by ``sequence_id``, DAIR-V2X-C by ``batch_id`` (else its batch split start),
@@ -47,7 +51,8 @@ from pathlib import Path, PurePosixPath
 from typing import Any, Literal
 
 from irujax.errors import ConfigError, DataFormatError, MissingDataError, PairingError
-from irujax.io.calib import read_calibration, read_json
+from irujax.io._files import read_file_bytes
+from irujax.io.calib import MAX_JSON_BYTES, read_calibration, read_json
 from irujax.io.images import image_size, read_image
 from irujax.io.pairing import closest_offset_us, pair_by_timestamp, tolerance_us_from_ms
 from irujax.io.pcd import read_pcd
@@ -126,23 +131,47 @@ def find_side(path: str | Path) -> tuple[Path, Path]:
     return side, root
 
 
+def _is_file(p: Path) -> bool:
+    try:
+        return p.is_file()
+    except OSError:  # permission denied, name too long, ...: not a usable file
+        return False
+
+
+def _is_dir(p: Path) -> bool:
+    try:
+        return p.is_dir()
+    except OSError:
+        return False
+
+
 def _find_side(path: str | Path) -> tuple[Path, Path, list[str]]:
     notes: list[str] = []
     p = _abspath(path)
-    if not p.exists():
+    try:
+        exists = p.exists()
+    except OSError as e:
+        raise DataFormatError(f"cannot access ({e.strerror or e})", path=p,
+                              field="DATA_DIR") from None
+    if not exists:
         raise MissingDataError("no such file or directory", path=p, field="DATA_DIR")
-    if p.is_file():
+    if _is_file(p):
         if p.name != "data_info.json":
             raise DataFormatError("expected a dataset directory or its data_info.json", path=p,
                                   field="DATA_DIR")
         side = p.parent
-    elif (p / "data_info.json").is_file() and p.name != "cooperative":
+    elif _is_file(p / "data_info.json") and p.name != "cooperative":
         side = p
     else:
-        found = [p / n for n in SIDE_NAMES if (p / n / "data_info.json").is_file()]
+        found = [p / n for n in SIDE_NAMES if _is_file(p / n / "data_info.json")]
         if not found:
-            found = sorted(c / n for c in p.iterdir() if c.is_dir() for n in SIDE_NAMES
-                           if (c / n / "data_info.json").is_file())
+            try:
+                children = sorted(c for c in p.iterdir() if _is_dir(c))
+            except OSError as e:
+                raise DataFormatError(f"cannot list the directory ({e.strerror or e})", path=p,
+                                      field="DATA_DIR") from None
+            found = [c / n for c in children for n in SIDE_NAMES
+                     if _is_file(c / n / "data_info.json")]
         if not found:
             raise MissingDataError(
                 "no data_info.json here, in infrastructure-side/ or in single-infrastructure-side/",
@@ -152,13 +181,27 @@ def _find_side(path: str | Path) -> tuple[Path, Path, list[str]]:
                          f"reading {found[0]}")
         side = found[0]
     parent = side.parent
-    if side.name in SIDE_NAMES or (parent / "maps").is_dir() or (parent / "cooperative").is_dir():
+    if side.name in SIDE_NAMES or _is_dir(parent / "maps") or _is_dir(parent / "cooperative"):
         return side, parent, notes
     return side, side, notes
 
 
+_MAX_INT_DIGITS = 30  # ids, timestamps and counts longer than this are not numbers here
+
+
+def _digits(s: str) -> bool:
+    """``s`` is a short string of ASCII digits (``"²".isdigit()`` is true, ``int("²")`` fails)."""
+    return 0 < len(s) <= _MAX_INT_DIGITS and s.isascii() and s.isdigit()
+
+
+def _show(v: Any) -> str:
+    """``repr(v)``, cut to one readable length for an error message."""
+    text = repr(v)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 def _id_key(fid: str) -> tuple[int, str]:
-    return (int(fid), fid) if fid.isdigit() else (-1, fid)
+    return (int(fid), fid) if _digits(fid) else (-1, fid)
 
 
 def _timestamp(info: Path, i: int, fid: str, e: dict, key: str) -> int | None:
@@ -169,13 +212,14 @@ def _timestamp(info: Path, i: int, fid: str, e: dict, key: str) -> int | None:
         v = None
     elif isinstance(v, int):
         t = v
-    elif isinstance(v, str) and v.strip().isdigit():
+    elif isinstance(v, str) and _digits(v.strip()):
         t = int(v.strip())
     else:
         v = None
     if v is None:
         raise DataFormatError(f"expected integer microseconds (e.g. \"1626155124002000\"), got "
-                              f"{e.get(key)!r} (frame {fid})", path=info, field=f"[{i}].{key}")
+                              f"{_show(e.get(key))} (frame {fid})", path=info,
+                              field=f"[{i}].{key}")
     if t < 0:
         raise DataFormatError(f"negative timestamp {t} (frame {fid})", path=info,
                               field=f"[{i}].{key}")
@@ -194,7 +238,7 @@ def _splits(info: Path, i: int, e: dict) -> tuple[tuple[str, str], ...]:
             for k, s in enumerate(v):
                 if not (isinstance(s, dict) and isinstance(s.get(a), str | int)
                         and isinstance(s.get(b), str | int)):
-                    raise DataFormatError(f"expected {{{a}, {b}}}, got {s!r}", path=info,
+                    raise DataFormatError(f"expected {{{a}, {b}}}, got {_show(s)}", path=info,
                                           field=f"[{i}].{key}[{k}]")
                 out.append((str(s[a]), str(s[b])))
         elif a in e and b in e:  # the documentation's flat variant (quirk §8.13)
@@ -208,15 +252,15 @@ def _num_frames(info: Path, i: int, e: dict) -> int | None:
         return None
     if isinstance(v, int) and not isinstance(v, bool):
         return v
-    if isinstance(v, str) and v.strip().isdigit():
+    if isinstance(v, str) and _digits(v.strip()):
         return int(v.strip())
-    raise DataFormatError(f"expected an integer (or a string of digits), got {v!r}", path=info,
-                          field=f"[{i}].num_frames")
+    raise DataFormatError(f"expected an integer (or a string of digits), got {_show(v)}",
+                          path=info, field=f"[{i}].num_frames")
 
 
 def _in_split(fid: str, split: tuple[str, str]) -> bool:
     a, b = split
-    if fid.isdigit() and a.isdigit() and b.isdigit():
+    if _digits(fid) and _digits(a) and _digits(b):
         return int(a) <= int(fid) <= int(b)
     return a <= fid <= b
 
@@ -240,6 +284,7 @@ class _Reader:
         except ValueError as e:
             raise ConfigError(str(e), field="--tolerance-ms") from None
         self.side, self.root, self.warnings = _find_side(path)
+        self.real_root = Path(os.path.realpath(self.root))
         self.info = self.side / "data_info.json"
         # calibration file paths -> (calibration, notes, the paths the notes name); files with
         # identical content share one parsed Calibration (and one set of notes)
@@ -250,7 +295,7 @@ class _Reader:
 
     def resolve(self, i: int, fid: str, key: str, value: Any) -> Path:
         if not isinstance(value, str) or not value.strip():
-            raise DataFormatError(f"expected a relative path, got {value!r} (frame {fid})",
+            raise DataFormatError(f"expected a relative path, got {_show(value)} (frame {fid})",
                                   path=self.info, field=f"[{i}].{key}")
         rel = value.strip()
         if os.path.isabs(rel):
@@ -261,8 +306,8 @@ class _Reader:
                 else self.side
             cand = _abspath(base / rel)
         if cand != self.root and self.root not in cand.parents:
-            raise DataFormatError(f"{rel!r} resolves to {cand}, outside the dataset root "
-                                  f"{self.root} (frame {fid})", path=self.info,
+            raise DataFormatError(f"{_show(rel)} resolves to {_show(str(cand))}, outside the "
+                                  f"dataset root {self.root} (frame {fid})", path=self.info,
                                   field=f"[{i}].{key}")
         return cand
 
@@ -303,9 +348,12 @@ class _Reader:
                 fid = PurePosixPath(str(src[1])).stem if src else None
             if isinstance(fid, int) and not isinstance(fid, bool):
                 fid = f"{fid:06d}"
-            if not isinstance(fid, str) or not fid:
+            if fid is None or fid == "":
                 raise MissingDataError("missing (and no pointcloud_path to take it from)",
                                        path=self.info, field=f"[{i}].frame_id")
+            if not isinstance(fid, str):
+                raise DataFormatError(f"expected a string such as \"000123\", got {_show(fid)}",
+                                      path=self.info, field=f"[{i}].frame_id")
             for canon in REQUIRED_PATHS:
                 if canon not in paths_raw:
                     alt = " or ".join(PATH_KEYS[canon][1:])
@@ -319,8 +367,8 @@ class _Reader:
             paths = {canon: self.resolve(i, fid, k, v) for canon, (k, v) in paths_raw.items()}
             intersection = e.get("intersection_loc") or ""
             if not isinstance(intersection, str):
-                raise DataFormatError(f"expected a string, got {intersection!r}", path=self.info,
-                                      field=f"[{i}].intersection_loc")
+                raise DataFormatError(f"expected a string, got {_show(intersection)}",
+                                      path=self.info, field=f"[{i}].intersection_loc")
             splits = _splits(self.info, i, e)
             if layout == LAYOUT_SPD:
                 seq = e.get("sequence_id")
@@ -336,7 +384,7 @@ class _Reader:
             else:
                 seq = intersection
             if not isinstance(seq, str | int) or isinstance(seq, bool):
-                raise DataFormatError(f"expected a string, got {seq!r}", path=self.info,
+                raise DataFormatError(f"expected a string, got {_show(seq)}", path=self.info,
                                       field=f"[{i}].sequence_id")
             entries.append(_Entry(
                 index=i, frame_id=fid, sequence_key=str(seq), intersection=intersection.strip(),
@@ -349,13 +397,26 @@ class _Reader:
                                  "sequence per intersection_loc")
         return layout, entries
 
-    def check_files(self, e: _Entry) -> None:
+    def check_files(self, e: _Entry) -> list[tuple[Path, Path]]:
+        """Checks that the entry's files are regular files; returns (path, target) of those
+        that symbolic links lead outside the dataset root."""
+        outside = []
         for canon, p in e.paths.items():
-            if not p.is_file():
+            ref = f"referenced by {self.info} entry [{e.index}] (frame {e.frame_id})"
+            try:
+                ok, exists = p.is_file(), p.exists()
+            except OSError as err:
+                raise DataFormatError(f"cannot access ({err.strerror or err}); {ref}", path=p,
+                                      field=canon) from None
+            if not ok:
                 hint = _relink_hint(self.root) if canon == "image_path" else ""
-                what = "missing" if not p.exists() else "not a file"
-                raise MissingDataError(f"{what}; referenced by {self.info} entry [{e.index}] "
-                                       f"(frame {e.frame_id}){hint}", path=p, field=canon)
+                if not exists:
+                    raise MissingDataError(f"missing; {ref}{hint}", path=p, field=canon)
+                raise DataFormatError(f"not a regular file; {ref}", path=p, field=canon)
+            real = Path(os.path.realpath(p))
+            if real != self.real_root and self.real_root not in real.parents:
+                outside.append((p, real))
+        return outside
 
     # -- calibration ----------------------------------------------------------------------
 
@@ -369,7 +430,11 @@ class _Reader:
         keys = self._calib_keys(e)
         if keys in self._calib_cache:
             return self._calib_cache[keys]
-        content = tuple(None if p is None else p.read_bytes() for p in keys)
+        content = tuple(None if p is None else read_file_bytes(
+            p, field=canon, what="calibration file", max_bytes=MAX_JSON_BYTES)
+            for p, canon in zip(keys, ("calib_camera_intrinsic_path",
+                                       "calib_virtuallidar_to_camera_path",
+                                       "calib_virtuallidar_to_world_path")))
         if content not in self._content_cache:
             notes: list[str] = []
             try:
@@ -390,8 +455,14 @@ class _Reader:
         warnings: list[str] = []
         label = f"sequence {key!r}" if layout != LAYOUT_DAIR_I else \
             f"intersection {key!r}" if key else "all frames"
+        outside: list[tuple[Path, Path]] = []
         for e in entries:
-            self.check_files(e)
+            outside += self.check_files(e)
+        if outside:
+            p, real = outside[0]
+            warnings.append(f"{label}: {len(outside)} referenced file(s) are reached through "
+                            f"symbolic links that lead outside the dataset root {self.root} "
+                            f"(e.g. {p} -> {real}); followed")
         if layout != LAYOUT_DAIR_I:
             for name in ("pointcloud_timestamp", "image_timestamp"):
                 prev = None

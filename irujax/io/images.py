@@ -6,7 +6,14 @@
 - EXIF orientation is *not* applied: calibrations are for the sensor's pixel grid.
 - Truncated or corrupt data (Pillow raises on it, ``LOAD_TRUNCATED_IMAGES`` stays off) is a
   one-line ``DataFormatError``; a size that disagrees with the calibration is an error naming
-  the image file and the ``width``/``height`` field.
+  the image file and the ``width``/``height`` field, raised from the header before any pixel
+  is decoded.
+- Hardening: only regular files of at most ``MAX_IMAGE_BYTES`` are opened (a link to a device
+  is refused unread); whatever exception Pillow's decoders raise on hostile bytes
+  (``struct.error``, ``IndexError``, ``EOFError``, ...) is a ``DataFormatError``; Python
+  warnings Pillow emits while decoding become notes, never lines on stderr; images of more than
+  ``MAX_IMAGE_PIXELS`` pixels (10x a 1920x1080 frame's worth, by their header) are refused
+  before decoding.
 """
 
 import io
@@ -18,9 +25,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 from PIL import Image
 
-from irujax.errors import DataFormatError, MissingDataError
+from irujax.errors import DataFormatError, IrujaxError
+from irujax.io._files import MiB, check_regular_file
 
 log = logging.getLogger(__name__)
+
+MAX_IMAGE_BYTES = 512 * MiB
+"""Larger image files are refused unread (a 1920x1080 JPEG is about 0.5 MB)."""
+MAX_IMAGE_PIXELS = 64 * 1024 * 1024
+"""Images whose header announces more pixels are refused before decoding (192 MB as RGB)."""
 
 _EXT_FORMATS = {".jpg": "JPEG", ".jpeg": "JPEG", ".png": "PNG", ".bmp": "BMP", ".tif": "TIFF",
                 ".tiff": "TIFF"}
@@ -48,22 +61,35 @@ def _magic_format(path: Path) -> str:
     return "image"
 
 
-def _open(path: Path) -> Image.Image:
+def _reason(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return text[0][:120] if text else type(e).__name__
+
+
+def _open(path: Path, notes: list[str] | None = None) -> Image.Image:
+    check_regular_file(path, field="image_path", what="image file", max_bytes=MAX_IMAGE_BYTES)
     try:
-        return Image.open(path)
-    except FileNotFoundError:
-        raise MissingDataError("image file not found", path=path, field="image_path") from None
-    except IsADirectoryError:
-        raise DataFormatError("is a directory, not an image", path=path,
-                              field="image_path") from None
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            im = Image.open(path)
     except Image.UnidentifiedImageError:
-        head = path.read_bytes()[:8]
+        with open(path, "rb") as f:
+            head = f.read(8)
         raise DataFormatError(f"not a JPEG/PNG image (first bytes {head!r})", path=path,
                               field="image data") from None
-    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as e:
+    except Exception as e:  # noqa: BLE001 - any decoder failure on hostile bytes
         fmt = _magic_format(path)
-        raise DataFormatError(f"truncated or corrupt {fmt} data ({e})", path=path,
+        raise DataFormatError(f"truncated or corrupt {fmt} data ({_reason(e)})", path=path,
                               field=f"{fmt} data") from None
+    for c in caught:
+        _note(notes, f"{path}: {im.format or 'image'} data: {_reason(c.message)}")
+    width, height = im.size
+    if width * height > MAX_IMAGE_PIXELS:
+        im.close()
+        raise DataFormatError(f"header announces {width}x{height} pixels, more than the "
+                              f"{MAX_IMAGE_PIXELS} any camera frame here has", path=path,
+                              field=f"{im.format or 'image'} data")
+    return im
 
 
 def image_size(path: str | Path) -> tuple[int, int]:
@@ -94,7 +120,7 @@ def read_image(
       DataFormatError: not an image, truncated or corrupt data, size mismatch.
     """
     path = Path(path)
-    with _open(path) as im:
+    with _open(path, notes) as im:
         fmt = im.format or "image"
         if expected_size is not None and tuple(im.size) != tuple(expected_size):
             src = f" ({size_source})" if size_source else ""
@@ -102,31 +128,46 @@ def read_image(
                 f"image is {im.size[0]}x{im.size[1]} but the calibration{src} says width "
                 f"{expected_size[0]}, height {expected_size[1]}", path=path, field="width/height")
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
                 im.load()
-        except (OSError, ValueError, SyntaxError) as e:
-            raise DataFormatError(f"truncated or corrupt {fmt} data ({e})", path=path,
+                rgb = _to_rgb(im, path, notes)
+        except IrujaxError:
+            raise
+        except Exception as e:  # noqa: BLE001 - any decoder failure on hostile bytes
+            raise DataFormatError(f"truncated or corrupt {fmt} data ({_reason(e)})", path=path,
                                   field=f"{fmt} data") from None
+        for w in caught:
+            if not issubclass(w.category, Image.DecompressionBombWarning):
+                _note(notes, f"{path}: {fmt} data: {_reason(w.message)}")
         expected_fmt = _EXT_FORMATS.get(path.suffix.lower())
         if expected_fmt is not None and expected_fmt != fmt:
             _note(notes, f"{path}: {fmt} data under a {path.suffix} name; read as {fmt}")
-        mode = im.mode
-        if mode == "RGB":
-            rgb = np.asarray(im, dtype=np.uint8)
-        elif mode in ("I;16", "I;16B", "I;16L", "I;16N", "I"):
-            a = np.asarray(im).astype(np.float64)
-            top = 65535.0 if mode.startswith("I;16") else max(float(a.max()), 1.0)
-            g = np.clip(np.round(a * (255.0 / top)), 0, 255).astype(np.uint8)
-            rgb = np.repeat(g[..., None], 3, axis=2)
-            _note(notes, f"{path}: {mode} grayscale image converted to 8-bit RGB")
-        elif mode in ("1", "L", "LA", "P", "PA", "RGBA", "RGBX", "CMYK", "YCbCr", "LAB", "HSV"):
-            rgb = np.asarray(im.convert("RGB"), dtype=np.uint8)
-            what = "grayscale" if mode in ("1", "L", "LA") else mode
-            _note(notes, f"{path}: {what} image converted to RGB")
-        else:
-            raise DataFormatError(f"unsupported image mode {mode!r}", path=path,
-                                  field=f"{fmt} data")
+    return rgb
+
+
+def _to_rgb(im: Image.Image, path: Path, notes: list[str] | None) -> np.ndarray:
+    """The loaded image as contiguous (H, W, 3) uint8 RGB; conversions are noted."""
+    fmt = im.format or "image"
+    mode = im.mode
+    if mode == "RGB":
+        rgb = np.asarray(im, dtype=np.uint8)
+    elif mode in ("I;16", "I;16B", "I;16L", "I;16N", "I"):
+        a = np.asarray(im).astype(np.float64)
+        top = 65535.0 if mode.startswith("I;16") else max(float(a.max()), 1.0)
+        g = np.clip(np.round(a * (255.0 / top)), 0, 255).astype(np.uint8)
+        rgb = np.repeat(g[..., None], 3, axis=2)
+        _note(notes, f"{path}: {mode} grayscale image converted to 8-bit RGB")
+    elif mode in ("1", "L", "LA", "P", "PA", "RGBA", "RGBX", "CMYK", "YCbCr", "LAB", "HSV"):
+        rgb = np.asarray(im.convert("RGB"), dtype=np.uint8)
+        what = "grayscale" if mode in ("1", "L", "LA") else mode
+        _note(notes, f"{path}: {what} image converted to RGB")
+    else:
+        raise DataFormatError(f"unsupported image mode {mode!r}", path=path,
+                              field=f"{fmt} data")
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise DataFormatError(f"decoded to {rgb.shape} {rgb.dtype}, not (H, W, 3) uint8",
+                              path=path, field=f"{fmt} data")
     return np.ascontiguousarray(rgb)
 
 

@@ -13,6 +13,21 @@ Reading (``read_pcd``):
 - Zero padding after the data is accepted: PCL's ``binary_compressed`` writer leaves a few KB
   of zero bytes behind the LZF block (both real DAIR-V2X-C scans end so).
 - Rows with a non-finite x, y, z or intensity are dropped and counted (``num_nan_dropped``).
+- Rows farther than ``max_range_m`` (default ``MAX_RANGE_M`` = 1 km) from the sensor origin
+  are dropped and counted (``num_out_of_range_dropped``): the DAIR-V2X roadside LiDAR reaches
+  280 m and real scans end near 290 m (FORMATS.md §3.1, §4), so such a point is garbage
+  (uninitialised floats, ``1e30`` fill values, millimetres written as metres), not a return.
+  ``max_range_m=None`` keeps every finite point (a cloud in world or map coordinates); even
+  then, float64 coordinates beyond float32's range, which cannot be returned, are dropped and
+  counted. Both counts are reported in ``PointCloud.warnings``. A cloud that declares points
+  but keeps none is an error; a cloud that declares zero points reads as empty, with a warning.
+- Resource limits: the file is read only when it is a regular file of at most
+  ``MAX_FILE_BYTES``; no buffer is allocated from header numbers before the data are known to
+  hold them (binary: the byte count; binary_compressed: the LZF block can expand at most
+  ``_LZF_MAX_RATIO`` times; ascii: the line count); a point has at most
+  ``MAX_VALUES_PER_POINT`` values (sum of COUNT). A header claiming 10^12 points is an error,
+  not a 16 TB allocation.
+- ``_`` fields (PCL's padding) may repeat and are skipped.
 - Intensity scale (FORMATS.md §3.1): integer types (uint8 on the vehicle side) are divided by
   255 when their maximum is <= 255, else by 65535. Floats with maximum <= 1 are taken as already
   normalized (the real DAIR-V2X-C infrastructure scans store k/255 in [0, 1]); floats with
@@ -48,7 +63,8 @@ import pypcd4
 from numpy.typing import ArrayLike
 
 from irujax import atomic
-from irujax.errors import DataFormatError, MissingDataError
+from irujax.errors import DataFormatError
+from irujax.io._files import MiB, read_file_bytes
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +87,15 @@ _HEADER_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT",
                 "POINTS", "DATA")
 _MAX_HEADER_BYTES = 64 * 1024
 
+MAX_RANGE_M = 1000.0
+"""Points farther than this from the sensor origin (metres) are dropped and reported."""
+MAX_FILE_BYTES = 2048 * MiB
+"""Larger files are refused unread (a real roadside scan is about 1 MB)."""
+MAX_VALUES_PER_POINT = 1024
+"""Largest sum of COUNT over the fields (descriptor clouds such as SHOT-352 stay below it)."""
+_LZF_MAX_RATIO = 90
+"""LZF expands at most ~88x (a 3-byte back reference copies 264 bytes); more is corruption."""
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class PointCloud:
@@ -80,6 +105,8 @@ class PointCloud:
       points: (N, 3) float32 x, y, z (metres), non-finite rows removed.
       intensity: (N,) float32 in [0, 1] (see the module docstring for the scale rule).
       num_nan_dropped: rows removed because x, y, z or intensity was NaN or infinite.
+      num_out_of_range_dropped: rows removed because the point lies farther than
+        ``MAX_RANGE_M`` from the sensor origin.
       fields: the file's FIELDS, in order.
       data_mode: the file's DATA mode (``ascii``, ``binary`` or ``binary_compressed``).
       width: WIDTH of the file (points per row of an organized cloud).
@@ -100,6 +127,7 @@ class PointCloud:
     intensity_scale: float
     extra: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    num_out_of_range_dropped: int = 0
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -118,17 +146,9 @@ class _Header:
     viewpoint: tuple[float, ...]
     body_offset: int
 
-    def dtype(self) -> np.dtype:
-        names, types = [], []
-        for f, s, t, c in zip(self.fields, self.size, self.type, self.count):
-            np_type = _PCD_TYPES[(t, s)]
-            if c == 1:
-                names.append(f)
-                types.append(np_type)
-            else:
-                names.extend(f"{f}__{i:04d}" for i in range(c))
-                types.extend([np_type] * c)
-        return np.dtype(list(zip(names, types)))
+    def row_bytes(self) -> int:
+        """Bytes per point: sum of SIZE x COUNT (PCD rows are packed, no alignment)."""
+        return sum(s * c for s, c in zip(self.size, self.count))
 
 
 def _bad(path: Path, field: str, message: str) -> DataFormatError:
@@ -187,7 +207,8 @@ def _parse_header(path: Path, raw: bytes) -> _Header:
     fields = tuple(entries["FIELDS"])
     if not fields:
         raise _bad(path, "FIELDS", "is empty")
-    if len(set(fields)) != len(fields):
+    named = [f for f in fields if f != "_"]  # "_" is PCL's padding and may repeat
+    if len(set(named)) != len(named):
         raise _bad(path, "FIELDS", f"repeats a field name: {' '.join(fields)}")
     n = len(fields)
     size = _ints(path, "SIZE", entries["SIZE"], positive=True)
@@ -197,6 +218,9 @@ def _parse_header(path: Path, raw: bytes) -> _Header:
     for key, vals in (("SIZE", size), ("TYPE", types), ("COUNT", count)):
         if len(vals) != n:
             raise _bad(path, key, f"has {len(vals)} entries for {n} FIELDS ({' '.join(fields)})")
+    if sum(count) > MAX_VALUES_PER_POINT:
+        raise _bad(path, "COUNT", f"{sum(count)} values per point (sum of COUNT); more than the "
+                   f"{MAX_VALUES_PER_POINT} any point cloud here has")
     for f, s, t in zip(fields, size, types):
         if (t, s) not in _PCD_TYPES:
             key = "TYPE" if t not in ("F", "U", "I") else "SIZE"
@@ -236,7 +260,7 @@ def _parse_header(path: Path, raw: bytes) -> _Header:
 
 def _check_body(path: Path, header: _Header, body: bytes) -> bytes:
     """Checks that the data holds exactly POINTS rows; returns the body pypcd4 should see."""
-    row = header.dtype().itemsize
+    row = header.row_bytes()
     expected = header.points * row
     if header.data == "binary":
         if len(body) < expected:
@@ -260,6 +284,9 @@ def _check_body(path: Path, header: _Header, body: bytes) -> bytes:
         if len(body) - 8 < compressed:
             raise _bad(path, "DATA", f"binary_compressed data truncated: {len(body) - 8} of "
                        f"{compressed} compressed bytes present")
+        if uncompressed > _LZF_MAX_RATIO * compressed:
+            raise _bad(path, "DATA", f"corrupt binary_compressed block: {compressed} LZF bytes "
+                       f"cannot expand to the {uncompressed} the size word announces")
         tail = body[8 + compressed:]
         if tail.strip(b"\0"):
             raise _bad(path, "DATA", f"{len(tail)} unexpected bytes after the compressed block")
@@ -289,8 +316,12 @@ def _check_body(path: Path, header: _Header, body: bytes) -> bytes:
     return ("\n".join(" ".join(ln) for ln in lines) + "\n").encode("ascii")
 
 
-def _decode(path: Path, header: _Header, body: bytes) -> np.ndarray:
-    """Lets pypcd4 decode the checked body under a canonical header."""
+def _decode(path: Path, header: _Header, body: bytes) -> tuple[np.ndarray, dict[str, list[str]]]:
+    """Lets pypcd4 decode the checked body under a canonical header.
+
+    Returns the record array and, for each header field, the names of its columns in it, taken
+    by position (pypcd4 renames ``_`` fields and suffixes COUNT > 1 fields).
+    """
     meta = {
         "fields": header.fields,
         "size": header.size,
@@ -313,7 +344,17 @@ def _decode(path: Path, header: _Header, body: bytes) -> np.ndarray:
         data = np.reshape(data, (-1,))
     if data.shape[0] != header.points:
         raise _bad(path, "POINTS", f"says {header.points} but {data.shape[0]} points decoded")
-    return data
+    names = list(data.dtype.names or ())
+    if len(names) != sum(header.count):
+        raise _bad(path, "FIELDS", f"decoded {len(names)} columns for FIELDS/COUNT "
+                   f"{' '.join(header.fields)} / {' '.join(map(str, header.count))}")
+    columns: dict[str, list[str]] = {}
+    k = 0
+    for f, c in zip(header.fields, header.count):
+        if f != "_":
+            columns[f] = names[k:k + c]
+        k += c
+    return data, columns
 
 
 def _intensity_scale(path: Path, values: np.ndarray, pcd_type: str) -> float:
@@ -334,7 +375,10 @@ def _intensity_scale(path: Path, values: np.ndarray, pcd_type: str) -> float:
 
 
 def read_pcd(
-    path: str | Path, *, missing_intensity: Literal["error", "zeros"] = "error"
+    path: str | Path,
+    *,
+    missing_intensity: Literal["error", "zeros"] = "error",
+    max_range_m: float | int | None = MAX_RANGE_M,
 ) -> PointCloud:
     """Reads a PCD file (any DATA mode, any extra fields) as float32 points + [0, 1] intensity.
 
@@ -342,32 +386,35 @@ def read_pcd(
       path: the ``.pcd`` file.
       missing_intensity: what a cloud without an ``intensity`` field gets: ``"error"``
         (default) raises; ``"zeros"`` returns zero intensity and a warning.
+      max_range_m: points farther than this from the origin (metres) are dropped and
+        reported; None keeps every point that float32 can hold.
 
     Raises:
       MissingDataError: the file does not exist.
       DataFormatError: malformed header, truncated or corrupt data, inconsistent
-        POINTS/WIDTH/HEIGHT/SIZE/TYPE, no x/y/z or intensity field, intensity out of range.
+        POINTS/WIDTH/HEIGHT/SIZE/TYPE, no x/y/z or intensity field, intensity out of range,
+        no usable point (all non-finite or out of range), not a regular file, too large.
     """
+    if max_range_m is not None and not float(max_range_m) > 0:
+        raise ValueError(f"max_range_m must be > 0 or None, got {max_range_m}")
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise MissingDataError("point cloud file not found", path=path,
-                               field="pointcloud_path") from None
-    except IsADirectoryError:
-        raise DataFormatError("is a directory, not a PCD file", path=path,
-                              field="pointcloud_path") from None
+    raw = read_file_bytes(path, field="pointcloud_path", what="point cloud file",
+                          max_bytes=MAX_FILE_BYTES)
     header = _parse_header(path, raw)
     body = _check_body(path, header, raw[header.body_offset:])
-    data = _decode(path, header, body)
+    data, columns = _decode(path, header, body)
     warnings: list[str] = []
 
-    xyz = np.stack([np.asarray(data[a], dtype=np.float64) for a in ("x", "y", "z")], axis=1)
-    finite = np.all(np.isfinite(xyz), axis=1)
+    def col(name: str) -> np.ndarray:
+        return np.asarray(data[columns[name][0]])
+
+    xyz = np.stack([col(a).astype(np.float64) for a in ("x", "y", "z")], axis=1)
+    xyz_finite = np.all(np.isfinite(xyz), axis=1)
+    finite = xyz_finite.copy()
     has_intensity = "intensity" in header.fields
     if has_intensity:
         itype = header.type[header.fields.index("intensity")]
-        raw_i = np.asarray(data["intensity"], dtype=np.float64)
+        raw_i = col("intensity").astype(np.float64)
         finite &= np.isfinite(raw_i)
     elif missing_intensity == "zeros":
         raw_i = np.zeros(header.points)
@@ -378,35 +425,65 @@ def read_pcd(
         raise _bad(path, "intensity", f"no intensity field (fields: {' '.join(header.fields)}); "
                    "irujax needs x y z intensity")
     num_dropped = int(header.points - np.count_nonzero(finite))
+    absxyz = np.abs(np.where(finite[:, None], xyz, 0.0))
+    if max_range_m is None:
+        bound = f"float32's range ({float(np.finfo(np.float32).max):.3g})"
+        near = np.all(absxyz <= float(np.finfo(np.float32).max), axis=1)
+    else:
+        # range from the sensor origin; |coordinates| are capped first so that squares of
+        # 1e300 do not overflow (anything past the cap is out of range anyway)
+        bound = f"{float(max_range_m):g} m from the sensor"
+        capped = np.minimum(absxyz, max(1e6, 2.0 * float(max_range_m)))
+        near = np.sum(capped * capped, axis=1) <= float(max_range_m) ** 2
+    far = finite & ~near
+    num_far = int(np.count_nonzero(far))
+    if header.points and num_dropped + num_far == header.points:
+        causes = []
+        if np.any(~xyz_finite):
+            causes.append(f"{int(np.count_nonzero(~xyz_finite))} with non-finite x/y/z")
+        if has_intensity and np.any(xyz_finite & ~np.isfinite(raw_i)):
+            causes.append(f"{int(np.count_nonzero(xyz_finite & ~np.isfinite(raw_i)))} with "
+                          "non-finite intensity")
+        if num_far:
+            causes.append(f"{num_far} beyond {bound}")
+        only_intensity = np.all(xyz_finite) and not num_far
+        raise _bad(path, "intensity" if only_intensity else "x/y/z",
+                   f"no usable point: all {header.points} points dropped ({', '.join(causes)})")
     if num_dropped:
         warnings.append(f"{path}: {num_dropped} of {header.points} points have non-finite "
                         "coordinates or intensity; dropped")
+    if num_far:
+        big = float(np.max(absxyz[far]))
+        warnings.append(f"{path}: {num_far} of {header.points} points lie beyond {bound} "
+                        f"(|coordinate| up to {big:.3g} m); dropped")
+    if header.points == 0:
+        warnings.append(f"{path}: POINTS: the cloud holds no points")
+    finite = finite & near
     kept_i = raw_i[finite]
     scale = _intensity_scale(path, kept_i, itype) if has_intensity else 0.0
     intensity = np.clip(kept_i * scale, 0.0, 1.0).astype(np.float32)
     if scale == 1.0:  # keep the stored float32 bits exactly
-        intensity = np.asarray(data["intensity"])[finite].astype(np.float32)
+        intensity = col("intensity")[finite].astype(np.float32)
 
     points = np.ascontiguousarray(xyz[finite].astype(np.float32))
-    if all(data.dtype[a] == np.float32 for a in ("x", "y", "z")):  # exact bits, no detour
-        points = np.stack([np.asarray(data[a])[finite] for a in ("x", "y", "z")], axis=1)
+    if all(col(a).dtype == np.float32 for a in ("x", "y", "z")):  # exact bits, no detour
+        points = np.stack([col(a)[finite] for a in ("x", "y", "z")], axis=1)
         points = np.ascontiguousarray(points, dtype=np.float32)
     extra: dict[str, np.ndarray] = {}
-    names = data.dtype.names or ()
     for f, c in zip(header.fields, header.count):
-        if f in ("x", "y", "z", "intensity"):
+        if f in ("x", "y", "z", "intensity", "_"):
             continue
         if c == 1:
-            extra[f] = np.asarray(data[f])[finite]
+            extra[f] = col(f)[finite]
         else:
-            cols = [np.asarray(data[n])[finite] for n in names if n.startswith(f + "__")]
-            extra[f] = np.stack(cols, axis=1)
+            extra[f] = np.stack([np.asarray(data[n])[finite] for n in columns[f]], axis=1)
     for w in warnings:
         log.debug(w)
     return PointCloud(
         points=points,
         intensity=intensity,
         num_nan_dropped=num_dropped,
+        num_out_of_range_dropped=num_far,
         fields=header.fields,
         data_mode=header.data,
         width=header.width,

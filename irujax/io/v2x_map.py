@@ -21,7 +21,13 @@ Polylines with fewer than 2 points and polygons with fewer than 3 are skipped wi
 
 Points are parsed by stripping the parentheses and splitting on the comma (not by the fixed
 character slices of the TFD tools); ``[x, y]`` number pairs are accepted too. A malformed point
-is a ``DataFormatError`` naming the element id and key, e.g. ``LANE.123.left_boundary[4]``.
+is a ``DataFormatError`` naming the element id and key, e.g. ``LANE.123.left_boundary[4]``;
+so is a coordinate beyond ``MAX_MAP_COORD_M`` (1e8 m, more than twice the Earth's
+circumference: every projected map frame, TFD's ~4.7e6 m northings included, stays far below
+it), which would otherwise overflow the transform to the sensor frame.
+A known layer (``LANE`` ...) or an element that is not a JSON object is an error; another
+top-level key whose value is not an object (e.g. a ``"version"`` string) is skipped with a
+warning.
 Neighbour ids may be the string ``"None"``; booleans are JSON booleans. Neither matters here.
 
 Frames (§5.3): by default the map stays in the SPD world frame (``FRAME_WORLD``). With
@@ -67,6 +73,8 @@ log = logging.getLogger(__name__)
 LAYERS = ("LANE", "STOPLINE", "CROSSWALK", "JUNCTION")
 TFD_MINUS_SPD = (415837.234278, 4730400.970672)
 """TFD map frame minus SPD world frame (user-measured, FORMATS.md §5.3)."""
+MAX_MAP_COORD_M = 1e8
+"""Largest |coordinate| of a map point, metres."""
 
 
 def parse_point(
@@ -91,11 +99,25 @@ def parse_point(
                     xy = None
     elif isinstance(value, list | tuple) and len(value) == 2:
         if all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
-            xy = [float(v) for v in value]
+            try:
+                xy = [float(v) for v in value]
+            except OverflowError:  # an integer beyond float's range
+                xy = None
     if xy is None or not all(math.isfinite(v) for v in xy):
-        raise DataFormatError(f"expected a point \"(x, y)\", got {json.dumps(value)[:60]}",
+        raise DataFormatError(f"expected a point \"(x, y)\", got {_show(value)}",
+                              path=path, field=field or None)
+    if max(abs(xy[0]), abs(xy[1])) > MAX_MAP_COORD_M:
+        raise DataFormatError(f"coordinate beyond ±{MAX_MAP_COORD_M:g} m in {_show(value)}",
                               path=path, field=field or None)
     return (xy[0], xy[1])
+
+
+def _show(value: Any) -> str:
+    try:
+        text = json.dumps(value)
+    except (TypeError, ValueError):
+        text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _polyline(path: Path, field: str, value: Any) -> np.ndarray:
@@ -141,8 +163,12 @@ def read_v2x_map(
                               f"{type(doc).__name__}", path=path)
     warnings: list[str] = []
     layers: dict[str, int] = {}
-    for name, layer in doc.items():
+    for name, layer in list(doc.items()):
         if not isinstance(layer, dict):
+            if name not in LAYERS:
+                warnings.append(f"{path}: {name}: not a layer ({type(layer).__name__}); ignored")
+                del doc[name]
+                continue
             raise DataFormatError(f"expected an object of elements, got {type(layer).__name__}",
                                   path=path, field=str(name))
         layers[str(name)] = len(layer)

@@ -197,6 +197,6 @@ def test_write_read_round_trip_is_bit_exact(tmp_path_factory, pts, mode):
     inten = (np.arange(len(pts)) % 256 / 255.0).astype(np.float32)
     p = tmp_path_factory.mktemp("rt") / "r.pcd"
     write_pcd(p, pts, inten, data=mode)
-    pc = read_pcd(p)
+    pc = read_pcd(p, max_range_m=None)  # the codec: every float32, far points included
     assert pc.points.tobytes() == pts.tobytes()  # -0.0, subnormals and 3e38 included
     assert pc.intensity.tobytes() == inten.tobytes() or not len(pts)
