@@ -127,7 +127,9 @@ def _lines_match(ea: MapElement, eb: MapElement, params: MergeParams) -> bool:
     short, long_ = (ea, lb) if la.length <= lb.length else (eb, la)
     s = sample_element(short, params.sample_step)
     d = shapely.distance(long_, shapely.points(s))
-    return bool(d.mean() <= params.max_distance and (d <= params.max_distance).mean() >= params.min_overlap)
+    return bool(
+        d.mean() <= params.max_distance and (d <= params.max_distance).mean() >= params.min_overlap
+    )
 
 
 def _polygons_match(ea: MapElement, eb: MapElement, params: MergeParams) -> bool:
@@ -137,7 +139,9 @@ def _polygons_match(ea: MapElement, eb: MapElement, params: MergeParams) -> bool
         return False
     union = shapely.union(pa, pb).area
     smaller = min(pa.area, pb.area)
-    return bool(inter / union >= params.min_iou or (smaller > 0 and inter / smaller >= params.min_overlap))
+    return bool(
+        inter / union >= params.min_iou or (smaller > 0 and inter / smaller >= params.min_overlap)
+    )
 
 
 def _merge_lines(members: list[MapElement], params: MergeParams) -> np.ndarray:
@@ -145,7 +149,9 @@ def _merge_lines(members: list[MapElement], params: MergeParams) -> np.ndarray:
     for e in members:
         s = sample_element(e, params.sample_step)
         samples.append(s)
-        weights.append(np.full(len(s), _weight(e) / len(s) * max(_outline(e).length, params.sample_step)))
+        weights.append(
+            np.full(len(s), _weight(e) / len(s) * max(_outline(e).length, params.sample_step))
+        )
     pts = np.concatenate(samples)
     w = np.concatenate(weights)
     longest = max(members, key=lambda e: _outline(e).length)
@@ -161,7 +167,9 @@ def _merge_lines(members: list[MapElement], params: MergeParams) -> np.ndarray:
     after = (pts - longest.xy[-1]) @ tb
     t = np.where((t <= 0) & (before > 0), -before, t)
     t = np.where((t >= length) & (after > 0), length + after, t)
-    return lines.fit_polyline(pts, t, bin_length=params.bin_length, tolerance=params.tolerance, weights=w)
+    return lines.fit_polyline(
+        pts, t, bin_length=params.bin_length, tolerance=params.tolerance, weights=w
+    )
 
 
 def _merge_polygons(members: list[MapElement], params: MergeParams) -> np.ndarray:
@@ -173,7 +181,7 @@ def _merge_polygons(members: list[MapElement], params: MergeParams) -> np.ndarra
     if params.simplify_tolerance > 0:
         simple = shapely.simplify(poly, params.simplify_tolerance, preserve_topology=True)
         poly = shapes.largest_polygon(simple) if not simple.is_empty else poly
-    poly = shapely.orient_polygons(poly, exterior_cw=False)
+    poly = shapes.counter_clockwise(poly)
     return np.asarray(poly.exterior.coords)[:-1]
 
 
@@ -207,10 +215,12 @@ def merge_maps(a: VectorMap, b: VectorMap, *, params: MergeParams = MergeParams(
         match = _polygons_match if cls == MapClass.PED_CROSSING else _lines_match
         ii, jj = [], []
         if na and nb:
-            ga = shapely.buffer(np.array([_geometry(e) for e in ea], dtype=object), params.max_distance)
+            ga = shapely.buffer(
+                np.array([_geometry(e) for e in ea], dtype=object), params.max_distance
+            )
             tree = shapely.STRtree(np.array([_geometry(e) for e in eb], dtype=object))
             qa, qb = tree.query(ga, predicate="intersects")
-            for i, j in zip(qa.tolist(), qb.tolist()):
+            for i, j in zip(qa.tolist(), qb.tolist(), strict=True):
                 if match(ea[i], eb[j], params):
                     ii.append(i)
                     jj.append(na + j)
@@ -233,9 +243,7 @@ def merge_maps(a: VectorMap, b: VectorMap, *, params: MergeParams = MergeParams(
                 pts = _merge_lines(members, params)
             heaviest = max(members, key=_weight)
             conf = 1.0 - float(np.prod([1.0 - m.confidence for m in members]))
-            attrs = {
-                k: v for k, v in heaviest.attributes.items() if k in ("style", "color")
-            }
+            attrs = {k: v for k, v in heaviest.attributes.items() if k in ("style", "color")}
             attrs["support"] = float(sum(float(m.attributes.get("support", 1.0)) for m in members))
             attrs["merged_from"] = [[m.source, m.element_id] for m in members]
             merged.append(

@@ -68,6 +68,7 @@ class LineFit(NamedTuple):
 
     @property
     def length(self) -> float:
+        """Segment length, ``t_max - t_min``."""
         return float(self.t_max - self.t_min)
 
     @property
@@ -233,10 +234,16 @@ def fit_polyline(
     occupied, b = np.unique(raw_bin, return_inverse=True)
     k = len(occupied)
     wb = np.bincount(b, weights=w, minlength=k)
-    nodes = np.stack(
-        [np.bincount(b, weights=w * p[:, 0], minlength=k), np.bincount(b, weights=w * p[:, 1], minlength=k)],
-        axis=1,
-    ) / wb[:, None]
+    nodes = (
+        np.stack(
+            [
+                np.bincount(b, weights=w * p[:, 0], minlength=k),
+                np.bincount(b, weights=w * p[:, 1], minlength=k),
+            ],
+            axis=1,
+        )
+        / wb[:, None]
+    )
     chord_ref = nodes[-1] - nodes[0] if k > 1 else None
 
     # 2. Corners of the skeleton (Douglas-Peucker keeps a subset of the nodes, in order).
@@ -284,7 +291,7 @@ def fit_polyline(
         return _spline_polyline(tn, nodes, wb, tt, tolerance, bin_length, extend)
     # 3c. Bent and dense: orthogonal least squares per piece, joined at line intersections.
     fits = []
-    for a, c in zip(corners[:-1], corners[1:]):
+    for a, c in zip(corners[:-1], corners[1:], strict=True):
         sel = (b >= a) & (b <= c)
         fits.append(fit_line(p[sel], w[sel], reference=nodes[c] - nodes[a]))
     verts = [fits[0].start - extend * fits[0].direction]
@@ -324,7 +331,9 @@ def _spline_polyline(
     step = min(0.1, bin_length / 5.0)
     ts = np.linspace(tn[0], tn[-1], max(2, int(math.ceil((tn[-1] - tn[0]) / step)) + 1))
     curve = np.stack([sx(ts), sy(ts)], axis=1)
-    v = np.asarray(shapely.simplify(shapely.linestrings(curve), tolerance, preserve_topology=False).coords)
+    v = np.asarray(
+        shapely.simplify(shapely.linestrings(curve), tolerance, preserve_topology=False).coords
+    )
     # The end nodes are bin means; reach out to the extreme points along the end directions.
     d0 = v[0] - v[1]
     d1 = v[-1] - v[-2]
@@ -386,7 +395,9 @@ def signed_offsets(points: ArrayIn, vertices: ArrayIn) -> np.ndarray:
     return np.where(side < 0, -1.0, 1.0) * np.linalg.norm(d, axis=1)
 
 
-def end_tangents(vertices: ArrayIn, *, tangent_length: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+def end_tangents(
+    vertices: ArrayIn, *, tangent_length: float = 2.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Outward unit tangents at the first and last vertex, averaged over ``tangent_length``.
 
     The first is the direction from the point ``tangent_length`` along the line to the start
@@ -402,9 +413,9 @@ def end_tangents(vertices: ArrayIn, *, tangent_length: float = 2.0) -> tuple[np.
     if length <= 0:
         return np.array([-1.0, 0.0]), np.array([1.0, 0.0])
     line = shapely.linestrings(v)
-    l = min(tangent_length, length)
-    a = np.asarray(shapely.get_coordinates(shapely.line_interpolate_point(line, l)))[0]
-    b = np.asarray(shapely.get_coordinates(shapely.line_interpolate_point(line, length - l)))[0]
+    span = min(tangent_length, length)
+    a = np.asarray(shapely.get_coordinates(shapely.line_interpolate_point(line, span)))[0]
+    b = np.asarray(shapely.get_coordinates(shapely.line_interpolate_point(line, length - span)))[0]
     ua = v[0] - a
     ub = v[-1] - b
     return ua / np.linalg.norm(ua), ub / np.linalg.norm(ub)

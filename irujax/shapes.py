@@ -15,9 +15,7 @@ Host-side NumPy/SciPy/shapely, float64.
 """
 
 import math
-
 from collections.abc import Sequence
-
 from typing import Any
 
 import numpy as np
@@ -58,7 +56,7 @@ def circumradii(triangles: ArrayIn) -> np.ndarray:
 
 
 def alpha_shape(points: ArrayIn, alpha_radius: float) -> shapely.Geometry:
-    """The alpha shape of ``points``: the union of Delaunay triangles of circumradius < ``alpha_radius``.
+    """The alpha shape of ``points``: Delaunay triangles of circumradius < ``alpha_radius``, united.
 
     This is the region ``alphashape.alphashape(points, 1 / alpha_radius)`` describes (that
     package also fills holes; this function keeps them). Duplicate points are removed first.
@@ -176,7 +174,9 @@ def group_clusters(
 
 def largest_polygon(geom: shapely.Geometry) -> shapely.Polygon:
     """The largest-area polygon part of ``geom`` (an empty Polygon if it has none)."""
-    parts = [g for g in shapely.get_parts(geom) if isinstance(g, shapely.Polygon) and not g.is_empty]
+    parts = [
+        g for g in shapely.get_parts(geom) if isinstance(g, shapely.Polygon) and not g.is_empty
+    ]
     if not parts:
         return shapely.Polygon()
     return max(parts, key=lambda g: g.area)
@@ -219,10 +219,12 @@ def crossing_outline(
         # Douglas-Peucker keeps a ring's first vertex; start at an intrinsic vertex (the one
         # farthest from the centroid) so that the result does not depend on how the union
         # happened to order the ring, and stays equivariant under rigid motions.
-        poly = largest_polygon(shapely.simplify(_canonical_start(poly), simplify_tolerance, preserve_topology=True))
+        poly = largest_polygon(
+            shapely.simplify(_canonical_start(poly), simplify_tolerance, preserve_topology=True)
+        )
     if poly.is_empty or poly.area <= 0:
         return None
-    poly = shapely.orient_polygons(_canonical_start(poly), exterior_cw=False)
+    poly = counter_clockwise(_canonical_start(poly))
     ring = np.asarray(poly.exterior.coords)[:-1]
     if len(ring) < 3:
         return None
@@ -230,11 +232,17 @@ def crossing_outline(
 
 
 def _canonical_start(poly: shapely.Polygon) -> shapely.Polygon:
-    """``poly`` (no holes) with its exterior ring starting at the vertex farthest from the centroid."""
+    """``poly`` (no holes) with its ring starting at the vertex farthest from the centroid."""
     ring = np.asarray(poly.exterior.coords)[:-1]
     c = np.asarray(poly.centroid.coords)[0]
     k = int(np.argmax(np.linalg.norm(ring - c, axis=1)))
     return shapely.Polygon(np.roll(ring, -k, axis=0))
+
+
+def counter_clockwise(poly: shapely.Polygon) -> shapely.Polygon:
+    """``poly``'s exterior (holes dropped) oriented counter-clockwise, same first vertex."""
+    coords = np.asarray(poly.exterior.coords)
+    return shapely.Polygon(coords if poly.exterior.is_ccw else coords[::-1])
 
 
 def ring_polygon(ring: ArrayIn) -> shapely.Polygon:

@@ -58,9 +58,7 @@ distances and angles, so it is equivariant under rigid motions of the input.
 import dataclasses
 import logging
 import math
-
 from collections.abc import Sequence
-
 from typing import Any
 
 import numpy as np
@@ -187,7 +185,8 @@ class VectorizeParams:
                 raise ValueError(f"VectorizeParams.{name} must be a finite number >= 0, got {v!r}")
         if not (isinstance(self.min_cluster_size, int) and self.min_cluster_size >= 1):
             raise ValueError(
-                f"VectorizeParams.min_cluster_size must be an int >= 1, got {self.min_cluster_size!r}"
+                "VectorizeParams.min_cluster_size must be an int >= 1, "
+                f"got {self.min_cluster_size!r}"
             )
         if not 0.0 <= self.min_confidence <= 1.0:
             raise ValueError(
@@ -195,6 +194,7 @@ class VectorizeParams:
             )
 
     def divider_limits(self) -> lines.JoinLimits:
+        """The dash-joining limits for lane dividers."""
         return lines.JoinLimits(
             max_gap=self.divider_join_max_gap,
             max_lateral=self.divider_join_max_lateral,
@@ -203,6 +203,7 @@ class VectorizeParams:
         )
 
     def stop_line_limits(self) -> lines.JoinLimits:
+        """The joining limits for pieces of one stop line."""
         return lines.JoinLimits(
             max_gap=self.stop_line_join_max_gap,
             max_lateral=self.stop_line_join_max_lateral,
@@ -241,7 +242,9 @@ def euclidean_clusters(points: ArrayIn, *, eps: float, min_cluster_size: int = 1
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     pairs = cKDTree(p).query_pairs(eps, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    graph = coo_matrix(
+        (np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n)
+    )
     _, comp = connected_components(graph, directed=False)
     sizes = np.bincount(comp)
     big = sizes[comp] >= min_cluster_size
@@ -268,7 +271,9 @@ class _Piece:
 def _confidence_line(
     n: int, support_mean: float | None, rms: float, nominal_width: float, params: VectorizeParams
 ) -> float:
-    f_support = 1.0 if support_mean is None else 1.0 - math.exp(-support_mean / params.support_scale)
+    f_support = (
+        1.0 if support_mean is None else 1.0 - math.exp(-support_mean / params.support_scale)
+    )
     f_count = 1.0 - math.exp(-n / params.count_scale)
     excess = math.sqrt(max(0.0, rms * rms - nominal_width**2 / 12.0))
     f_fit = math.exp(-((excess / params.fit_scale) ** 2))
@@ -278,7 +283,9 @@ def _confidence_line(
 def _confidence_polygon(
     n: int, support_mean: float | None, area: float, params: VectorizeParams
 ) -> float:
-    f_support = 1.0 if support_mean is None else 1.0 - math.exp(-support_mean / params.support_scale)
+    f_support = (
+        1.0 if support_mean is None else 1.0 - math.exp(-support_mean / params.support_scale)
+    )
     f_count = 1.0 - math.exp(-n / params.count_scale)
     fill = n * params.point_spacing**2 / max(area, 1e-12)
     f_fill = min(1.0, fill / params.crossing_expected_fill)
@@ -329,7 +336,9 @@ def _cluster_pieces(
             out = []
             for side in sides:
                 sub = pts[side]
-                lab = euclidean_clusters(sub, eps=params.eps, min_cluster_size=params.min_cluster_size)
+                lab = euclidean_clusters(
+                    sub, eps=params.eps, min_cluster_size=params.min_cluster_size
+                )
                 for c in range(int(lab.max()) + 1 if len(lab) else 0):
                     m = lab == c
                     out += _cluster_pieces(
@@ -522,7 +531,9 @@ def _crossing_elements(
             "fill": float(len(idx) * params.point_spacing**2 / area),
             "bars": int(len(np.unique(lab[idx]))),
         }
-        out.append({"cls": MapClass.PED_CROSSING, "points": ring, "confidence": conf, "attributes": attrs})
+        out.append(
+            {"cls": MapClass.PED_CROSSING, "points": ring, "confidence": conf, "attributes": attrs}
+        )
     return out
 
 
@@ -579,7 +590,9 @@ def vectorize(
     if cluster_N is not None:
         clusters = np.asarray(cluster_N).reshape(-1)
         if clusters.shape != (n,) or not np.issubdtype(clusters.dtype, np.integer):
-            raise ValueError(f"cluster_N: expected ({n},) integers, got {clusters.shape} {clusters.dtype}")
+            raise ValueError(
+                f"cluster_N: expected ({n},) integers, got {clusters.shape} {clusters.dtype}"
+            )
         clusters = clusters.astype(np.int64)
     if source not in SOURCES:
         raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
@@ -632,5 +645,10 @@ def vectorize(
     return VectorMap(
         tuple(elements),
         frame=frame,
-        meta={"num_points": int(n), "source": source, "frames_used": int(frames_used), "dropped": dropped_all},
+        meta={
+            "num_points": int(n),
+            "source": source,
+            "frames_used": int(frames_used),
+            "dropped": dropped_all,
+        },
     )

@@ -10,8 +10,15 @@ from tests.reference import vector as ref
 
 
 def _line(cls, pts, conf=0.8, source="camera", eid="", **attrs):
-    return MapElement(cls=cls, points=np.asarray(pts, dtype=np.float64), confidence=conf, source=source,
-                      frames_used=10, element_id=eid, attributes=attrs)
+    return MapElement(
+        cls=cls,
+        points=np.asarray(pts, dtype=np.float64),
+        confidence=conf,
+        source=source,
+        frames_used=10,
+        element_id=eid,
+        attributes=attrs,
+    )
 
 
 def _rect(x0, y0, x1, y1, conf=0.8, source="camera", eid=""):
@@ -20,16 +27,22 @@ def _rect(x0, y0, x1, y1, conf=0.8, source="camera", eid=""):
 
 
 def test_same_markings_seen_twice_merge_midway():
-    a = VectorMap((
-        _line(MapClass.LANE_DIVIDER, [[20.0, 1.75], [50.0, 1.75]], 0.6, "camera", "d"),
-        _line(MapClass.STOP_LINE, [[18.0, -6.0], [18.0, 6.0]], 0.7, "camera", "s"),
-        _rect(12.0, -7.0, 17.0, 7.0, 0.5, "camera", "c"),
-    ))
-    b = VectorMap((
-        _line(MapClass.LANE_DIVIDER, [[50.0, 1.95], [20.0, 1.95]], 0.6, "lidar", "d"),  # reversed
-        _line(MapClass.STOP_LINE, [[18.2, -6.0], [18.2, 6.0]], 0.7, "lidar", "s"),
-        _rect(12.2, -7.0, 17.2, 7.0, 0.5, "lidar", "c"),
-    ))
+    a = VectorMap(
+        (
+            _line(MapClass.LANE_DIVIDER, [[20.0, 1.75], [50.0, 1.75]], 0.6, "camera", "d"),
+            _line(MapClass.STOP_LINE, [[18.0, -6.0], [18.0, 6.0]], 0.7, "camera", "s"),
+            _rect(12.0, -7.0, 17.0, 7.0, 0.5, "camera", "c"),
+        )
+    )
+    b = VectorMap(
+        (
+            _line(
+                MapClass.LANE_DIVIDER, [[50.0, 1.95], [20.0, 1.95]], 0.6, "lidar", "d"
+            ),  # reversed
+            _line(MapClass.STOP_LINE, [[18.2, -6.0], [18.2, 6.0]], 0.7, "lidar", "s"),
+            _rect(12.2, -7.0, 17.2, 7.0, 0.5, "lidar", "c"),
+        )
+    )
     m = fusion.merge_maps(a, b)
     assert m.counts() == {"lane_divider": 1, "stop_line": 1, "ped_crossing": 1}
     assert all(e.source == "fusion" for e in m)
@@ -48,10 +61,14 @@ def test_same_markings_seen_twice_merge_midway():
 
 def test_disjoint_maps_give_their_union_and_keep_sources():
     a = VectorMap((_line(MapClass.LANE_DIVIDER, [[20.0, 0.0], [40.0, 0.0]], 0.9, "camera", "x"),))
-    b = VectorMap((
-        _line(MapClass.LANE_DIVIDER, [[20.0, 3.5], [40.0, 3.5]], 0.8, "lidar", "x"),  # neighbour lane
-        _line(MapClass.STOP_LINE, [[20.0, 0.0], [20.0, 3.5]], 0.8, "lidar", "s"),  # other class
-    ))
+    b = VectorMap(
+        (
+            _line(
+                MapClass.LANE_DIVIDER, [[20.0, 3.5], [40.0, 3.5]], 0.8, "lidar", "x"
+            ),  # neighbour lane
+            _line(MapClass.STOP_LINE, [[20.0, 0.0], [20.0, 3.5]], 0.8, "lidar", "s"),  # other class
+        )
+    )
     m = fusion.merge_maps(a, b)
     assert len(m) == 3
     assert sorted(e.source for e in m) == ["camera", "lidar", "lidar"]
@@ -62,10 +79,12 @@ def test_disjoint_maps_give_their_union_and_keep_sources():
 
 def test_a_divider_split_in_one_branch_merges_into_one():
     a = VectorMap((_line(MapClass.LANE_DIVIDER, [[20.0, 0.0], [60.0, 0.0]], 0.8, "lidar"),))
-    b = VectorMap((
-        _line(MapClass.LANE_DIVIDER, [[18.0, 0.1], [35.0, 0.1]], 0.8, "camera"),
-        _line(MapClass.LANE_DIVIDER, [[41.0, 0.1], [58.0, 0.1]], 0.8, "camera"),
-    ))
+    b = VectorMap(
+        (
+            _line(MapClass.LANE_DIVIDER, [[18.0, 0.1], [35.0, 0.1]], 0.8, "camera"),
+            _line(MapClass.LANE_DIVIDER, [[41.0, 0.1], [58.0, 0.1]], 0.8, "camera"),
+        )
+    )
     m = fusion.merge_maps(a, b)
     assert len(m) == 1
     v = m.elements[0].xy
@@ -76,8 +95,12 @@ def test_a_divider_split_in_one_branch_merges_into_one():
 
 
 def test_heavier_member_pulls_the_merged_line():
-    a = VectorMap((_line(MapClass.LANE_DIVIDER, [[20.0, 0.0], [40.0, 0.0]], 0.9, "lidar", support=300.0),))
-    b = VectorMap((_line(MapClass.LANE_DIVIDER, [[20.0, 0.3], [40.0, 0.3]], 0.9, "camera", support=100.0),))
+    a = VectorMap(
+        (_line(MapClass.LANE_DIVIDER, [[20.0, 0.0], [40.0, 0.0]], 0.9, "lidar", support=300.0),)
+    )
+    b = VectorMap(
+        (_line(MapClass.LANE_DIVIDER, [[20.0, 0.3], [40.0, 0.3]], 0.9, "camera", support=100.0),)
+    )
     m = fusion.merge_maps(a, b)
     y = float(np.mean(m.elements[0].xy[:, 1]))
     assert y == pytest.approx(0.3 * 100.0 / 400.0, abs=1e-6)
@@ -97,7 +120,10 @@ def test_matching_thresholds():
     cc = VectorMap((_rect(1.0, 2.0, 4.0, 6.0, source="lidar"),))
     assert len(fusion.merge_maps(ca, cb)) == 2
     merged = fusion.merge_maps(ca, cc)
-    assert len(merged) == 1 and ref.polygon_iou(merged.elements[0].xy, shapely.box(0, 0, 5, 10)) > 0.999
+    assert (
+        len(merged) == 1
+        and ref.polygon_iou(merged.elements[0].xy, shapely.box(0, 0, 5, 10)) > 0.999
+    )
 
 
 def test_frames_must_agree_and_params_validate():

@@ -182,7 +182,7 @@ def test_join_limits_gap_angle_and_direction_invariance(rng):
 def test_join_is_a_path_without_cycles(rng):
     # Random pieces under loose limits: chains must still be simple paths covering every piece.
     pieces = []
-    for k in range(30):
+    for _ in range(30):
         ang = rng.uniform(0, 2 * math.pi)
         c = rng.uniform(-10, 10, 2)
         d = np.array([math.cos(ang), math.sin(ang)])

@@ -104,7 +104,9 @@ def test_result_does_not_depend_on_point_order_or_drawing_direction(rng):
 def test_parallel_dashed_dividers_give_two_polylines(spacing, rng):
     e1, g1 = ref.dashes((20.0, 0.0), (60.0, 0.0), phase=0.0)
     e2, g2 = ref.dashes((20.0, spacing), (60.0, spacing), phase=3.0)
-    pts, cls = _scene((ref.cells_in(g1, rng=rng, jitter=0.04), DIV), (ref.cells_in(g2, rng=rng, jitter=0.04), DIV))
+    pts, cls = _scene(
+        (ref.cells_in(g1, rng=rng, jitter=0.04), DIV), (ref.cells_in(g2, rng=rng, jitter=0.04), DIV)
+    )
     vm = vz.vectorize(pts, cls)
     assert len(vm) == 2
     truths = [shapely.LineString([e1[0][0], e1[-1][1]]), shapely.LineString([e2[0][0], e2[-1][1]])]
@@ -167,7 +169,10 @@ def test_stop_line_hidden_in_the_middle_stays_one_segment(rng):
 
 def test_blobs_cannot_be_lines(rng):
     blob = shapely.box(20.0, 0.0, 22.0, 2.0)  # 2 m x 2 m of "stop line"
-    pts, cls = _scene((ref.cells_in(blob, rng=rng, jitter=0.04), STOP), (ref.cells_in(shapely.box(30, 0, 31.5, 1.5)), DIV))
+    pts, cls = _scene(
+        (ref.cells_in(blob, rng=rng, jitter=0.04), STOP),
+        (ref.cells_in(shapely.box(30, 0, 31.5, 1.5)), DIV),
+    )
     vm = vz.vectorize(pts, cls)
     assert len(vm) == 0
     assert vm.meta["dropped"]["stop_line"] and vm.meta["dropped"]["lane_divider"]
@@ -201,7 +206,10 @@ def test_two_crossings_on_perpendicular_legs_stay_two(rng):
     a, env_a = ref.zebra(0.0, 6.0, 0.0, 12)
     b, env_b = ref.zebra(0.0, 6.0, 0.0, 12)
     b, env_b = ref.rigid(b, np.pi / 2, 17.0, 13.2), ref.rigid(env_b, np.pi / 2, 17.0, 13.2)
-    pts, cls = _scene((ref.cells_in(a, rng=rng, jitter=0.04), CROSS), (ref.cells_in(b, rng=rng, jitter=0.04), CROSS))
+    pts, cls = _scene(
+        (ref.cells_in(a, rng=rng, jitter=0.04), CROSS),
+        (ref.cells_in(b, rng=rng, jitter=0.04), CROSS),
+    )
     vm = vz.vectorize(pts, cls)
     assert len(vm) == 2
     ious = sorted(max(ref.polygon_iou(e.xy, env) for env in (env_a, env_b)) for e in vm)
@@ -233,7 +241,9 @@ def _full_scene(rng, angle=0.0, dx=0.0, dy=0.0):
         (ref.stripe((18.6, -6.0), (18.6, 7.0), 0.4), STOP),
         (ref.zebra(12.0, 17.0, -7.0, 14)[0], CROSS),
     ]
-    parts = [(ref.cells_in(ref.rigid(geom, angle, dx, dy), rng=rng, jitter=0.04), c) for geom, c in g]
+    parts = [
+        (ref.cells_in(ref.rigid(geom, angle, dx, dy), rng=rng, jitter=0.04), c) for geom, c in g
+    ]
     return _scene(*parts)
 
 
@@ -265,7 +275,9 @@ def test_rigid_motion_equivariance():
             else:
                 best = min(ref.hausdorff(want, f.xy) for f in eb)
                 assert best < 1e-6
-        assert sorted(e.confidence for e in ea) == pytest.approx(sorted(e.confidence for e in eb), abs=1e-9)
+        assert sorted(e.confidence for e in ea) == pytest.approx(
+            sorted(e.confidence for e in eb), abs=1e-9
+        )
 
 
 def test_support_weights_and_raises_confidence(rng):
@@ -292,7 +304,7 @@ def test_given_cluster_labels_equal_host_clustering(rng):
     a = vz.vectorize(pts, cls)
     b = vz.vectorize(pts, cls, cluster_N=labels)
     assert a.counts() == b.counts()
-    for ea, eb in zip(a, b):
+    for ea, eb in zip(a, b, strict=True):
         np.testing.assert_allclose(ea.xy, eb.xy, atol=1e-9)
 
 
@@ -347,9 +359,11 @@ def test_double_centre_line_gives_two_dividers(gap, rng):
     assert len(np.unique(vz.euclidean_clusters(pts, eps=0.5))) == 1  # one cluster
     vm = vz.vectorize(pts, cls)
     assert len(vm) == 2
-    truths = [shapely.LineString([(20.0, 1.0 + off), (50.0, 4.0 + off)]),
-              shapely.LineString([(20.0, 1.0 - off), (50.0, 4.0 - off)])]
-    for e, t in zip(sorted(vm, key=lambda e: -e.xy[0, 1]), truths):
+    truths = [
+        shapely.LineString([(20.0, 1.0 + off), (50.0, 4.0 + off)]),
+        shapely.LineString([(20.0, 1.0 - off), (50.0, 4.0 - off)]),
+    ]
+    for e, t in zip(sorted(vm, key=lambda e: -e.xy[0, 1]), truths, strict=True):
         assert ref.hausdorff(e.xy, t) < TOL_END
         assert e.confidence > 0.8
 
@@ -372,7 +386,9 @@ def test_dashed_then_solid_is_two_elements(rng):
     by_style = {e.attributes["style"]: e for e in vm}
     assert set(by_style) == {"dashed", "solid"}
     assert _ends_close(by_style["dashed"].xy, ends[0][0], ends[-1][1], TOL_END)[0]
-    assert _ends_close(by_style["solid"].xy, np.array([44.0, 0.23]), np.array([70.0, 0.23]), TOL_END)[0]
+    assert _ends_close(
+        by_style["solid"].xy, np.array([44.0, 0.23]), np.array([70.0, 0.23]), TOL_END
+    )[0]
 
 
 def _rasterize_layout(layout, rng):

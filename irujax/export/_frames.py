@@ -15,9 +15,7 @@ exact inverse, so a round trip costs far below a millimetre.
 """
 
 import functools
-
 from collections.abc import Sequence
-
 from typing import Any
 
 import numpy as np
@@ -106,4 +104,3 @@ def lonlat_to_en(lonlat: np.ndarray, lat: float, lon: float) -> np.ndarray:
     _, inv = _transformers(lat, lon)
     e, n = inv.transform(lonlat[:, 0], lonlat[:, 1])
     return np.c_[np.asarray(e, dtype=np.float64), np.asarray(n, dtype=np.float64)]
-

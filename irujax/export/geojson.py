@@ -103,7 +103,7 @@ def geojson_dict(
             raise ValueError("write_geojson: the map is already in lon/lat; pass no origin_latlon")
         if T_world_lidar is not None and vmap.frame != FRAME_LIDAR:
             raise ValueError(
-                f"write_geojson: T_world_lidar rotates sensor axes, but the map is in {vmap.frame!r}"
+                f"write_geojson: T_world_lidar rotates sensor axes; the map is in {vmap.frame!r}"
             )
         R = _frames.rotation_en(T_world_lidar)
         out.update(
@@ -113,7 +113,9 @@ def geojson_dict(
                 "irujax:origin_latlon": [lat, lon],
                 "irujax:projection": _frames.aeqd_proj(lat, lon),
                 "irujax:rotation_enu_from_source": R.tolist(),
-                "irujax:axes": _frames.AXES_ROTATED if T_world_lidar is not None else _frames.AXES_ASSUMED,
+                "irujax:axes": _frames.AXES_ROTATED
+                if T_world_lidar is not None
+                else _frames.AXES_ASSUMED,
                 "irujax:note": (
                     "RFC 7946: WGS84 lon/lat; source-frame points were rotated into east/north and "
                     "projected from an azimuthal-equidistant plane centred at irujax:origin_latlon"
@@ -125,7 +127,7 @@ def geojson_dict(
         if T_world_lidar is not None:
             if vmap.frame != FRAME_LIDAR:
                 raise ValueError(
-                    f"write_geojson: T_world_lidar maps sensor to world, but the map is in {vmap.frame!r}"
+                    f"write_geojson: T_world_lidar maps sensor to world; map is in {vmap.frame!r}"
                 )
             vmap = vmap.transformed(geometry.rigidify(_frames.check_T(T_world_lidar)), FRAME_WORLD)
         frame = vmap.frame
@@ -182,7 +184,9 @@ def geojson_dict(
         }
         if up is not None:
             props["irujax:up_m"] = [float(u) for u in up]
-        features.append({"type": "Feature", "id": e.element_id or str(k), "geometry": geom, "properties": props})
+        features.append(
+            {"type": "Feature", "id": e.element_id or str(k), "geometry": geom, "properties": props}
+        )
     out["features"] = features
     return out
 
@@ -219,7 +223,9 @@ def write_geojson(
 
 def _positions(path: Path, field: str, value: Any, min_len: int) -> np.ndarray:
     if not isinstance(value, list) or len(value) < min_len:
-        raise DataFormatError(f"expected a list of at least {min_len} positions", path=path, field=field)
+        raise DataFormatError(
+            f"expected a list of at least {min_len} positions", path=path, field=field
+        )
     dims = set()
     for i, v in enumerate(value):
         if (
@@ -227,7 +233,9 @@ def _positions(path: Path, field: str, value: Any, min_len: int) -> np.ndarray:
             or len(v) not in (2, 3)
             or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)
         ):
-            raise DataFormatError("expected a position [x, y] or [x, y, z]", path=path, field=f"{field}[{i}]")
+            raise DataFormatError(
+                "expected a position [x, y] or [x, y, z]", path=path, field=f"{field}[{i}]"
+            )
         dims.add(len(v))
     if len(dims) != 1:
         raise DataFormatError("positions mix 2-D and 3-D", path=path, field=field)
@@ -250,7 +258,9 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> li
         elif "class_id" in props:
             cls = class_id(int(props["class_id"]))
         else:
-            raise DataFormatError("missing (need 'class' or 'class_id')", path=path, field=f"{where}.properties.class")
+            raise DataFormatError(
+                "missing (need 'class' or 'class_id')", path=path, field=f"{where}.properties.class"
+            )
         if cls == MapClass.BACKGROUND:
             raise ValueError("background is not a map class")
     except (ValueError, TypeError) as e:
@@ -285,10 +295,14 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> li
                 raise DataFormatError("expected a list of linear rings", path=path, field=f)
             ring = _positions(path, f"{f}[0]", poly[0], 4)
             if not np.array_equal(ring[0], ring[-1]):
-                raise DataFormatError("linear ring is not closed (RFC 7946 3.1.6)", path=path, field=f"{f}[0]")
+                raise DataFormatError(
+                    "linear ring is not closed (RFC 7946 3.1.6)", path=path, field=f"{f}[0]"
+                )
             parts.append(ring[:-1])
     else:
-        raise DataFormatError(f"unsupported geometry type {gtype!r}", path=path, field=f"{where}.geometry.type")
+        raise DataFormatError(
+            f"unsupported geometry type {gtype!r}", path=path, field=f"{where}.geometry.type"
+        )
     up = props.get("irujax:up_m")
     out = []
     for k, pts in enumerate(parts):
@@ -299,7 +313,9 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> li
                 u = np.asarray(up, dtype=np.float64)
                 if u.shape != (len(pts) + (1 if polygon_geom else 0),):
                     raise DataFormatError(
-                        "length differs from the geometry's", path=path, field=f"{where}.properties.irujax:up_m"
+                        "length differs from the geometry's",
+                        path=path,
+                        field=f"{where}.properties.irujax:up_m",
                     )
                 u = u[: len(pts)]
             pts = _frames.from_enu(en, u, geo["R"])
@@ -309,7 +325,9 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> li
             eid = f"{eid}/{k}"
         attrs = props.get("attributes") or {}
         if not isinstance(attrs, dict):
-            raise DataFormatError("expected an object", path=path, field=f"{where}.properties.attributes")
+            raise DataFormatError(
+                "expected an object", path=path, field=f"{where}.properties.attributes"
+            )
         attrs = dict(attrs)
         for key, v in props.items():
             if key not in _KNOWN_PROPS and key not in ("attributes", "irujax:up_m"):
@@ -318,7 +336,11 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> li
             attrs["style"] = props["style"]
         source = props.get("source", "ground_truth")
         if source not in SOURCES:
-            raise DataFormatError(f"unknown source {source!r}; expected one of {SOURCES}", path=path, field=f"{where}.properties.source")
+            raise DataFormatError(
+                f"unknown source {source!r}; expected one of {SOURCES}",
+                path=path,
+                field=f"{where}.properties.source",
+            )
         try:
             out.append(
                 MapElement(
@@ -336,7 +358,9 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> li
     return out
 
 
-def geojson_to_map(obj: Any, path: str | Path, *, T_world_lidar: ArrayIn | None = None) -> VectorMap:
+def geojson_to_map(
+    obj: Any, path: str | Path, *, T_world_lidar: ArrayIn | None = None
+) -> VectorMap:
     """A parsed GeoJSON object -> ``VectorMap`` (``path`` names the file in errors)."""
     path = Path(path)
     if not isinstance(obj, dict):
@@ -344,7 +368,9 @@ def geojson_to_map(obj: Any, path: str | Path, *, T_world_lidar: ArrayIn | None 
     if obj.get("type") == "Feature":
         obj = {"type": "FeatureCollection", "features": [obj]}
     if obj.get("type") != "FeatureCollection":
-        raise DataFormatError(f'expected "FeatureCollection", got {obj.get("type")!r}', path=path, field="type")
+        raise DataFormatError(
+            f'expected "FeatureCollection", got {obj.get("type")!r}', path=path, field="type"
+        )
     feats = obj.get("features")
     if not isinstance(feats, list):
         raise DataFormatError("expected a list", path=path, field="features")
@@ -358,9 +384,13 @@ def geojson_to_map(obj: Any, path: str | Path, *, T_world_lidar: ArrayIn | None 
             origin = _frames.check_origin(obj["irujax:origin_latlon"])
         except ValueError as e:
             raise DataFormatError(str(e), path=path, field="irujax:origin_latlon") from None
-        R = np.asarray(obj.get("irujax:rotation_enu_from_source", np.eye(3).tolist()), dtype=np.float64)
+        R = np.asarray(
+            obj.get("irujax:rotation_enu_from_source", np.eye(3).tolist()), dtype=np.float64
+        )
         if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-            raise DataFormatError("expected a 3x3 rotation", path=path, field="irujax:rotation_enu_from_source")
+            raise DataFormatError(
+                "expected a 3x3 rotation", path=path, field="irujax:rotation_enu_from_source"
+            )
         geo = {"origin": origin, "R": R}
         out_frame = str(obj.get("irujax:source_frame", FRAME_LIDAR))
     elements = []
@@ -406,7 +436,9 @@ def read_json_file(path: str | Path) -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
-        raise DataFormatError(f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", path=path) from None
+        raise DataFormatError(
+            f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", path=path
+        ) from None
 
 
 def read_geojson(path: str | Path, *, T_world_lidar: ArrayIn | None = None) -> VectorMap:

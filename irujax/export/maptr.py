@@ -4,7 +4,8 @@
 
     {"meta": {"use_camera": bool, "use_lidar": bool, "use_radar": false, "use_external": false,
               "vector": true, "irujax:frame": "virtual_lidar", "irujax:patch_center": [40.0, 0.0],
-              "irujax:type_names": {"0": "lane_divider", "1": "stop_line", "2": "ped_crossing"}, ...},
+              "irujax:type_names": {"0": "lane_divider", "1": "stop_line",
+                                    "2": "ped_crossing"}, ...},
      "results": {sample_token: [{"pts": [[x, y], ...], "pts_num": n, "type": t,
                                  "confidence_level": c, "irujax:...": ...}, ...]}}
 
@@ -32,13 +33,21 @@ from numpy.typing import ArrayLike
 from irujax import atomic
 from irujax.errors import DataFormatError
 from irujax.export.geojson import _jsonable, read_json_file
-from irujax.types import CLASS_NAMES, MAP_CLASSES, SOURCES, GridSpec, MapClass, MapElement, VectorMap
+from irujax.types import (
+    CLASS_NAMES,
+    MAP_CLASSES,
+    SOURCES,
+    GridSpec,
+    MapClass,
+    MapElement,
+    VectorMap,
+)
 
 ArrayIn = ArrayLike | Sequence[Any] | float | int
 """Array-like input (what ``np.asarray`` takes; tuples and scalars included)."""
 
 TYPE_NAMES = {str(int(c) - 1): CLASS_NAMES[c] for c in MAP_CLASSES}
-"""MapTR ``type`` -> class name: ``{"0": "lane_divider", "1": "stop_line", "2": "ped_crossing"}``."""
+"""MapTR ``type`` -> class name (``"0"`` lane_divider, ``"1"`` stop_line, ``"2"`` ped_crossing)."""
 
 
 def maptr_type(cls: MapClass) -> int:
@@ -86,7 +95,9 @@ def maptr_dict(
         results = {sample_token: results}
     if not results:
         raise ValueError("write_maptr_json: no samples")
-    center = np.asarray(GridSpec().center if patch_center is None else patch_center, dtype=np.float64)
+    center = np.asarray(
+        GridSpec().center if patch_center is None else patch_center, dtype=np.float64
+    )
     if center.shape != (2,) or not np.all(np.isfinite(center)):
         raise ValueError(f"patch_center: expected (x, y), got {patch_center!r}")
     frames = {m.frame for m in results.values()}
@@ -129,8 +140,9 @@ def write_maptr_json(
         one frame.
       sample_token: the key for a single map.
       patch_center: (x, y) subtracted from every point, metres; default ``GridSpec().center``.
-      use_camera, use_lidar: the ``meta`` flags; by default derived from the elements'
-        sources (``fusion`` sets both).
+      use_camera: the ``meta`` flag; by default true when an element comes from the camera
+        branch (``camera``, ``fusion``, ``ipm``) or the map is empty.
+      use_lidar: likewise for the LiDAR branch (``lidar``, ``fusion``).
 
     Returns:
       The path written.
@@ -178,38 +190,65 @@ def maptr_to_maps(obj: Any, path: str | Path) -> dict[str, VectorMap]:
                 raise DataFormatError("expected an object", path=path, field=f)
             t = vec.get("type")
             if isinstance(t, bool) or not isinstance(t, int) or str(t) not in TYPE_NAMES:
-                raise DataFormatError(f"expected one of {sorted(int(k) for k in TYPE_NAMES)}, got {t!r}", path=path, field=f"{f}.type")
+                raise DataFormatError(
+                    f"expected one of {sorted(int(k) for k in TYPE_NAMES)}, got {t!r}",
+                    path=path,
+                    field=f"{f}.type",
+                )
             cls = MapClass(t + 1)
             pts = vec.get("pts")
             if not isinstance(pts, list) or not pts:
-                raise DataFormatError("expected a non-empty list of [x, y]", path=path, field=f"{f}.pts")
+                raise DataFormatError(
+                    "expected a non-empty list of [x, y]", path=path, field=f"{f}.pts"
+                )
             n = vec.get("pts_num", len(pts))
             if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= len(pts):
-                raise DataFormatError(f"expected an int in [1, {len(pts)}], got {n!r}", path=path, field=f"{f}.pts_num")
+                raise DataFormatError(
+                    f"expected an int in [1, {len(pts)}], got {n!r}",
+                    path=path,
+                    field=f"{f}.pts_num",
+                )
             xy = []
             for k, p in enumerate(pts[:n]):
                 if not isinstance(p, list) or len(p) < 2:
                     raise DataFormatError("expected [x, y]", path=path, field=f"{f}.pts[{k}]")
-                xy.append([_number(path, f"{f}.pts[{k}][0]", p[0]), _number(path, f"{f}.pts[{k}][1]", p[1])])
+                xy.append(
+                    [
+                        _number(path, f"{f}.pts[{k}][0]", p[0]),
+                        _number(path, f"{f}.pts[{k}][1]", p[1]),
+                    ]
+                )
             xy = np.asarray(xy) + center
             if cls == MapClass.PED_CROSSING and len(xy) > 1 and np.array_equal(xy[0], xy[-1]):
                 xy = xy[:-1]
             if cls == MapClass.PED_CROSSING and len(np.unique(xy, axis=0)) < 3:
-                raise DataFormatError("a ped_crossing needs >= 3 distinct points", path=path, field=f"{f}.pts")
+                raise DataFormatError(
+                    "a ped_crossing needs >= 3 distinct points", path=path, field=f"{f}.pts"
+                )
             if cls != MapClass.PED_CROSSING and len(xy) < 2:
                 raise DataFormatError("a line needs >= 2 points", path=path, field=f"{f}.pts")
             conf = _number(path, f"{f}.confidence_level", vec.get("confidence_level", 1.0))
             if not 0.0 <= conf <= 1.0:
-                raise DataFormatError(f"expected a value in [0, 1], got {conf}", path=path, field=f"{f}.confidence_level")
+                raise DataFormatError(
+                    f"expected a value in [0, 1], got {conf}",
+                    path=path,
+                    field=f"{f}.confidence_level",
+                )
             source = vec.get("irujax:source", "fusion")
             if source not in SOURCES:
-                raise DataFormatError(f"expected one of {SOURCES}", path=path, field=f"{f}.irujax:source")
+                raise DataFormatError(
+                    f"expected one of {SOURCES}", path=path, field=f"{f}.irujax:source"
+                )
             attrs = vec.get("irujax:attributes", {})
             if not isinstance(attrs, dict):
-                raise DataFormatError("expected an object", path=path, field=f"{f}.irujax:attributes")
+                raise DataFormatError(
+                    "expected an object", path=path, field=f"{f}.irujax:attributes"
+                )
             frames_used = vec.get("irujax:frames_used", 0)
             if isinstance(frames_used, bool) or not isinstance(frames_used, int) or frames_used < 0:
-                raise DataFormatError("expected an int >= 0", path=path, field=f"{f}.irujax:frames_used")
+                raise DataFormatError(
+                    "expected an int >= 0", path=path, field=f"{f}.irujax:frames_used"
+                )
             elements.append(
                 MapElement(
                     cls=cls,

@@ -96,7 +96,9 @@ def write_lanelet2_osm(
     from lanelet2.core import Area, AttributeMap, LaneletMap, LineString3d, Point3d, getId
 
     if T_world_lidar is not None and vmap.frame != FRAME_LIDAR:
-        raise ValueError(f"write_lanelet2_osm: T_world_lidar rotates sensor axes, but the map is in {vmap.frame!r}")
+        raise ValueError(
+            f"write_lanelet2_osm: T_world_lidar rotates sensor axes; the map is in {vmap.frame!r}"
+        )
     proj = _projector(ll, origin_latlon)
     R = _frames.rotation_en(T_world_lidar)
     m = LaneletMap()
@@ -112,7 +114,9 @@ def write_lanelet2_osm(
             if float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) > 0:
                 ring = ring[::-1]  # Lanelet2 area bounds run clockwise
             pts = [Point3d(getId(), *map(float, p)) for p in ring]
-            bound = LineString3d(getId(), pts + [pts[0]], AttributeMap({"type": "zebra_marking", **tags}))
+            bound = LineString3d(
+                getId(), pts + [pts[0]], AttributeMap({"type": "zebra_marking", **tags})
+            )
             attrs = {"type": "multipolygon", "subtype": "crosswalk", "location": "urban", **tags}
             m.add(Area(getId(), [bound], [], AttributeMap(attrs)))
         else:
@@ -122,7 +126,11 @@ def write_lanelet2_osm(
                 attrs = {"type": "stop_line", **tags}
             else:
                 style = str(e.attributes.get("style", "solid"))
-                attrs = {"type": "line_thin", "subtype": "dashed" if style == "dashed" else "solid", **tags}
+                attrs = {
+                    "type": "line_thin",
+                    "subtype": "dashed" if style == "dashed" else "solid",
+                    **tags,
+                }
             pts = [Point3d(getId(), *map(float, p)) for p in q]
             m.add(LineString3d(getId(), pts, AttributeMap(attrs)))
     path = Path(path)
@@ -158,7 +166,9 @@ def read_lanelet2_osm(
     proj = _projector(ll, origin_latlon)
     lmap, errors = ll.io.loadRobust(str(path), proj)
     if errors:
-        raise DataFormatError(f"Lanelet2 reports {len(errors)} error(s), first: {errors[0]}", path=path, field="osm")
+        raise DataFormatError(
+            f"Lanelet2 reports {len(errors)} error(s), first: {errors[0]}", path=path, field="osm"
+        )
     R = _frames.rotation_en(T_world_lidar)
     frames = set()
 
@@ -192,7 +202,9 @@ def read_lanelet2_osm(
             pts = pts[:-1]
         pts = pts[::-1]  # back to counter-clockwise
         try:
-            elements.append(MapElement(cls=MapClass.PED_CROSSING, points=pts, **common(area.attributes)))
+            elements.append(
+                MapElement(cls=MapClass.PED_CROSSING, points=pts, **common(area.attributes))
+            )
         except ValueError as e:
             raise DataFormatError(str(e), path=path, field=f"area {area.id}") from None
     for ls in lmap.lineStringLayer:
@@ -213,6 +225,8 @@ def read_lanelet2_osm(
             raise DataFormatError(str(e), path=path, field=f"linestring {ls.id}") from None
     elements.sort(key=lambda e: (int(e.cls), e.element_id))
     if len(frames) > 1:
-        raise DataFormatError(f"primitives name different frames {sorted(frames)}", path=path, field="irujax:frame")
+        raise DataFormatError(
+            f"primitives name different frames {sorted(frames)}", path=path, field="irujax:frame"
+        )
     frame = frames.pop() if frames else FRAME_LIDAR
     return VectorMap(tuple(elements), frame=frame, meta={"source_file": str(path)})

@@ -57,18 +57,24 @@ class BevLayout:
 
     @property
     def panel_width(self) -> int:
+        """Panel width in pixels (the grid's y extent)."""
         return int(round(self.grid.ny * self.grid.cell * self.px_per_m))
 
     @property
     def panel_height(self) -> int:
+        """Panel height in pixels (the grid's x extent)."""
         return int(round(self.grid.nx * self.grid.cell * self.px_per_m))
 
     @property
     def width(self) -> int:
-        return self.left + self.panels * self.panel_width + (self.panels - 1) * self.gap + self.right
+        """Picture width in pixels."""
+        return (
+            self.left + self.panels * self.panel_width + (self.panels - 1) * self.gap + self.right
+        )
 
     @property
     def height(self) -> int:
+        """Picture height in pixels."""
         return self.top + self.panel_height + self.bottom
 
     def pixel(self, panel: int, x: ArrayIn, y: ArrayIn) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +86,11 @@ class BevLayout:
         """
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
-        col = self.left + panel * (self.panel_width + self.gap) + (self.grid.y_max - y) * self.px_per_m
+        col = (
+            self.left
+            + panel * (self.panel_width + self.gap)
+            + (self.grid.y_max - y) * self.px_per_m
+        )
         row = self.top + (self.grid.x_max - x) * self.px_per_m
         return np.asarray(col), np.asarray(row)
 
@@ -108,7 +118,9 @@ def _draw_map(ax, vmap: VectorMap, line_px: float, dpi: int) -> None:
         if e.is_polygon:
             ring = np.vstack([xy, xy[:1]])
             ax.fill(ring[:, 1], ring[:, 0], color=color, alpha=0.25, linewidth=0, zorder=2)
-            ax.plot(ring[:, 1], ring[:, 0], color=color, linewidth=lw, solid_joinstyle="miter", zorder=3)
+            ax.plot(
+                ring[:, 1], ring[:, 0], color=color, linewidth=lw, solid_joinstyle="miter", zorder=3
+            )
         else:
             ax.plot(xy[:, 1], xy[:, 0], color=color, linewidth=lw, solid_capstyle="butt", zorder=4)
 
@@ -166,9 +178,7 @@ def render_bev(
     maps = [("prediction", pred)] + ([("ground truth", gt)] if gt is not None else [])
     for k, (name, vmap) in enumerate(maps):
         x0 = lay.left + k * (lay.panel_width + lay.gap)
-        ax = fig.add_axes(
-            [x0 / W, lay.bottom / H, lay.panel_width / W, lay.panel_height / H]
-        )
+        ax = fig.add_axes([x0 / W, lay.bottom / H, lay.panel_width / W, lay.panel_height / H])
         ax.imshow(
             shown, cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest", origin="upper",
             extent=(grid.y_max, grid.y_min, grid.x_min, grid.x_max), aspect="auto", zorder=1,
@@ -207,12 +217,16 @@ def lift_to_plane(xy: ArrayIn, plane_4: ArrayIn) -> np.ndarray:
     p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     a, b, c, d = (float(v) for v in np.asarray(plane_4, dtype=np.float64).reshape(4))
     if abs(c) < 1e-6:
-        raise ValueError("ground_plane_4: the plane is vertical (c = 0); cannot lift points onto it")
+        raise ValueError(
+            "ground_plane_4: the plane is vertical (c = 0); cannot lift points onto it"
+        )
     z = -(a * p[:, 0] + b * p[:, 1] + d) / c
     return np.c_[p, z]
 
 
-def _clip_segment(p: np.ndarray, q: np.ndarray, near: float) -> tuple[np.ndarray, np.ndarray] | None:
+def _clip_segment(
+    p: np.ndarray, q: np.ndarray, near: float
+) -> tuple[np.ndarray, np.ndarray] | None:
     """Clips the camera-frame segment pq to z >= near."""
     zp, zq = p[2], q[2]
     if zp < near and zq < near:
@@ -281,7 +295,9 @@ def render_camera_overlay(
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise ValueError(f"image_rgb: expected (H, W, 3) uint8, got {img.shape} {img.dtype}")
     if vmap.frame != FRAME_LIDAR:
-        raise ValueError(f"render_camera_overlay: the map is in {vmap.frame!r}; expected {FRAME_LIDAR!r}")
+        raise ValueError(
+            f"render_camera_overlay: the map is in {vmap.frame!r}; expected {FRAME_LIDAR!r}"
+        )
     if not near > 0:
         raise ValueError(f"near must be > 0, got {near}")
     h, w = img.shape[:2]
@@ -310,7 +326,9 @@ def render_camera_overlay(
             if c is None:
                 continue
             uv = _project(K, np.stack(c))
-            draw.line([tuple(map(float, uv[0])), tuple(map(float, uv[1]))], fill=color, width=int(line_px))
+            draw.line(
+                [tuple(map(float, uv[0])), tuple(map(float, uv[1]))], fill=color, width=int(line_px)
+            )
     out = Image.alpha_composite(Image.alpha_composite(base, fill_layer), overlay).convert("RGB")
     buf = io.BytesIO()
     out.save(buf, format="PNG", optimize=False)

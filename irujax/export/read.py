@@ -35,7 +35,9 @@ def sniff_format(path: str | Path) -> str:
     if head.startswith(b"<"):
         if b"<osm" in head:
             return "lanelet2_osm"
-        raise DataFormatError("XML but not OSM; expected a GeoJSON, MapTR, V2X-Seq or Lanelet2 map", path=path)
+        raise DataFormatError(
+            "XML but not OSM; expected a GeoJSON, MapTR, V2X-Seq or Lanelet2 map", path=path
+        )
     return _kind(read_json_file(path), path)
 
 
@@ -54,7 +56,9 @@ def _kind(obj, path: Path) -> str:
             path=path,
             field="type",
         )
-    raise DataFormatError(f"not a map: top level is a JSON {type(obj).__name__}", path=path, field="type")
+    raise DataFormatError(
+        f"not a map: top level is a JSON {type(obj).__name__}", path=path, field="type"
+    )
 
 
 def read_map(
@@ -103,10 +107,14 @@ def read_map(
     maps = maptr_to_maps(obj, path)
     if sample_token is not None:
         if sample_token not in maps:
-            raise DataFormatError(f"no sample {sample_token!r}", path=path, field=f"results.{sample_token}")
+            raise DataFormatError(
+                f"no sample {sample_token!r}", path=path, field=f"results.{sample_token}"
+            )
         return maps[sample_token]
     if len(maps) != 1:
         raise DataFormatError(
-            f"{len(maps)} samples; pass sample_token= (or use read_maptr_json)", path=path, field="results"
+            f"{len(maps)} samples; pass sample_token= (or use read_maptr_json)",
+            path=path,
+            field="results",
         )
     return next(iter(maps.values()))

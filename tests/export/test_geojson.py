@@ -19,7 +19,11 @@ def test_local_metres_round_trip_is_exact(tmp_path, vmap):
     p = write_geojson(tmp_path / "m.geojson", vmap)
     obj = json.loads(p.read_text())
     assert obj["type"] == "FeatureCollection"
-    assert obj["irujax:frame"] == "virtual_lidar" and "crs" in obj and "not RFC 7946" in obj["irujax:note"]
+    assert (
+        obj["irujax:frame"] == "virtual_lidar"
+        and "crs" in obj
+        and "not RFC 7946" in obj["irujax:note"]
+    )
     back = read_geojson(p)
     assert back.frame == "virtual_lidar"
     assert_same_elements(vmap, back)
@@ -29,7 +33,7 @@ def test_local_metres_round_trip_is_exact(tmp_path, vmap):
 def test_file_is_readable_by_shapely_as_the_same_geometry(tmp_path, vmap):
     p = write_geojson(tmp_path / "m.geojson", vmap)
     obj = json.loads(p.read_text())
-    for e, feat in zip(vmap, obj["features"]):
+    for e, feat in zip(vmap, obj["features"], strict=True):
         g = shapely.from_geojson(json.dumps(feat["geometry"]))
         props = feat["properties"]
         assert props["class"] == e.cls.name.lower() and props["class_id"] == int(e.cls)
@@ -59,7 +63,7 @@ def test_lonlat_is_strict_rfc7946_and_round_trips(tmp_path, vmap):
     back = read_geojson(p)
     assert back.frame == "virtual_lidar"
     assert_same_elements(vmap, back, atol=1e-3)
-    err = max(float(np.abs(a.points - b.points).max()) for a, b in zip(vmap, back))
+    err = max(float(np.abs(a.points - b.points).max()) for a, b in zip(vmap, back, strict=True))
     assert err < 1e-6
 
 
@@ -75,7 +79,9 @@ def test_lonlat_positions_match_geodesics(tmp_path):
         R = np.eye(3) if T_ is None else geometry.orthonormalize(T_[:3, :3])
         en = (np.c_[pts, np.zeros(3)] @ R.T)[:, :2]
         geod = pyproj.Geod(ellps="WGS84")
-        az, _, dist = geod.inv(np.full(3, ORIGIN[1]), np.full(3, ORIGIN[0]), coords[:, 0], coords[:, 1])
+        az, _, dist = geod.inv(
+            np.full(3, ORIGIN[1]), np.full(3, ORIGIN[0]), coords[:, 0], coords[:, 1]
+        )
         np.testing.assert_allclose(dist, np.linalg.norm(en, axis=1), atol=1e-6)
         want_az = np.degrees(np.arctan2(en[:, 0], en[:, 1]))
         np.testing.assert_allclose((np.asarray(az) - want_az + 180) % 360 - 180, 0.0, atol=1e-7)
@@ -119,30 +125,65 @@ def test_foreign_rfc7946_file(tmp_path):
     obj = {
         "type": "FeatureCollection",
         "features": [
-            {"type": "Feature", "properties": {"class": "stop_line"},
-             "geometry": {"type": "LineString", "coordinates": [[116.49, 39.79], [116.4901, 39.79]]}},
-            {"type": "Feature", "properties": {"class_id": 1},
-             "geometry": {"type": "MultiLineString", "coordinates": [[[116.49, 39.79], [116.491, 39.79]],
-                                                                       [[116.492, 39.79], [116.493, 39.79]]]}},
+            {
+                "type": "Feature",
+                "properties": {"class": "stop_line"},
+                "geometry": {
+                    "type": "LineString",
+                    "coordinates": [[116.49, 39.79], [116.4901, 39.79]],
+                },
+            },
+            {
+                "type": "Feature",
+                "properties": {"class_id": 1},
+                "geometry": {
+                    "type": "MultiLineString",
+                    "coordinates": [
+                        [[116.49, 39.79], [116.491, 39.79]],
+                        [[116.492, 39.79], [116.493, 39.79]],
+                    ],
+                },
+            },
         ],
     }
     p = tmp_path / "f.geojson"
     p.write_text(json.dumps(obj))
     vm = read_geojson(p)
-    assert vm.frame == "wgs84" and vm.counts() == {"lane_divider": 2, "stop_line": 1, "ped_crossing": 0}
+    assert vm.frame == "wgs84" and vm.counts() == {
+        "lane_divider": 2,
+        "stop_line": 1,
+        "ped_crossing": 0,
+    }
     assert vm.elements[0].confidence == 1.0 and vm.elements[0].source == "ground_truth"
 
 
 @pytest.mark.parametrize(
     "mutate, field",
     [
-        (lambda o: (o["features"][1]["properties"].pop("class"), o["features"][1]["properties"].pop("class_id")),
-         "features[1].properties.class"),
-        (lambda o: o["features"][3]["geometry"]["coordinates"][0].pop(), "features[3].geometry.coordinates[0]"),
+        (
+            lambda o: (
+                o["features"][1]["properties"].pop("class"),
+                o["features"][1]["properties"].pop("class_id"),
+            ),
+            "features[1].properties.class",
+        ),
+        (
+            lambda o: o["features"][3]["geometry"]["coordinates"][0].pop(),
+            "features[3].geometry.coordinates[0]",
+        ),
         (lambda o: o["features"][0]["geometry"].update(type="Point"), "features[0].geometry.type"),
-        (lambda o: o["features"][2]["geometry"]["coordinates"][0].append("x"), "features[2].geometry.coordinates[0]"),
-        (lambda o: o["features"][0]["properties"].update(source="radar"), "features[0].properties.source"),
-        (lambda o: o["features"][3]["geometry"].update(type="LineString"), "features[3].geometry.type"),
+        (
+            lambda o: o["features"][2]["geometry"]["coordinates"][0].append("x"),
+            "features[2].geometry.coordinates[0]",
+        ),
+        (
+            lambda o: o["features"][0]["properties"].update(source="radar"),
+            "features[0].properties.source",
+        ),
+        (
+            lambda o: o["features"][3]["geometry"].update(type="LineString"),
+            "features[3].geometry.type",
+        ),
         (lambda o: o.update(features={}), "features"),
     ],
 )
@@ -169,7 +210,9 @@ def test_bad_json_and_missing_file(tmp_path):
 def test_writes_are_atomic(tmp_path, vmap):
     p = write_geojson(tmp_path / "m.geojson", vmap)
     before = p.read_bytes()
-    bad = VectorMap((MapElement(MapClass.STOP_LINE, [[0.0, 0.0], [1.0, 0.0]], attributes={"x": {1, 2}}),))
+    bad = VectorMap(
+        (MapElement(MapClass.STOP_LINE, [[0.0, 0.0], [1.0, 0.0]], attributes={"x": {1, 2}}),)
+    )
     with pytest.raises(TypeError):
         write_geojson(p, bad)
     assert p.read_bytes() == before

@@ -13,8 +13,10 @@ from tests.export.conftest import assert_same_elements, sample_map
 
 
 def _hdmapnet_style_read(obj, token):
-    """What HDMapNet's evaluator takes from a vector submission (METRICS.md 7): a LineString of
-    the first pts_num points per vector, grouped by type, confidence defaulting to 1."""
+    """What HDMapNet's evaluator takes from a vector submission (METRICS.md 7).
+
+    A LineString of the first pts_num points per vector, grouped by type, confidence 1 if absent.
+    """
     out = {}
     for vec in obj["results"][token]:
         if vec["pts_num"] < 2:
@@ -36,7 +38,7 @@ def test_layout_types_and_patch_frame(tmp_path, vmap):
     read = _hdmapnet_style_read(obj, "scene-1")
     assert sorted(read) == [0, 1, 2] and len(read[0]) == 2
     cx, cy = GridSpec().center
-    for e, vec in zip(vmap, obj["results"]["scene-1"]):
+    for e, vec in zip(vmap, obj["results"]["scene-1"], strict=True):
         assert vec["type"] == int(e.cls) - 1
         assert vec["confidence_level"] == e.confidence
         pts = np.asarray(vec["pts"])
@@ -72,10 +74,20 @@ def test_use_flags_follow_sources(tmp_path):
 
 
 def test_foreign_submission_defaults(tmp_path):
-    obj = {"meta": {"vector": True}, "results": {"t": [
-        {"pts": [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], "pts_num": 2, "type": 0},
-        {"pts": [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 0.0]], "pts_num": 4, "type": 2, "confidence_level": 0.4},
-    ]}}
+    obj = {
+        "meta": {"vector": True},
+        "results": {
+            "t": [
+                {"pts": [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], "pts_num": 2, "type": 0},
+                {
+                    "pts": [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 0.0]],
+                    "pts_num": 4,
+                    "type": 2,
+                    "confidence_level": 0.4,
+                },
+            ]
+        },
+    }
     p = tmp_path / "f.json"
     p.write_text(json.dumps(obj))
     vm = read_maptr_json(p)["t"]
@@ -90,7 +102,10 @@ def test_foreign_submission_defaults(tmp_path):
         (lambda o: o["results"]["0"][0].update(type=5), "results.0[0].type"),
         (lambda o: o["results"]["0"][1].update(pts_num=9), "results.0[1].pts_num"),
         (lambda o: o["results"]["0"][2]["pts"][1].__setitem__(0, "a"), "results.0[2].pts[1][0]"),
-        (lambda o: o["results"]["0"][0].update(confidence_level=1.5), "results.0[0].confidence_level"),
+        (
+            lambda o: o["results"]["0"][0].update(confidence_level=1.5),
+            "results.0[0].confidence_level",
+        ),
         (lambda o: o.pop("results"), "results"),
         (lambda o: o["meta"].update({"irujax:patch_center": [1.0]}), "meta.irujax:patch_center"),
     ],

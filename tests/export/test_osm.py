@@ -34,7 +34,10 @@ def test_loads_with_zero_errors_and_spec_tags(tmp_path, vmap):
     assert a.outerBound[0].attributes["type"] == "zebra_marking"
     bound_ids = {b.id for b in a.outerBound}
     free = [ls for ls in lmap.lineStringLayer if ls.id not in bound_ids]
-    kinds = sorted((ls.attributes["type"], ls.attributes["subtype"] if "subtype" in ls.attributes else "") for ls in free)
+    kinds = sorted(
+        (ls.attributes["type"], ls.attributes["subtype"] if "subtype" in ls.attributes else "")
+        for ls in free
+    )
     assert kinds == [("line_thin", "dashed"), ("line_thin", "solid"), ("stop_line", "")]
     for ls in free:
         assert ls.attributes["irujax:source"] in ("fusion", "lidar", "camera")
@@ -55,7 +58,9 @@ def test_round_trip_through_lat_lon(tmp_path):
     by_id = {e.element_id: e for e in back}
     for e in vm:
         b = by_id[e.element_id]
-        assert b.cls == e.cls and b.source == e.source and b.confidence == pytest.approx(e.confidence)
+        assert (
+            b.cls == e.cls and b.source == e.source and b.confidence == pytest.approx(e.confidence)
+        )
         want = e.points if e.points.shape[1] == 3 else np.c_[e.points, np.zeros(len(e.points))]
         np.testing.assert_allclose(b.points, want, atol=1e-3, rtol=0)
         if e.cls == MapClass.LANE_DIVIDER:
@@ -72,7 +77,9 @@ def test_file_is_osm_xml_with_lat_lon(tmp_path, vmap):
     lats = np.array([float(n.get("lat")) for n in nodes])
     lons = np.array([float(n.get("lon")) for n in nodes])
     assert np.all(np.abs(lats - ORIGIN[0]) < 0.001) and np.all(np.abs(lons - ORIGIN[1]) < 0.001)
-    assert any(r.find("tag[@k='subtype'][@v='crosswalk']") is not None for r in root.findall("relation"))
+    assert any(
+        r.find("tag[@k='subtype'][@v='crosswalk']") is not None for r in root.findall("relation")
+    )
 
 
 def test_missing_lanelet2_is_a_clear_error(tmp_path, vmap, monkeypatch):

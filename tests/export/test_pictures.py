@@ -12,12 +12,16 @@ GRID = GridSpec(x_min=10.0, y_min=-10.0, cell=0.1, nx=200, ny=200)
 
 
 def _pred():
-    return VectorMap((
-        MapElement(MapClass.LANE_DIVIDER, [[12.0, 5.0], [28.0, 5.0]]),
-        MapElement(MapClass.LANE_DIVIDER, [[12.0, 8.0], [27.0, 1.0]]),  # oblique
-        MapElement(MapClass.STOP_LINE, [[15.0, -8.0], [15.0, -2.0]]),
-        MapElement(MapClass.PED_CROSSING, [[20.0, -8.0], [26.0, -8.0], [26.0, -3.0], [20.0, -3.0]]),
-    ))
+    return VectorMap(
+        (
+            MapElement(MapClass.LANE_DIVIDER, [[12.0, 5.0], [28.0, 5.0]]),
+            MapElement(MapClass.LANE_DIVIDER, [[12.0, 8.0], [27.0, 1.0]]),  # oblique
+            MapElement(MapClass.STOP_LINE, [[15.0, -8.0], [15.0, -2.0]]),
+            MapElement(
+                MapClass.PED_CROSSING, [[20.0, -8.0], [26.0, -8.0], [26.0, -3.0], [20.0, -3.0]]
+            ),
+        )
+    )
 
 
 def _gt():
@@ -96,7 +100,9 @@ def _camera():
     # Camera at the LiDAR origin looking along +x: x_cam = -y, y_cam = -z, z_cam = x.
     R = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
     K = np.array([[1000.0, 0.0, 640.0], [0.0, 1000.0, 360.0], [0.0, 0.0, 1.0]])
-    return Calibration(K=K, image_size=(1280, 720), T_cam_lidar=geometry.make_transform(R, [0.0, 0.0, 0.0]))
+    return Calibration(
+        K=K, image_size=(1280, 720), T_cam_lidar=geometry.make_transform(R, [0.0, 0.0, 0.0])
+    )
 
 
 def _project(calib, xyz):
@@ -108,12 +114,18 @@ def _project(calib, xyz):
 def test_camera_overlay_colours_at_projected_points(tmp_path):
     calib = _camera()
     plane = np.array([0.0, 0.0, 1.0, 6.0])  # ground at z = -6
-    vm = VectorMap((
-        MapElement(MapClass.LANE_DIVIDER, [[12.0, 2.0], [40.0, 2.0]]),
-        MapElement(MapClass.STOP_LINE, [[20.0, -3.0], [20.0, 3.0]]),
-        MapElement(MapClass.PED_CROSSING, [[22.0, -5.0], [26.0, -5.0], [26.0, -1.0], [22.0, -1.0]]),
-        MapElement(MapClass.LANE_DIVIDER, [[-20.0, -2.0], [30.0, -2.0]]),  # runs behind the camera
-    ))
+    vm = VectorMap(
+        (
+            MapElement(MapClass.LANE_DIVIDER, [[12.0, 2.0], [40.0, 2.0]]),
+            MapElement(MapClass.STOP_LINE, [[20.0, -3.0], [20.0, 3.0]]),
+            MapElement(
+                MapClass.PED_CROSSING, [[22.0, -5.0], [26.0, -5.0], [26.0, -1.0], [22.0, -1.0]]
+            ),
+            MapElement(
+                MapClass.LANE_DIVIDER, [[-20.0, -2.0], [30.0, -2.0]]
+            ),  # runs behind the camera
+        )
+    )
     base = np.full((720, 1280, 3), 90, dtype=np.uint8)
     out = _png(render_camera_overlay(tmp_path / "cam.png", base, calib, vm, plane))
     checks = [

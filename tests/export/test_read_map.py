@@ -7,7 +7,13 @@ import pytest
 
 from irujax import geometry
 from irujax.errors import DataFormatError, MissingDataError
-from irujax.export import read_map, sniff_format, write_geojson, write_lanelet2_osm, write_maptr_json
+from irujax.export import (
+    read_map,
+    sniff_format,
+    write_geojson,
+    write_lanelet2_osm,
+    write_maptr_json,
+)
 from tests.export.conftest import ORIGIN, T_world_lidar, assert_same_elements
 
 
@@ -30,15 +36,17 @@ def test_v2x_maps_go_through_the_io_reader(tmp_path, vmap):
     w = read_map(p)
     assert w.frame == "world"
     ref_w = read_v2x_map(p)
-    for a, b in zip(w, ref_w):
+    for a, b in zip(w, ref_w, strict=True):
         assert np.array_equal(a.points, b.points) and a.cls == b.cls
     s = read_map(p, T_world_lidar=T)
     assert s.frame == "virtual_lidar"
-    for a, b in zip(s, read_v2x_map(p, T_world_lidar=T)):
+    for a, b in zip(s, read_v2x_map(p, T_world_lidar=T), strict=True):
         assert np.array_equal(a.points, b.points)
     # The world-frame V2X map and our world-frame GeoJSON agree on where things are.
     g = read_map(write_geojson(tmp_path / "w.geojson", vmap, T_world_lidar=T), T_world_lidar=T)
-    for a, b in zip(sorted(s, key=lambda e: e.element_id), sorted(g, key=lambda e: e.element_id)):
+    for a, b in zip(
+        sorted(s, key=lambda e: e.element_id), sorted(g, key=lambda e: e.element_id), strict=True
+    ):
         np.testing.assert_allclose(a.xy, b.xy, atol=2e-6)
 
 

@@ -19,7 +19,6 @@ import numpy as np
 import shapely
 import shapely.affinity
 
-
 # --------------------------------------------------------------------------------------------
 # References
 # --------------------------------------------------------------------------------------------
@@ -41,7 +40,9 @@ def alpha_shape(points: np.ndarray, alpha_radius: float):
     """The ``alphashape`` package's alpha shape (a shapely geometry)."""
     import alphashape
 
-    return alphashape.alphashape([tuple(p) for p in np.asarray(points, dtype=np.float64)], 1.0 / alpha_radius)
+    return alphashape.alphashape(
+        [tuple(p) for p in np.asarray(points, dtype=np.float64)], 1.0 / alpha_radius
+    )
 
 
 def euclidean_clusters(points: np.ndarray, eps: float) -> np.ndarray:
@@ -56,12 +57,12 @@ def same_partition(a: np.ndarray, b: np.ndarray) -> bool:
     a, b = np.asarray(a), np.asarray(b)
     if a.shape != b.shape:
         return False
-    pairs = set(zip(a.tolist(), b.tolist()))
+    pairs = set(zip(a.tolist(), b.tolist(), strict=True))
     return len(pairs) == len(set(a.tolist())) == len(set(b.tolist()))
 
 
 def hausdorff(a: np.ndarray, b) -> float:
-    """Hausdorff distance between a polyline (V, 2) and a shapely geometry or polyline, densified."""
+    """Hausdorff distance of a polyline (V, 2) and a shapely geometry or polyline, densified."""
     ga = shapely.LineString(a)
     gb = b if isinstance(b, shapely.Geometry) else shapely.LineString(b)
     return float(shapely.hausdorff_distance(ga, gb, densify=0.01))
@@ -77,9 +78,11 @@ def polygon_iou(a, b) -> float:
 
 
 def filled(geom):
-    """``geom`` with every region its boundary encloses filled (what ``alphashape`` returns:
-    it polygonizes the boundary edges, which fills holes and pockets closed off by parts that
-    touch at a vertex)."""
+    """``geom`` with every region its boundary encloses filled.
+
+    That is what ``alphashape`` returns: it polygonizes the boundary edges, which fills holes
+    and pockets closed off by parts that touch at a vertex.
+    """
     if geom.is_empty:
         return shapely.Polygon()
     lines = shapely.get_parts(shapely.node(shapely.boundary(geom)))
@@ -88,7 +91,11 @@ def filled(geom):
 
 def exterior_polygons(geom) -> list:
     """Each polygon part of ``geom`` with its holes filled."""
-    return [shapely.Polygon(g.exterior) for g in shapely.get_parts(geom) if isinstance(g, shapely.Polygon) and not g.is_empty]
+    return [
+        shapely.Polygon(g.exterior)
+        for g in shapely.get_parts(geom)
+        if isinstance(g, shapely.Polygon) and not g.is_empty
+    ]
 
 
 # --------------------------------------------------------------------------------------------
@@ -96,7 +103,9 @@ def exterior_polygons(geom) -> list:
 # --------------------------------------------------------------------------------------------
 
 
-def cells_in(geom, *, cell: float = 0.1, rng: np.random.Generator | None = None, jitter: float = 0.0) -> np.ndarray:
+def cells_in(
+    geom, *, cell: float = 0.1, rng: np.random.Generator | None = None, jitter: float = 0.0
+) -> np.ndarray:
     """(N, 2) centres of the ``cell`` grid cells whose centre lies in ``geom``, optionally jittered.
 
     The grid is anchored at the origin (cell centres at ``(k + 0.5) * cell``), like a BEV grid.
@@ -147,7 +156,9 @@ def arc_line(center, radius: float, a0: float, a1: float, n: int = 400) -> shape
 
 def zebra(x0: float, x1: float, y0: float, n_bars: int, *, bar: float = 0.45, gap: float = 0.6):
     """Zebra bars parallel to x (x0..x1), stacked along y from y0; returns (bars, envelope)."""
-    bars = [shapely.box(x0, y0 + k * (bar + gap), x1, y0 + k * (bar + gap) + bar) for k in range(n_bars)]
+    bars = [
+        shapely.box(x0, y0 + k * (bar + gap), x1, y0 + k * (bar + gap) + bar) for k in range(n_bars)
+    ]
     envelope = shapely.box(x0, y0, x1, y0 + n_bars * bar + (n_bars - 1) * gap)
     return shapely.union_all(bars), envelope
 
