@@ -34,7 +34,11 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-_GRID_DIM = 128
+# Hash-table side per axis: the smallest power of two with dim^3 >= 8 n, in [16, 128]. Building
+# clears all dim^3 cells (2.9 ms at 128 on one CPU core, 0.3 ms at 64), so small clouds get
+# small tables; large ones get enough cells that distant cells rarely share a bucket.
+_GRID_DIM_MIN = 16
+_GRID_DIM_MAX = 128
 # Queries are issued with the radius inflated by this relative amount so that a point exactly
 # at distance ``r`` is never lost to rounding in the cell-range computation; the exact test on
 # the squared distance then decides.
@@ -191,12 +195,15 @@ def _compress(
 _grids: dict = {}
 
 
-def _grid_for(device) -> wp.HashGrid:
-    """One reusable hash grid per device (creating one allocates its cell tables)."""
-    key = str(device)
+def _grid_for(device, num_points: int) -> wp.HashGrid:
+    """A reusable hash grid per device and table size (creating one allocates its tables)."""
+    dim = _GRID_DIM_MIN
+    while dim < _GRID_DIM_MAX and dim**3 < 8 * num_points:
+        dim *= 2
+    key = (str(device), dim)
     grid = _grids.get(key)
     if grid is None:
-        grid = wp.HashGrid(_GRID_DIM, _GRID_DIM, _GRID_DIM, device=device)
+        grid = wp.HashGrid(dim, dim, dim, device=device)
         _grids[key] = grid
     return grid
 
@@ -233,7 +240,7 @@ def _knn_mean_distance(
     if n == 0:
         return
     valid_points = points[:n]
-    grid = _grid_for(device)
+    grid = _grid_for(device, n)
     best_d2 = wp.empty((n, k), dtype=float, device=device)
     query_ids = wp.empty(n, dtype=wp.int32, device=device)
     wp.launch(_iota, dim=n, outputs=[query_ids], device=device)
@@ -271,7 +278,7 @@ def _connected_components(
         return
     valid_points = points[:n]
     parent = root[:n]
-    grid = _grid_for(device)
+    grid = _grid_for(device, n)
     grid.build(valid_points, float(eps))
     changed = wp.zeros(1, dtype=wp.int32, device=device)
     while True:
