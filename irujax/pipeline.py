@@ -482,24 +482,45 @@ class LabelledPoints(NamedTuple):
     cluster: Int[Array, "3 m"]
 
 
+def select_points(
+    labels: CellLabels, *, capacity: int
+) -> tuple[Float[Array, "3 m 3"], Bool[Array, "3 m"], Float[Array, "3 m"]]:
+    """Each map class's selected cells as a padded point set (centroids, valid, support)."""
+    flat_centroid = labels.centroid.reshape(-1, 3)
+    pts, val, sup = [], [], []
+    for k in range(len(MAP_CLASSES)):
+        (idx,) = jnp.nonzero(labels.selected[k].reshape(-1), size=capacity, fill_value=0)
+        pts.append(flat_centroid[idx])
+        val.append(jnp.arange(capacity) < jnp.minimum(labels.counts[k], capacity))
+        sup.append(labels.support[k].reshape(-1)[idx])
+    return jnp.stack(pts), jnp.stack(val), jnp.stack(sup)
+
+
+def outlier_stage(
+    points: Float[Array, "3 m 3"], valid: Bool[Array, "3 m"], *, cfg: PipelineConfig
+) -> Bool[Array, "3 m"]:
+    """Statistical outlier removal per class (k-NN mean distance > mean + std_ratio * std)."""
+    return jnp.stack([
+        outliers.remove_statistical_outliers(points[k], valid[k], params=cfg.outliers)
+        for k in range(points.shape[0])
+    ])  # fmt: skip
+
+
+def cluster_stage(
+    points: Float[Array, "3 m 3"], keep: Bool[Array, "3 m"], *, cfg: PipelineConfig
+) -> Int[Array, "3 m"]:
+    """Euclidean clustering per class at ``cfg.cluster.eps`` (the paper's 0.5 m)."""
+    return jnp.stack([
+        cluster.euclidean_clusters(points[k], keep[k], params=cfg.cluster)[0]
+        for k in range(points.shape[0])
+    ])  # fmt: skip
+
+
 def denoise_and_cluster(labels: CellLabels, *, capacity: int, cfg: PipelineConfig) -> LabelledPoints:
     """SOR and Euclidean clustering of each map class's selected cells (one program)."""
-    flat_centroid = labels.centroid.reshape(-1, 3)
-    pts, val, sup, lab = [], [], [], []
-    for k in range(len(MAP_CLASSES)):
-        mask = labels.selected[k].reshape(-1)
-        (idx,) = jnp.nonzero(mask, size=capacity, fill_value=0)
-        v = jnp.arange(capacity) < jnp.minimum(labels.counts[k], capacity)
-        p = flat_centroid[idx]
-        # statistical outlier removal (k-NN mean distance > mean + std_ratio * std)
-        keep = outliers.remove_statistical_outliers(p, v, params=cfg.outliers)
-        # Euclidean clustering at eps (the paper's 0.5 m)
-        c, _ = cluster.euclidean_clusters(p, keep, params=cfg.cluster)
-        pts.append(p)
-        val.append(keep)
-        sup.append(labels.support[k].reshape(-1)[idx])
-        lab.append(c)
-    return LabelledPoints(jnp.stack(pts), jnp.stack(val), jnp.stack(sup), jnp.stack(lab))
+    points, valid, support = select_points(labels, capacity=capacity)
+    keep = outlier_stage(points, valid, cfg=cfg)
+    return LabelledPoints(points, keep, support, cluster_stage(points, keep, cfg=cfg))
 
 
 # module-level jitted entries (one per use case; STYLE.md 3.2)

@@ -37,14 +37,16 @@ def parse_origin(text: str | None) -> tuple[float, float] | None:
     return lat, lon
 
 
-def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
-    """The flags that choose a ``PipelineConfig`` and the networks (shared with profile)."""
+def add_pipeline_arguments(p: argparse.ArgumentParser, *, frames: bool = True) -> None:
+    """The flags that choose a ``PipelineConfig`` and the networks (shared with profile,
+    which has its own ``--frames`` list)."""
     p.add_argument("--modality", choices=("camera", "lidar", "fusion"), default="fusion",
                    help="which branches map (default: fusion)")  # fmt: skip
     p.add_argument("--fusion", choices=("points", "vectors"), default="points",
                    help="result-level fusion: union of labelled points before clustering "
                         "(default) or union of the two vector maps")  # fmt: skip
-    p.add_argument("--frames", type=int, default=None, help="map at most N frames (the first)")
+    if frames:
+        p.add_argument("--frames", type=int, default=None, help="map at most N frames (the first)")
     p.add_argument("--camera-model", default="default",
                    help="camera checkpoint directory, or 'default' (shipped)")  # fmt: skip
     p.add_argument("--bev-model", default="default",
@@ -93,7 +95,7 @@ def build_config(args: argparse.Namespace):
                               field="--config")  # fmt: skip
     try:
         cfg = dataclasses.replace(cfg, modality=args.modality, fusion_method=args.fusion,
-                                  max_frames=args.frames)  # fmt: skip
+                                  max_frames=getattr(args, "frames", None))  # fmt: skip
     except ValueError as e:
         raise ConfigError(str(e), field="--frames") from None
     return apply_overrides(cfg, args.set)
