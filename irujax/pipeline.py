@@ -21,7 +21,6 @@ merges the two vector maps instead (the paper's second result-level fusion).
 """
 
 import dataclasses
-import functools
 import logging
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, NamedTuple
@@ -125,7 +124,8 @@ class PipelineConfig:
       min_labelled_capacity: smallest per-class capacity of the labelled-point program.
       grid: the BEV grid (cells, bounds).
       ground, project, camera, lidar, outliers, cluster, vectorize: stage parameters.
-      accumulate_backend: ``warp`` or ``jnp`` for the BEV accumulation.
+      accumulate_backend: ``warp``, ``jnp`` or ``auto`` for the BEV accumulation; ``auto``
+        is ``jnp`` on CPU (XLA uses every core, Warp's CPU launches one) and ``warp`` on GPUs.
     """
 
     modality: str = "fusion"
@@ -142,7 +142,7 @@ class PipelineConfig:
     outliers: OutlierParams = OutlierParams()
     cluster: ClusterParams = ClusterParams()
     vectorize: VectorizeParams = VectorizeParams()
-    accumulate_backend: str = "warp"
+    accumulate_backend: str = "auto"
 
     def __post_init__(self):
         if self.modality not in MODALITIES:
@@ -155,8 +155,8 @@ class PipelineConfig:
             raise ValueError(f"max_frames must be >= 1 or None, got {self.max_frames}")
         if self.chunk_size < 1 or self.point_bucket < 1 or self.min_labelled_capacity < 1:
             raise ValueError("chunk_size, point_bucket and min_labelled_capacity must be >= 1")
-        if self.accumulate_backend not in bev.BACKENDS:
-            raise ValueError(f"accumulate_backend must be one of {bev.BACKENDS}")
+        if self.accumulate_backend not in (*bev.BACKENDS, "auto"):
+            raise ValueError(f"accumulate_backend must be one of {(*bev.BACKENDS, 'auto')}")
 
     @property
     def uses_camera(self) -> bool:
@@ -287,9 +287,7 @@ class ChunkOutput(NamedTuple):
 
 def ground_stage(chunk: Chunk, *, cfg: PipelineConfig) -> tuple[Float[Array, "b 4"], Bool[Array, "b n"]]:
     """RANSAC ground plane and ground mask of every frame of the chunk."""
-    points = jnp.asarray(chunk.points, jnp.float32)
-    fit = functools.partial(ground.fit_ground_plane, params=cfg.ground)
-    return jax.vmap(fit)(points, jnp.asarray(chunk.valid))
+    return ground.fit_ground_plane_batch(chunk.points, chunk.valid, params=cfg.ground)
 
 
 def camera_stage(chunk: Chunk, camera: SegNet, *, cfg: PipelineConfig) -> Int[Array, "b h w"]:
@@ -313,10 +311,12 @@ def grid_stage(
     *, cfg: PipelineConfig,
 ) -> bev.BevState:  # fmt: skip
     """Scatter-mean intensity, centroids and camera votes of the ground points per cell."""
+    backend = cfg.accumulate_backend
+    if backend == "auto":
+        backend = "jnp" if jax.default_backend() == "cpu" else "warp"
     return bev.update(
-        state, chunk.points, chunk.intensity, is_ground, cam_cls,
-        grid=cfg.grid, backend=cfg.accumulate_backend,
-    )  # fmt: skip
+        state, chunk.points, chunk.intensity, is_ground, cam_cls, grid=cfg.grid, backend=backend
+    )
 
 
 def geometry_update(
