@@ -171,7 +171,8 @@ def read_intrinsics(path: str | Path, *, notes: list[str] | None = None) -> Intr
     path = Path(path)
     d = read_json(path, field="calib_camera_intrinsic_path")
     if not isinstance(d, dict):
-        raise DataFormatError(f"expected a JSON object, got {type(d).__name__}", path=path)
+        raise DataFormatError(f"expected a JSON object, got {type(d).__name__}", path=path,
+                              field="calib_camera_intrinsic_path")
     P = None
     if "P" in d and d["P"] is not None:
         P = _matrix(path, "P", d["P"], ((12,), (3, 4)), (3, 4))
@@ -235,7 +236,8 @@ def read_extrinsic(path: str | Path, *, field: str | None = None,
     path = Path(path)
     d = read_json(path, field=field)
     if not isinstance(d, dict):
-        raise DataFormatError(f"expected a JSON object, got {type(d).__name__}", path=path)
+        raise DataFormatError(f"expected a JSON object, got {type(d).__name__}", path=path,
+                              field=field or "top level")
     body = d["transform"] if isinstance(d.get("transform"), dict) else d
     prefix = "transform." if body is not d else ""
     for key in ("rotation", "translation"):

@@ -319,9 +319,9 @@ class _Reader:
             doc = doc["data_info"]
         if not isinstance(doc, list):
             raise DataFormatError(f"expected a JSON list of per-frame objects, got "
-                                  f"{type(doc).__name__}", path=self.info)
+                                  f"{type(doc).__name__}", path=self.info, field="data_info.json")
         if not doc:
-            raise MissingDataError("lists no frames", path=self.info)
+            raise MissingDataError("lists no frames", path=self.info, field="data_info.json")
         for i, e in enumerate(doc):
             if not isinstance(e, dict):
                 raise DataFormatError(f"expected an object, got {type(e).__name__}",

@@ -405,78 +405,81 @@ def read_pcd(
     data, columns = _decode(path, header, body)
     warnings: list[str] = []
 
-    def col(name: str) -> np.ndarray:
-        return np.asarray(data[columns[name][0]])
+    # hostile data holds signalling NaNs and values beyond float32: casting them must not
+    # warn (a stray stderr line; an exception under -W error); isfinite sorts them out
+    with np.errstate(invalid="ignore", over="ignore"):
+        def col(name: str) -> np.ndarray:
+            return np.asarray(data[columns[name][0]])
 
-    xyz = np.stack([col(a).astype(np.float64) for a in ("x", "y", "z")], axis=1)
-    xyz_finite = np.all(np.isfinite(xyz), axis=1)
-    finite = xyz_finite.copy()
-    has_intensity = "intensity" in header.fields
-    if has_intensity:
-        itype = header.type[header.fields.index("intensity")]
-        raw_i = col("intensity").astype(np.float64)
-        finite &= np.isfinite(raw_i)
-    elif missing_intensity == "zeros":
-        raw_i = np.zeros(header.points)
-        itype = "F"
-        warnings.append(f"{path}: intensity: no intensity field (fields: "
-                        f"{' '.join(header.fields)}); intensity set to 0")
-    else:
-        raise _bad(path, "intensity", f"no intensity field (fields: {' '.join(header.fields)}); "
-                   "irujax needs x y z intensity")
-    num_dropped = int(header.points - np.count_nonzero(finite))
-    absxyz = np.abs(np.where(finite[:, None], xyz, 0.0))
-    if max_range_m is None:
-        bound = f"float32's range ({float(np.finfo(np.float32).max):.3g})"
-        near = np.all(absxyz <= float(np.finfo(np.float32).max), axis=1)
-    else:
-        # range from the sensor origin; |coordinates| are capped first so that squares of
-        # 1e300 do not overflow (anything past the cap is out of range anyway)
-        bound = f"{float(max_range_m):g} m from the sensor"
-        capped = np.minimum(absxyz, max(1e6, 2.0 * float(max_range_m)))
-        near = np.sum(capped * capped, axis=1) <= float(max_range_m) ** 2
-    far = finite & ~near
-    num_far = int(np.count_nonzero(far))
-    if header.points and num_dropped + num_far == header.points:
-        causes = []
-        if np.any(~xyz_finite):
-            causes.append(f"{int(np.count_nonzero(~xyz_finite))} with non-finite x/y/z")
-        if has_intensity and np.any(xyz_finite & ~np.isfinite(raw_i)):
-            causes.append(f"{int(np.count_nonzero(xyz_finite & ~np.isfinite(raw_i)))} with "
-                          "non-finite intensity")
-        if num_far:
-            causes.append(f"{num_far} beyond {bound}")
-        only_intensity = np.all(xyz_finite) and not num_far
-        raise _bad(path, "intensity" if only_intensity else "x/y/z",
-                   f"no usable point: all {header.points} points dropped ({', '.join(causes)})")
-    if num_dropped:
-        warnings.append(f"{path}: {num_dropped} of {header.points} points have non-finite "
-                        "coordinates or intensity; dropped")
-    if num_far:
-        big = float(np.max(absxyz[far]))
-        warnings.append(f"{path}: {num_far} of {header.points} points lie beyond {bound} "
-                        f"(|coordinate| up to {big:.3g} m); dropped")
-    if header.points == 0:
-        warnings.append(f"{path}: POINTS: the cloud holds no points")
-    finite = finite & near
-    kept_i = raw_i[finite]
-    scale = _intensity_scale(path, kept_i, itype) if has_intensity else 0.0
-    intensity = np.clip(kept_i * scale, 0.0, 1.0).astype(np.float32)
-    if scale == 1.0:  # keep the stored float32 bits exactly
-        intensity = col("intensity")[finite].astype(np.float32)
-
-    points = np.ascontiguousarray(xyz[finite].astype(np.float32))
-    if all(col(a).dtype == np.float32 for a in ("x", "y", "z")):  # exact bits, no detour
-        points = np.stack([col(a)[finite] for a in ("x", "y", "z")], axis=1)
-        points = np.ascontiguousarray(points, dtype=np.float32)
-    extra: dict[str, np.ndarray] = {}
-    for f, c in zip(header.fields, header.count):
-        if f in ("x", "y", "z", "intensity", "_"):
-            continue
-        if c == 1:
-            extra[f] = col(f)[finite]
+        xyz = np.stack([col(a).astype(np.float64) for a in ("x", "y", "z")], axis=1)
+        xyz_finite = np.all(np.isfinite(xyz), axis=1)
+        finite = xyz_finite.copy()
+        has_intensity = "intensity" in header.fields
+        if has_intensity:
+            itype = header.type[header.fields.index("intensity")]
+            raw_i = col("intensity").astype(np.float64)
+            finite &= np.isfinite(raw_i)
+        elif missing_intensity == "zeros":
+            raw_i = np.zeros(header.points)
+            itype = "F"
+            warnings.append(f"{path}: intensity: no intensity field (fields: "
+                            f"{' '.join(header.fields)}); intensity set to 0")
         else:
-            extra[f] = np.stack([np.asarray(data[n])[finite] for n in columns[f]], axis=1)
+            raise _bad(path, "intensity", f"no intensity field (fields: "
+                       f"{' '.join(header.fields)}); irujax needs x y z intensity")
+        num_dropped = int(header.points - np.count_nonzero(finite))
+        absxyz = np.abs(np.where(finite[:, None], xyz, 0.0))
+        if max_range_m is None:
+            bound = f"float32's range ({float(np.finfo(np.float32).max):.3g})"
+            near = np.all(absxyz <= float(np.finfo(np.float32).max), axis=1)
+        else:
+            # range from the sensor origin; |coordinates| are capped first so that squares of
+            # 1e300 do not overflow (anything past the cap is out of range anyway)
+            bound = f"{float(max_range_m):g} m from the sensor"
+            capped = np.minimum(absxyz, max(1e6, 2.0 * float(max_range_m)))
+            near = np.sum(capped * capped, axis=1) <= float(max_range_m) ** 2
+        far = finite & ~near
+        num_far = int(np.count_nonzero(far))
+        if header.points and num_dropped + num_far == header.points:
+            causes = []
+            if np.any(~xyz_finite):
+                causes.append(f"{int(np.count_nonzero(~xyz_finite))} with non-finite x/y/z")
+            if has_intensity and np.any(xyz_finite & ~np.isfinite(raw_i)):
+                causes.append(f"{int(np.count_nonzero(xyz_finite & ~np.isfinite(raw_i)))} with "
+                              "non-finite intensity")
+            if num_far:
+                causes.append(f"{num_far} beyond {bound}")
+            only_intensity = np.all(xyz_finite) and not num_far
+            raise _bad(path, "intensity" if only_intensity else "x/y/z",
+                       f"no usable point: all {header.points} points dropped ({', '.join(causes)})")
+        if num_dropped:
+            warnings.append(f"{path}: {num_dropped} of {header.points} points have non-finite "
+                            "coordinates or intensity; dropped")
+        if num_far:
+            big = float(np.max(absxyz[far]))
+            warnings.append(f"{path}: {num_far} of {header.points} points lie beyond {bound} "
+                            f"(|coordinate| up to {big:.3g} m); dropped")
+        if header.points == 0:
+            warnings.append(f"{path}: POINTS: the cloud holds no points")
+        finite = finite & near
+        kept_i = raw_i[finite]
+        scale = _intensity_scale(path, kept_i, itype) if has_intensity else 0.0
+        intensity = np.clip(kept_i * scale, 0.0, 1.0).astype(np.float32)
+        if scale == 1.0:  # keep the stored float32 bits exactly
+            intensity = col("intensity")[finite].astype(np.float32)
+
+        points = np.ascontiguousarray(xyz[finite].astype(np.float32))
+        if all(col(a).dtype == np.float32 for a in ("x", "y", "z")):  # exact bits, no detour
+            points = np.stack([col(a)[finite] for a in ("x", "y", "z")], axis=1)
+            points = np.ascontiguousarray(points, dtype=np.float32)
+        extra: dict[str, np.ndarray] = {}
+        for f, c in zip(header.fields, header.count):
+            if f in ("x", "y", "z", "intensity", "_"):
+                continue
+            if c == 1:
+                extra[f] = col(f)[finite]
+            else:
+                extra[f] = np.stack([np.asarray(data[n])[finite] for n in columns[f]], axis=1)
     for w in warnings:
         log.debug(w)
     return PointCloud(

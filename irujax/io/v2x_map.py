@@ -160,7 +160,7 @@ def read_v2x_map(
     doc = read_json(path, field="map")
     if not isinstance(doc, dict):
         raise DataFormatError(f"expected a JSON object with layers {', '.join(LAYERS)}, got "
-                              f"{type(doc).__name__}", path=path)
+                              f"{type(doc).__name__}", path=path, field="map")
     warnings: list[str] = []
     layers: dict[str, int] = {}
     for name, layer in list(doc.items()):
