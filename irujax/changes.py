@@ -1,0 +1,554 @@
+"""Element-level changes between two vector maps of one intersection (``irujax diff``).
+
+An operator re-maps an intersection and wants to know what was repainted. ``diff_maps(old,
+new)`` matches the elements of the two maps with the instance distance of METRICS.md §4 and
+reports four kinds of change:
+
+- ``moved``: an old and a new element of the same class were matched, but their
+  bidirectional-mean Chamfer distance is ``>= threshold_m``: the marking moved, or changed
+  its shape (a divider extended or shortened where it lies).
+- ``changed_class``: an old element left unmatched by its class overlaps a new element of
+  another class that is also unmatched (repainted as another class: a stop line that became
+  a crossing).
+- ``removed`` / ``added``: old / new elements left without a partner.
+
+Matching, per class (``eval.metrics.pairwise_instances`` gives the pair matrices):
+
+1. Both maps are clipped to the patch and every element is rasterised alone
+   (``eval.rasterize``), as the metrics do. Elements wholly outside the patch take no part;
+   ``MapDiff.outside_patch`` lists them.
+2. Distances are the bidirectional mean ``CD = (mean_a d(a, B) + mean_b d(b, A)) / 2`` of the
+   instance pixel clouds drawn with ``distance_thickness`` (default 1 px). METRICS.md §3 shows
+   why not 5 px: the 7-px band's Chamfer reads a 0.57 m offset as 0.23 m, while 1-px lines
+   read it as about 0.61 m, so ``threshold_m`` means metres of displacement. The IoU is that
+   of the 5-px masks (``overlap_thickness``), as in the paper's TP rule.
+3. Same-class candidates are the pairs with ``CD < match_radius_m`` or ``IoU >
+   iou_threshold``: near each other, or overlapping (a fragment of a long line has a large
+   bidirectional CD, yet it is that line, reshaped). The IoU only widens the candidates: a
+   threshold above the band's reach (~0.86 m of lateral offset, METRICS.md §4.7) still
+   means what it says. The assignment takes as
+   many candidate pairs as possible and, among those, the smallest total CD
+   (``scipy.optimize.linear_sum_assignment``), so a crowd of similar dashes pairs one to one
+   with its nearest counterparts rather than greedily.
+4. Class changes: an unmatched old element and an unmatched new element of different classes
+   whose 5-px masks (crossings filled, so a line painted inside one counts) overlap by more
+   than ``class_overlap`` of the smaller of the two (``|A & B| / min(|A|, |B|)``); pairs are
+   assigned one to one by the largest overlap.
+
+Distances are in metres; both maps must be in the sensor frame (``virtual_lidar``), as the
+metrics require.
+"""
+
+import dataclasses
+import io
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eval.rasterize import Patch, canvas_shape
+from irujax import atomic
+from irujax.types import CLASS_COLORS_RGB, CLASS_NAMES, MAP_CLASSES, GridSpec, MapClass, VectorMap
+
+log = logging.getLogger(__name__)
+
+KINDS: tuple[str, ...] = ("added", "removed", "moved", "changed_class")
+"""The kinds of change, in report order."""
+
+_BIG = 1e9  # cost of an infeasible pair in the assignment
+
+
+def _positive(v: Any, name: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+        raise ValueError(f"DiffParams.{name} must be a number, got {v!r}")
+    v = float(v)
+    if not np.isfinite(v) or v <= 0:
+        raise ValueError(f"DiffParams.{name} must be a finite number > 0, got {v}")
+    return v
+
+
+@dataclasses.dataclass(frozen=True)
+class DiffParams:
+    """What decides a change.
+
+    Attributes:
+      threshold_m: a matched same-class pair with bidirectional-mean CD ``>= threshold_m``
+        has moved (default 0.5 m).
+      match_radius_m: same-class elements farther apart than this (CD) are never matched: the
+        old one counts as removed and the new one as added (default 2.0 m; must be
+        ``> threshold_m``).
+      iou_threshold: same-class elements whose 5-px instance masks have an IoU above this are
+        match candidates however far apart their CD says they are (default 0.1, the metrics'
+        gate).
+      class_overlap: an unmatched old and new element of different classes are one element
+        repainted when their mask overlap exceeds this fraction of the smaller mask (default
+        0.5).
+      patch: the compared rectangle of the sensor frame (``eval.rasterize.Patch``; default the
+        metrics' 60 m x 60 m at (40, 0)).
+      resolution: metres per pixel (default 0.15).
+      distance_thickness: OpenCV thickness of the rasters the distances are taken on (1 px).
+      overlap_thickness: OpenCV thickness of the rasters IoU and overlaps are taken on (5 px,
+        a 7-px band, as the metrics).
+    """
+
+    threshold_m: float = 0.5
+    match_radius_m: float = 2.0
+    iou_threshold: float = 0.1
+    class_overlap: float = 0.5
+    patch: Patch = Patch()
+    resolution: float = 0.15
+    distance_thickness: int = 1
+    overlap_thickness: int = 5
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        set_(self, "threshold_m", _positive(self.threshold_m, "threshold_m"))
+        set_(self, "match_radius_m", _positive(self.match_radius_m, "match_radius_m"))
+        if self.match_radius_m <= self.threshold_m:
+            raise ValueError(f"DiffParams.match_radius_m ({self.match_radius_m}) must be larger "
+                             f"than threshold_m ({self.threshold_m})")  # fmt: skip
+        for name in ("iou_threshold", "class_overlap"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v < 1.0:
+                raise ValueError(f"DiffParams.{name} must be in [0, 1), got {v!r}")
+            set_(self, name, float(v))
+        if not isinstance(self.patch, Patch):
+            raise ValueError(f"DiffParams.patch must be a Patch, got {self.patch!r}")
+        set_(self, "resolution", _positive(self.resolution, "resolution"))
+        canvas_shape(self.patch, self.resolution)  # whole pixels
+        for name in ("distance_thickness", "overlap_thickness"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
+                raise ValueError(f"DiffParams.{name} must be an integer in [1, 255], got {v!r}")
+
+    def metric_params(self, thickness: int):
+        """The ``eval.metrics.MetricParams`` of the rasters drawn with ``thickness``."""
+        from eval.metrics import MetricParams
+
+        return MetricParams(patch=self.patch, resolution=self.resolution, thickness=thickness,
+                            maptr_thresholds=())  # fmt: skip
+
+    def to_dict(self) -> dict:
+        return {
+            "threshold_m": self.threshold_m,
+            "match_radius_m": self.match_radius_m,
+            "iou_threshold": self.iou_threshold,
+            "class_overlap": self.class_overlap,
+            "patch": dataclasses.asdict(self.patch),
+            "resolution": self.resolution,
+            "distance_thickness": self.distance_thickness,
+            "overlap_thickness": self.overlap_thickness,
+            "distance": "bidirectional mean Chamfer distance of instance pixel clouds (m)",
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class Change:
+    """One element-level change.
+
+    Attributes:
+      kind: one of ``KINDS``.
+      old_index, new_index: positions in the old / new map's elements (None where the kind
+        has no such side: ``added`` has no old element, ``removed`` no new one).
+      old_class, new_class: the classes of those elements.
+      old_id, new_id: their ``element_id`` (or the index as a string when they have none).
+      distance_m: ``moved`` / ``changed_class``: the pair's bidirectional-mean CD;
+        ``added`` / ``removed``: the CD to the nearest element of the same class in the other
+        map (None when it has none).
+      cd_old_to_new_m, cd_new_to_old_m: the two one-way mean distances of the pair (or of the
+        nearest pair).
+      iou: the pair's 5-px instance-mask IoU.
+      overlap: ``changed_class``: the overlap fraction of the smaller mask.
+    """
+
+    kind: str
+    old_index: int | None = None
+    new_index: int | None = None
+    old_class: MapClass | None = None
+    new_class: MapClass | None = None
+    old_id: str | None = None
+    new_id: str | None = None
+    distance_m: float | None = None
+    cd_old_to_new_m: float | None = None
+    cd_new_to_old_m: float | None = None
+    iou: float | None = None
+    overlap: float | None = None
+
+    def to_dict(self) -> dict:
+        d: dict[str, Any] = {"kind": self.kind}
+        if self.kind == "changed_class":
+            d["old_class"] = CLASS_NAMES[self.old_class]
+            d["new_class"] = CLASS_NAMES[self.new_class]
+        else:
+            cls = self.old_class if self.old_class is not None else self.new_class
+            d["class"] = CLASS_NAMES[cls]
+        for k in ("old_id", "new_id", "old_index", "new_index"):
+            if getattr(self, k) is not None:
+                d[k] = getattr(self, k)
+        for k in ("distance_m", "cd_old_to_new_m", "cd_new_to_old_m", "iou", "overlap"):
+            v = getattr(self, k)
+            d[k] = None if v is None else round(float(v), 4)
+        return d
+
+
+@dataclasses.dataclass(frozen=True)
+class MapDiff:
+    """The changes from ``old`` to ``new`` and what stayed.
+
+    Attributes:
+      changes: the changes, ordered by kind (``KINDS``), then class, then element index.
+      unchanged: ``(old_index, new_index, distance_m)`` of the matched pairs that did not move.
+      outside_patch: element indices of each map (``"old"``, ``"new"``) that lie outside the
+        patch (or are degenerate) and were not compared.
+      params: the parameters used.
+    """
+
+    changes: tuple[Change, ...]
+    unchanged: tuple[tuple[int, int, float], ...]
+    outside_patch: dict
+    params: DiffParams
+
+    @property
+    def changed(self) -> bool:
+        """Whether any marking changed."""
+        return bool(self.changes)
+
+    def counts(self) -> dict[str, int]:
+        """Number of changes of each kind (every kind present), plus ``unchanged``."""
+        out = {k: sum(c.kind == k for c in self.changes) for k in KINDS}
+        out["unchanged"] = len(self.unchanged)
+        return out
+
+    def of_kind(self, kind: str) -> tuple[Change, ...]:
+        return tuple(c for c in self.changes if c.kind == kind)
+
+    def to_dict(self) -> dict:
+        return {
+            "changed": self.changed,
+            "counts": self.counts(),
+            "changes": [c.to_dict() for c in self.changes],
+            "unchanged": [{"old_index": i, "new_index": j, "distance_m": round(d, 4)}
+                          for i, j, d in self.unchanged],  # fmt: skip
+            "outside_patch": {k: list(v) for k, v in self.outside_patch.items()},
+            "params": self.params.to_dict(),
+        }
+
+
+def _indexed(vmap: VectorMap) -> VectorMap:
+    """The map with every element's id replaced by its index (pairwise_instances reports ids)."""
+    return VectorMap(
+        tuple(dataclasses.replace(e, element_id=str(i)) for i, e in enumerate(vmap.elements)),
+        frame=vmap.frame,
+        meta=dict(vmap.meta),
+    )
+
+
+def _eid(vmap: VectorMap, index: int) -> str:
+    return vmap.elements[index].element_id or str(index)
+
+
+def _assign(cost: np.ndarray, feasible: np.ndarray) -> list[tuple[int, int]]:
+    """Max-cardinality, then min-cost, one-to-one pairs among the feasible entries."""
+    from scipy.optimize import linear_sum_assignment
+
+    if cost.size == 0 or not feasible.any():
+        return []
+    c = np.where(feasible, cost, _BIG)
+    rows, cols = linear_sum_assignment(c)
+    return [(int(r), int(k)) for r, k in zip(rows, cols, strict=True) if feasible[r, k]]
+
+
+def _overlaps(old: VectorMap, new: VectorMap, params: DiffParams):
+    """Clipped elements and filled 5-px instance pixels of both maps (for class changes)."""
+    from eval.rasterize import clip_map, rasterize_instances
+
+    shape = params.metric_params(params.overlap_thickness).canvas
+    out = []
+    for vmap in (old, new):
+        clipped = clip_map(vmap, params.patch, with_areas=True)
+        px = rasterize_instances(clipped, params.patch, shape,
+                                 thickness=params.overlap_thickness, fill=True)  # fmt: skip
+        out.append({e.element_index: p for e, p in zip(clipped, px, strict=True)})
+    return out
+
+
+def _cross_distance(old: VectorMap, new: VectorMap, i: int, j: int, params: DiffParams):
+    """(cd_old_to_new, cd_new_to_old) of two elements of different classes (1-px rasters)."""
+    from eval.distance import PixelCloud, instance_chamfer
+    from eval.rasterize import clip_map, rasterize_instances
+
+    shape = params.metric_params(params.distance_thickness).canvas
+    clouds = []
+    for vmap, k in ((old, i), (new, j)):
+        one = VectorMap((vmap.elements[k],), frame=vmap.frame)
+        px = rasterize_instances(clip_map(one, params.patch), params.patch, shape,
+                                 thickness=params.distance_thickness)  # fmt: skip
+        clouds.append(PixelCloud(px[0], shape[1]))
+    return instance_chamfer(clouds[0], clouds[1], params.resolution)
+
+
+def diff_maps(old: VectorMap, new: VectorMap, *, params: DiffParams | None = None) -> MapDiff:
+    """The element-level changes from ``old`` to ``new`` (both in the sensor frame).
+
+    See the module docstring for the rules. The result does not depend on the order of the
+    elements in either map (up to exact ties between distances).
+
+    Raises:
+      ValueError: a map is not in the sensor frame.
+    """
+    from eval.metrics import CLASS_KEYS, pairwise_instances
+    from eval.rasterize import clip_map
+
+    p = params if params is not None else DiffParams()
+    old_i, new_i = _indexed(old), _indexed(new)
+    far = pairwise_instances(old_i, new_i, params=p.metric_params(p.distance_thickness))
+    near = pairwise_instances(old_i, new_i, params=p.metric_params(p.overlap_thickness))
+    inside = {
+        "old": {e.element_index for e in clip_map(old_i, p.patch)},
+        "new": {e.element_index for e in clip_map(new_i, p.patch)},
+    }
+    changes: list[Change] = []
+    unchanged: list[tuple[int, int, float]] = []
+    left_old: list[int] = []
+    left_new: list[int] = []
+    nearest: dict[tuple[str, int], tuple[float, float, float, float]] = {}
+    for name, cls in zip(CLASS_KEYS, MAP_CLASSES, strict=True):
+        blk, iou_blk = far[name], near[name]
+        oi = [int(v) for v in blk["pred_ids"]]
+        ni = [int(v) for v in blk["gt_ids"]]
+        if iou_blk["pred_ids"] != blk["pred_ids"] or iou_blk["gt_ids"] != blk["gt_ids"]:
+            raise AssertionError("rasters of different thickness clipped to different elements")
+        n, m = len(oi), len(ni)
+        cd = np.asarray(blk["cd_bidirectional_avg"], np.float64).reshape(n, m)
+        d_on = np.asarray(blk["cd_pred_to_gt"], np.float64).reshape(n, m)
+        d_no = np.asarray(blk["cd_gt_to_pred"], np.float64).reshape(n, m)
+        iou = np.asarray(iou_blk["mask_iou"], np.float64).reshape(n, m)
+        pairs = _assign(cd, (cd < p.match_radius_m) | (iou > p.iou_threshold))
+        for r, k in pairs:
+            i, j = oi[r], ni[k]
+            if cd[r, k] < p.threshold_m:
+                unchanged.append((i, j, float(cd[r, k])))
+                continue
+            changes.append(Change(
+                "moved", old_index=i, new_index=j, old_class=cls, new_class=cls,
+                old_id=_eid(old, i), new_id=_eid(new, j), distance_m=float(cd[r, k]),
+                cd_old_to_new_m=float(d_on[r, k]), cd_new_to_old_m=float(d_no[r, k]),
+                iou=float(iou[r, k]),
+            ))  # fmt: skip
+        matched_r = {r for r, _ in pairs}
+        matched_k = {k for _, k in pairs}
+        for r, i in enumerate(oi):
+            if r in matched_r:
+                continue
+            left_old.append(i)
+            if m:
+                k = int(np.argmin(cd[r]))
+                nearest[("old", i)] = (cd[r, k], d_on[r, k], d_no[r, k], iou[r, k])
+        for k, j in enumerate(ni):
+            if k in matched_k:
+                continue
+            left_new.append(j)
+            if n:
+                r = int(np.argmin(cd[:, k]))
+                nearest[("new", j)] = (cd[r, k], d_on[r, k], d_no[r, k], iou[r, k])
+
+    # class changes among what the same-class matching left
+    if left_old and left_new:
+        px_old, px_new = _overlaps(old_i, new_i, p)
+        ov = np.zeros((len(left_old), len(left_new)))
+        feasible = np.zeros_like(ov, dtype=bool)
+        for a, i in enumerate(left_old):
+            for b, j in enumerate(left_new):
+                if old.elements[i].cls == new.elements[j].cls:
+                    continue
+                pa, pb = px_old[i], px_new[j]
+                inter = np.intersect1d(pa, pb, assume_unique=True).size
+                ov[a, b] = inter / max(1, min(pa.size, pb.size))
+                feasible[a, b] = ov[a, b] > p.class_overlap
+        from eval.distance import mask_iou
+
+        for a, b in _assign(-ov, feasible):
+            i, j = left_old[a], left_new[b]
+            d_on, d_no = _cross_distance(old_i, new_i, i, j, p)
+            changes.append(Change(
+                "changed_class", old_index=i, new_index=j, old_class=old.elements[i].cls,
+                new_class=new.elements[j].cls, old_id=_eid(old, i), new_id=_eid(new, j),
+                distance_m=0.5 * (d_on + d_no), cd_old_to_new_m=d_on, cd_new_to_old_m=d_no,
+                iou=mask_iou(px_old[i], px_new[j]), overlap=float(ov[a, b]),
+            ))  # fmt: skip
+        taken_old = {c.old_index for c in changes if c.kind == "changed_class"}
+        taken_new = {c.new_index for c in changes if c.kind == "changed_class"}
+        left_old = [i for i in left_old if i not in taken_old]
+        left_new = [j for j in left_new if j not in taken_new]
+    for side, left, vmap in (("old", left_old, old), ("new", left_new, new)):
+        for i in left:
+            near_pair = nearest.get((side, i))
+            d = dict(zip(("distance_m", "cd_old_to_new_m", "cd_new_to_old_m", "iou"),
+                         (None,) * 4 if near_pair is None else map(float, near_pair),
+                         strict=True))  # fmt: skip
+            cls = vmap.elements[i].cls
+            if side == "old":
+                changes.append(Change("removed", old_index=i, old_class=cls, old_id=_eid(old, i),
+                                      **d))  # fmt: skip
+            else:
+                changes.append(Change("added", new_index=i, new_class=cls, new_id=_eid(new, i),
+                                      **d))  # fmt: skip
+
+    def order(c: Change):
+        cls = c.old_class if c.old_class is not None else c.new_class
+        idx = c.old_index if c.old_index is not None else c.new_index
+        return (KINDS.index(c.kind), int(cls), idx)
+
+    return MapDiff(
+        changes=tuple(sorted(changes, key=order)),
+        unchanged=tuple(sorted(unchanged)),
+        outside_patch={
+            "old": [i for i in range(len(old)) if i not in inside["old"]],
+            "new": [j for j in range(len(new)) if j not in inside["new"]],
+        },
+        params=p,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Report and picture
+# --------------------------------------------------------------------------------------------
+
+
+def report(diff: MapDiff, *, old: str | Path | None = None, new: str | Path | None = None) -> dict:
+    """The JSON-able report of ``diff`` (what ``changes.json`` holds)."""
+    out: dict[str, Any] = {}
+    if old is not None or new is not None:
+        out["inputs"] = {"old": None if old is None else str(old),
+                         "new": None if new is None else str(new)}  # fmt: skip
+    out.update(diff.to_dict())
+    return out
+
+
+_KIND_COLORS = {
+    "removed": (0.85, 0.1, 0.1),
+    "added": (0.85, 0.1, 0.1),
+    "moved": (1.0, 0.45, 0.0),
+    "changed_class": (0.75, 0.0, 0.85),
+}
+
+
+def _rgb(cls: int) -> tuple[float, float, float]:
+    r, g, b = CLASS_COLORS_RGB[cls]
+    return (r / 255.0, g / 255.0, b / 255.0)
+
+
+def _ring_or_line(e) -> np.ndarray:
+    return np.vstack([e.xy, e.xy[:1]]) if e.is_polygon else e.xy
+
+
+def render_diff(path: str | Path, old: VectorMap, new: VectorMap, diff: MapDiff, *,
+                title: str | None = None) -> Path:  # fmt: skip
+    """Writes a PNG: the old map (left) and the new map (right) over the patch, with changes
+    highlighted (removed / added red, moved orange with its old place dashed in the new
+    panel, repainted purple; small elements circled) over every element in its class colour.
+
+    The layout is ``irujax.export.pictures.bev_layout`` of the patch's grid: sensor x up,
+    y left, as ``render_bev``. The PNG is deterministic (no timestamp metadata).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle
+
+    from irujax.export.pictures import bev_layout
+
+    p = diff.params
+    x0, y0, x1, y1 = p.patch.bounds
+    grid = GridSpec.from_bounds(x0, x1, y0, y1, p.resolution)
+    lay = bev_layout(grid, panels=2)
+    W, H = lay.width, lay.height
+    fig = Figure(figsize=(W / lay.dpi, H / lay.dpi), dpi=lay.dpi)
+    FigureCanvasAgg(fig)
+    fig.patch.set_facecolor("white")
+    lw = 1.5 * 72.0 / lay.dpi
+    hl = 7.0 * 72.0 / lay.dpi
+    highlight: list[dict[int, str]] = [{}, {}]
+    for c in diff.changes:
+        if c.old_index is not None:
+            highlight[0][c.old_index] = c.kind
+        if c.new_index is not None:
+            highlight[1][c.new_index] = c.kind
+    counts = diff.counts()
+    for k, (name, vmap) in enumerate((("old", old), ("new", new))):
+        left = lay.left + k * (lay.panel_width + lay.gap)
+        ax = fig.add_axes([left / W, lay.bottom / H, lay.panel_width / W, lay.panel_height / H])
+        ax.set_facecolor((0.93, 0.93, 0.93))
+        if k == 1:  # where the moved elements were
+            for c in diff.of_kind("moved"):
+                xy = _ring_or_line(old.elements[c.old_index])
+                ax.plot(xy[:, 1], xy[:, 0], color=_KIND_COLORS["moved"], linewidth=lw,
+                        linestyle=(0, (3, 2)), zorder=2)  # fmt: skip
+        for idx, e in enumerate(vmap.elements):
+            xy = _ring_or_line(e)
+            kind = highlight[k].get(idx)
+            if kind is not None:
+                ax.plot(xy[:, 1], xy[:, 0], color=_KIND_COLORS[kind], linewidth=hl, zorder=3,
+                        solid_capstyle="round", solid_joinstyle="round", alpha=0.6)  # fmt: skip
+                extent = float(np.max(np.ptp(e.xy, axis=0)))
+                if extent < 4.0:  # small elements also get a ring around them
+                    cx, cy = e.xy[:, 0].mean(), e.xy[:, 1].mean()
+                    ax.add_patch(Circle((cy, cx), 0.5 * extent + 1.5, fill=False, linewidth=lw,
+                                        edgecolor=_KIND_COLORS[kind], zorder=5))  # fmt: skip
+            ax.plot(xy[:, 1], xy[:, 0], color=_rgb(int(e.cls)), linewidth=lw, zorder=4)
+        ax.set_xlim(grid.y_max, grid.y_min)
+        ax.set_ylim(grid.x_min, grid.x_max)
+        ax.set_xlabel("y [m]  (sensor left <-)", fontsize=8)
+        ax.set_ylabel("x [m]  (sensor forward, up; not north)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        n = ", ".join(f"{len(vmap.of_class(c))} {CLASS_NAMES[c]}" for c in MAP_CLASSES)
+        ax.set_title(f"{name}: {n}", fontsize=8)
+    handles = [Line2D([0], [0], color=_rgb(int(c)), linewidth=2) for c in MAP_CLASSES]
+    labels = [CLASS_NAMES[c] for c in MAP_CLASSES]
+    for kind in ("removed", "moved", "changed_class"):
+        handles.append(Line2D([0], [0], color=_KIND_COLORS[kind], linewidth=4))
+        labels.append({"removed": "removed / added"}.get(kind, kind))
+    fig.legend(handles, labels, loc="upper right", ncol=3, fontsize=7, frameon=False,
+               bbox_to_anchor=(1.0 - lay.right / W, 1.0))  # fmt: skip
+    summary = ", ".join(f"{counts[kind]} {kind}" for kind in KINDS)
+    text = f"{title}: {summary}" if title else summary
+    fig.text(lay.left / W, 1.0 - 8 / H, text, fontsize=8, va="top", ha="left")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=lay.dpi, metadata={"Software": None})
+    return atomic.write_bytes(path, buf.getvalue())
+
+
+def write_diff(out_dir: str | Path, old: VectorMap, new: VectorMap, diff: MapDiff, *,
+               old_path: str | Path | None = None, new_path: str | Path | None = None,
+               picture: bool = True, title: str | None = None) -> dict:  # fmt: skip
+    """Writes ``changes.json`` (and ``changes.png``) into ``out_dir``; returns the report."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rep = report(diff, old=old_path, new=new_path)
+    atomic.write_json(out_dir / "changes.json", rep)
+    if picture:
+        render_diff(out_dir / "changes.png", old, new, diff, title=title)
+    return rep
+
+
+def format_diff(diff: MapDiff) -> str:
+    """Human-readable lines: the counts, then one line per change."""
+    c = diff.counts()
+    lines = [", ".join(f"{c[k]} {k}" for k in KINDS) + f" ({c['unchanged']} unchanged)"]
+    for ch in diff.changes:
+        if ch.kind == "changed_class":
+            what = (f"{CLASS_NAMES[ch.old_class]} {ch.old_id} -> {CLASS_NAMES[ch.new_class]} "
+                    f"{ch.new_id} (overlap {ch.overlap:.2f})")  # fmt: skip
+        elif ch.kind == "moved":
+            what = (f"{CLASS_NAMES[ch.old_class]} {ch.old_id} -> {ch.new_id} by "
+                    f"{ch.distance_m:.2f} m")
+        elif ch.kind == "removed":
+            what = f"{CLASS_NAMES[ch.old_class]} {ch.old_id}"
+        else:
+            what = f"{CLASS_NAMES[ch.new_class]} {ch.new_id}"
+        lines.append(f"  {ch.kind:<14}{what}")
+    return "\n".join(lines)

@@ -1,0 +1,125 @@
+"""Element-level changes between two maps of one intersection: added, removed, moved, repainted.
+
+OLD_MAP and NEW_MAP may each be any map irujax reads (recognised by content): our GeoJSON,
+MapTR / HDMapNet vector JSON, Lanelet2 OSM (with --origin-latlon) or a V2X-Seq map JSON (with
+--T-world-lidar, to move it into the sensor frame). Both are compared in the sensor frame on
+the patch given by --patch, with the instance distance of the metrics (METRICS.md §4): the
+bidirectional mean Chamfer distance of the elements' pixel clouds (1-px lines, so that it
+reads in metres of displacement) and the IoU of their 5-px masks.
+
+  moved          same class, matched (closer than --match-radius-m, or overlapping with a
+                 mask IoU > 0.1), but the distance is >= --threshold-m (moved or reshaped)
+  changed_class  an unmatched element overlapping an unmatched element of another class in
+                 the other map (more than half of the smaller one): repainted as that class
+  removed/added  unmatched elements of the old / new map
+
+With --out DIR: DIR/changes.json (every change with its kind, class(es), element ids and
+distance; the parameters) and DIR/changes.png (old and new side by side, changes highlighted).
+
+examples:
+  irujax diff maps/2026-06/yizhuang06_0007/map.geojson maps/2026-07/yizhuang06_0007/map.geojson
+  irujax diff old.geojson new.geojson --out diff/ --threshold-m 0.3
+  irujax diff V2X-Seq-SPD/maps/yizhuang06.json out/map.geojson \\
+      --T-world-lidar V2X-Seq-SPD/infrastructure-side/calib/virtuallidar_to_world/000000.json
+"""
+
+import argparse
+import logging
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("old", type=Path, metavar="OLD_MAP", help="the earlier map")
+    p.add_argument("new", type=Path, metavar="NEW_MAP", help="the later map")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="write changes.json and changes.png here")  # fmt: skip
+    p.add_argument("--threshold-m", type=float, default=0.5,
+                   help="a matched element moved by at least this much has moved (default 0.5)")
+    p.add_argument("--match-radius-m", type=float, default=2.0,
+                   help="same-class elements farther apart are removed + added, not moved "
+                        "(default 2.0)")  # fmt: skip
+    p.add_argument("--patch", default="40,0,60,60", metavar="CX,CY,W,H",
+                   help="compared rectangle of the sensor frame: centre and size in metres "
+                        "(default 40,0,60,60)")  # fmt: skip
+    p.add_argument("--resolution", type=float, default=0.15, metavar="M",
+                   help="metres per pixel (default 0.15)")  # fmt: skip
+    p.add_argument("--T-world-lidar", dest="T_world_lidar", type=Path, default=None,
+                   metavar="FILE", help="virtuallidar_to_world calib JSON, for world-frame maps")
+    p.add_argument("--origin-latlon", default=None, metavar="LAT,LON",
+                   help="origin a Lanelet2 OSM map was written with")  # fmt: skip
+    p.add_argument("--no-picture", action="store_true", help="skip changes.png")
+    p.add_argument("--force", action="store_true", help="replace an existing --out directory")
+
+
+def _floats(text: str, n: int, flag: str) -> list[float]:
+    from irujax.errors import ConfigError
+
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"expected {n} comma-separated numbers, got {text!r}",
+                          field=flag) from None
+    if len(vals) != n:
+        raise ConfigError(f"expected {n} comma-separated numbers, got {text!r}", field=flag)
+    return vals
+
+
+def read_sensor_map(path: Path, *, T_world_lidar=None, origin_latlon=None,
+                    center: tuple[float, float] = (40.0, 0.0)):  # fmt: skip
+    """Any map irujax reads, in the sensor frame (or a one-line error saying what is missing)."""
+    import numpy as np
+
+    from irujax.errors import DataFormatError
+    from irujax.export import read_map
+    from irujax.types import FRAME_LIDAR, FRAME_WORLD, VectorMap
+
+    vmap = read_map(path, T_world_lidar=T_world_lidar, origin_latlon=origin_latlon)
+    if vmap.frame == FRAME_LIDAR:
+        return vmap
+    if vmap.frame == "bev_patch":  # patch-centred MapTR JSON without irujax's frame members
+        T = np.eye(4)
+        T[:2, 3] = center
+        return VectorMap(vmap.transformed(T, FRAME_LIDAR).elements, frame=FRAME_LIDAR,
+                         meta=dict(vmap.meta))  # fmt: skip
+    if vmap.frame == FRAME_WORLD:
+        raise DataFormatError("the map is in the world frame; pass --T-world-lidar FILE to move "
+                              "it into the sensor frame", path=path, field="frame")  # fmt: skip
+    raise DataFormatError(f"cannot compare a map in frame {vmap.frame!r}; expected the sensor "
+                          "frame (virtual_lidar)", path=path, field="frame")  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> int:
+    from eval.rasterize import Patch
+    from irujax import atomic, changes
+    from irujax.errors import ConfigError, OutputExistsError
+
+    cx, cy, w, h = _floats(args.patch, 4, "--patch")
+    try:
+        params = changes.DiffParams(threshold_m=args.threshold_m,
+                                    match_radius_m=args.match_radius_m,
+                                    patch=Patch(cx, cy, w, h), resolution=args.resolution)
+    except ValueError as e:
+        raise ConfigError(str(e), field="options") from None
+    if args.out is not None and args.out.exists() and not args.force:
+        raise OutputExistsError("exists; pass --force to replace it", path=args.out, field="--out")
+    T = None
+    if args.T_world_lidar is not None:
+        from irujax.io import read_extrinsic
+
+        T = read_extrinsic(args.T_world_lidar).T
+    origin = _floats(args.origin_latlon, 2, "--origin-latlon") if args.origin_latlon else None
+    old, new = (read_sensor_map(p, T_world_lidar=T, origin_latlon=origin, center=(cx, cy))
+                for p in (args.old, args.new))  # fmt: skip
+    diff = changes.diff_maps(old, new, params=params)
+    if not args.quiet:
+        print(changes.format_diff(diff))
+    if args.out is not None:
+        with atomic.output_directory(args.out, force=args.force) as tmp:
+            changes.write_diff(tmp, old, new, diff, old_path=args.old.absolute(),
+                               new_path=args.new.absolute(), picture=not args.no_picture,
+                               title=f"{args.old.name} -> {args.new.name}")  # fmt: skip
+        if not args.quiet:
+            print(f"wrote {args.out}")
+    return 0
