@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike
-from scipy.interpolate import make_smoothing_spline
+from scipy.interpolate import UnivariateSpline
 from scipy.spatial import cKDTree
 
 ArrayIn = ArrayLike | Sequence[Any] | float | int
@@ -189,9 +189,9 @@ def fit_polyline(
     3. Straight (two corners): the ``fit_line`` segment of all points, i.e. exactly the
        orthogonal least-squares fit. Bent, with a gap of more than ``gap_factor * bin_length``
        between skeleton nodes (a dashed curve) and at least 5 nodes: the Douglas-Peucker
-       polyline of a smoothing spline through the nodes (``scipy.interpolate.
-       make_smoothing_spline`` on x(t) and y(t), weights = points per bin, smoothing chosen by
-       generalised cross-validation), which carries the curvature across the gaps where no
+       polyline of a cubic smoothing spline through the nodes (``scipy.interpolate.
+       UnivariateSpline`` on x(t) and y(t), weighted by the points per bin, smoothed to the
+       noise level ``tolerance / 2``), which carries the curvature across the gaps where no
        point constrains the line. Bent and dense: each run of bins between two kept corners
        is refitted by ``fit_line``; inner vertices are the intersections of neighbouring
        lines (or, when those are nearly parallel or the intersection lies far from the
@@ -325,9 +325,16 @@ def _spline_polyline(
     bin_length: float,
     extend: float,
 ) -> np.ndarray:
-    """Douglas-Peucker polyline of the smoothing spline through skeleton nodes (x(t), y(t))."""
-    sx = make_smoothing_spline(tn, nodes[:, 0], w=wb)
-    sy = make_smoothing_spline(tn, nodes[:, 1], w=wb)
+    """Douglas-Peucker polyline of the smoothing spline through skeleton nodes (x(t), y(t)).
+
+    Cubic smoothing splines (FITPACK) with weights ``sqrt(n_k) / sigma`` for a node averaging
+    ``n_k`` points whose lateral scatter is ``sigma = tolerance / 2``, and the smoothing
+    condition ``s = number of nodes`` (residuals at the expected noise level on average).
+    """
+    sigma = max(0.5 * tolerance, 1e-3)
+    wk = np.sqrt(wb) / sigma
+    sx = UnivariateSpline(tn, nodes[:, 0], w=wk, k=3, s=float(len(tn)))
+    sy = UnivariateSpline(tn, nodes[:, 1], w=wk, k=3, s=float(len(tn)))
     step = min(0.1, bin_length / 5.0)
     ts = np.linspace(tn[0], tn[-1], max(2, int(math.ceil((tn[-1] - tn[0]) / step)) + 1))
     curve = np.stack([sx(ts), sy(ts)], axis=1)
@@ -467,7 +474,9 @@ def join_collinear(pieces: "list[np.ndarray]", limits: JoinLimits) -> list[list[
     branches). Candidate links between an end ``A`` (position ``a``, outward tangent ``u``)
     and an end ``B`` (``b``, ``v``) of another piece, with ``c = b - a`` and ``g = |c|``:
 
-    - ``g <= touch_distance``: linked if ``angle(u, -v) <= touch_angle_deg``;
+    - ``g <= touch_distance``: linked if ``angle(u, -v) <= touch_angle_deg`` and the other
+      end lies neither more than ``touch_distance / 2`` beside the end tangent nor more than
+      that behind the end;
     - otherwise ``g <= max_gap``, ``angle(u, c) <= max_angle``, ``angle(-v, c) <= max_angle``
       (so the tangents turn by at most twice that: a dashed curve of radius R turns by
       ``(dash + gap) / R`` from dash to dash, while each tangent meets the gap at about half
@@ -518,10 +527,23 @@ def join_collinear(pieces: "list[np.ndarray]", limits: JoinLimits) -> list[list[
     both = da & db
     facing = np.einsum("ij,ij->i", u, -v)
     touch = g <= limits.touch_distance
-    ok_touch = touch & (da | db) & (~both | (facing >= cos_touch))
-    ch = c / np.maximum(g, 1e-12)[:, None]
     lat_a = np.abs(u[:, 0] * c[:, 1] - u[:, 1] * c[:, 0])
     lat_b = np.abs(v[:, 0] * c[:, 1] - v[:, 1] * c[:, 0])
+    # Touching ends: the tangents must agree, and the other end may neither lie beside the
+    # piece (a parallel neighbour) nor behind its end (an overlap going back).
+    along_a = np.where(da, np.einsum("ij,ij->i", u, c), 0.0)
+    along_b = np.where(db, np.einsum("ij,ij->i", -v, c), 0.0)
+    side = np.maximum(np.where(da, lat_a, 0.0), np.where(db, lat_b, 0.0))
+    half = 0.5 * limits.touch_distance
+    ok_touch = (
+        touch
+        & (da | db)
+        & (~both | (facing >= cos_touch))
+        & (side <= half)
+        & (along_a >= -half)
+        & (along_b >= -half)
+    )
+    ch = c / np.maximum(g, 1e-12)[:, None]
     ok_a = ~da | ((np.einsum("ij,ij->i", u, ch) >= cos_max) & (lat_a <= limits.max_lateral))
     ok_b = ~db | ((np.einsum("ij,ij->i", -v, ch) >= cos_max) & (lat_b <= limits.max_lateral))
     ok_gap = ~touch & (da | db) & ok_a & ok_b

@@ -9,9 +9,9 @@ Host-side NumPy/SciPy/shapely, float64.
 - ``group_clusters``: merges the separate clusters of one zebra crossing's bars (bars 0.45 m
   wide with 0.6 m gaps are separate 0.5 m clusters) into crossings, by proximity of their
   convex hulls and agreement of their orientations.
-- ``crossing_outline``: one polygon per crossing from the alpha shape of a group's points:
-  parts closed morphologically, the largest part kept, holes dropped, grown by half the point
-  spacing and simplified; returned as a counter-clockwise exterior ring, not closed.
+- ``crossing_outlines``: one polygon per crossing from the alpha shape of a group's points:
+  parts closed morphologically, holes dropped, grown by half the point spacing and
+  simplified; returned as counter-clockwise exterior rings, not closed.
 """
 
 import math
@@ -182,40 +182,55 @@ def largest_polygon(geom: shapely.Geometry) -> shapely.Polygon:
     return max(parts, key=lambda g: g.area)
 
 
-def crossing_outline(
+def crossing_outlines(
     points: ArrayIn,
     *,
     alpha_radius: float = 1.0,
     closing_radius: float = 1.0,
     dilation: float = 0.05,
     simplify_tolerance: float = 0.1,
-) -> np.ndarray | None:
-    """The outline of one crossing from its points (all bars of one group).
+    min_area: float = 0.0,
+) -> list[np.ndarray]:
+    """The outlines of the crossings in a group of points (the bars of one crossing, usually).
 
     1. ``alpha_shape(points, alpha_radius)``.
-    2. If it falls apart into several parts, a morphological closing (buffer out, then in, by
-       ``closing_radius``) joins parts closer than twice that; the largest part is kept.
-    3. Holes are dropped (the exterior ring only); the polygon is grown by ``dilation`` with
-       mitred corners (points that are grid-cell centroids sit half a cell inside the
-       marking's edge).
-    4. Douglas-Peucker simplification by ``simplify_tolerance``.
+    2. A morphological closing (buffer out, then in, by ``closing_radius``) joins parts
+       closer than twice that and fills notches narrower than that (a sparsely sampled zebra
+       has a ragged alpha shape; a crossing is convex, and closing leaves convex corners
+       as they are).
+    3. Each remaining part with at least ``min_area`` is one crossing: holes are dropped (the
+       exterior ring only), the polygon is grown by ``dilation`` with mitred corners (points
+       that are grid-cell centroids sit half a cell inside the marking's edge) and simplified
+       by Douglas-Peucker with ``simplify_tolerance``.
 
     Returns:
-      (P, 2) float64 counter-clockwise exterior ring, not closed (first vertex not repeated),
-      P >= 3; None when no polygon can be formed.
+      (P, 2) float64 counter-clockwise exterior rings, not closed (first vertex not
+      repeated), P >= 3, largest first; empty when no polygon can be formed.
     """
     poly = alpha_shape(points, alpha_radius)
     if poly.is_empty:
-        return None
-    if len(shapely.get_parts(poly)) > 1 and closing_radius > 0:
+        return []
+    if closing_radius > 0:
         poly = shapely.buffer(shapely.buffer(poly, closing_radius), -closing_radius)
-    poly = largest_polygon(poly)
-    if poly.is_empty:
-        return None
-    poly = shapely.Polygon(poly.exterior)
+    parts = [
+        g for g in shapely.get_parts(poly) if isinstance(g, shapely.Polygon) and not g.is_empty
+    ]
+    rings = []
+    for part in sorted(parts, key=lambda g: -g.area):
+        if part.area < min_area:
+            continue
+        ring = _outline(shapely.Polygon(part.exterior), dilation, simplify_tolerance)
+        if ring is not None:
+            rings.append(ring)
+    return rings
+
+
+def _outline(
+    poly: shapely.Polygon, dilation: float, simplify_tolerance: float
+) -> np.ndarray | None:
     if dilation > 0:
         poly = largest_polygon(shapely.buffer(poly, dilation, join_style="mitre", mitre_limit=2.0))
-    if simplify_tolerance > 0:
+    if simplify_tolerance > 0 and not poly.is_empty:
         # Douglas-Peucker keeps a ring's first vertex; start at an intrinsic vertex (the one
         # farthest from the centroid) so that the result does not depend on how the union
         # happened to order the ring, and stays equivariant under rigid motions.

@@ -9,7 +9,11 @@ Per class, as the paper describes and made robust (``VectorizeParams`` holds eve
 
 1. **Clusters**: Euclidean clustering at ``eps`` = 0.5 m (connected components of the
    ``eps``-neighbour graph; SciPy on the host), or the dense stage's labels (``cluster_N``).
-   Clusters with fewer than ``min_cluster_size`` points are noise.
+   Line points in clusters with fewer than ``min_cluster_size`` points or shorter than
+   ``sparse_min_length`` (or unclustered) are clustered again at ``sparse_eps``: a marking that
+   runs along the range is hit only on the LiDAR's rings, 0.4-0.9 m apart, and falls apart
+   into fragments at 0.5 m. What is still smaller than ``min_cluster_size`` is noise.
+   Crossings use every point (far away a zebra is a lattice of short ring fragments).
 2. **Lane dividers**: each cluster becomes a piece: an orthogonal least-squares polyline along
    its principal axis (``lines.fit_polyline``: straight clusters give one TLS segment, bent
    ones a polyline). A cluster wider than ``line_max_width`` (e.g. two markings touching) is
@@ -27,14 +31,16 @@ Per class, as the paper describes and made robust (``VectorizeParams`` holds eve
    wider than ``stop_line_max_width``, or not elongated, cannot be a stop line and are dropped
    (counted in ``meta["dropped"]``, not reclassified: a too-wide stop-line blob is usually the
    edge of a crossing or a vehicle's shadow and no other class fits it better). Collinear pieces
-   (a stop line partly hidden by a queued car) are joined with tighter limits, and each chain
-   becomes one TLS segment across the lanes; chains shorter than ``stop_line_min_length`` are
-   dropped.
+   (a stop line partly hidden by a queued car, or cut into fragments by the LiDAR's rings) are
+   merged while the merged points still fit one line, and each group becomes one TLS segment
+   across the lanes; groups shorter than ``stop_line_min_length`` are dropped.
 4. **Crossings**: the bar clusters are grouped into crossings (``shapes.group_clusters``:
    convex hulls within ``crossing_group_distance`` and parallel within
    ``crossing_group_max_angle_deg``), and each group becomes one polygon, the alpha shape of
-   its points (``shapes.crossing_outline``: exterior ring only, grown by half the point
-   spacing, simplified). Groups smaller than ``crossing_min_area`` are dropped.
+   its points (``shapes.crossing_outlines``: closed morphologically, exterior ring only, grown
+   by half the point spacing, simplified); a group whose shape falls apart gives one crossing
+   per part. Parts smaller than ``crossing_min_area`` are dropped. A crossing's points (for
+   its confidence) are the group's points its outline covers.
 5. **Confidence** per element, in [0, 1], the product of three factors:
 
    - support: ``1 - exp(-s / support_scale)`` with ``s`` the mean support of the element's
@@ -44,8 +50,8 @@ Per class, as the paper describes and made robust (``VectorizeParams`` holds eve
      the residual in excess of what paint of the class's nominal width ``w`` gives (a uniform
      band of width ``w`` has ``rms = w / sqrt(12)``), ``rms`` the root-mean-square distance of
      the points from the fitted polyline; crossings ``min(1, fill / crossing_expected_fill)``,
-     ``fill = n * point_spacing^2 / area`` (the painted fraction of the polygon, ~0.43 for
-     0.45 m bars with 0.6 m gaps).
+     ``fill = n * point_spacing^2 / area`` (the sampled fraction of the polygon: ~0.43 for
+     0.45 m bars with 0.6 m gaps seen in every cell, far less where the LiDAR is sparse).
 
    Elements below ``min_confidence`` are dropped.
 
@@ -62,6 +68,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import shapely
 from numpy.typing import ArrayLike
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -82,7 +89,12 @@ class VectorizeParams:
 
     Clustering:
       eps: Euclidean clustering distance, metres (the paper's 0.5 m; Open3D's name).
-      min_cluster_size: clusters with fewer points are noise.
+      min_cluster_size: line clusters with fewer points are pooled and clustered again at
+        ``sparse_eps``; what is still smaller is noise.
+      sparse_eps: the second, wider clustering pass for lines, metres: a roadside LiDAR hits
+        a marking that runs along the range only on its rings, 0.4-0.9 m apart.
+      sparse_min_length: line clusters shorter than this (fragments of one or two rings) go to
+        the second pass too, metres; a whole 2 m dash does not.
       point_spacing: nominal spacing of the input points, metres: the BEV cell when points are
         cell centroids. Ends and outlines are pushed out by half of it; crossing fill uses it.
 
@@ -98,7 +110,8 @@ class VectorizeParams:
         with 4 m gaps; about 2 m of slack for dash ends lost at range).
       divider_join_max_lateral: largest lateral offset of a joined dash, metres.
       divider_join_max_angle_deg: largest angle between dash tangents and the gap, degrees.
-      dash_max_length: pieces up to this long are dashes (2, 4 or 6 m), longer ones solid
+      dash_min_gap: pieces of a chain closer than this are one stroke, metres.
+      dash_max_length: strokes up to this long are dashes (2, 4 or 6 m), longer ones solid
         runs; a chain is split where two or more consecutive dashes meet a solid run (the
         dashed-then-solid divider before a stop line is two elements), metres.
       parallel_valley_ratio: a divider cluster whose cross-section spans twice the nominal
@@ -107,8 +120,8 @@ class VectorizeParams:
       stop_line_max_width: wider stop-line clusters are dropped, metres (0.2-0.4 m paint).
       stop_line_min_length: shorter stop lines are dropped, metres.
       stop_line_join_max_gap: longest gap bridged in a stop line (a queued car), metres.
-      stop_line_join_max_lateral: metres.
-      stop_line_join_max_angle_deg: degrees.
+      stop_line_join_max_lateral: two stop-line pieces are one stop line when the line fitted
+        to both is at most this much wider than the wider piece, metres.
 
     Crossings:
       crossing_group_distance: bars whose convex hulls are this close belong to one crossing,
@@ -117,8 +130,10 @@ class VectorizeParams:
       alpha_radius: alpha-shape circumradius limit, metres (``alphashape``'s alpha = 1 / this).
       crossing_simplify_tolerance: Douglas-Peucker tolerance of the outline, metres.
       crossing_min_area: smaller crossings are dropped, square metres.
-      crossing_expected_fill: painted fraction of a crossing's area that counts as full
-        evidence (confidence factor 1).
+      crossing_expected_fill: fill (points x point_spacing^2 / area) that counts as full
+        evidence (confidence factor 1). A zebra sampled in every cell fills ~0.43; one seen by
+        a roadside LiDAR at 50-65 m, only on its rings, ~0.05-0.1; uniform false positives at
+        1 point/m^2 fill 0.01.
 
     Confidence:
       support_scale: support (votes) at which the support factor reaches 1 - 1/e.
@@ -131,6 +146,8 @@ class VectorizeParams:
 
     eps: float = 0.5
     min_cluster_size: int = 4
+    sparse_eps: float = 1.0
+    sparse_min_length: float = 1.5
     point_spacing: float = 0.1
     bin_length: float = 0.5
     polyline_tolerance: float = 0.08
@@ -140,19 +157,19 @@ class VectorizeParams:
     divider_join_max_gap: float = 8.0
     divider_join_max_lateral: float = 1.0
     divider_join_max_angle_deg: float = 15.0
+    dash_min_gap: float = 1.0
     dash_max_length: float = 6.5
     parallel_valley_ratio: float = 0.25
     stop_line_max_width: float = 1.0
     stop_line_min_length: float = 1.0
     stop_line_join_max_gap: float = 4.0
     stop_line_join_max_lateral: float = 0.5
-    stop_line_join_max_angle_deg: float = 10.0
     crossing_group_distance: float = 2.0
     crossing_group_max_angle_deg: float = 20.0
     alpha_radius: float = 1.0
     crossing_simplify_tolerance: float = 0.1
     crossing_min_area: float = 2.0
-    crossing_expected_fill: float = 0.35
+    crossing_expected_fill: float = 0.1
     support_scale: float = 1.0
     count_scale: float = 20.0
     fit_scale: float = 0.1
@@ -162,10 +179,10 @@ class VectorizeParams:
 
     def __post_init__(self):
         positive = (
-            "eps", "point_spacing", "bin_length", "line_max_width", "divider_join_max_gap",
-            "divider_join_max_lateral", "divider_join_max_angle_deg", "stop_line_max_width",
-            "stop_line_join_max_gap", "stop_line_join_max_lateral",
-            "stop_line_join_max_angle_deg", "crossing_group_distance",
+            "eps", "sparse_eps", "sparse_min_length", "point_spacing", "bin_length",
+            "line_max_width", "divider_join_max_gap", "divider_join_max_lateral",
+            "divider_join_max_angle_deg", "stop_line_max_width", "stop_line_join_max_gap",
+            "stop_line_join_max_lateral", "crossing_group_distance",
             "crossing_group_max_angle_deg", "alpha_radius", "crossing_expected_fill",
             "support_scale", "count_scale", "fit_scale",
         )  # fmt: skip
@@ -174,7 +191,8 @@ class VectorizeParams:
             if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
                 raise ValueError(f"VectorizeParams.{name} must be a finite number > 0, got {v!r}")
         nonneg = (
-            "polyline_tolerance", "line_min_elongation", "divider_min_length", "dash_max_length",
+            "polyline_tolerance", "line_min_elongation", "divider_min_length", "dash_min_gap",
+            "dash_max_length",
             "parallel_valley_ratio",
             "stop_line_min_length", "crossing_simplify_tolerance", "crossing_min_area",
             "divider_nominal_width", "stop_line_nominal_width",
@@ -200,16 +218,6 @@ class VectorizeParams:
             max_lateral=self.divider_join_max_lateral,
             max_angle_deg=self.divider_join_max_angle_deg,
             touch_distance=self.eps,
-        )
-
-    def stop_line_limits(self) -> lines.JoinLimits:
-        """The joining limits for pieces of one stop line."""
-        return lines.JoinLimits(
-            max_gap=self.stop_line_join_max_gap,
-            max_lateral=self.stop_line_join_max_lateral,
-            max_angle_deg=self.stop_line_join_max_angle_deg,
-            touch_distance=self.eps,
-            touch_angle_deg=self.stop_line_join_max_angle_deg,
         )
 
 
@@ -392,28 +400,94 @@ def _style_runs(
 ) -> list[tuple[list[tuple[int, bool]], str]]:
     """Splits a divider chain into dashed and solid runs.
 
-    Pieces up to ``dash_max_length`` are dashes; two or more consecutive dashes form a dashed
-    run, everything else (solid pieces, and a lone short piece between or beside them, such as
-    a partly hidden solid line) a solid run.
+    Consecutive pieces less than ``dash_min_gap`` apart form one stroke (a line broken into
+    fragments by sparse sampling is still one stroke). Strokes up to ``dash_max_length`` are
+    dashes; two or more consecutive dashes form a dashed run; everything else (solid strokes,
+    and a lone short stroke beside them, such as a partly hidden solid line) a solid run.
     """
-    short = [lines.polyline_length(pieces[k].vertices) <= params.dash_max_length for k, _ in chain]
     n = len(chain)
-    dashed = [False] * n
+    ends = []
+    for k, rev in chain:
+        v = pieces[k].vertices
+        ends.append((v[-1], v[0]) if rev else (v[0], v[-1]))
+    stroke = [0] * n
+    for i in range(1, n):
+        gap = float(np.linalg.norm(ends[i][0] - ends[i - 1][1]))
+        stroke[i] = stroke[i - 1] + (1 if gap >= params.dash_min_gap else 0)
+    num = stroke[-1] + 1
+    length = np.zeros(num)
+    first = [None] * num
+    last = [None] * num
+    for i in range(n):
+        s_ = stroke[i]
+        first[s_] = ends[i][0] if first[s_] is None else first[s_]
+        last[s_] = ends[i][1]
+    for s_ in range(num):
+        length[s_] = float(np.linalg.norm(last[s_] - first[s_]))
+    short = length <= params.dash_max_length
+    dashed_stroke = np.zeros(num, dtype=bool)
     i = 0
-    while i < n:
+    while i < num:
         j = i
-        while j < n and short[j]:
+        while j < num and short[j]:
             j += 1
         if j - i >= 2:
-            for k in range(i, j):
-                dashed[k] = True
+            dashed_stroke[i:j] = True
         i = max(j, i + 1)
+    dashed = [bool(dashed_stroke[stroke[i]]) for i in range(n)]
     runs, start = [], 0
     for k in range(1, n + 1):
         if k == n or dashed[k] != dashed[start]:
             runs.append((chain[start:k], "dashed" if dashed[start] else "solid"))
             start = k
     return runs
+
+
+def _join_straight(
+    pieces: list[_Piece], pts: np.ndarray, params: VectorizeParams
+) -> list[list[tuple[int, bool]]]:
+    """Groups stop-line pieces that lie on one line.
+
+    Pieces whose nearest ends are at most ``stop_line_join_max_gap`` apart are merged greedily
+    (nearest first) when the orthogonal least-squares line of the merged points is no wider
+    than the wider group plus ``stop_line_join_max_lateral`` (width = 2 x the 90th percentile
+    of the residuals). Unlike tangent tests this does not trust a short fragment's own
+    direction, which at a LiDAR ring's crossing runs along the ring, not along the marking.
+    """
+    m = len(pieces)
+    if m == 0:
+        return []
+
+    def width(idx: np.ndarray) -> float:
+        q = pts[idx]
+        f = lines.fit_line(q)
+        return 2.0 * float(np.quantile(np.abs((q - f.center) @ f.normal), 0.9))
+
+    cands = []
+    for i in range(m):
+        for j in range(i + 1, m):
+            vi, vj = pieces[i].vertices, pieces[j].vertices
+            g = min(float(np.linalg.norm(a - b)) for a in (vi[0], vi[-1]) for b in (vj[0], vj[-1]))
+            if g <= params.stop_line_join_max_gap:
+                cands.append((g, i, j))
+    cands.sort()
+    group = list(range(m))
+    members = {i: [i] for i in range(m)}
+    widths = {i: width(pieces[i].index) for i in range(m)}
+    for _, i, j in cands:
+        gi, gj = group[i], group[j]
+        if gi == gj:
+            continue
+        idx = np.concatenate([pieces[k].index for k in members[gi] + members[gj]])
+        w = width(idx)
+        if w > max(widths[gi], widths[gj]) + params.stop_line_join_max_lateral:
+            continue
+        members[gi] += members.pop(gj)
+        for k in members[gi]:
+            group[k] = gi
+        widths[gi] = w
+        widths.pop(gj)
+    return [[(k, False) for k in sorted(ks)] for _, ks in sorted(members.items())]
 
 
 def _line_elements(
@@ -426,20 +500,40 @@ def _line_elements(
 ) -> list[dict]:
     straight = cls == MapClass.STOP_LINE
     max_width = params.stop_line_max_width if straight else params.line_max_width
-    limits = params.stop_line_limits() if straight else params.divider_limits()
+    limits = params.divider_limits()
     min_length = params.stop_line_min_length if straight else params.divider_min_length
     extend = 0.5 * params.point_spacing
 
+    # Clusters big and long enough are pieces; the rest (and unclustered points) are pooled
+    # and clustered again at sparse_eps: a marking running along the range is hit only on the
+    # LiDAR's rings, 0.4-0.9 m apart, and falls apart into fragments of a ring or two at eps.
     pieces: list[_Piece] = []
+    pool = [np.flatnonzero(labels < 0)]
     for c in np.unique(labels[labels >= 0]):
         idx = np.flatnonzero(labels == c)
-        if len(idx) < params.min_cluster_size:
-            dropped["small"] = dropped.get("small", 0) + 1
+        if len(idx) < params.min_cluster_size or (
+            lines.principal_extent(pts[idx])[0] < params.sparse_min_length
+        ):
+            pool.append(idx)
             continue
         pieces += _cluster_pieces(
             pts[idx], idx, params, straight=straight, max_width=max_width, dropped=dropped
         )
-    chains = lines.join_collinear([pc.vertices for pc in pieces], limits)
+    pool_idx = np.sort(np.concatenate(pool))
+    if len(pool_idx):
+        lab2 = euclidean_clusters(pts[pool_idx], eps=params.sparse_eps, min_cluster_size=1)
+        for c in range(int(lab2.max()) + 1):
+            idx = pool_idx[lab2 == c]
+            if len(idx) < params.min_cluster_size:
+                dropped["small"] = dropped.get("small", 0) + 1
+                continue
+            pieces += _cluster_pieces(
+                pts[idx], idx, params, straight=straight, max_width=max_width, dropped=dropped
+            )
+    if straight:
+        chains = _join_straight(pieces, pts, params)
+    else:
+        chains = lines.join_collinear([pc.vertices for pc in pieces], limits)
     runs: list[tuple[list[tuple[int, bool]], str]] = []
     for chain in chains:
         runs += [(chain, "solid")] if straight else _style_runs(pieces, chain, params)
@@ -450,8 +544,7 @@ def _line_elements(
         cp = pts[idx]
         w = None if support is None else support[idx]
         if straight:
-            skel = lines.chain_vertices([pc.vertices for pc in pieces], chain)
-            f = lines.fit_line(cp, w, reference=skel[-1] - skel[0])
+            f = lines.fit_line(cp, w)
             verts = np.stack([f.start - extend * f.direction, f.end + extend * f.direction])
         else:
             skel = lines.chain_vertices([pc.vertices for pc in pieces], chain)
@@ -495,12 +588,11 @@ def _crossing_elements(
     params: VectorizeParams,
     dropped: dict[str, int],
 ) -> list[dict]:
+    # Every point takes part, small clusters too (far away a zebra is a lattice of short ring
+    # fragments); unclustered points become clusters of their own.
     lab = labels.copy()
-    for c in np.unique(lab[lab >= 0]):
-        m = lab == c
-        if m.sum() < params.min_cluster_size:
-            lab[m] = -1
-            dropped["small"] = dropped.get("small", 0) + 1
+    free = lab < 0
+    lab[free] = int(lab.max(initial=-1)) + 1 + np.arange(int(free.sum()))
     groups = shapes.group_clusters(
         pts, lab, max_distance=params.crossing_group_distance,
         max_angle_deg=params.crossing_group_max_angle_deg,
@@ -508,32 +600,45 @@ def _crossing_elements(
     out = []
     for g in range(int(groups.max()) + 1 if len(groups) else 0):
         idx = np.flatnonzero(groups == g)
-        ring = shapes.crossing_outline(
+        rings = shapes.crossing_outlines(
             pts[idx],
             alpha_radius=params.alpha_radius,
             closing_radius=0.5 * params.crossing_group_distance,
             dilation=0.5 * params.point_spacing,
             simplify_tolerance=params.crossing_simplify_tolerance,
+            min_area=params.crossing_min_area,
         )
-        if ring is None:
+        if not rings:
             dropped["no_polygon"] = dropped.get("no_polygon", 0) + 1
             continue
-        area = float(shapes.ring_polygon(ring).area)
-        if area < params.crossing_min_area:
-            dropped["small_area"] = dropped.get("small_area", 0) + 1
-            continue
-        s_mean = None if support is None else float(np.mean(support[idx]))
-        conf = _confidence_polygon(len(idx), s_mean, area, params)
-        attrs = {
-            "num_points": int(len(idx)),
-            "support": float(len(idx) if support is None else support[idx].sum()),
-            "area": area,
-            "fill": float(len(idx) * params.point_spacing**2 / area),
-            "bars": int(len(np.unique(lab[idx]))),
-        }
-        out.append(
-            {"cls": MapClass.PED_CROSSING, "points": ring, "confidence": conf, "attributes": attrs}
-        )
+        for ring in rings:
+            poly = shapes.ring_polygon(ring)
+            area = float(poly.area)
+            if area < params.crossing_min_area:
+                dropped["small_area"] = dropped.get("small_area", 0) + 1
+                continue
+            # The crossing's own points: those of the group that its outline covers.
+            inside = idx[shapely.covers(poly, shapely.points(pts[idx]))]
+            if len(inside) == 0:
+                dropped["no_polygon"] = dropped.get("no_polygon", 0) + 1
+                continue
+            s_mean = None if support is None else float(np.mean(support[inside]))
+            conf = _confidence_polygon(len(inside), s_mean, area, params)
+            attrs = {
+                "num_points": int(len(inside)),
+                "support": float(len(inside) if support is None else support[inside].sum()),
+                "area": area,
+                "fill": float(len(inside) * params.point_spacing**2 / area),
+                "bars": int(len(np.unique(lab[inside]))),
+            }
+            out.append(
+                {
+                    "cls": MapClass.PED_CROSSING,
+                    "points": ring,
+                    "confidence": conf,
+                    "attributes": attrs,
+                }
+            )
     return out
 
 

@@ -100,8 +100,10 @@ def test_crossing_outline_of_zebra_bars(angle, rng):
     bars, envelope = ref.zebra(0.0, 5.0, 0.0, 14)
     bars, envelope = ref.rigid(bars, angle, 30.0, -4.0), ref.rigid(envelope, angle, 30.0, -4.0)
     p = ref.cells_in(bars, rng=rng, jitter=0.04)
-    ring = shapes.crossing_outline(p, alpha_radius=1.0, closing_radius=0.75, dilation=0.05)
-    assert ring is not None and ring.shape[1] == 2 and len(ring) >= 4
+    rings = shapes.crossing_outlines(p, alpha_radius=1.0, closing_radius=0.75, dilation=0.05)
+    assert len(rings) == 1
+    ring = rings[0]
+    assert ring.shape[1] == 2 and len(ring) >= 4
     assert not np.array_equal(ring[0], ring[-1])  # not closed
     assert shapely.Polygon(ring).exterior.is_ccw
     assert ref.polygon_iou(ring, envelope) >= 0.95
@@ -113,8 +115,14 @@ def test_crossing_outline_joins_parts_and_drops_holes():
     parts = [b for k, b in enumerate(shapely.get_parts(bars)) if k != 4]
     p = ref.cells_in(shapely.union_all(parts))
     assert len(shapely.get_parts(shapes.alpha_shape(p, 0.5))) >= 2
-    ring = shapes.crossing_outline(p, alpha_radius=0.5, closing_radius=1.0, dilation=0.05)
-    poly = shapely.Polygon(ring)
+    rings = shapes.crossing_outlines(p, alpha_radius=0.5, closing_radius=1.0, dilation=0.05)
+    assert len(rings) == 1
+    poly = shapely.Polygon(rings[0])
     assert len(poly.interiors) == 0
     assert ref.polygon_iou(poly, envelope) >= 0.9
-    assert shapes.crossing_outline([[0.0, 0.0], [1.0, 1.0]]) is None
+    assert shapes.crossing_outlines([[0.0, 0.0], [1.0, 1.0]]) == []
+    # Parts farther apart than the closing bridges stay separate crossings, largest first.
+    a = ref.cells_in(ref.zebra(0.0, 5.0, 0.0, 9)[0])
+    b = ref.cells_in(ref.zebra(0.0, 5.0, 20.0, 5)[0])
+    two = shapes.crossing_outlines(np.concatenate([a, b]), min_area=2.0)
+    assert len(two) == 2 and shapely.Polygon(two[0]).area > shapely.Polygon(two[1]).area

@@ -8,6 +8,7 @@ import shapely
 import shapely.ops
 
 from irujax import vectorize as vz
+from irujax.lines import polyline_length as lines_length
 from irujax.types import MapClass
 from tests.reference import vector as ref
 
@@ -420,3 +421,45 @@ def test_synthetic_intersection_with_perfect_labels(seed):
     pred = vz.vectorize(pts, cls)
     r = metrics.evaluate([pred], [gt])
     assert r["mean"]["mIoU"] > 0.85 and r["mean"]["mAP"] > 0.9, r["mean"]
+
+
+def _on_rings(p, spacing):
+    """The points a static roadside LiDAR sees: those near rings of radius r0 + k * spacing."""
+    d = np.linalg.norm(p, axis=1)
+    return p[np.abs((d - 5.0) / spacing - np.round((d - 5.0) / spacing)) * spacing < 0.05]
+
+
+@pytest.mark.parametrize("spacing", [0.55, 0.85])
+def test_markings_seen_only_on_lidar_rings(spacing, rng):
+    # A solid divider and a dashed one running away from the sensor, a stop line across them
+    # and a zebra, all hit only where the LiDAR's rings cross them (0.55-0.85 m apart).
+    solid = ref.stripe((20.0, 2.0), (55.0, 2.0), 0.15)
+    ends, dashed = ref.dashes((20.0, -1.5), (55.0, -1.5), phase=0.0)
+    stop = ref.stripe((17.0, -6.0), (17.0, 6.0), 0.4)
+    bars, envelope = ref.zebra(40.0, 46.0, 10.0, 12)
+    parts = [(solid, DIV), (dashed, DIV), (stop, STOP), (bars, CROSS)]
+    pts, cls = _scene(
+        *[(_on_rings(ref.cells_in(g, rng=rng, jitter=0.02), spacing), c) for g, c in parts]
+    )
+    assert len(np.unique(vz.euclidean_clusters(pts[cls == DIV], eps=0.5))) > 10  # fragments
+    vm = vz.vectorize(pts, cls)
+    counts = vm.counts()
+    assert counts["stop_line"] == 1 and counts["ped_crossing"] == 1
+    # The solid divider is one polyline; a dash hit by a single ring may be lost, so the
+    # dashed one may come in two runs, each on the truth line, together covering most of it.
+    solid_line = shapely.LineString([(20.0, 2.0), (55.0, 2.0)])
+    dashed_line = shapely.LineString([ends[0][0], ends[-1][1]])
+    near_solid = [e for e in vm.of_class("lane_divider") if np.all(np.abs(e.xy[:, 1] - 2.0) < 0.5)]
+    near_dashed = [e for e in vm.of_class("lane_divider") if np.all(np.abs(e.xy[:, 1] + 1.5) < 0.5)]
+    assert len(near_solid) == 1 and len(near_solid) + len(near_dashed) == counts["lane_divider"]
+    assert ref.hausdorff(near_solid[0].xy, solid_line) < spacing
+    assert 1 <= len(near_dashed) <= 2
+    assert max(float(np.max(np.abs(e.xy[:, 1] + 1.5))) for e in near_dashed) < 0.1
+    covered = sum(lines_length(e.xy) for e in near_dashed)
+    assert covered > 0.55 * dashed_line.length
+    assert any(e.attributes["style"] == "dashed" for e in near_dashed)
+    stop_el = vm.of_class("stop_line")[0]
+    # Its ends are where the outermost rings cross it: within a ring spacing of the paint's.
+    assert ref.hausdorff(stop_el.xy, shapely.LineString([(17.0, -6.0), (17.0, 6.0)])) < spacing
+    assert stop_el.xy.shape == (2, 2)
+    assert ref.polygon_iou(vm.of_class("ped_crossing")[0].xy, envelope) > 0.75
