@@ -22,8 +22,9 @@ Per class, as the paper describes and made robust (``VectorizeParams`` holds eve
    (``lines.join_collinear``: a dashed divider becomes one chain, while parallel neighbours
    3-3.75 m apart never join), and each chain is refitted as one polyline over all its points,
    parametrised by arc length along the chain. A chain is split where a run of two or more
-   dashes (pieces up to ``dash_max_length``) meets a solid run (a divider that turns solid
-   before the stop line is two elements, as in HD maps); runs of dashes are
+   dashes (strokes up to ``dash_max_length``; pieces closer than ``dash_min_gap`` are one
+   stroke) meets a solid run (a divider that turns solid before the stop line is two
+   elements, as in HD maps); runs of dashes are
    ``style="dashed"``, the rest ``"solid"``. A cluster whose cross-section shows two parallel
    lines (a double centre line) is split into both first. Runs shorter than
    ``divider_min_length`` are dropped.
