@@ -554,10 +554,12 @@ def _vectorize_points(
         support.append(sup[k][m])
         clusters.append(lab[k][m].astype(np.int64) + offset)
         offset += int(lab[k].max(initial=-1)) + 1
+    # the points are cell centroids: their nominal spacing is the grid's cell
+    params = dataclasses.replace(cfg.vectorize, point_spacing=float(cfg.grid.cell))
     return vectorize.vectorize(
         np.concatenate(xy) if xy else np.zeros((0, 2)),
         np.concatenate(cls),
-        params=cfg.vectorize,
+        params=params,
         support_N=np.concatenate(support),
         cluster_N=np.concatenate(clusters),
         source=source,
