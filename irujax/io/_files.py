@@ -63,7 +63,8 @@ def read_file_bytes(path: str | Path, *, field: str | None, what: str,
     check_regular_file(path, field=field, what=what, max_bytes=max_bytes)
     try:
         with open(path, "rb") as f:
-            data = f.read() if max_bytes is None else f.read(max_bytes + 1)
+            # not read(max_bytes + 1): that allocates the whole limit up front, for every file
+            data = f.read()
     except FileNotFoundError:  # removed between stat and open
         raise MissingDataError(f"{what} not found", path=path, field=field) from None
     except OSError as e:

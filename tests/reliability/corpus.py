@@ -360,7 +360,8 @@ CASES: tuple[Case, ...] = (
     Case("pcd-claims-1e12-points", E, "pcd", PCD, "DATA",
          _pcd(pcd_bytes(_cols(), width=10**12, points=10**12))),
     Case("pcd-compressed-claims-1e8-points", E, "pcd", PCD, "DATA",
-         _pcd(_compressed_claims(10**8)), "1.6 GB LZF output buffer allocated before failing"),
+         _pcd(_compressed_claims(10**8)),
+         "LZF was asked for a 1.6 GB output buffer before the mismatch was seen"),
     # PCD: fields, SIZE / TYPE / COUNT, DATA mode, header bytes
     Case("pcd-no-intensity", E, "pcd", PCD, "intensity",
          _pcd(pcd_bytes({k: v for k, v in _cols().items() if k != "intensity"}))),
