@@ -92,7 +92,7 @@ def test_malformed_point_names_element_and_key(tmp_path):
     with pytest.raises(DataFormatError) as e:
         read_v2x_map(p)
     assert e.value.field == "LANE.23179403_1_-3.right_boundary[2]" and e.value.path == p
-    for doc, field in (([], None), ({"LANE": []}, "LANE"), ({"LANE": {"a": 3}}, "LANE.a"),
+    for doc, field in (([], "map"), ({"LANE": []}, "LANE"), ({"LANE": {"a": 3}}, "LANE.a"),
                        ({"STOPLINE": {"s": {"centerline": "x"}}}, "STOPLINE.s.centerline")):
         with pytest.raises(DataFormatError) as e:
             read_v2x_map(write_json(tmp_path / "m.json", doc))
