@@ -79,20 +79,30 @@ def check_meta(meta: Any, where: Path) -> dict[str, Any]:
 
 
 def save(path: str | Path, model: nnx.Module, meta: dict[str, Any], *,
-         files: dict[str, str] | None = None, force: bool = False) -> Path:
+         store_dtype: str = "float32", files: dict[str, str] | None = None,
+         force: bool = False) -> Path:
     """Writes ``model`` and ``meta`` (plus text ``files`` by name) as a checkpoint directory.
 
-    The directory appears complete or not at all (``irujax.atomic.output_directory``); an
-    existing one is replaced only with ``force=True``.
+    Floating-point variables are stored as ``store_dtype`` ("float32", "float16" or
+    "bfloat16"; ``meta["stored_dtype"]``) and restored as float32 by ``load``. The directory
+    appears complete or not at all (``irujax.atomic.output_directory``); an existing one is
+    replaced only with ``force=True``.
     """
+    import jax
+    import jax.numpy as jnp
     import orbax.checkpoint as ocp
 
     from irujax.atomic import output_directory, write_json, write_text
 
+    if store_dtype not in ("float32", "float16", "bfloat16"):
+        raise ValueError(f"store_dtype: expected float32, float16 or bfloat16, got {store_dtype!r}")
     path = Path(path).absolute()
-    meta = {"format": FORMAT, **meta}
+    meta = {"format": FORMAT, **meta, "stored_dtype": store_dtype}
     check_meta(meta, path / "meta.json")
-    state = nnx.to_pure_dict(nnx.state(model))
+    dt = jnp.dtype(store_dtype)
+    state = jax.tree.map(
+        lambda a: jnp.asarray(a).astype(dt) if jnp.issubdtype(a.dtype, jnp.floating) else a,
+        nnx.to_pure_dict(nnx.state(model)))
     with output_directory(path, force=force) as tmp:
         ck = ocp.StandardCheckpointer()
         ck.save(Path(tmp).absolute() / "params", state)
@@ -101,6 +111,9 @@ def save(path: str | Path, model: nnx.Module, meta: dict[str, Any], *,
         write_json(Path(tmp) / "meta.json", meta)
         for name, text in (files or {}).items():
             write_text(Path(tmp) / name, text)
+        Path(tmp).chmod(0o755)  # world-readable: it may ship as package data
+        for f in Path(tmp).rglob("*"):
+            f.chmod(0o755 if f.is_dir() else 0o644)
     return path
 
 
@@ -130,11 +143,15 @@ def load(path: str | Path) -> tuple[nnx.Module, dict[str, Any]]:
         raise MissingDataError("missing", path=path / "params")
     abstract = _abstract_model(meta, meta_path)
     graphdef, abs_state = nnx.split(abstract)
-    device = jax.devices()[0]
+    import jax.numpy as jnp
+
+    stored = jnp.dtype(meta.get("stored_dtype", "float32"))
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    abs_pure = nnx.to_pure_dict(abs_state)
     target = jax.tree.map(
-        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype,
-                                       sharding=jax.sharding.SingleDeviceSharding(device)),
-        nnx.to_pure_dict(abs_state))
+        lambda s: jax.ShapeDtypeStruct(
+            s.shape, stored if jnp.issubdtype(s.dtype, jnp.floating) else s.dtype,
+            sharding=device), abs_pure)
     ck = ocp.StandardCheckpointer()
     try:
         restored = ck.restore(path / "params", target)
@@ -143,6 +160,7 @@ def load(path: str | Path) -> tuple[nnx.Module, dict[str, Any]]:
                               f"it describes: {e}", path=path / "params") from None
     finally:
         ck.close()
+    restored = jax.tree.map(lambda a, s: a.astype(s.dtype), restored, abs_pure)
     nnx.replace_by_pure_dict(abs_state, restored)
     return nnx.merge(graphdef, abs_state), meta
 

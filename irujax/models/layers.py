@@ -131,7 +131,7 @@ def avg_pool(x: Float[Array, "b h w c"], kernel: int, stride: int) -> Float[Arra
     ``AvgPool2d(k, s, k // 2)`` default ``count_include_pad=True``)."""
     p = kernel // 2
     total = jax.lax.reduce_window(
-        x, jnp.zeros((), x.dtype), jax.lax.add, (1, kernel, kernel, 1), (1, stride, stride, 1),
+        x, 0.0, jax.lax.add, (1, kernel, kernel, 1), (1, stride, stride, 1),
         ((0, 0), (p, p), (p, p), (0, 0)))
     return total * (1.0 / (kernel * kernel))
 

@@ -1,0 +1,187 @@
+"""The training loop: smoke runs of every model, save/restore, exact resume, determinism,
+learning on a trivial problem, the data-parallel step, the CLI."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+from flax import nnx
+
+from irujax import models
+from tests.conftest import REPO_ROOT
+from tests.train.conftest import tiny_cfg
+from train import segnet, trainer
+from train.config import UNetSize
+
+
+def _checkpoint_params(workdir, cfg, step=None):
+    """The model parameters stored in ``workdir``'s train-state checkpoint (float32)."""
+    mngr = trainer._manager(workdir, cfg)
+    step = mngr.latest_step() if step is None else step
+    tx = trainer.make_optimizer(cfg)
+    abs_model, abs_opt = nnx.eval_shape(
+        lambda: (lambda m: (m, nnx.Optimizer(m, tx, wrt=nnx.Param)))(trainer.make_model(cfg)))
+    _, ms = nnx.split(abs_model)
+    _, os_ = nnx.split(abs_opt)
+    sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    ms, os_, meta = trainer._restore(mngr, step, ms, os_, sharding)
+    mngr.close()
+    return nnx.to_pure_dict(ms), nnx.to_pure_dict(os_), meta
+
+
+def _leaves(tree):
+    return [np.asarray(x) for x in jax.tree.leaves(tree)]
+
+
+@pytest.mark.parametrize("model,modality", [
+    ("pidnet", "camera"),
+    pytest.param("unet", "bev", marks=pytest.mark.slow),
+    pytest.param("vit_adapter", "camera", marks=pytest.mark.slow),
+])
+def test_two_steps_save_restore_export(tmp_path, model, modality):
+    """Two steps; the train-state checkpoint restores to the exported network exactly, and
+    the exported network reproduces the validation metrics the run reported."""
+    cfg = tiny_cfg(model, modality, export_dtype="float32")
+    summary = trainer.train_and_evaluate(cfg, tmp_path, command="test")
+    assert summary["finished"] and summary["step"] == 2
+    params, _, meta = _checkpoint_params(tmp_path, cfg)
+    assert meta["step"] == 2
+    loaded, lmeta = models.load(tmp_path / "model")
+    assert lmeta["architecture"] == model and lmeta["modality"] == modality
+    got = _leaves(nnx.to_pure_dict(nnx.state(loaded)))
+    want = _leaves(params)
+    assert len(got) == len(want)
+    assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
+    # the exported model gives the metrics reported by the run
+    from train import data
+
+    val = data.load_split(cfg, "val", tmp_path / "cache")
+    g, s = nnx.split(loaded)
+    steps = trainer.make_steps(cfg, g, None, jax.devices()[:1])
+    again = trainer.evaluate_split(steps, s, val, cfg.batch_size)
+    assert again["confusion"] == summary["val"]["confusion"]
+    card = (tmp_path / "model" / "MODEL_CARD.md").read_text()
+    assert "seed | 0" in card and "steps | 2" in card and "mIoU" in card
+    assert json.loads((tmp_path / "config.json").read_text())["model"] == model
+
+
+def test_interrupted_run_resumes_to_the_same_result_bitwise(tmp_path):
+    """4 steps straight == 2 steps, stop, resume for 2 more: parameters, optimizer state and
+    logged losses are bitwise equal (same compiled step, same inputs, same keys)."""
+    cache = str(tmp_path / "cache")
+    cfg = tiny_cfg("unet", cache_dir=cache, steps=4, checkpoint_every=2)
+    trainer.train_and_evaluate(cfg, tmp_path / "a")
+    first = trainer.train_and_evaluate(cfg, tmp_path / "b", stop_at=2)
+    assert not first["finished"] and first["step"] == 2
+    assert not (tmp_path / "b" / "model").exists()
+    trainer.train_and_evaluate(cfg, tmp_path / "b", resume=True)
+    pa, oa, _ = _checkpoint_params(tmp_path / "a", cfg, 4)
+    pb, ob, _ = _checkpoint_params(tmp_path / "b", cfg, 4)
+    assert all(np.array_equal(a, b) for a, b in zip(_leaves(pa), _leaves(pb), strict=True))
+    assert all(np.array_equal(a, b) for a, b in zip(_leaves(oa), _leaves(ob), strict=True))
+
+    def losses(run):
+        recs = [json.loads(ln) for ln in (tmp_path / run / "metrics.jsonl").read_text().splitlines()]
+        return [(r["step"], r["loss"]) for r in recs if "loss" in r]
+
+    assert losses("a") == losses("b") and len(losses("a")) == 4
+    # a different seed is a different run
+    trainer.train_and_evaluate(tiny_cfg("unet", cache_dir=cache, steps=4, seed=1),
+                               tmp_path / "c")
+    pc, _, _ = _checkpoint_params(tmp_path / "c", cfg, 4)
+    assert not all(np.array_equal(a, b) for a, b in zip(_leaves(pa), _leaves(pc), strict=True))
+
+
+def test_loss_decreases_on_a_trivial_problem(tmp_path):
+    cfg = tiny_cfg("unet", steps=40, batch_size=4, lr=5e-3, log_every=1, eval_every=1000,
+                   checkpoint_every=1000, lr_decay_at=(1.0,),
+                   data={"augment": False, "samples_per_scene": 4},
+                   unet=UNetSize(base=8, depth=2, max_width=32))
+    summary = trainer.train_and_evaluate(cfg, tmp_path)
+    recs = [json.loads(ln) for ln in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    loss = [r["loss"] for r in recs if "loss" in r]
+    assert np.mean(loss[-5:]) < 0.6 * np.mean(loss[:5])
+    assert summary["val"]["miou"] > 0.2
+
+
+_SHARDED = textwrap.dedent("""
+    import jax, numpy as np
+    from flax import nnx
+    for k, v in {cache_cfg}.items():
+        jax.config.update(k, v)
+    jax.config.update("jax_numpy_dtype_promotion", "strict")
+    from tests.train.conftest import tiny_cfg
+    from train import data, trainer
+    assert len(jax.devices()) == 4, jax.devices()
+    cfg = tiny_cfg("unet", batch_size=4)
+    train = data.load_split(cfg, "train", "{cache}")
+    model = trainer.make_model(cfg)
+    opt = nnx.Optimizer(model, trainer.make_optimizer(cfg), wrt=nnx.Param)
+    md, ms0 = nnx.split(model)
+    od, os0 = nnx.split(opt)
+    ms0, os0 = jax.device_get((ms0, os0))  # host copies: the step donates its inputs
+    def run(devices):
+        steps = trainer.make_steps(cfg, md, od, devices)
+        ms, os_ = jax.device_put((ms0, os0), steps.replicated)
+        losses = []
+        for s in range(3):
+            idx = data.batch_indices(len(train), cfg.batch_size, cfg.seed, s)
+            x = jax.device_put(train.inputs[idx], steps.batch)
+            y = jax.device_put(train.labels[idx], steps.batch)
+            ms, os_, terms = steps.train(ms, os_, x, y,
+                                         jax.device_put(np.int32(s), steps.replicated))
+            losses.append(float(terms["loss"]))
+        assert len(x.sharding.device_set) == len(devices)
+        assert len(jax.tree.leaves(ms)[0].sharding.device_set) == len(devices)
+        return [np.asarray(v) for v in jax.tree.leaves(ms)], losses
+    p4, l4 = run(jax.devices())
+    p1, l1 = run(jax.devices()[:1])
+    np.testing.assert_allclose(l4, l1, rtol=1e-5)
+    # Adam moves every parameter by ~lr per step whatever the gradient's size, so a gradient
+    # that is ~0 may flip its step's sign between summation orders: compare to 10 % of the
+    # 3 steps' total movement (3 * lr = 3e-3)
+    for a, b in zip(p4, p1):
+        np.testing.assert_allclose(a, b, rtol=0, atol=3e-4)
+    print("SHARDED_OK", l4)
+""")
+
+
+def test_data_parallel_step_equals_single_device(tmp_path):
+    """On 4 fake CPU devices the sharded step (batch split 4 ways, parameters replicated)
+    matches the 1-device step to float tolerance (reductions are summed in another order)."""
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO_ROOT))
+    cache_cfg = {k: getattr(jax.config, k) for k in (
+        "jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
+        "jax_persistent_cache_min_entry_size_bytes")}
+    code = (_SHARDED.replace("{cache}", str(tmp_path / "cache"))
+            .replace("{cache_cfg}", repr(cache_cfg)))
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, env=env,
+                         capture_output=True, text=True, timeout=900)
+    assert "SHARDED_OK" in out.stdout, out.stderr[-3000:]
+
+
+def test_cli_refuses_to_overwrite_and_checks_resumed_config(tmp_path, capsys):
+    base = ["--model", "unet", "--modality", "camera", "--workdir", str(tmp_path / "run"),
+            "--steps", "2", "--batch-size", "2", "--no-progress",
+            "--set", "data.source=synthetic", "--set", "data.image_width=32",
+            "--set", "data.image_height=24", "--set", "data.train_scenes=1",
+            "--set", "data.samples_per_scene=2", "--set", "data.val_first=9",
+            "--set", "data.val_scenes=1", "--set", "data.val_samples_per_scene=2",
+            "--set", "unet.base=4", "--set", "unet.depth=2", "--stop-at", "1"]
+    assert segnet.main(base) == 0
+    assert "stopped at step 1" in capsys.readouterr().out
+    assert segnet.main(base) == 2
+    assert "pass --resume" in capsys.readouterr().err
+    assert segnet.main([*base, "--resume", "--set", "lr=0.5"]) == 2
+    assert "lr (0.0001 -> 0.5)" in capsys.readouterr().err
+    # --resume alone reads the workdir's config and finishes the run
+    assert segnet.main(["--workdir", str(tmp_path / "run"), "--resume", "--no-progress"]) == 0
+    assert "done: step 2" in capsys.readouterr().out
+    assert segnet.main([*base[:-2], "--set", "nonsense=1"]) == 2
+    assert "unknown config field" in capsys.readouterr().err

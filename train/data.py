@@ -1,0 +1,317 @@
+"""Training and validation samples for the segmentation networks, cached on disk.
+
+Sources (``DataConfig.source``):
+- ``"sim"``: ``irujax.sim.training.camera_samples(seed, count, size)`` (camera frames and
+  their label images at ``size`` = (width, height)) and ``bev_samples(seed, count, grid,
+  frames)`` (``irujax.bev.bev_image`` of ``frames`` accumulated LiDAR frames and the label
+  raster on ``grid``), one call per scene seed ``irujax.sim.suite.training_seed(i)``. Seeds of
+  the 7 benchmark intersections are refused (checked for every scene, not assumed).
+- ``"synthetic"``: stripes on noise (thin "dividers", bars as "stop lines", zebra blocks as
+  "crossings") drawn with NumPy; a trivially learnable stand-in for tests and smoke runs.
+
+Every scene's samples are cached as ``<cache>/<modality>-<source>-<digest>.npz``; the digest
+covers the seed, count, size / grid / frames and a fingerprint of the generator's source
+code, so a changed simulator never serves stale samples. Arrays: camera inputs (N, H, W, 3)
+uint8; BEV inputs (N, nx, ny, 2) float16 (intensity and occupancy; float16 keeps 3 decimals
+of [0, 1] and halves the memory); labels (N, H, W) uint8 class ids (255 = ignored).
+
+Order: ``batch_indices(n, batch_size, seed, step)`` is a pure function of its arguments (an
+epoch-wise permutation drawn from ``(seed, epoch)``), so the data position of a run is its step.
+"""
+
+import dataclasses
+import hashlib
+import inspect
+import io
+import json
+import logging
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from irujax.atomic import write_bytes
+from irujax.errors import ConfigError, MissingDataError
+from irujax.types import GridSpec
+
+log = logging.getLogger(__name__)
+
+SPLITS = ("train", "val")
+
+
+class SampleArrays(NamedTuple):
+    """Samples of one split: ``inputs`` (N, H, W, C) and ``labels`` (N, H, W) uint8."""
+
+    inputs: np.ndarray
+    labels: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.labels.shape[0])
+
+
+# --------------------------------------------------------------------------------------------
+# Synthetic source: stripes on noise
+# --------------------------------------------------------------------------------------------
+
+
+def _draw_markings(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
+    """(h, w) uint8 label raster: a zebra block, a stop bar and thin dividers."""
+    lab = np.zeros((h, w), np.uint8)
+    rows, cols = np.mgrid[0:h, 0:w]
+    # crossing: a block of vertical stripes
+    r0 = int(rng.integers(0, max(1, h // 2)))
+    r1 = min(h, r0 + max(3, h // 5))
+    period = max(4, w // 10)
+    phase = int(rng.integers(0, period))
+    zebra = ((cols + phase) % period) < period // 2
+    lab[r0:r1][zebra[r0:r1]] = 3
+    # stop line: a horizontal bar below the crossing
+    b0 = min(h - 1, r1 + max(1, h // 16))
+    b1 = min(h, b0 + max(2, h // 20))
+    c0, c1 = sorted(rng.integers(0, w, 2))
+    lab[b0:b1, c0:max(c1, c0 + w // 4)] = 2
+    # dividers: thin slanted lines below the bar
+    for _ in range(int(rng.integers(1, 4))):
+        x0 = rng.uniform(0, w)
+        slope = rng.uniform(-0.6, 0.6)
+        width = max(1.0, w / 60)
+        line = (np.abs(cols - (x0 + slope * (rows - b1))) < width) & (rows >= b1 + 1)
+        lab[line & (lab == 0)] = 1
+    return lab
+
+
+def synthetic_camera_samples(seed: int, count: int, size: tuple[int, int]
+                             ) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` (image uint8 (h, w, 3), label uint8 (h, w)) pairs at ``size`` = (w, h)."""
+    w, h = size
+    rng = np.random.default_rng([seed, 7])
+    imgs, labs = [], []
+    colour = {0: (0.30, 0.30, 0.32), 1: (0.90, 0.90, 0.88), 2: (0.92, 0.85, 0.30),
+              3: (0.85, 0.85, 0.85)}
+    for _ in range(count):
+        lab = _draw_markings(rng, h, w)
+        img = np.zeros((h, w, 3), np.float32)
+        for k, c in colour.items():
+            img[lab == k] = c
+        img *= rng.uniform(0.6, 1.3)
+        img += rng.normal(0.0, 0.08, img.shape)
+        imgs.append(np.clip(img * 255.0, 0, 255).astype(np.uint8))
+        labs.append(lab)
+    return np.stack(imgs), np.stack(labs)
+
+
+def synthetic_bev_samples(seed: int, count: int, grid: GridSpec, frames: int
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` (bev float32 (nx, ny, 2), label uint8 (nx, ny)) pairs: paint bright, asphalt
+    dark, occupancy falling with x like a roadside LiDAR's (more ``frames``, denser)."""
+    rng = np.random.default_rng([seed, 11])
+    bevs, labs = [], []
+    for _ in range(count):
+        lab = _draw_markings(rng, grid.nx, grid.ny)
+        p = 1.0 - np.exp(-frames * 0.2 * np.exp(-3.0 * np.arange(grid.nx) / grid.nx))[:, None]
+        occ = rng.uniform(size=(grid.nx, grid.ny)) < p
+        inten = np.where(lab > 0, 0.7, 0.15) + rng.normal(0.0, 0.05, lab.shape)
+        inten = np.where(occ, np.clip(inten, 0.0, 1.0), 0.0)
+        bevs.append(np.stack([inten, occ], -1).astype(np.float32))
+        labs.append(lab)
+    return np.stack(bevs), np.stack(labs)
+
+
+# --------------------------------------------------------------------------------------------
+# Simulator source
+# --------------------------------------------------------------------------------------------
+
+
+def _benchmark_seeds() -> set[int]:
+    from irujax.sim import suite
+
+    bench = suite.BENCHMARK
+    items = bench.values() if isinstance(bench, dict) else bench
+    seeds = set()
+    for item in items:
+        seed = item if isinstance(item, int) else getattr(item, "seed", None)
+        if seed is None and isinstance(item, dict):
+            seed = item.get("seed")
+        if seed is None:
+            raise RuntimeError(f"cannot read the seed of benchmark entry {item!r}")
+        seeds.add(int(seed))
+    return seeds
+
+
+def scene_seeds(cfg, split: str) -> list[int]:
+    """Scene seeds of ``split`` ("train" or "val") for ``cfg.data``.
+
+    ``sim``: ``training_seed(i)``, every one checked against the benchmark's seeds (a
+    RuntimeError if one coincides: a training run must never see a benchmark intersection).
+    ``synthetic``: ``i`` itself.
+    """
+    d = cfg.data
+    idx = (range(d.train_scenes) if split == "train"
+           else range(d.val_first, d.val_first + d.val_scenes))
+    if d.source == "synthetic":
+        return list(idx)
+    from irujax.sim import suite
+
+    seeds = [int(suite.training_seed(i)) for i in idx]
+    bench = _benchmark_seeds()
+    clash = sorted(set(seeds) & bench)
+    if clash:
+        raise RuntimeError(f"training seeds {clash} are benchmark intersections; refusing to "
+                           f"train on them")
+    return seeds
+
+
+def _as_arrays(result: Any, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Accepts ``(inputs, labels)`` arrays or a sequence of samples with input/label
+    attributes or keys (the simulator's ``training`` module returns one of these)."""
+    if isinstance(result, tuple) and len(result) == 2 and hasattr(result[0], "shape"):
+        return np.asarray(result[0]), np.asarray(result[1])
+    ins, labs = [], []
+    for s in result:
+        get = (lambda k, s=s: s[k]) if isinstance(s, dict) else (lambda k, s=s: getattr(s, k))
+        for ik in ("image", "bev", "inputs", "input"):
+            try:
+                ins.append(np.asarray(get(ik)))
+                break
+            except (KeyError, AttributeError):
+                continue
+        else:
+            raise TypeError(f"{what}: sample {type(s).__name__} has no image/bev field")
+        for lk in ("label", "labels", "label_image", "label_raster"):
+            try:
+                labs.append(np.asarray(get(lk)))
+                break
+            except (KeyError, AttributeError):
+                continue
+        else:
+            raise TypeError(f"{what}: sample {type(s).__name__} has no label field")
+    return np.stack(ins), np.stack(labs)
+
+
+def _generator(cfg) -> tuple[Callable[[int, int], tuple[np.ndarray, np.ndarray]], str]:
+    """(seed, count) -> (inputs, labels) for ``cfg``, and a fingerprint of its code."""
+    d = cfg.data
+    if d.source == "synthetic":
+        fn = synthetic_camera_samples if cfg.modality == "camera" else synthetic_bev_samples
+        code = inspect.getsource(_draw_markings) + inspect.getsource(fn)
+        if cfg.modality == "camera":
+            return (lambda seed, n: fn(seed, n, (d.image_width, d.image_height))), code
+        return (lambda seed, n: fn(seed, n, d.grid, d.bev_frames)), code
+    try:
+        from irujax.sim import training
+    except ImportError as e:
+        raise MissingDataError(f"the simulator's training-sample module is not available "
+                               f"({e}); use --set data.source=synthetic for a smoke run",
+                               field="data.source") from None
+    sim_dir = Path(training.__file__).parent
+    code = "".join(p.read_text() for p in sorted(sim_dir.glob("*.py")))
+    if cfg.modality == "camera":
+        return (lambda seed, n: _as_arrays(training.camera_samples(
+            seed, n, (d.image_width, d.image_height)), "camera_samples")), code
+    return (lambda seed, n: _as_arrays(training.bev_samples(seed, n, d.grid, d.bev_frames),
+                                       "bev_samples")), code
+
+
+def _check(inputs: np.ndarray, labels: np.ndarray, cfg, seed: int) -> tuple[np.ndarray,
+                                                                          np.ndarray]:
+    d = cfg.data
+    hw = ((d.image_height, d.image_width) if cfg.modality == "camera"
+          else (d.grid.nx, d.grid.ny))
+    c = 3 if cfg.modality == "camera" else 2
+    if inputs.shape[1:] != (*hw, c) or labels.shape[1:] != hw or len(inputs) != len(labels):
+        raise RuntimeError(f"scene {seed}: generator returned inputs {inputs.shape} and labels "
+                           f"{labels.shape}; expected (n, {hw[0]}, {hw[1]}, {c}) and "
+                           f"(n, {hw[0]}, {hw[1]})")
+    labels = np.asarray(labels)
+    bad = (labels > 3) & (labels != 255)
+    if bad.any():
+        raise RuntimeError(f"scene {seed}: label values {np.unique(labels[bad])[:5]} are not "
+                           f"class ids 0-3 or 255")
+    if cfg.modality == "camera":
+        if inputs.dtype != np.uint8:
+            raise RuntimeError(f"scene {seed}: camera images must be uint8, got {inputs.dtype}")
+        return inputs, labels.astype(np.uint8)
+    return np.asarray(inputs, np.float32).astype(np.float16), labels.astype(np.uint8)
+
+
+def _scene_key(cfg, seed: int, count: int, code: str) -> str:
+    d = cfg.data
+    desc = {"modality": cfg.modality, "source": d.source, "seed": seed, "count": count,
+            "code": hashlib.sha1(code.encode()).hexdigest()}
+    if cfg.modality == "camera":
+        desc["size"] = [d.image_width, d.image_height]
+    else:
+        desc["grid"] = dataclasses.asdict(d.grid)
+        desc["frames"] = d.bev_frames
+    digest = hashlib.sha1(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:16]
+    return f"{cfg.modality}-{d.source}-{digest}"
+
+
+def load_split(cfg, split: str, cache_dir: str | Path, *,
+               progress: Callable[[int, int], None] | None = None) -> SampleArrays:
+    """All samples of ``split`` ("train" / "val"), generated once per scene and cached.
+
+    Args:
+      cfg: the ``SegNetConfig``.
+      split: "train" or "val".
+      cache_dir: where scene npz files live.
+      progress: called ``progress(done_scenes, total_scenes)`` after each scene.
+    """
+    if split not in SPLITS:
+        raise ValueError(f"split: expected one of {SPLITS}, got {split!r}")
+    count = cfg.data.samples_per_scene if split == "train" else cfg.data.val_samples_per_scene
+    seeds = scene_seeds(cfg, split)
+    gen, code = _generator(cfg)
+    cache = Path(cache_dir)
+    cache.mkdir(parents=True, exist_ok=True)
+    ins, labs = [], []
+    for k, seed in enumerate(seeds):
+        path = cache / f"{_scene_key(cfg, seed, count, code)}.npz"
+        if path.is_file():
+            with np.load(path) as z:
+                x, y = z["inputs"], z["labels"]
+        else:
+            log.info("generating %s %s scene %d (seed %d, %d samples)", cfg.modality, split, k,
+                     seed, count)
+            x, y = _check(*gen(seed, count), cfg, seed)
+            buf = io.BytesIO()
+            np.savez(buf, inputs=x, labels=y)
+            write_bytes(path, buf.getvalue())
+        ins.append(x)
+        labs.append(y)
+        if progress is not None:
+            progress(k + 1, len(seeds))
+    return SampleArrays(np.concatenate(ins), np.concatenate(labs))
+
+
+def batch_indices(n: int, batch_size: int, seed: int, step: int) -> np.ndarray:
+    """Sample indices of training step ``step``: consecutive slices of epoch permutations.
+
+    Epoch ``e`` is ``default_rng([seed, e]).permutation(n)``; step ``s`` takes positions
+    ``[s * B, (s + 1) * B)`` of their concatenation. Every sample is seen once per epoch, and
+    the result depends only on the arguments (a resumed run reads what an uninterrupted one
+    would).
+    """
+    if n < 1:
+        raise ConfigError("the training split is empty", field="data")
+    start = step * batch_size
+    out = []
+    pos = start
+    while len(out) < batch_size:
+        epoch, off = divmod(pos, n)
+        perm = np.random.default_rng([seed, epoch]).permutation(n)
+        take = perm[off: off + batch_size - len(out)]
+        out.extend(take.tolist())
+        pos += len(take)
+    return np.asarray(out, np.int64)
+
+
+def pad_batches(n: int, batch_size: int) -> Sequence[np.ndarray]:
+    """Index batches covering ``range(n)`` in order; the last is padded with ``-1`` (the
+    evaluator gives padded slots the ignore label) so every batch has ``batch_size``."""
+    out = []
+    for s in range(0, n, batch_size):
+        idx = np.arange(s, min(n, s + batch_size))
+        out.append(np.concatenate([idx, -np.ones(batch_size - len(idx), np.int64)]))
+    return out

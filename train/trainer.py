@@ -1,0 +1,498 @@
+"""``train_and_evaluate(cfg, workdir)``: the training loop behind ``python -m train.segnet``.
+
+Workdir layout::
+
+    config.json        the resolved SegNetConfig (a resumed run must match it)
+    checkpoints/<s>/   orbax CheckpointManager steps: model + optimizer state, step, wall time
+    metrics.jsonl      one JSON line per logged step ({"step", "loss", ...}) and per evaluation
+    cache/             generated samples (npz), unless data.cache_dir says otherwise
+    model/             the exported network (irujax.models.load): meta.json, params/, MODEL_CARD.md
+
+Data parallelism: one ``Mesh`` over all visible devices with axis ``"data"``; each global
+batch is sharded on its batch axis, parameters and optimizer state are replicated, and the
+step is one ``jax.jit`` whose reductions XLA turns into cross-device all-reduces. The same code
+runs on one device. The batch size must divide by the device count.
+
+Determinism: parameters come from ``nnx.Rngs(seed)``, batch ``s`` from
+``data.batch_indices(n, B, seed, s)``, augmentation from ``fold_in(key(seed), s)`` split per
+sample of the global batch. Nothing depends on how many steps ran before in this process, so
+a run resumed from a checkpoint repeats exactly the computations of an uninterrupted one.
+"""
+
+import dataclasses
+import functools
+import json
+import logging
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import nnx
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from irujax import config as cfglib
+from irujax import models
+from irujax.atomic import write_json, write_text
+from irujax.errors import ConfigError, OutputExistsError
+from irujax.models import normalize_camera
+from irujax.types import CLASS_NAMES, NUM_CLASSES
+from train import augment, data, losses
+from train.config import SegNetConfig
+
+log = logging.getLogger(__name__)
+
+
+# --------------------------------------------------------------------------------------------
+# Optimiser
+# --------------------------------------------------------------------------------------------
+
+
+def decay_boundaries(cfg: SegNetConfig) -> list[int]:
+    """Update indices at which the learning rate drops: ``round(f * steps)`` per fraction."""
+    return [int(round(f * cfg.steps)) for f in cfg.lr_decay_at]
+
+
+def lr_schedule(cfg: SegNetConfig) -> optax.Schedule:
+    """The paper's step schedule: ``lr * lr_decay ** (number of boundaries <= count)``.
+
+    ``count`` is the number of updates already applied, so update ``k`` (0-based) uses
+    ``lr(k)``; with 100 steps and decays at 0.6 and 0.9, updates 0-59 use lr, 60-89 lr/10 and
+    90-99 lr/100 (the paper's epochs 60 and 90 of 100).
+    """
+    bounds = decay_boundaries(cfg)
+
+    def schedule(count):
+        factor = jnp.ones((), jnp.float32)
+        for b in bounds:
+            factor = factor * jnp.where(count >= b, jnp.float32(cfg.lr_decay), jnp.float32(1.0))
+        return jnp.float32(cfg.lr) * factor
+
+    return schedule
+
+
+def make_optimizer(cfg: SegNetConfig) -> optax.GradientTransformation:
+    """AdamW (decoupled weight decay scaled by the learning rate, as PyTorch's AdamW)."""
+    return optax.adamw(lr_schedule(cfg), b1=cfg.b1, b2=cfg.b2, weight_decay=cfg.weight_decay)
+
+
+def make_model(cfg: SegNetConfig) -> nnx.Module:
+    return models.build(cfg.model, in_channels=cfg.in_channels, num_classes=NUM_CLASSES,
+                        rngs=nnx.Rngs(cfg.seed), **cfg.sizes)
+
+
+# --------------------------------------------------------------------------------------------
+# Jitted steps
+# --------------------------------------------------------------------------------------------
+
+
+def prepare_batch(cfg: SegNetConfig, inputs, labels, key, *, train: bool):
+    """Stored arrays -> network inputs and int32 labels (augmented when ``train`` and
+    ``cfg.data.augment``); inside jit."""
+    labels = labels.astype(jnp.int32)
+    if cfg.modality == "camera":
+        if train and cfg.data.augment:
+            keys = jax.random.split(key, inputs.shape[0])
+            x01, labels = jax.vmap(augment.augment_camera)(keys, inputs, labels)
+        else:
+            x01 = inputs.astype(jnp.float32) * (1.0 / 255.0)
+        return normalize_camera(x01), labels
+    x = inputs.astype(jnp.float32)
+    if train and cfg.data.augment:
+        keys = jax.random.split(key, inputs.shape[0])
+        x, labels = jax.vmap(functools.partial(augment.augment_bev, grid=cfg.data.grid))(
+            keys, x, labels)
+    return x, labels
+
+
+@dataclasses.dataclass
+class Steps:
+    """The jitted train and eval steps of one run, with their shardings."""
+
+    mesh: Mesh
+    replicated: NamedSharding
+    batch: NamedSharding
+    train: Callable
+    evaluate: Callable
+
+
+def make_steps(cfg: SegNetConfig, model_def, opt_def, devices) -> Steps:
+    mesh = Mesh(np.asarray(devices), ("data",))
+    repl = NamedSharding(mesh, P())
+    batch = NamedSharding(mesh, P("data"))
+    aug_key = jax.random.fold_in(jax.random.key(cfg.seed), 1)
+
+    def train_fn(model_state, opt_state, inputs, labels, step):
+        model = nnx.merge(model_def, model_state)
+        opt = nnx.merge(opt_def, opt_state)
+        x, y = prepare_batch(cfg, inputs, labels, jax.random.fold_in(aug_key, step), train=True)
+
+        def loss_fn(m):
+            return losses.segmentation_loss(m.heads(x, train=True), y, cfg=cfg.loss)
+
+        (_, terms), grads = nnx.value_and_grad(loss_fn, has_aux=True)(model)
+        # optax's Adam bias correction computes float ** int32 step; allow that promotion
+        # here even where a caller (the test suite) makes promotion strict
+        with jax.numpy_dtype_promotion("standard"):
+            opt.update(model, grads)
+        return nnx.state(model), nnx.state(opt), terms
+
+    def eval_fn(model_state, inputs, labels):
+        model = nnx.merge(model_def, model_state)
+        x, y = prepare_batch(cfg, inputs, labels, None, train=False)
+        return losses.confusion_matrix(model(x), y)
+
+    train = jax.jit(train_fn, in_shardings=(repl, repl, batch, batch, repl),
+                    out_shardings=(repl, repl, repl), donate_argnums=(0, 1))
+    evaluate = jax.jit(eval_fn, in_shardings=(repl, batch, batch), out_shardings=repl)
+    return Steps(mesh, repl, batch, train, evaluate)
+
+
+def evaluate_split(steps: Steps, model_state, split: data.SampleArrays, batch_size: int
+                   ) -> dict[str, Any]:
+    """Confusion matrix over ``split`` and the map-class IoUs (``losses.map_class_miou``)."""
+    cm = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
+    for idx in data.pad_batches(len(split), batch_size):
+        real = idx >= 0
+        x = split.inputs[np.where(real, idx, 0)]
+        y = split.labels[np.where(real, idx, 0)].copy()
+        y[~real] = losses.IGNORE
+        cm += np.asarray(steps.evaluate(model_state, jax.device_put(x, steps.batch),
+                                        jax.device_put(y, steps.batch)), np.int64)
+    out = losses.map_class_miou(cm)
+    out["confusion"] = cm.tolist()
+    out["samples"] = len(split)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------------------------
+
+
+def _target(abs_tree, sharding):
+    return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding),
+                        abs_tree)
+
+
+def _manager(workdir: Path, cfg: SegNetConfig):
+    import orbax.checkpoint as ocp
+
+    return ocp.CheckpointManager(
+        (workdir / "checkpoints").absolute(),
+        options=ocp.CheckpointManagerOptions(max_to_keep=cfg.keep_checkpoints, create=True,
+                                             enable_async_checkpointing=False))
+
+
+def _save(mngr, step: int, model_state, opt_state, meta: dict) -> None:
+    import orbax.checkpoint as ocp
+
+    tree = {"model": nnx.to_pure_dict(model_state), "opt": nnx.to_pure_dict(opt_state)}
+    mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(tree),
+                                            meta=ocp.args.JsonSave(meta)), force=True)
+    mngr.wait_until_finished()
+
+
+def _restore(mngr, step: int, abs_model_state, abs_opt_state, sharding):
+    import orbax.checkpoint as ocp
+
+    target = {"model": _target(nnx.to_pure_dict(abs_model_state), sharding),
+              "opt": _target(nnx.to_pure_dict(abs_opt_state), sharding)}
+    r = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target),
+                                                   meta=ocp.args.JsonRestore()))
+    nnx.replace_by_pure_dict(abs_model_state, r["state"]["model"])
+    nnx.replace_by_pure_dict(abs_opt_state, r["state"]["opt"])
+    return abs_model_state, abs_opt_state, dict(r["meta"])
+
+
+# --------------------------------------------------------------------------------------------
+# The loop
+# --------------------------------------------------------------------------------------------
+
+
+def _check_workdir(cfg: SegNetConfig, workdir: Path, resume: bool) -> None:
+    cfg_path = workdir / "config.json"
+    has_ckpt = (workdir / "checkpoints").is_dir() and any((workdir / "checkpoints").iterdir())
+    if not resume and (has_ckpt or (workdir / "model").exists()):
+        raise OutputExistsError("holds a previous run; pass --resume to continue it or choose "
+                                "another --workdir", path=workdir)
+    if resume and cfg_path.is_file():
+        saved = cfglib.from_dict(SegNetConfig, json.loads(cfg_path.read_text()),
+                                 where=str(cfg_path))
+        if saved != cfg:
+            a, b = cfglib.to_dict(saved), cfglib.to_dict(cfg)
+            diff = _dict_diff(a, b)
+            raise ConfigError(f"differs from the run being resumed: {', '.join(diff)}",
+                              path=cfg_path)
+
+
+def _dict_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _dict_diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.append(f"{prefix}{k} ({va!r} -> {vb!r})")
+    return out
+
+
+def describe_devices(devices) -> str:
+    kinds = sorted({d.device_kind for d in devices})
+    return f"{len(devices)} x {'/'.join(kinds)} ({devices[0].platform}), jax {jax.__version__}"
+
+
+def train_and_evaluate(
+    cfg: SegNetConfig,
+    workdir: str | Path,
+    *,
+    resume: bool = False,
+    stop_at: int | None = None,
+    time_limit_s: float | None = None,
+    command: str | None = None,
+    on_step: Callable[[int, dict | None], None] | None = None,
+    on_data: Callable[[str, int, int], None] | None = None,
+    devices: list | None = None,
+) -> dict[str, Any]:
+    """Trains ``cfg`` in ``workdir`` (see the module docstring); returns a summary dict.
+
+    Args:
+      cfg: the resolved config.
+      workdir: run directory (created).
+      resume: continue from the latest checkpoint in ``workdir`` (its config.json must equal
+        ``cfg``); without it a workdir that holds a run is refused.
+      stop_at: stop after this global step (checkpoint saved): a planned interruption.
+      time_limit_s: stop (checkpoint saved) once this much wall time has passed in this call.
+      command: the command line recorded in the model card.
+      on_step: called ``on_step(step_done, metrics_or_None)`` after every step; metrics (host
+        floats) come every ``cfg.log_every`` steps and on the last one.
+      on_data: called ``on_data(split, scenes_done, scenes_total)`` while samples load.
+      devices: devices of the data-parallel mesh (default: all of ``jax.devices()``).
+
+    Returns:
+      ``{"finished", "step", "val", "wall_time_s", "model_dir"}`` (``val`` and ``model_dir``
+      only once training has reached ``cfg.steps``).
+    """
+    from irujax.runtime import enable_compilation_cache
+
+    t_start = time.time()
+    if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller set up
+        enable_compilation_cache()
+    workdir = Path(workdir)
+    _check_workdir(cfg, workdir, resume)
+    workdir.mkdir(parents=True, exist_ok=True)
+    write_json(workdir / "config.json", cfglib.to_dict(cfg))
+    log.info("config: %s", json.dumps(cfglib.to_dict(cfg)))
+
+    devices = list(devices if devices is not None else jax.devices())
+    if cfg.batch_size % len(devices):
+        raise ConfigError(f"{cfg.batch_size} does not divide over {len(devices)} devices",
+                          field="batch_size")
+    eval_bs = cfg.eval_batch_size or cfg.batch_size
+    if eval_bs % len(devices):
+        raise ConfigError(f"{eval_bs} does not divide over {len(devices)} devices",
+                          field="eval_batch_size")
+
+    cache = Path(cfg.data.cache_dir) if cfg.data.cache_dir else workdir / "cache"
+    train_set = data.load_split(cfg, "train", cache,
+                                progress=on_data and functools.partial(on_data, "train"))
+    val_set = data.load_split(cfg, "val", cache,
+                              progress=on_data and functools.partial(on_data, "val"))
+    log.info("data: %d training and %d validation samples", len(train_set), len(val_set))
+
+    tx = make_optimizer(cfg)
+    mngr = _manager(workdir, cfg)
+    start, wall_before = 0, 0.0
+    latest = mngr.latest_step() if resume else None
+    if latest is not None:
+        abs_model, abs_opt = nnx.eval_shape(
+            lambda: (lambda m: (m, nnx.Optimizer(m, tx, wrt=nnx.Param)))(make_model(cfg)))
+        model_def, abs_model_state = nnx.split(abs_model)
+        opt_def, abs_opt_state = nnx.split(abs_opt)
+        steps = make_steps(cfg, model_def, opt_def, devices)
+        model_state, opt_state, meta = _restore(mngr, latest, abs_model_state, abs_opt_state,
+                                                steps.replicated)
+        start, wall_before = int(meta["step"]), float(meta["wall_time_s"])
+        log.info("resumed at step %d", start)
+    else:
+        model = make_model(cfg)
+        opt = nnx.Optimizer(model, tx, wrt=nnx.Param)
+        model_def, model_state = nnx.split(model)
+        opt_def, opt_state = nnx.split(opt)
+        steps = make_steps(cfg, model_def, opt_def, devices)
+        model_state = jax.device_put(model_state, steps.replicated)
+        opt_state = jax.device_put(opt_state, steps.replicated)
+    _truncate_metrics(workdir / "metrics.jsonl", start)
+
+    def wall() -> float:
+        return wall_before + (time.time() - t_start)
+
+    def checkpoint(step: int) -> None:
+        _save(mngr, step, model_state, opt_state, {"step": step, "wall_time_s": wall(),
+                                                    "data_position": step, "seed": cfg.seed})
+
+    end = cfg.steps if stop_at is None else min(cfg.steps, stop_at)
+    step = start
+    last_val = None
+    for step in range(start + 1, end + 1):
+        idx = data.batch_indices(len(train_set), cfg.batch_size, cfg.seed, step - 1)
+        x = jax.device_put(train_set.inputs[idx], steps.batch)
+        y = jax.device_put(train_set.labels[idx], steps.batch)
+        model_state, opt_state, terms = steps.train(
+            model_state, opt_state, x, y, jax.device_put(jnp.int32(step - 1), steps.replicated))
+        metrics = None
+        if step % cfg.log_every == 0 or step == end:
+            metrics = {k: float(v) for k, v in terms.items()}
+            _append(workdir / "metrics.jsonl", {"step": step, **metrics})
+        if step % cfg.eval_every == 0 and step != cfg.steps:
+            last_val = evaluate_split(steps, model_state, val_set, eval_bs)
+            _append(workdir / "metrics.jsonl", {"step": step, "val": _brief(last_val)})
+            log.info("step %d: val mIoU %s", step, last_val["miou"])
+        if on_step is not None:
+            on_step(step, metrics)
+        if step % cfg.checkpoint_every == 0 and step != end:
+            checkpoint(step)
+        if time_limit_s is not None and time.time() - t_start >= time_limit_s:
+            end = step
+            break
+    if step != start:
+        checkpoint(step)
+    mngr.close()
+    summary: dict[str, Any] = {"finished": step >= cfg.steps, "step": step,
+                               "wall_time_s": wall()}
+    if step < cfg.steps:
+        log.info("stopped at step %d of %d; continue with --resume", step, cfg.steps)
+        return summary
+
+    # Export: round to the stored dtype first, so the reported metrics are the shipped net's.
+    store = jnp.dtype(cfg.export_dtype)
+    rounded = jax.tree.map(
+        lambda a: a.astype(store).astype(a.dtype) if jnp.issubdtype(a.dtype, jnp.floating)
+        else a, model_state)
+    val = evaluate_split(steps, rounded, val_set, eval_bs)
+    _append(workdir / "metrics.jsonl", {"step": step, "val": _brief(val), "final": True})
+    model = nnx.merge(model_def, jax.device_get(rounded))
+    meta = export_meta(cfg, step=step, wall_time_s=wall(), val=val, devices=devices,
+                       command=command, n_train=len(train_set))
+    model_dir = models.save(workdir / "model", model, meta, store_dtype=cfg.export_dtype,
+                            files={"MODEL_CARD.md": model_card(meta)}, force=True)
+    write_json(workdir / "metrics.json", {"step": step, "val": val, "wall_time_s": wall()})
+    summary.update(val=val, model_dir=str(model_dir))
+    return summary
+
+
+def _brief(val: dict) -> dict:
+    return {"miou": val["miou"], "iou": val["iou"]}
+
+
+def _append(path: Path, record: dict) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(record) + "\n")
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Drops records after ``step`` (left by an interrupted run that is being resumed)."""
+    if not path.is_file():
+        return
+    keep = [ln for ln in path.read_text().splitlines()
+            if ln.strip() and json.loads(ln)["step"] <= step]
+    write_text(path, "".join(k + "\n" for k in keep))
+
+
+# --------------------------------------------------------------------------------------------
+# Export metadata and the model card
+# --------------------------------------------------------------------------------------------
+
+
+def export_meta(cfg: SegNetConfig, *, step: int, wall_time_s: float, val: dict, devices,
+                command: str | None, n_train: int) -> dict[str, Any]:
+    return {
+        "architecture": cfg.model,
+        "sizes": cfg.sizes,
+        "modality": cfg.modality,
+        "in_channels": cfg.in_channels,
+        "num_classes": NUM_CLASSES,
+        "class_names": list(CLASS_NAMES),
+        "input_size": list(cfg.input_size),
+        "grid": dataclasses.asdict(cfg.data.grid) if cfg.modality == "bev" else None,
+        "stored_dtype": cfg.export_dtype,
+        "preprocess": ("irujax.models.preprocess_camera" if cfg.modality == "camera"
+                       else "irujax.bev.bev_image"),
+        "training": {
+            "command": command,
+            "seed": cfg.seed,
+            "steps": step,
+            "batch_size": cfg.batch_size,
+            "train_samples": n_train,
+            "device": describe_devices(devices),
+            "wall_time_s": round(wall_time_s, 1),
+            "python": platform.python_version(),
+            "config": cfglib.to_dict(cfg),
+        },
+        "metrics": {"split": "validation (held-out training-generator scenes)",
+                    "samples": val["samples"], "miou": val["miou"], "iou": val["iou"]},
+    }
+
+
+def model_card(meta: dict[str, Any]) -> str:
+    """``MODEL_CARD.md`` text for an exported network."""
+    tr, mt = meta["training"], meta["metrics"]
+    c = tr["config"]
+    d = c["data"]
+
+    def fmt(v):
+        return "n/a" if v is None else f"{v:.3f}"
+
+    rows = "\n".join(f"| {k} | {fmt(v)} |" for k, v in mt["iou"].items())
+    if meta["modality"] == "camera":
+        inp = (f"RGB resized to {meta['input_size'][0]} x {meta['input_size'][1]}, "
+               f"`irujax.models.preprocess_camera`")
+    else:
+        g = meta["grid"]
+        inp = (f"`irujax.bev.bev_image` on a {g['nx']} x {g['ny']} grid of {g['cell']} m cells "
+               f"(x from {g['x_min']} m, y from {g['y_min']} m)")
+    if d["source"] == "sim":
+        data_line = (f"`irujax.sim.training` scenes `training_seed(i)`, i in [0, "
+                     f"{d['train_scenes']}) x {d['samples_per_scene']} samples; validation "
+                     f"i in [{d['val_first']}, {d['val_first'] + d['val_scenes']}) x "
+                     f"{d['val_samples_per_scene']}. No benchmark intersection was used.")
+    else:
+        data_line = (f"synthetic stripes-on-noise ({d['train_scenes']} x "
+                     f"{d['samples_per_scene']} samples); NOT a usable road model.")
+    return f"""# {meta['architecture']} — {meta['modality']} segmentation network (irujax)
+
+Produced by irujax's own training command; no pretrained weights were used.
+
+| | |
+|---|---|
+| command | `{tr['command'] or 'train.trainer.train_and_evaluate'}` |
+| seed | {tr['seed']} |
+| steps | {tr['steps']} (batch {tr['batch_size']}, {tr['train_samples']} training samples) |
+| optimiser | AdamW lr {c['lr']} (x{c['lr_decay']} at {c['lr_decay_at']} of training), betas ({c['b1']}, {c['b2']}), weight decay {c['weight_decay']} |
+| device | {tr['device']} |
+| wall time | {tr['wall_time_s']} s |
+| input | {inp} |
+| classes | {', '.join(meta['class_names'])} |
+| sizes | `{json.dumps(meta['sizes'])}` |
+| stored weights | {meta.get('stored_dtype', 'float32')} |
+
+Data: {data_line}
+
+## Validation ({mt['split']}, {mt['samples']} samples)
+
+mIoU over the three map classes: **{fmt(mt['miou'])}**
+
+| class | IoU |
+|---|---|
+{rows}
+
+Benchmark numbers (the 7 simulated intersections) come from `python -m eval.segnet
+--checkpoint <this directory> --modality {meta['modality']}`, which only evaluates.
+"""
+
