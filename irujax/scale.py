@@ -407,7 +407,7 @@ def map_one(task: SequenceTask, job: MapJob) -> dict:
         res.update(status="done", elements=summ["elements"], modality=summ["modality"],
                    notes=summ["notes"])  # fmt: skip
     except _NetworkLoadError as e:
-        res.update(error=str(e), fatal=True)
+        res.update(error=f"cannot load the networks: {e}", fatal=True)
     except IrujaxError as e:
         res.update(error=_one_line(e))
     except Exception as e:  # anything else may be transient (memory, a device, a file system)
@@ -507,11 +507,19 @@ class MapperActor:
         from irujax import runtime
 
         self.job = job
-        runtime.enable_compilation_cache(job.compilation_cache)
-        if job.device is not None:
-            runtime.select_device(job.device)
+        self.error: str | None = None
+        try:
+            runtime.enable_compilation_cache(job.compilation_cache)
+            if job.device is not None:
+                runtime.select_device(job.device)
+        except IrujaxError as e:  # reported by map(): an actor that raises here just dies
+            self.error = f"worker set-up failed on {socket.gethostname()}: {e}"
 
     def map(self, task: SequenceTask) -> dict:
+        if self.error is not None:
+            return {"status": "failed", "elements": None, "seconds": 0.0, "modality": None,
+                    "notes": [], "error": self.error, "retryable": False, "fatal": True,
+                    "host": socket.gethostname()}  # fmt: skip
         _maybe_crash(task.name)
         return map_one(task, self.job)
 
@@ -791,8 +799,8 @@ def map_many(
                     rec["host"] = res["host"]
                 finish(rec)
                 if res["fatal"]:
-                    raise ConfigError(f"cannot load the networks: {res['error']}",
-                                      field="networks")  # fmt: skip
+                    raise ConfigError(f"{res['error']} (every task would fail alike; "
+                                      "stopped)")  # fmt: skip
     finally:
         save()
     return manifest
