@@ -21,6 +21,9 @@ Decisions:
   focal length, or a K whose last row is not (0, 0, 1) is a ``CalibrationError``.
 - Numbers written as JSON strings (``"2183.4"``) are accepted; booleans are not; numbers too
   large for a float (``1e400``, a 400-digit integer) are errors, like NaN.
+- Magnitudes: entries of ``cam_K`` / ``P`` beyond ``MAX_PIXELS`` (1e7 px), of a rotation
+  beyond ``MAX_ROTATION_ENTRY`` (2) and translations beyond ``MAX_TRANSLATION_M`` (1e8 m)
+  are ``CalibrationError``s: such values are not calibrations, and products of them overflow.
 - ``virtuallidar_to_world``: the virtual-LiDAR frame has its x-y plane parallel to the ground
   and z up (FORMATS.md §3.2), so a rotation whose (orthonormalized) z axis is more than
   ``MAX_WORLD_TILT_DEG`` (60°) from world up, or points down, is a ``CalibrationError``.
@@ -52,6 +55,12 @@ P_TOLERANCE = 1e-4
 """Relative tolerance (of max(fx, fy)) for ``P[:, :3]`` to count as equal to ``cam_K``."""
 ORTHONORMAL_TOLERANCE = 1e-4
 """``max |R Rᵀ - I|`` above which a rotation is reported as not orthonormal."""
+MAX_ROTATION_ENTRY = 2.0
+"""Largest |entry| of a rotation; DAIR's worst non-orthonormal one has row norms ~0.83."""
+MAX_TRANSLATION_M = 1e8
+"""Largest |translation| (metres); UTM-sized world frames stay below 1e7."""
+MAX_PIXELS = 1e7
+"""Largest |entry| of ``cam_K`` / ``P`` (pixels); DAIR's fx is ~2200."""
 MAX_WORLD_TILT_DEG = 60.0
 """Largest angle between the virtual-LiDAR z axis and world up in ``virtuallidar_to_world``."""
 MAX_JSON_BYTES = 1024 * MiB
@@ -97,8 +106,12 @@ def _number(v: Any) -> float:
 
 
 def _matrix(path: Path, field: str, value: Any, shapes: tuple[tuple[int, ...], ...],
-            out_shape: tuple[int, ...]) -> np.ndarray:
-    """Reads nested lists of numbers of one of ``shapes``; returns float64 of ``out_shape``."""
+            out_shape: tuple[int, ...], *, bound: float | None = None) -> np.ndarray:
+    """Reads nested lists of numbers of one of ``shapes``; returns float64 of ``out_shape``.
+
+    ``bound``: largest accepted ``|entry|`` (entries beyond it are an error, so that products
+    of the matrices cannot overflow).
+    """
     try:
         arr = np.asarray(value, dtype=object)
         flat = [_number(v) for v in arr.reshape(-1)]
@@ -112,6 +125,9 @@ def _matrix(path: Path, field: str, value: Any, shapes: tuple[tuple[int, ...], .
     m = np.array(flat, dtype=np.float64).reshape(out_shape)
     if not np.all(np.isfinite(m)):
         raise CalibrationError("holds NaN or infinite values", path=path, field=field)
+    if bound is not None and np.max(np.abs(m), initial=0.0) > bound:
+        raise CalibrationError(f"holds {float(np.max(np.abs(m))):.3g}; no entry of a {field} "
+                               f"can exceed {bound:g} in magnitude", path=path, field=field)
     return m
 
 
@@ -175,9 +191,9 @@ def read_intrinsics(path: str | Path, *, notes: list[str] | None = None) -> Intr
                               field="calib_camera_intrinsic_path")
     P = None
     if "P" in d and d["P"] is not None:
-        P = _matrix(path, "P", d["P"], ((12,), (3, 4)), (3, 4))
+        P = _matrix(path, "P", d["P"], ((12,), (3, 4)), (3, 4), bound=MAX_PIXELS)
     if "cam_K" in d:
-        K = _matrix(path, "cam_K", d["cam_K"], ((9,), (3, 3)), (3, 3))
+        K = _matrix(path, "cam_K", d["cam_K"], ((9,), (3, 3)), (3, 3), bound=MAX_PIXELS)
         _check_K(path, "cam_K", K)
     elif P is not None:
         K = P[:, :3].copy()
@@ -243,8 +259,10 @@ def read_extrinsic(path: str | Path, *, field: str | None = None,
     for key in ("rotation", "translation"):
         if key not in body:
             raise MissingDataError("missing", path=path, field=prefix + key)
-    R = _matrix(path, prefix + "rotation", body["rotation"], ((3, 3), (9,)), (3, 3))
-    t = _matrix(path, prefix + "translation", body["translation"], ((3, 1), (3,), (1, 3)), (3,))
+    R = _matrix(path, prefix + "rotation", body["rotation"], ((3, 3), (9,)), (3, 3),
+                bound=MAX_ROTATION_ENTRY)
+    t = _matrix(path, prefix + "translation", body["translation"], ((3, 1), (3,), (1, 3)), (3,),
+                bound=MAX_TRANSLATION_M)
     det = float(np.linalg.det(R))
     try:
         geometry.orthonormalize(R)

@@ -13,6 +13,7 @@ per-example wall-clock bound instead to catch pathological slowness.
 import json
 import math
 import re
+import shutil
 import time
 from pathlib import Path
 
@@ -27,19 +28,22 @@ from irujax.io import (
     index_dataset,
     read_calibration,
     read_extrinsic,
+    read_image,
     read_intrinsics,
     read_pcd,
     read_v2x_map,
 )
 from irujax.io.pcd import MAX_RANGE_M
 from tests.io.builders import INTRINSIC, TO_CAMERA, TO_WORLD, cloud, pcd_bytes
-from tests.reliability.corpus import MAP_DOC, base_dataset
+from tests.reliability.corpus import MAP_DOC, SIDE, base_dataset
 
 # examples per property (see RELIABILITY.md for the totals)
 PCD_EXAMPLES = 1000
 JSON_EXAMPLES = 250
 MAP_EXAMPLES = 250
 INFO_EXAMPLES = 120
+IMAGE_EXAMPLES = 200
+CLI_EXAMPLES = 100
 SLOW_S = 5.0  # no example may take this long (a hang or a huge allocation shows up here)
 
 FUZZ = dict(derandomize=True, deadline=None, database=None,
@@ -411,3 +415,119 @@ def test_data_info(info_root, data):
                 assert p.resolve().is_relative_to(real_root), p  # no link in this dataset
                 assert p.is_file()
             assert np.all(np.isfinite(r.calibration.projection))
+
+
+# -- images ----------------------------------------------------------------------------------
+
+
+def _image_seed(fmt: str, mode: str) -> bytes:
+    import io
+
+    from PIL import Image
+
+    a = np.random.default_rng(2).integers(0, 256, size=(48, 64, 3), dtype=np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(a).convert(mode).save(buf, format=fmt)
+    return buf.getvalue()
+
+
+IMAGE_SEEDS = [_image_seed("JPEG", "RGB"), _image_seed("JPEG", "L"), _image_seed("PNG", "RGB"),
+               _image_seed("PNG", "P"), _image_seed("JPEG", "CMYK")]
+
+
+@st.composite
+def mutated_image(draw) -> bytes:
+    data = bytearray(draw(st.sampled_from(IMAGE_SEEDS)))
+    for _ in range(draw(st.integers(1, 3))):
+        op = draw(st.sampled_from(["truncate", "flip", "set", "delete"]))
+        n = len(data)
+        if n == 0:
+            break
+        i = draw(st.integers(0, n - 1))
+        if op == "truncate":
+            del data[i:]
+        elif op == "flip":
+            data[i] ^= 1 << draw(st.integers(0, 7))
+        elif op == "set":
+            chunk = draw(st.binary(min_size=1, max_size=8))
+            data[i:i + len(chunk)] = chunk
+        else:
+            del data[i:i + draw(st.integers(1, 64))]
+    return bytes(data)
+
+
+@settings(max_examples=IMAGE_EXAMPLES, **FUZZ)
+@given(data=mutated_image(), check_size=st.integers(0, 3))
+def test_image_mutations(scratch, data, check_size):
+    p = scratch / "m.jpg"
+    p.write_bytes(data)
+    notes: list[str] = []
+    size = None if check_size == 0 else (64, 48)
+    image = _only_irujax_errors(read_image, p, expected_size=size, notes=notes)
+    if image is not None:
+        assert image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8
+        assert size is None or image.shape[:2] == (48, 64)
+        assert all("\n" not in n for n in notes)
+
+
+# -- the whole command -----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cli_root(tmp_path_factory) -> tuple[Path, Path]:
+    template = base_dataset(tmp_path_factory.mktemp("cli-template") / "V2X-Seq-SPD")
+    root = tmp_path_factory.mktemp("cli") / "V2X-Seq-SPD"
+    shutil.copytree(template, root)
+    return template, root
+
+
+_FRAME_FILES = {  # relative path -> strategy of replacement content (bytes)
+    f"{SIDE}/calib/camera_intrinsic/000001.json":
+        shaped_like(INTRINSIC, _INTRINSIC_VALUES).map(lambda d: _dump(d).encode()),
+    f"{SIDE}/calib/virtuallidar_to_camera/000001.json":
+        shaped_like(TO_CAMERA, _EXTRINSIC_VALUES).map(lambda d: _dump(d).encode()),
+    f"{SIDE}/calib/virtuallidar_to_world/000001.json":
+        shaped_like(TO_WORLD, _EXTRINSIC_VALUES).map(lambda d: _dump(d).encode()),
+    "maps/yizhuang06.json": map_docs.map(lambda d: _dump(d).encode()),
+    f"{SIDE}/velodyne/000001.pcd": mutated_pcd(),
+    f"{SIDE}/image/000001.jpg": mutated_image(),
+}
+
+
+def _listing(top: Path) -> list[tuple[str, int]]:
+    return sorted((str(p.relative_to(top)), p.stat().st_size) for p in top.rglob("*"))
+
+
+@settings(max_examples=CLI_EXAMPLES, **FUZZ)
+@given(data=st.data())
+def test_info_command(cli_root, data):
+    """``irujax info`` over a dataset with a few of frame 000001's files fuzzed: exit 0 with a
+    JSON report and a silent stderr, or exit 2 with one error line; never anything else."""
+    import contextlib
+    import io
+
+    from irujax.cli import main
+
+    template, root = cli_root
+    for rel in _FRAME_FILES:
+        shutil.copyfile(template / rel, root / rel)
+    chosen = data.draw(st.lists(st.sampled_from(sorted(_FRAME_FILES)), min_size=1, max_size=2,
+                                unique=True))
+    for rel in chosen:
+        (root / rel).write_bytes(data.draw(_FRAME_FILES[rel]))
+    before = _listing(root.parent)
+    out, err = io.StringIO(), io.StringIO()
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main(["info", str(root), "--all", "--json"])
+    assert time.perf_counter() - t0 < SLOW_S
+    assert _listing(root.parent) == before
+    out, err = out.getvalue(), err.getvalue()
+    event(f"info: exit {rc}")
+    if rc == 0:
+        assert err == "", err
+        assert json.loads(out)["num_frames"] >= 1
+    else:
+        assert rc == 2, (rc, err)
+        lines = err.splitlines()
+        assert out == "" and len(lines) == 1 and lines[0].startswith("irujax: error: "), err
