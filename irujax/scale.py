@@ -33,8 +33,9 @@ existing output) is not, because it would fail again. Failed tasks are reported 
 manifest (``failures``, one line each) without stopping the others.
 
 Test hook: when the environment variable ``IRUJAX_TEST_CRASH_DIR`` names a folder, a Ray
-actor about to map sequence ``NAME`` that finds the file ``NAME.crash`` there renames it to
-``NAME.crashed`` and kills its own process (``os._exit``), as a crashed worker would. Nothing
+actor about to map sequence ``NAME`` that finds the file ``NAME.crash`` there kills its own
+process (``os._exit``), as a crashed worker would. The file holds how many times to crash
+(empty: once); it counts down and is renamed to ``NAME.crashed`` at the last crash. Nothing
 happens unless such a file exists.
 """
 
@@ -494,9 +495,14 @@ def _maybe_crash(name: str) -> None:
         return
     marker = Path(folder) / f"{name}.crash"
     try:
-        os.replace(marker, marker.with_suffix(".crashed"))
+        text = marker.read_text().strip()
     except FileNotFoundError:
         return
+    left = (int(text) if text else 1) - 1
+    if left > 0:
+        marker.write_text(str(left))
+    else:
+        os.replace(marker, marker.with_suffix(".crashed"))
     os._exit(17)
 
 
@@ -524,6 +530,13 @@ class MapperActor:
         return map_one(task, self.job)
 
 
+def _ray_failure(e: BaseException, retries: int) -> dict:
+    """The result of a task Ray could not run (its worker died ``retries + 1`` times)."""
+    return {"status": "failed", "elements": None, "seconds": None, "modality": None,
+            "notes": [], "error": f"{_one_line(e)} (Ray retried it {retries} time(s))",
+            "retryable": False, "fatal": False, "host": None}  # fmt: skip
+
+
 def _run_ray(tasks: list[SequenceTask], job: MapJob, retries: int, *, address: str | None,
              num_gpus_per_task: float | None, num_cpus_per_task: float):  # fmt: skip
     ray = import_ray()
@@ -542,14 +555,17 @@ def _run_ray(tasks: list[SequenceTask], job: MapJob, retries: int, *, address: s
                         num_cpus_per_task=num_cpus_per_task)  # fmt: skip
         log.info("Ray: %d mapping actor(s), %g CPU + %g GPU each", ap.actors, ap.num_cpus,
                  ap.num_gpus)  # fmt: skip
+        # An actor process that dies is restarted and its task retried, up to `retries`
+        # times in the actor's life; an actor Ray gave up on is replaced by a fresh one
+        # (at most once per task), so a sequence that kills every worker fails alone.
         options: dict[str, Any] = {"num_cpus": ap.num_cpus, "num_gpus": ap.num_gpus,
-                                   "max_restarts": -1, "max_task_retries": retries}  # fmt: skip
+                                   "max_restarts": retries, "max_task_retries": retries}  # fmt: skip
         if ap.env_vars:
             options["runtime_env"] = {"env_vars": ap.env_vars}
         Actor = ray.remote(MapperActor)
-        actors = [Actor.options(**options).remote(job) for _ in range(ap.actors)]
+        idle = [Actor.options(**options).remote(job) for _ in range(ap.actors)]
+        spare = len(tasks)
         queue = collections.deque((t, 1) for t in tasks)
-        idle = list(actors)
         pending: dict[Any, tuple[SequenceTask, Any, int]] = {}
 
         def submit():
@@ -562,13 +578,18 @@ def _run_ray(tasks: list[SequenceTask], job: MapJob, retries: int, *, address: s
         while pending:
             (ref,), _ = ray.wait(list(pending), num_returns=1)
             task, actor, attempt = pending.pop(ref)
-            idle.append(actor)
             try:
                 res = ray.get(ref)
-            except ray.exceptions.RayError as e:  # Ray gave up: the actor died too often
-                res = {"status": "failed", "elements": None, "seconds": None, "modality": None,
-                       "notes": [], "error": _one_line(e), "retryable": False, "fatal": False,
-                       "host": None}  # fmt: skip
+                idle.append(actor)
+            except ray.exceptions.RayError as e:
+                res = _ray_failure(e, retries)
+                if isinstance(e, ray.exceptions.RayActorError):
+                    ray.kill(actor, no_restart=True)
+                    if spare > 0:
+                        spare -= 1
+                        idle.append(Actor.options(**options).remote(job))
+                else:
+                    idle.append(actor)
             if res["status"] != "done" and res["retryable"] and attempt <= retries:
                 log.info("%s: attempt %d failed (%s); retrying", task.name, attempt, res["error"])
                 queue.appendleft((task, attempt + 1))
@@ -578,6 +599,10 @@ def _run_ray(tasks: list[SequenceTask], job: MapJob, retries: int, *, address: s
                 if res["fatal"]:
                     return
             submit()
+        for task, attempt in queue:  # only when every actor was lost
+            res = _ray_failure(RuntimeError("no Ray worker left to map it"), retries)
+            res["attempts"] = attempt - 1
+            yield task, res
     finally:
         if started:
             ray.shutdown()

@@ -40,8 +40,12 @@ class SceneNetworks:
 
     width: int = W
     height: int = H
+    log_dir: str = ""  # when set, every load leaves a file <pid>-<n> there
 
     def load(self, cfg: pipeline.PipelineConfig) -> mapping.Networks:
+        if self.log_dir:
+            n = len(os.listdir(self.log_dir))
+            Path(self.log_dir, f"{os.getpid()}-{n}").touch()
         cam, bev_net = scene.networks(scene.calibration(self.width, self.height))
         return mapping.Networks(cam, bev_net)
 
@@ -212,7 +216,11 @@ def test_local_equals_map_reports_corrupt_and_resumes(datasets, reference, tmp_p
     tasks, failures = _plan(datasets)
     job = scale.MapJob(out=out, cfg=_cfg(), networks=SceneNetworks())
     seen = []
+    loads = tmp_path / "loads"
+    loads.mkdir()
+    job = dataclasses.replace(job, networks=SceneNetworks(log_dir=str(loads)))
     manifest = scale.map_many(tasks, job, retries=1, on_result=seen.append)
+    assert len(os.listdir(loads)) == 1  # once for the run, not once per sequence
     recs = _records(manifest)
     assert [r["name"] for r in seen] == list(NAMES)
     for name in NAMES[:2]:
@@ -380,23 +388,34 @@ def test_ray_equals_map_survives_a_crash_and_resumes(ray_cluster, datasets, refe
     import jax
 
     (ray_cluster / f"{NAMES[1]}.crash").touch()  # b's worker dies on its first attempt
+    (ray_cluster / f"{NAMES[0]}.crash").write_text("3")  # a's on its first three
     out = tmp_path / "out"
+    loads = tmp_path / "loads"
+    loads.mkdir()
     tasks, _ = _plan(datasets)
-    job = scale.MapJob(out=out, cfg=_cfg(), networks=SceneNetworks(),
+    job = scale.MapJob(out=out, cfg=_cfg(), networks=SceneNetworks(log_dir=str(loads)),
                        compilation_cache=Path(jax.config.jax_compilation_cache_dir))  # fmt: skip
     manifest = scale.map_many(tasks, job, executor="ray", retries=1)
     recs = _records(manifest)
-    assert (ray_cluster / f"{NAMES[1]}.crashed").is_file()  # it did crash ...
-    for name in NAMES[:2]:  # ... and was retried
-        assert recs[name]["status"] == "done", recs[name]
-        assert_same_outputs(out / name, reference[name])
+    assert (ray_cluster / f"{NAMES[1]}.crashed").is_file()  # b did crash ...
+    assert recs[NAMES[1]]["status"] == "done", recs[NAMES[1]]  # ... and was retried
+    assert_same_outputs(out / NAMES[1], reference[NAMES[1]])
+    # a killed its worker twice (the first try and Ray's one retry): reported, others go on
+    assert recs[NAMES[0]]["status"] == "failed"
+    assert "Ray retried it 1 time(s)" in recs[NAMES[0]]["error"]
+    assert (ray_cluster / f"{NAMES[0]}.crash").read_text() == "1"
     assert recs[NAMES[2]]["status"] == "failed"
     assert "no frame of the sequence could be read" in recs[NAMES[2]]["error"]
-    assert [f["name"] for f in manifest["failures"]] == [NAMES[2]]
-    assert not any(p.name.endswith(".partial") for p in out.iterdir())
+    assert [f["name"] for f in manifest["failures"]] == [NAMES[0], NAMES[2]]
+    assert not (out / NAMES[0]).exists()
+    # networks are loaded once per worker process, never per task
+    pids = [p.name.split("-")[0] for p in loads.iterdir()]
+    assert len(pids) == len(set(pids))
 
     rerun = _records(scale.map_many(tasks, job, executor="ray", retries=1))
-    assert [rerun[n]["status"] for n in NAMES] == ["skipped", "skipped", "failed"]
+    assert [rerun[n]["status"] for n in NAMES] == ["done", "skipped", "failed"]
+    assert_same_outputs(out / NAMES[0], reference[NAMES[0]])
+    assert not any(p.name.endswith(".partial") for p in out.iterdir())
 
 
 def test_ray_refuses_loaded_networks(ray_cluster, datasets, tmp_path):
