@@ -350,18 +350,16 @@ def render_movers(
 # ------------------------------------------------------------------------------------------
 
 
-def _gauss_kernel(sigma: float, radius: int):
-    x = np.arange(-radius, radius + 1, dtype=np.float64)
-    k = np.exp(-0.5 * (x / max(sigma, 1e-3)) ** 2)
-    return (k / k.sum()).astype(np.float32)
+BLUR_RADIUS = 3
 
 
-def blur(img, sigma: float):
-    """Separable Gaussian blur of an (H, W, 3) image (static ``sigma`` in pixels)."""
-    if sigma < 0.15:
-        return img
-    r = int(np.ceil(2.5 * sigma))
-    k = jnp.asarray(_gauss_kernel(sigma, r))
+def blur(img, sigma):
+    """Separable Gaussian blur of an (H, W, 3) image; ``sigma`` in pixels may be traced (the
+    kernel radius is fixed at ``BLUR_RADIUS``)."""
+    r = BLUR_RADIUS
+    x = jnp.arange(-r, r + 1, dtype=jnp.float32)
+    k = jnp.exp(-0.5 * (x / jnp.maximum(sigma, 1e-3)) ** 2)
+    k = k / jnp.sum(k)
     pad = jnp.pad(img, ((r, r), (r, r), (0, 0)), mode="edge")
     H, W = img.shape[:2]
     acc = jnp.zeros((H + 2 * r, W, 3), img.dtype)
@@ -386,8 +384,7 @@ def develop(
     exposure: Float[Array, ""],
     style: Float[Array, "16"],
     noise: Float[Array, "h w 3"],
-    *,
-    blur_sigma: float,
+    blur_sigma: Float[Array, ""],
 ) -> Float[Array, "h w 3"]:
     """Camera: exposure, Poisson-Gaussian noise, vignetting, blur, colour, tone curve -> [0, 1]."""
     H, W = radiance.shape[:2]

@@ -873,7 +873,7 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
             pass  # bike lanes painted only (no separators)
         # trees along the sidewalk on both sides
         sw = style["sidewalk_width"]
-        spacing = float(rng.uniform(6.0, 12.0))
+        spacing = float(rng.uniform(8.0, 16.0))
         if rng.random() < 0.8:
             for sgn, v_k in ((1, a.v_left), (-1, a.v_right)):
                 v = v_k + sgn * (sw * float(rng.uniform(0.4, 0.8)))
@@ -921,9 +921,9 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
         obj.cylinders.append((p, (0.0, 0.06), 0.22, cone))
     # buildings beyond the sidewalks (not on the road, not near the sensor)
     bmat_g = rng.uniform(0.15, 0.5)
-    for _ in range(int(rng.integers(3, 10))):
+    for _ in range(int(rng.integers(2, 7))):
         for _try in range(20):
-            dist = float(rng.uniform(70, 230))
+            dist = float(rng.uniform(90, 240))
             az = float(rng.uniform(-1.0, 1.0))
             p = np.array([dist * math.cos(az), dist * math.sin(az)])
             w, d = rng.uniform(8, 40, 2)
@@ -931,7 +931,7 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
             poly = shapely.Polygon(p + (np.array([[-w, -d], [w, -d], [w, d], [-w, d]]) / 2) @ np.array(
                 [[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]]))
             if poly.distance(road) > style["sidewalk_width"] + 3.0:
-                h = float(np.exp(rng.uniform(math.log(6.0), math.log(45.0))))
+                h = float(np.exp(rng.uniform(math.log(6.0), math.log(35.0))))
                 g = float(np.clip(bmat_g * rng.uniform(0.7, 1.3), 0.08, 0.6))
                 tint = rng.uniform(0.9, 1.1, 3)
                 mat = Material(top=tuple(g * 0.8 * tint), side=tuple(g * tint), rho=float(rng.uniform(0.2, 0.5)))

@@ -4,14 +4,16 @@
 step ``dφ`` puts ``ρ(d) = h / ((h² + d²) · d · dθ · dφ)`` points per m² on flat ground at
 distance ``d``. ``elevation_table`` inverts that: starting at the lowest beam it places each next
 beam ``dθ(d) = h / ((h² + d²) d ρ(d) dφ)`` higher, for a target density ``ρ(d)`` (default: the
-exponential fitted to the paper's Table 5, ``A exp(-d / 25.5 m)``, scaled), until the ground
-band ends; the remaining lines are spread evenly up to the top of the field of view. The table
-is explicit (degrees, as firmware stores it).
+paper's Table 5 interpolated, scaled, see ``target_density``), until the ground band ends; the
+far ground and the upper field of view get coarse fixed steps. The table is explicit (degrees,
+as firmware stores it).
 
 **Intensity** (calibrated reflectivity; the sensor removes the 1/R² term, the incidence term
 stays): ``r = ρ_d cos α + ρ_retro cos(α)^0.3`` (glass beads in paint retro-reflect towards
-grazing), reported as ``I = clip(gain · r^γ, 0, 1)`` with a per-sensor gain and a low-value
-boosting exponent, times log-normal noise, quantised to k/255.
+grazing), reported as ``I = clip(gain · r^γ, 0, 1)`` with a per-sensor gain 5-8 and γ near 1,
+times log-normal noise, quantised to k/255. (A real DAIR-V2X-C infrastructure scan has ground
+intensity medians falling from ~0.25 at 15-25 m to ~0.06 at 55-65 m and paint saturating near
+1.0; the defaults reproduce that.)
 
 **Drop-outs.** A return needs raw power ``r / R² · exp(-2 κ R)`` above the power of a 10 %
 target at ``R_min`` (220-260 m); around the threshold the keep probability is logistic in the
@@ -55,8 +57,8 @@ class LidarSpec:
     R_tilt: np.ndarray
     max_range: float = 280.0
     fov_deg: float = 100.0
-    gain: float = 0.6
-    gamma: float = 0.5
+    gain: float = 6.5
+    gamma: float = 1.0
     intensity_noise: float = 0.15
     rho_min: float = 0.1
     r_min: float = 240.0
@@ -81,10 +83,27 @@ class LidarSpec:
         return d @ np.asarray(self.R_tilt, float).T
 
 
+_BAND_CENTRES = np.array([20.0, 30.0, 40.0, 50.0, 60.0])
+_BAND_DENSITY = np.array([54.0, 42.0, 25.0, 20.0, 11.0])
+
+
 def paper_density(d: np.ndarray, scale: float = 1.0) -> np.ndarray:
-    """The exponential fit to the paper's Table 5 (54/42/25/20/11 pts/m² at 20..60 m):
-    ``126 exp(-d / 25.5)`` pts/m², times ``scale``."""
-    return scale * 126.0 * np.exp(-np.asarray(d, float) / 25.5)
+    """The paper's Table 5 (54/42/25/20/11 pts/m² in the 10 m bands centred at 20..60 m) as a
+    function of distance: log-linear between band centres, extrapolated with the exponential
+    fit's slope (``exp(-d / 25.5 m)``) outside; times ``scale``."""
+    d = np.asarray(d, float)
+    logd = np.interp(d, _BAND_CENTRES, np.log(_BAND_DENSITY))
+    logd = np.where(d < 20.0, np.log(54.0) - (d - 20.0) / 25.5, logd)
+    logd = np.where(d > 60.0, np.log(11.0) - (d - 60.0) / 25.5, logd)
+    return scale * np.exp(logd)
+
+
+def target_density(d: np.ndarray, scale: float = 0.6) -> np.ndarray:
+    """The beam table's design density: ``scale`` times the paper's fit, raised by up to 30 %
+    beyond 45 m where weak asphalt returns start to drop out (so that the *measured* density
+    keeps the paper's shape)."""
+    d = np.asarray(d, float)
+    return paper_density(d, scale) * (1.0 + 0.3 * np.clip((d - 45.0) / 20.0, 0.0, 1.0))
 
 
 PAPER_TABLE5 = {"15-25": 54.0, "25-35": 42.0, "35-45": 25.0, "45-55": 20.0, "55-65": 11.0}
@@ -98,7 +117,9 @@ def elevation_table(
     fov_deg: tuple[float, float] = (-20.0, 20.0),
     azimuth_step_deg: float = 0.2,
     density=None,
-    d_far: float = 120.0,
+    d_far: float = 75.0,
+    far_step_deg: float = 0.45,
+    upper_step_deg: float = 0.25,
     min_step_deg: float = 0.02,
     max_step_deg: float = 0.6,
 ) -> np.ndarray:
@@ -106,11 +127,16 @@ def elevation_table(
     ``density(d)`` pts/m² for a sensor ``height`` m above the ground.
 
     Integrates ``dN/dθ = 1/dθ(θ)`` from the bottom of the field of view up to the depression
-    angle of ``d_far``; the lines left over are spread evenly up to the top. Raises
-    ``ValueError`` if the ground band alone needs more than ``num_lines`` lines.
+    angle of ``d_far``; from there to the horizon the lines are ``far_step_deg`` apart (far
+    ground returns little: asphalt drops out beyond ~80 m), and above the horizon
+    ``upper_step_deg`` apart up to the top of the field of view (buildings and trees there need
+    no fine spacing); ``num_lines`` is the maximum (300 as DAIR's): lines that would not fit
+    are not made, and if the upper part would need more than the lines left, the lines left
+    are spread evenly over it. Raises ``ValueError`` if the ground band alone needs more than
+    ``num_lines`` lines.
     """
     if density is None:
-        density = lambda d: paper_density(d, 0.6)  # noqa: E731
+        density = target_density
     lo, hi = fov_deg
     dphi = math.radians(azimuth_step_deg)
     th = math.radians(lo)
@@ -126,31 +152,44 @@ def elevation_table(
         lines.append(math.degrees(th))
     if len(lines) > num_lines:
         raise ValueError(f"the ground band needs {len(lines)} lines > {num_lines}")
+    far = list(np.arange(lines[-1] + far_step_deg, 0.0, far_step_deg))
+    lines += far[: max(0, num_lines - len(lines))]
     rest = num_lines - len(lines)
-    start = lines[-1]
     if rest > 0:
-        upper = np.linspace(start, hi, rest + 1)[1:]
-        lines += list(upper)
+        n_up = int(math.floor((hi - lines[-1]) / upper_step_deg))
+        if n_up > rest:
+            lines += list(np.linspace(lines[-1], hi, rest + 1)[1:])
+        else:
+            lines += list(lines[-1] + upper_step_deg * np.arange(1, n_up + 1))
     return np.asarray(lines, np.float64)
 
 
 def draw_lidar(rng: np.random.Generator, origin: np.ndarray, height: float, *,
                num_lines: int = 300, azimuth_step_deg: float = 0.2,
-               density_scale: float = 0.6, jitter: bool = False) -> LidarSpec:
-    """A randomised DAIR-like roadside LiDAR (100° x 40°, 300 lines, horizon-dense)."""
+               density_scale: float = 0.64, jitter: bool = False) -> LidarSpec:
+    """A randomised DAIR-like roadside LiDAR (100° x 40°, 300 lines, horizon-dense).
+
+    The 40° vertical field of view is pitched down just enough for the lowest beam to reach
+    the ground 13-15 m out (a level ±20° sensor on a 7.5 m pole would see nothing closer than
+    20 m); the table is given in the level frame. A further small tilt (±1°) is applied to the
+    rays.
+    """
+    d_near = float(rng.uniform(13.0, 15.0))
+    pitch = max(0.0, math.degrees(math.atan2(height, d_near)) - 20.0)
     tilt = np.radians(rng.uniform(-1.0, 1.0, 2))
     cx, sx = math.cos(tilt[0]), math.sin(tilt[0])
     cy, sy = math.cos(tilt[1]), math.sin(tilt[1])
     Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
     Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    scale = density_scale * float(rng.uniform(0.95, 1.1))
+    scale = density_scale * float(rng.uniform(0.97, 1.08))
     el = elevation_table(height, num_lines=num_lines, azimuth_step_deg=azimuth_step_deg,
-                         density=lambda d: paper_density(d, scale))
+                         fov_deg=(-20.0 - pitch, 20.0 - pitch),
+                         density=lambda d: target_density(d, scale))
     half = 50.0
     az = np.arange(-half, half + 1e-9, azimuth_step_deg)
     return LidarSpec(
         elevations_deg=el, azimuths_deg=az, origin=np.asarray(origin, float), R_tilt=Ry @ Rx,
-        gain=float(rng.uniform(0.5, 0.7)), gamma=float(rng.uniform(0.45, 0.6)),
+        gain=float(rng.uniform(5.0, 8.0)), gamma=float(rng.uniform(0.9, 1.1)),
         intensity_noise=float(rng.uniform(0.1, 0.2)), r_min=float(rng.uniform(220.0, 260.0)),
         random_drop=float(rng.uniform(0.01, 0.03)), range_sigma0=float(rng.uniform(0.015, 0.02)),
         atmosphere=float(rng.uniform(0.0005, 0.002)), divergence_deg=float(rng.uniform(0.04, 0.09)),

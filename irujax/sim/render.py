@@ -1,18 +1,20 @@
 """Frame rendering: camera image + label image + LiDAR cloud of one scene at one instant.
 
-``Renderer(scene)`` does the per-sequence work once (static camera render, static LiDAR hits
-and their surface samples, auto exposure, a noise tile, the jitted per-frame programs) and
+``Renderer(scene)`` does the per-sequence work once, lazily per sensor (static camera render,
+auto exposure and a noise tile; static LiDAR hits and their surface samples) and
 ``renderer.frame(i)`` produces frame ``i``; ``render_frame(scene, i)`` does the same with a
-renderer cached per scene.
+renderer cached per scene. The dense programs are jitted once at module level and take every
+array as an argument, so scenes with the same (bucketed) shapes share compiled code.
 
 LiDAR frame: rays from the beam table (re-jittered per frame when the scene asks for it) are
 cast against the movers (and, with jitter, the static world again); the nearest hit wins. Per
-return: reflectivity (paint: the box-filtered surface over the beam spot on the ground;
-objects: their material) -> calibrated intensity, detection probability, range noise, random
-drop, crop to x >= 0 and the ±50° field of view, quantisation to k/255.
+return: reflectivity (ground: the box-filtered surface over the beam spot; objects: their
+material) -> calibrated intensity, detection probability, range noise, random drop, crop to
+x >= 0 and the ±50° field of view, quantisation to k/255.
 """
 
 import dataclasses
+import functools
 import math
 import weakref
 
@@ -40,22 +42,23 @@ class FrameOutput:
       point_class: (N,) uint8 map class of the paint under the beam spot (0 elsewhere).
       point_ground: (N,) bool, the return came from the ground surface.
       camera_occlusion: fraction of road pixels (static ground view) hidden by movers.
-      lidar_occlusion: fraction of road returns 15-65 m hidden by movers.
+      lidar_occlusion: fraction of road rays 15-65 m whose ground is hidden by movers.
       overflow: tiles whose mover candidate lists overflowed (0 normally).
     """
 
-    image: np.ndarray
-    label: np.ndarray
-    points: np.ndarray
-    intensity: np.ndarray
-    point_class: np.ndarray
-    point_ground: np.ndarray
+    image: np.ndarray | None
+    label: np.ndarray | None
+    points: np.ndarray | None
+    intensity: np.ndarray | None
+    point_class: np.ndarray | None
+    point_ground: np.ndarray | None
     camera_occlusion: float
     lidar_occlusion: float
     overflow: int
 
 
-def _mover_arrays(boxes, cyls, cap_b, cap_c):
+def mover_arrays(boxes, cyls, cap_b: int, cap_c: int):
+    """Device primitives + material rows of one frame's movers, padded to capacities."""
     nb, nc = len(boxes), len(cyls)
     if nb > cap_b or nc > cap_c:
         raise ValueError(f"movers exceed capacity ({nb}/{cap_b} boxes, {nc}/{cap_c} cylinders)")
@@ -89,8 +92,43 @@ def _interp_plan(plan: traffic_mod.TrafficPlan, f: float) -> traffic_mod.Traffic
 
 
 # ------------------------------------------------------------------------------------------
-# LiDAR programs (jitted once per renderer)
+# Jitted programs
 # ------------------------------------------------------------------------------------------
+
+_render_static = jax.jit(cam.render_static)
+
+
+@functools.partial(jax.jit, static_argnames=("width", "height"))
+def _camera_frame(static_img, origin, movers, box_mat, cyl_mat, ground, P, light, style, exposure,
+                  noise_tile, noise_offset, blur_sigma, road, *, width, height):
+    img = cam.render_movers(static_img, origin, movers, box_mat, cyl_mat, ground, P, light,
+                            width=width, height=height)
+    rad = cam.haze(img.radiance, jnp.where(img.covered > 0, 100.0, static_img.t), light)
+    rad = cam.from_tiles(rad, height, width)
+    noise = jax.lax.dynamic_slice(noise_tile, (noise_offset[0], noise_offset[1], 0), (height, width, 3))
+    out = cam.develop(rad, exposure, style, noise, blur_sigma)
+    rgb = jnp.round(out * 255.0).astype(jnp.uint8)
+    label = cam.from_tiles(img.label, height, width).astype(jnp.uint8)
+    occl = jnp.sum((img.covered > 0) & road) / jnp.maximum(jnp.sum(road), 1)
+    return rgb, label, occl, img.overflow
+
+
+# LiDAR parameter vector layout
+_LP = ("atmosphere", "rho_min", "r_min", "threshold_width", "random_drop", "max_range", "range_sigma0",
+       "range_sigma_k", "gain", "gamma", "intensity_noise", "fov", "divergence", "jitter")
+
+
+def lidar_param_vector(spec) -> np.ndarray:
+    d = dict(atmosphere=spec.atmosphere, rho_min=spec.rho_min, r_min=spec.r_min,
+             threshold_width=spec.threshold_width, random_drop=spec.random_drop, max_range=spec.max_range,
+             range_sigma0=spec.range_sigma0, range_sigma_k=spec.range_sigma_k, gain=spec.gain,
+             gamma=spec.gamma, intensity_noise=spec.intensity_noise, fov=spec.fov_deg,
+             divergence=math.radians(spec.divergence_deg), jitter=math.radians(spec.jitter_deg))
+    return np.array([d[k] for k in _LP], np.float32)
+
+
+def _lp(p, name):
+    return p[_LP.index(name)]
 
 
 def _spot_jacobian(d, t, normal, divergence):
@@ -104,32 +142,6 @@ def _spot_jacobian(d, t, normal, divergence):
     return jnp.stack([-hy * spot, hx * spot, hx * along, hy * along], -1)
 
 
-def _lidar_returns(origin, d, t, kind, index, normal, rho_d, retro, label, prims_mat, key, p):
-    """Intensity, detection, noise for hits; returns points, intensity, valid, class, ground."""
-    # object materials (static or mover) for object hits
-    cos_a = jnp.clip(jnp.abs(jnp.sum(d * normal, -1)), 1e-3, 1.0)
-    r = rho_d * cos_a + retro * cos_a**0.3
-    finite = jnp.isfinite(t)
-    R = jnp.where(finite, t, 1.0)
-    power = r / (R * R) * jnp.exp(-2.0 * p["atmosphere"] * R)
-    thresh = p["rho_min"] / (p["r_min"] ** 2)
-    snr = power / thresh
-    k1, k2, k3, k4 = jax.random.split(key, 4)
-    keep_p = jax.nn.sigmoid((snr - 1.0) / p["threshold_width"]) * (1.0 - p["random_drop"])
-    keep = finite & (jax.random.uniform(k1, t.shape) < keep_p) & (t < p["max_range"])
-    sigma = (p["range_sigma0"] + p["range_sigma_k"] * R) * (1.0 + 0.3 / jnp.sqrt(jnp.maximum(snr, 0.05)))
-    rn = R + sigma * jax.random.normal(k2, t.shape)
-    pts = origin + rn[:, None] * d
-    inten = p["gain"] * jnp.power(jnp.maximum(r, 1e-6), p["gamma"])
-    inten = inten * jnp.exp(p["intensity_noise"] * jax.random.normal(k3, t.shape))
-    q = jnp.clip(jnp.round(jnp.clip(inten, 0.0, 1.0) * 255.0), 0.0, 255.0) / 255.0
-    # crop like the real clouds: x >= 0 and within the horizontal field of view
-    az = jnp.degrees(jnp.arctan2(pts[:, 1], pts[:, 0]))
-    keep = keep & (pts[:, 0] >= 0.0) & (jnp.abs(az) <= 0.5 * p["fov"])
-    del k4, prims_mat, index
-    return pts, q, keep, jnp.where(kind == rc.KIND_GROUND, label, 0), kind == rc.KIND_GROUND
-
-
 def _object_rho(kind, index, hit_z, prims, box_mat, cyl_mat, sph_mat, normal):
     mat = cam.object_material(kind, index, box_mat, cyl_mat, sph_mat)
     z_rel = hit_z - cam.object_bottom(kind, index, prims)
@@ -137,165 +149,187 @@ def _object_rho(kind, index, hit_z, prims, box_mat, cyl_mat, sph_mat, normal):
     return rho, retro
 
 
+def lidar_static(origin, dirs, ground, prims, box_mat, cyl_mat, sph_mat, tables, params):
+    """Static-world hits of LiDAR rays with their reflectivity, retro, paint label, road flag."""
+    o = jnp.broadcast_to(origin, dirs.shape)
+    hit = rc.cast(o, dirs, prims, ground, t_max=1000.0)
+    p = o + jnp.where(jnp.isfinite(hit.t), hit.t, 0.0)[:, None] * dirs
+    jac = _spot_jacobian(dirs, hit.t, hit.normal, _lp(params, "divergence"))
+    surf = surface.evaluate(p[:, :2], jac, tables)
+    rho_o, retro_o = _object_rho(hit.kind, hit.index, p[:, 2], prims, box_mat, cyl_mat, sph_mat, hit.normal)
+    g = hit.kind == rc.KIND_GROUND
+    rho = jnp.where(g, surf.rho, rho_o)
+    retro = jnp.where(g, surf.retro, retro_o)
+    label = jnp.where(g, surf.label, 0)
+    road = g & (surf.region == surface.REGION_ROAD)
+    return hit, rho, retro, label, road
+
+
+_lidar_static = jax.jit(lidar_static)
+
+
+def lidar_returns(origin, d, t, kind, normal, rho_d, retro, label, key, p):
+    """Detection, range noise and calibrated intensity of hits (SIMULATOR.md §3.3-3.4)."""
+    cos_a = jnp.clip(jnp.abs(jnp.sum(d * normal, -1)), 1e-3, 1.0)
+    r = rho_d * cos_a + retro * cos_a**0.3
+    finite = jnp.isfinite(t)
+    R = jnp.where(finite, t, 1.0)
+    power = r / (R * R) * jnp.exp(-2.0 * _lp(p, "atmosphere") * R)
+    snr = power / (_lp(p, "rho_min") / (_lp(p, "r_min") ** 2))
+    k1, k2, k3 = jax.random.split(key, 3)
+    keep_p = jax.nn.sigmoid((snr - 1.0) / _lp(p, "threshold_width")) * (1.0 - _lp(p, "random_drop"))
+    keep = finite & (jax.random.uniform(k1, t.shape) < keep_p) & (t < _lp(p, "max_range"))
+    sigma = (_lp(p, "range_sigma0") + _lp(p, "range_sigma_k") * R) * (1.0 + 0.3 / jnp.sqrt(jnp.maximum(snr, 0.05)))
+    rn = R + sigma * jax.random.normal(k2, t.shape)
+    pts = origin + rn[:, None] * d
+    inten = _lp(p, "gain") * jnp.power(jnp.maximum(r, 1e-6), _lp(p, "gamma"))
+    inten = inten * jnp.exp(_lp(p, "intensity_noise") * jax.random.normal(k3, t.shape))
+    q = jnp.round(jnp.clip(inten, 0.0, 1.0) * 255.0) / 255.0
+    az = jnp.degrees(jnp.arctan2(pts[:, 1], pts[:, 0]))
+    keep = keep & (pts[:, 0] >= 0.0) & (jnp.abs(az) <= 0.5 * _lp(p, "fov"))
+    ground = kind == rc.KIND_GROUND
+    return pts, q, keep, jnp.where(ground, label, 0), ground
+
+
+@functools.partial(jax.jit, static_argnames=("jitter",))
+def _lidar_frame(origin, dirs, static_hit, movers, box_mat, cyl_mat, key, params, world, *, jitter):
+    if jitter:
+        kj, key = jax.random.split(key)
+        dirs = dirs + _lp(params, "jitter") * jax.random.normal(kj, dirs.shape)
+        dirs = dirs / jnp.linalg.norm(dirs, axis=-1, keepdims=True)
+        static_hit = lidar_static(origin, dirs, *world, params)
+    hit_s, rho_s, retro_s, label_s, road_s = static_hit
+    o = jnp.broadcast_to(origin, dirs.shape)
+    hm = rc.cast(o, dirs, movers, None, t_max=1000.0)
+    mv = hm.t < hit_s.t
+    pm = o + jnp.where(mv, hm.t, 0.0)[:, None] * dirs
+    rho_m, retro_m = _object_rho(hm.kind, hm.index, pm[:, 2], movers, box_mat, cyl_mat, cyl_mat[:1], hm.normal)
+    t = jnp.where(mv, hm.t, hit_s.t)
+    kind = jnp.where(mv, hm.kind, hit_s.kind)
+    normal = jnp.where(mv[:, None], hm.normal, hit_s.normal)
+    rho = jnp.where(mv, rho_m, rho_s)
+    retro = jnp.where(mv, retro_m, retro_s)
+    label = jnp.where(mv, 0, label_s)
+    pts, inten, valid, cls, ground = lidar_returns(origin, dirs, t, kind, normal, rho, retro, label, key, params)
+    dist = jnp.linalg.norm(jnp.where(jnp.isfinite(hit_s.t), hit_s.t, 0.0)[:, None] * dirs[:, :2], axis=-1)
+    band = road_s & (dist >= 15.0) & (dist < 65.0)
+    occl = jnp.sum(band & mv) / jnp.maximum(jnp.sum(band), 1)
+    return pts, inten, valid, cls, ground, occl
+
+
+# ------------------------------------------------------------------------------------------
+# Renderer
+# ------------------------------------------------------------------------------------------
+
+
 class Renderer:
-    """Per-sequence state and jitted per-frame programs for one scene."""
+    """Per-sequence state for one scene; camera and LiDAR parts are built on first use."""
 
     def __init__(self, scene: Scene):
         self.scene = scene
-        W, H = scene.camera.image_size
-        self.width, self.height = W, H
-        T_cl = scene.camera.T_cam_lidar
-        R_lidar_cam = T_cl[:3, :3].T
-        self.cam_origin = jnp.asarray(scene.camera.center, jnp.float32)
-        K = scene.camera.K
-        dirs = cam.pixel_rays(K, R_lidar_cam, W, H)
-        du = cam.pixel_rays(K, R_lidar_cam, W, H, du=0.5)
-        dv = cam.pixel_rays(K, R_lidar_cam, W, H, dv=0.5)
-        tile = lambda a: jnp.asarray(cam.to_tiles(a.astype(np.float32)))  # noqa: E731
-        self.light = jnp.asarray(scene.lighting.vector())
-        self.style_vec = jnp.asarray(scene.style.vector())
-        st = scene.static
-        self.static_img = jax.jit(cam.render_static)(
-            self.cam_origin, tile(dirs), tile(du), tile(dv), scene.ground, st.prims,
-            jnp.asarray(st.box_mat), jnp.asarray(st.cyl_mat), jnp.asarray(st.sph_mat), scene.tables,
-            self.light)
-        si = self.static_img
-        sun = np.asarray(cam.from_tiles(np.asarray(si.sun_rad), H, W))
-        sky = np.asarray(cam.from_tiles(np.asarray(si.sky_rad), H, W))
-        grd = np.asarray(cam.from_tiles(np.asarray(si.is_ground), H, W))
-        self.exposure = cam.auto_exposure(sun, sky, grd, scene.style.ev)
-        rng = np.random.default_rng(np.random.SeedSequence([scene.seed, 77]))
-        self.noise_tile = jnp.asarray(rng.standard_normal((H + 32, W + 32, 3), dtype=np.float32))
-        self.road_pixels = np.asarray(si.is_ground > 0.5) & self._road_mask_tiles()
-        self.P = jnp.asarray((K @ T_cl[:3]).astype(np.float32))
-        # mover capacities: the most any frame needs (bucketed)
+        self.width, self.height = scene.camera.image_size
         nb = nc = 1
         for f in range(scene.num_frames):
             b, c = traffic_mod.frame_primitives(scene.traffic, f, scene.ground_z)
             nb, nc = max(nb, len(b)), max(nc, len(c))
         self.cap_b = int(math.ceil(nb / 32) * 32)
         self.cap_c = int(math.ceil(nc / 32) * 32)
-        blur_sigma = scene.style.blur_sigma * W / 1920.0
-        self._camera_frame = jax.jit(self._camera_program, static_argnames=("blur_sigma",))
-        self._blur_sigma = float(round(blur_sigma, 2))
-        # LiDAR
-        ls = scene.lidar
-        self.lidar_params = dict(
-            atmosphere=ls.atmosphere, rho_min=ls.rho_min, r_min=ls.r_min,
-            threshold_width=ls.threshold_width, random_drop=ls.random_drop, max_range=ls.max_range,
-            range_sigma0=ls.range_sigma0, range_sigma_k=ls.range_sigma_k, gain=ls.gain,
-            gamma=ls.gamma, intensity_noise=ls.intensity_noise, fov=ls.fov_deg)
-        self.lidar_dirs = jnp.asarray(ls.directions().astype(np.float32))
-        self.lidar_origin = jnp.asarray(ls.origin.astype(np.float32))
-        self.divergence = math.radians(ls.divergence_deg)
-        self.jitter = math.radians(ls.jitter_deg)
-        self._lidar_static = None
-        if self.jitter == 0.0:
-            self._lidar_static = jax.jit(self._lidar_static_program)(self.lidar_dirs)
-        self._lidar_frame = jax.jit(self._lidar_program)
+        self._cam = None
+        self._lid = None
         self.key = jax.random.key(scene.seed % (2**31))
 
-    def _road_mask_tiles(self):
-        """Static ground pixels on the road (for the occlusion statistic)."""
-        si = self.static_img
-        sd = surface._sdf_lookup(si.point[..., 0].reshape(-1), si.point[..., 1].reshape(-1),
-                                 self.scene.tables.sdf, self.scene.tables.geometry)
-        return np.asarray(sd < 0).reshape(si.t.shape)
+    # -- static parts -------------------------------------------------------------------
 
-    # -- camera -------------------------------------------------------------------------
+    def camera_state(self) -> dict:
+        if self._cam is None:
+            sc = self.scene
+            W, H = self.width, self.height
+            T_cl = sc.camera.T_cam_lidar
+            R_lidar_cam = T_cl[:3, :3].T
+            K = sc.camera.K
+            tile = lambda a: jnp.asarray(cam.to_tiles(a.astype(np.float32)))  # noqa: E731
+            origin = jnp.asarray(sc.camera.center, jnp.float32)
+            light = jnp.asarray(sc.lighting.vector())
+            st = sc.static
+            si = _render_static(origin, tile(cam.pixel_rays(K, R_lidar_cam, W, H)),
+                                tile(cam.pixel_rays(K, R_lidar_cam, W, H, du=0.5)),
+                                tile(cam.pixel_rays(K, R_lidar_cam, W, H, dv=0.5)), sc.ground, st.prims,
+                                jnp.asarray(st.box_mat), jnp.asarray(st.cyl_mat), jnp.asarray(st.sph_mat),
+                                sc.tables, light)
+            sun = cam.from_tiles(np.asarray(si.sun_rad), H, W)
+            sky = cam.from_tiles(np.asarray(si.sky_rad), H, W)
+            grd = cam.from_tiles(np.asarray(si.is_ground), H, W)
+            sd = surface._sdf_lookup(si.point[..., 0].reshape(-1), si.point[..., 1].reshape(-1), sc.tables.sdf,
+                                     sc.tables.geometry).reshape(si.t.shape)
+            rng = np.random.default_rng(np.random.SeedSequence([sc.seed, 77]))
+            self._cam = dict(
+                static=si, origin=origin, light=light, style=jnp.asarray(sc.style.vector()),
+                exposure=cam.auto_exposure(sun, sky, grd, sc.style.ev),
+                noise=jnp.asarray(rng.standard_normal((H + 32, W + 32, 3), dtype=np.float32)),
+                road=(si.is_ground > 0.5) & (sd < 0), P=jnp.asarray((K @ T_cl[:3]).astype(np.float32)),
+                blur=jnp.float32(sc.style.blur_sigma * W / 1920.0))
+        return self._cam
 
-    def _camera_program(self, movers, box_mat, cyl_mat, noise_offset, flicker, *, blur_sigma):
-        sc = self.scene
-        img = cam.render_movers(self.static_img, self.cam_origin, movers, box_mat, cyl_mat, sc.ground,
-                                self.P, self.light, width=self.width, height=self.height)
-        rad = cam.haze(img.radiance, jnp.where(img.covered > 0, 100.0, self.static_img.t), self.light)
-        rad = cam.from_tiles(rad, self.height, self.width)
-        noise = jax.lax.dynamic_slice(self.noise_tile, (noise_offset[0], noise_offset[1], 0),
-                                      (self.height, self.width, 3))
-        out = cam.develop(rad, self.exposure * flicker, self.style_vec, noise, blur_sigma=blur_sigma)
-        rgb = jnp.round(out * 255.0).astype(jnp.uint8)
-        label = cam.from_tiles(img.label, self.height, self.width).astype(jnp.uint8)
-        road = jnp.asarray(self.road_pixels)
-        occl = jnp.sum((img.covered > 0) & road) / jnp.maximum(jnp.sum(road), 1)
-        return rgb, label, occl, img.overflow
-
-    # -- LiDAR --------------------------------------------------------------------------
-
-    def _lidar_static_program(self, dirs):
-        sc = self.scene
-        st = sc.static
-        o = jnp.broadcast_to(self.lidar_origin, dirs.shape)
-        hit = rc.cast(o, dirs, st.prims, sc.ground, t_max=1000.0)
-        p = o + jnp.where(jnp.isfinite(hit.t), hit.t, 0.0)[:, None] * dirs
-        jac = _spot_jacobian(dirs, hit.t, hit.normal, self.divergence)
-        surf = surface.evaluate(p[:, :2], jac, sc.tables)
-        rho_o, retro_o = _object_rho(hit.kind, hit.index, p[:, 2], st.prims, jnp.asarray(st.box_mat),
-                                     jnp.asarray(st.cyl_mat), jnp.asarray(st.sph_mat), hit.normal)
-        g = hit.kind == rc.KIND_GROUND
-        rho = jnp.where(g, surf.rho, rho_o)
-        retro = jnp.where(g, surf.retro, retro_o)
-        label = jnp.where(g, surf.label, 0)
-        road = g & (surf.region == surface.REGION_ROAD)
-        return hit, rho, retro, label, road
-
-    def _lidar_program(self, movers, box_mat, cyl_mat, key, static_hit):
-        sc = self.scene
-        p = self.lidar_params
-        dirs = self.lidar_dirs
-        if self.jitter > 0:
-            kj, key = jax.random.split(key)
-            dirs = dirs + self.jitter * jax.random.normal(kj, dirs.shape)
-            dirs = dirs / jnp.linalg.norm(dirs, axis=-1, keepdims=True)
-            hit_s, rho_s, retro_s, label_s, road_s = self._lidar_static_program(dirs)
-        else:
-            hit_s, rho_s, retro_s, label_s, road_s = static_hit
-        o = jnp.broadcast_to(self.lidar_origin, dirs.shape)
-        hm = rc.cast(o, dirs, movers, None, t_max=1000.0)
-        mv = hm.t < hit_s.t
-        pm = o + jnp.where(mv, hm.t, 0.0)[:, None] * dirs
-        rho_m, retro_m = _object_rho(hm.kind, hm.index, pm[:, 2], movers, box_mat, cyl_mat, cyl_mat[:1],
-                                     hm.normal)
-        t = jnp.where(mv, hm.t, hit_s.t)
-        kind = jnp.where(mv, hm.kind, hit_s.kind)
-        normal = jnp.where(mv[:, None], hm.normal, hit_s.normal)
-        rho = jnp.where(mv, rho_m, rho_s)
-        retro = jnp.where(mv, retro_m, retro_s)
-        label = jnp.where(mv, 0, label_s)
-        pts, inten, valid, cls, ground = _lidar_returns(self.lidar_origin, dirs, t, kind, None, normal, rho,
-                                                        retro, label, None, key, p)
-        dist = jnp.linalg.norm(hit_s.t[:, None] * dirs[:, :2], axis=-1)
-        band = road_s & (dist >= 15.0) & (dist < 65.0)
-        occl = jnp.sum(band & mv) / jnp.maximum(jnp.sum(band), 1)
-        return pts, inten, valid, cls, ground, occl
+    def lidar_state(self) -> dict:
+        if self._lid is None:
+            sc = self.scene
+            ls = sc.lidar
+            st = sc.static
+            params = jnp.asarray(lidar_param_vector(ls))
+            dirs = jnp.asarray(ls.directions().astype(np.float32))
+            origin = jnp.asarray(ls.origin.astype(np.float32))
+            world = (sc.ground, st.prims, jnp.asarray(st.box_mat), jnp.asarray(st.cyl_mat),
+                     jnp.asarray(st.sph_mat), sc.tables)
+            static_hit = _lidar_static(origin, dirs, *world, params)
+            self._lid = dict(params=params, dirs=dirs, origin=origin, world=world, static=static_hit,
+                             jitter=ls.jitter_deg > 0)
+        return self._lid
 
     # -- frames -------------------------------------------------------------------------
 
     def movers(self, fractional_frame: float):
         plan = _interp_plan(self.scene.traffic, fractional_frame)
         boxes, cyls = traffic_mod.frame_primitives(plan, 0, self.scene.ground_z)
-        return _mover_arrays(boxes, cyls, self.cap_b, self.cap_c)
+        return mover_arrays(boxes, cyls, self.cap_b, self.cap_c)
 
-    def frame(self, index: int) -> FrameOutput:
-        """Renders frame ``index`` (0-based)."""
+    def camera_frame(self, index: int):
+        """(rgb uint8 (H, W, 3), label uint8 (H, W), road occlusion, overflow) of frame ``index``
+        (movers at the image timestamp)."""
         sc = self.scene
-        if not 0 <= index < sc.num_frames:
-            raise ValueError(f"frame index {index} outside [0, {sc.num_frames})")
+        c = self.camera_state()
         frng = np.random.default_rng(np.random.SeedSequence([sc.seed, 1, index]))
         offset = sc.style.image_offset_us / 100_000.0
-        mv_cam = self.movers(min(index + offset, sc.num_frames - 1))
+        mv = self.movers(min(index + offset, sc.num_frames - 1))
         noise_offset = jnp.asarray(frng.integers(0, 32, 2), jnp.int32)
-        flicker = jnp.float32(1.0 + 0.02 * frng.standard_normal())
-        rgb, label, occ_c, overflow = self._camera_frame(*mv_cam, noise_offset, flicker,
-                                                         blur_sigma=self._blur_sigma)
-        mv_l = self.movers(float(index))
+        exposure = jnp.float32(c["exposure"] * (1.0 + 0.02 * frng.standard_normal()))
+        rgb, label, occ, overflow = _camera_frame(
+            c["static"], c["origin"], *mv, sc.ground, c["P"], c["light"], c["style"], exposure, c["noise"],
+            noise_offset, c["blur"], c["road"], width=self.width, height=self.height)
+        return np.asarray(rgb), np.asarray(label), float(occ), int(overflow)
+
+    def lidar_frame(self, index: int):
+        """(points, intensity, point_class, point_ground, road occlusion) of frame ``index``."""
+        s = self.lidar_state()
+        mv = self.movers(float(index))
         key = jax.random.fold_in(self.key, index)
-        pts, inten, valid, cls, ground, occ_l = self._lidar_frame(*mv_l, key, self._lidar_static)
+        pts, inten, valid, cls, ground, occ = _lidar_frame(
+            s["origin"], s["dirs"], s["static"], *mv, key, s["params"], s["world"], jitter=s["jitter"])
         valid = np.asarray(valid)
-        return FrameOutput(
-            image=np.asarray(rgb), label=np.asarray(label),
-            points=np.asarray(pts)[valid].astype(np.float32), intensity=np.asarray(inten)[valid].astype(np.float32),
-            point_class=np.asarray(cls)[valid].astype(np.uint8), point_ground=np.asarray(ground)[valid],
-            camera_occlusion=float(occ_c), lidar_occlusion=float(occ_l), overflow=int(overflow))
+        return (np.asarray(pts)[valid].astype(np.float32), np.asarray(inten)[valid].astype(np.float32),
+                np.asarray(cls)[valid].astype(np.uint8), np.asarray(ground)[valid], float(occ))
+
+    def frame(self, index: int, *, camera: bool = True, lidar: bool = True) -> FrameOutput:
+        """Renders frame ``index`` (0-based)."""
+        if not 0 <= index < self.scene.num_frames:
+            raise ValueError(f"frame index {index} outside [0, {self.scene.num_frames})")
+        img = lab = pts = inten = cls = grd = None
+        occ_c = occ_l = 0.0
+        overflow = 0
+        if camera:
+            img, lab, occ_c, overflow = self.camera_frame(index)
+        if lidar:
+            pts, inten, cls, grd, occ_l = self.lidar_frame(index)
+        return FrameOutput(img, lab, pts, inten, cls, grd, occ_c, occ_l, overflow)
 
 
 _RENDERERS: "weakref.WeakKeyDictionary[Scene, Renderer]" = weakref.WeakKeyDictionary()
@@ -310,6 +344,6 @@ def renderer_for(scene: Scene) -> Renderer:
     return r
 
 
-def render_frame(scene: Scene, index: int) -> FrameOutput:
+def render_frame(scene: Scene, index: int, *, camera: bool = True, lidar: bool = True) -> FrameOutput:
     """Camera image, label image and LiDAR cloud of frame ``index`` of ``scene``."""
-    return renderer_for(scene).frame(index)
+    return renderer_for(scene).frame(index, camera=camera, lidar=lidar)

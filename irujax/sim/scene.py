@@ -49,7 +49,7 @@ class SceneParams:
     lidar_jitter: bool = False
     lidar_lines: int = 300
     lidar_azimuth_step: float = 0.2
-    lidar_density_scale: float = 0.62
+    lidar_density_scale: float = 0.64
 
     def __post_init__(self):
         if self.busy is not None and not 0.0 <= self.busy <= 1.0:
@@ -197,6 +197,21 @@ def static_world(objects: L.StaticObjects, *, box_multiple=64, cyl_multiple=64, 
                        mats(s, 2, prims.spheres.center.shape[0]))
 
 
+def _clear_view(objects: L.StaticObjects, clearance: float = 22.0) -> L.StaticObjects:
+    """Drops tall furniture (trees, poles) within ``clearance`` metres in front of the pole:
+    installers keep the sensors' view free (kerbs and low hedges stay)."""
+
+    def blocks(xy, top):
+        r = math.hypot(xy[0], xy[1])
+        return top > 1.5 and r < clearance and xy[0] > -2.0
+
+    out = L.StaticObjects()
+    out.boxes = [b for b in objects.boxes if not blocks(b[0][:2], b[0][2] + b[1][2])]
+    out.cylinders = [c for c in objects.cylinders if not blocks(c[0], c[1][1])]
+    out.spheres = [s for s in objects.spheres if not blocks(s[0][:2], s[0][2] + s[1])]
+    return out
+
+
 def _lift_objects(objects: L.StaticObjects, ground_z) -> L.StaticObjects:
     """Places furniture on the ground surface (object z given relative to the ground)."""
     out = L.StaticObjects()
@@ -313,7 +328,7 @@ def make_scene(
 
     materials = surface.draw_base_materials(r_mat, layout.sidewalk_width)
     tables = surface.build_tables(layout, materials)
-    objects = _lift_objects(layout.objects, gz)
+    objects = _lift_objects(_clear_view(layout.objects), gz)
     world = static_world(objects)
 
     h_cam = float(r_sensor.uniform(5.5, 8.0))
@@ -341,3 +356,14 @@ def make_scene(
                  materials=materials, static=world, camera=camera, lidar=lidar, lighting=lighting,
                  style=style, traffic=plan, gt_map=gt, T_world_lidar=T_world_lidar, start_time_us=start,
                  num_frames=frames)
+
+
+def with_new_view(scene: Scene, rng: np.random.Generator, *, image_size: tuple[int, int] | None = None) -> Scene:
+    """The same intersection and traffic seen by a redrawn camera (height, pose, intrinsics),
+    lighting and camera style: cheap extra diversity for training images."""
+    size = image_size or scene.camera.image_size
+    z_ground = float(scene.ground_z(0.0, 0.0))
+    h_cam = float(rng.uniform(5.5, 8.0))
+    origin = np.array([0.0, 0.0, z_ground + h_cam - 0.5])
+    camera = _draw_camera(rng, size, origin, 0.5)
+    return dataclasses.replace(scene, camera=camera, lighting=_draw_lighting(rng), style=_draw_style(rng))

@@ -189,7 +189,6 @@ def road_sdf(road_polygon, *, x_range=(-40.0, 260.0), y_range=(-220.0, 220.0), r
     """Signed distance (metres, negative inside the road) on a raster indexed ``[ix, iy]``;
     returns ``(sdf, (x0, y0, res, nx, ny))``."""
     import cv2
-    from scipy import ndimage
 
     nx = int(round((x_range[1] - x_range[0]) / res))
     ny = int(round((y_range[1] - y_range[0]) / res))
@@ -202,8 +201,9 @@ def road_sdf(road_polygon, *, x_range=(-40.0, 260.0), y_range=(-220.0, 220.0), r
             h = ((np.asarray(hole.coords) - [x_range[0], y_range[0]]) / res - 0.5) * 16
             cv2.fillPoly(mask, [np.round(h).astype(np.int32)], 0, lineType=cv2.LINE_8, shift=4)
     inside = mask.astype(bool)
-    d_out = ndimage.distance_transform_edt(~inside)
-    d_in = ndimage.distance_transform_edt(inside)
+    # exact Euclidean distance (in cells) to the nearest cell of the other side
+    d_out = cv2.distanceTransform((~inside).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    d_in = cv2.distanceTransform(inside.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     sdf = np.where(inside, -(d_in - 0.5) * res, (d_out - 0.5) * res)
     return sdf.T.astype(np.float32), (float(x_range[0]), float(y_range[0]), float(res), nx, ny)
 
@@ -275,9 +275,18 @@ def build_tables(layout: L.Layout, materials: BaseMaterials) -> SurfaceTables:
     rlists, _ = bin_decals(rings, bounds=bounds)
     sdf, (sx0, sy0, sr, nsx, nsy) = road_sdf(layout.road_polygon)
     geom = np.array([cx0, cy0, cs, ncx, ncy, sx0, sy0, sr, nsx, nsy], np.float32)
-    return SurfaceTables(jnp.asarray(decal_table(polys).T), jnp.asarray(plists),
-                         jnp.asarray(decal_table(rings).T), jnp.asarray(rlists),
+    return SurfaceTables(jnp.asarray(_pad_rows(decal_table(polys), 128).T), jnp.asarray(_pad_rows(plists, 16384, -1)),
+                         jnp.asarray(_pad_rows(decal_table(rings), 32).T), jnp.asarray(_pad_rows(rlists, 16384, -1)),
                          jnp.asarray(sdf), jnp.asarray(geom), jnp.asarray(materials.vector()))
+
+
+def _pad_rows(a: np.ndarray, multiple: int, fill=0):
+    """Pads the first axis up to a multiple (bucketed shapes: few compiles across scenes)."""
+    n = a.shape[0]
+    m = max(multiple, -(-n // multiple) * multiple)
+    out = np.full((m,) + a.shape[1:], fill, a.dtype)
+    out[:n] = a
+    return out
 
 
 # ------------------------------------------------------------------------------------------
