@@ -12,7 +12,9 @@ reports four kinds of change:
   a crossing).
 - ``removed`` / ``added``: old / new elements left without a partner.
 
-Matching, per class (``eval.metrics.pairwise_instances`` gives the pair matrices):
+Matching, per class (the pair quantities of ``eval.metrics.pairwise_instances``, computed with
+the same ``eval.rasterize`` / ``eval.distance`` functions, skipping pairs too far apart to
+matter):
 
 1. Both maps are clipped to the patch and every element is rasterised alone
    (``eval.rasterize``), as the metrics do. Elements wholly outside the patch take no part;
@@ -49,7 +51,15 @@ import numpy as np
 
 from eval.rasterize import Patch, canvas_shape
 from irujax import atomic
-from irujax.types import CLASS_COLORS_RGB, CLASS_NAMES, MAP_CLASSES, GridSpec, MapClass, VectorMap
+from irujax.types import (
+    CLASS_COLORS_RGB,
+    CLASS_NAMES,
+    FRAME_LIDAR,
+    MAP_CLASSES,
+    GridSpec,
+    MapClass,
+    VectorMap,
+)
 
 log = logging.getLogger(__name__)
 
@@ -235,15 +245,6 @@ class MapDiff:
         }
 
 
-def _indexed(vmap: VectorMap) -> VectorMap:
-    """The map with every element's id replaced by its index (pairwise_instances reports ids)."""
-    return VectorMap(
-        tuple(dataclasses.replace(e, element_id=str(i)) for i, e in enumerate(vmap.elements)),
-        frame=vmap.frame,
-        meta=dict(vmap.meta),
-    )
-
-
 def _eid(vmap: VectorMap, index: int) -> str:
     return vmap.elements[index].element_id or str(index)
 
@@ -259,134 +260,159 @@ def _assign(cost: np.ndarray, feasible: np.ndarray) -> list[tuple[int, int]]:
     return [(int(r), int(k)) for r, k in zip(rows, cols, strict=True) if feasible[r, k]]
 
 
-def _overlaps(old: VectorMap, new: VectorMap, params: DiffParams):
-    """Clipped elements and filled 5-px instance pixels of both maps (for class changes)."""
+@dataclasses.dataclass(frozen=True, eq=False)
+class Instances:
+    """A map's elements in the patch, rasterised alone as the metrics do (METRICS.md §1.4).
+
+    Attributes:
+      index: each instance's position in the map's elements (clip order = map order).
+      cls_index: metric class index (0 lane_divider, 1 stop_line, 2 ped_crossing).
+      thin: pixel clouds drawn with ``distance_thickness`` (the distances).
+      band: pixel clouds drawn with ``overlap_thickness``, crossings as outlines (the IoU).
+      filled: flat pixels drawn with ``overlap_thickness``, crossings filled (class changes).
+    """
+
+    index: tuple[int, ...]
+    cls_index: tuple[int, ...]
+    thin: tuple[Any, ...]
+    band: tuple[Any, ...]
+    filled: tuple[np.ndarray, ...]
+
+
+def instances(vmap: VectorMap, params: DiffParams) -> Instances:
+    """``vmap`` clipped to the patch and rasterised (``eval.rasterize``) three ways."""
+    from eval.distance import PixelCloud
     from eval.rasterize import clip_map, rasterize_instances
 
-    shape = params.metric_params(params.overlap_thickness).canvas
-    out = []
-    for vmap in (old, new):
-        clipped = clip_map(vmap, params.patch, with_areas=True)
-        px = rasterize_instances(clipped, params.patch, shape,
-                                 thickness=params.overlap_thickness, fill=True)  # fmt: skip
-        out.append({e.element_index: p for e, p in zip(clipped, px, strict=True)})
-    return out
+    shape = canvas_shape(params.patch, params.resolution)
+    clipped = clip_map(vmap, params.patch, with_areas=True)
+
+    def draw(thickness: int, fill: bool = False) -> list[np.ndarray]:
+        return rasterize_instances(clipped, params.patch, shape, thickness=thickness, fill=fill)
+
+    return Instances(
+        index=tuple(e.element_index for e in clipped),
+        cls_index=tuple(e.cls_index for e in clipped),
+        thin=tuple(PixelCloud(px, shape[1]) for px in draw(params.distance_thickness)),
+        band=tuple(PixelCloud(px, shape[1]) for px in draw(params.overlap_thickness)),
+        filled=tuple(draw(params.overlap_thickness, fill=True)),
+    )
 
 
-def _cross_distance(old: VectorMap, new: VectorMap, i: int, j: int, params: DiffParams):
-    """(cd_old_to_new, cd_new_to_old) of two elements of different classes (1-px rasters)."""
-    from eval.distance import PixelCloud, instance_chamfer
-    from eval.rasterize import clip_map, rasterize_instances
+def pair_matrices(a: Instances, b: Instances, rows: list[int], cols: list[int],
+                  params: DiffParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``(d_ab, d_ba, iou)`` between instances ``rows`` of ``a`` and ``cols`` of ``b``.
 
-    shape = params.metric_params(params.distance_thickness).canvas
-    clouds = []
-    for vmap, k in ((old, i), (new, j)):
-        one = VectorMap((vmap.elements[k],), frame=vmap.frame)
-        px = rasterize_instances(clip_map(one, params.patch), params.patch, shape,
-                                 thickness=params.distance_thickness)  # fmt: skip
-        clouds.append(PixelCloud(px[0], shape[1]))
-    return instance_chamfer(clouds[0], clouds[1], params.resolution)
+    ``d_ab[r, k]`` is the mean distance from the pixels of ``a``'s instance to ``b``'s
+    (``eval.distance.instance_chamfer`` on the thin rasters), ``iou`` the IoU of the band
+    masks (``eval.distance.mask_iou``); equal to ``eval.metrics.pairwise_instances`` at those
+    thicknesses. Pairs that cannot matter are skipped (``inf`` distances, IoU 0): their band
+    masks are disjoint and the gap between their bounding boxes, a lower bound of every point
+    distance and so of both means, is at least ``2 * match_radius_m``.
+    """
+    from eval.distance import instance_chamfer, mask_iou
+
+    res = params.resolution
+    d_ab = np.full((len(rows), len(cols)), np.inf)
+    d_ba = np.full_like(d_ab, np.inf)
+    iou = np.zeros_like(d_ab)
+    for r, i in enumerate(rows):
+        for k, j in enumerate(cols):
+            if a.band[i].box_gap(b.band[j]) == 0.0:
+                iou[r, k] = mask_iou(a.band[i].flat, b.band[j].flat)
+            far = a.thin[i].box_gap(b.thin[j]) * res >= 2.0 * params.match_radius_m
+            if far and not iou[r, k]:
+                continue
+            d_ab[r, k], d_ba[r, k] = instance_chamfer(a.thin[i], b.thin[j], res)
+    return d_ab, d_ba, iou
 
 
 def diff_maps(old: VectorMap, new: VectorMap, *, params: DiffParams | None = None) -> MapDiff:
     """The element-level changes from ``old`` to ``new`` (both in the sensor frame).
 
     See the module docstring for the rules. The result does not depend on the order of the
-    elements in either map (up to exact ties between distances).
+    elements in either map (up to exact ties between distances). ``added`` / ``removed``
+    changes carry the distance to the nearest same-class element of the other map when one
+    lies within ``2 * match_radius_m`` (else None).
 
     Raises:
       ValueError: a map is not in the sensor frame.
     """
-    from eval.metrics import CLASS_KEYS, pairwise_instances
-    from eval.rasterize import clip_map
+    from eval.distance import instance_chamfer, mask_iou
 
     p = params if params is not None else DiffParams()
-    old_i, new_i = _indexed(old), _indexed(new)
-    far = pairwise_instances(old_i, new_i, params=p.metric_params(p.distance_thickness))
-    near = pairwise_instances(old_i, new_i, params=p.metric_params(p.overlap_thickness))
-    inside = {
-        "old": {e.element_index for e in clip_map(old_i, p.patch)},
-        "new": {e.element_index for e in clip_map(new_i, p.patch)},
-    }
+    for name, vmap in (("old", old), ("new", new)):
+        if vmap.frame != FRAME_LIDAR:
+            raise ValueError(f"the {name} map is in frame {vmap.frame!r}; compare maps in the "
+                             f"sensor frame {FRAME_LIDAR!r}")  # fmt: skip
+    A, B = instances(old, p), instances(new, p)
     changes: list[Change] = []
     unchanged: list[tuple[int, int, float]] = []
-    left_old: list[int] = []
+    left_old: list[int] = []  # instance positions in A / B
     left_new: list[int] = []
     nearest: dict[tuple[str, int], tuple[float, float, float, float]] = {}
-    for name, cls in zip(CLASS_KEYS, MAP_CLASSES, strict=True):
-        blk, iou_blk = far[name], near[name]
-        oi = [int(v) for v in blk["pred_ids"]]
-        ni = [int(v) for v in blk["gt_ids"]]
-        if iou_blk["pred_ids"] != blk["pred_ids"] or iou_blk["gt_ids"] != blk["gt_ids"]:
-            raise AssertionError("rasters of different thickness clipped to different elements")
-        n, m = len(oi), len(ni)
-        cd = np.asarray(blk["cd_bidirectional_avg"], np.float64).reshape(n, m)
-        d_on = np.asarray(blk["cd_pred_to_gt"], np.float64).reshape(n, m)
-        d_no = np.asarray(blk["cd_gt_to_pred"], np.float64).reshape(n, m)
-        iou = np.asarray(iou_blk["mask_iou"], np.float64).reshape(n, m)
+    for c in range(len(MAP_CLASSES)):
+        rows = [i for i, k in enumerate(A.cls_index) if k == c]
+        cols = [j for j, k in enumerate(B.cls_index) if k == c]
+        d_on, d_no, iou = pair_matrices(A, B, rows, cols, p)
+        cd = 0.5 * (d_on + d_no)
         pairs = _assign(cd, (cd < p.match_radius_m) | (iou > p.iou_threshold))
         for r, k in pairs:
-            i, j = oi[r], ni[k]
+            i, j = A.index[rows[r]], B.index[cols[k]]
             if cd[r, k] < p.threshold_m:
                 unchanged.append((i, j, float(cd[r, k])))
                 continue
             changes.append(Change(
-                "moved", old_index=i, new_index=j, old_class=cls, new_class=cls,
-                old_id=_eid(old, i), new_id=_eid(new, j), distance_m=float(cd[r, k]),
-                cd_old_to_new_m=float(d_on[r, k]), cd_new_to_old_m=float(d_no[r, k]),
-                iou=float(iou[r, k]),
+                "moved", old_index=i, new_index=j, old_class=MAP_CLASSES[c],
+                new_class=MAP_CLASSES[c], old_id=_eid(old, i), new_id=_eid(new, j),
+                distance_m=float(cd[r, k]), cd_old_to_new_m=float(d_on[r, k]),
+                cd_new_to_old_m=float(d_no[r, k]), iou=float(iou[r, k]),
             ))  # fmt: skip
         matched_r = {r for r, _ in pairs}
         matched_k = {k for _, k in pairs}
-        for r, i in enumerate(oi):
-            if r in matched_r:
-                continue
-            left_old.append(i)
-            if m:
-                k = int(np.argmin(cd[r]))
-                nearest[("old", i)] = (cd[r, k], d_on[r, k], d_no[r, k], iou[r, k])
-        for k, j in enumerate(ni):
-            if k in matched_k:
-                continue
-            left_new.append(j)
-            if n:
-                r = int(np.argmin(cd[:, k]))
-                nearest[("new", j)] = (cd[r, k], d_on[r, k], d_no[r, k], iou[r, k])
+        sides = (("old", rows, matched_r, cd), ("new", cols, matched_k, cd.T))
+        for side, idx, matched, mat in sides:
+            for r, pos in enumerate(idx):
+                if r in matched:
+                    continue
+                (left_old if side == "old" else left_new).append(pos)
+                if mat.shape[1] and np.isfinite(mat[r]).any():
+                    k = int(np.argmin(mat[r]))
+                    rk = (r, k) if side == "old" else (k, r)
+                    nearest[(side, pos)] = (cd[rk], d_on[rk], d_no[rk], iou[rk])
 
     # class changes among what the same-class matching left
     if left_old and left_new:
-        px_old, px_new = _overlaps(old_i, new_i, p)
         ov = np.zeros((len(left_old), len(left_new)))
-        feasible = np.zeros_like(ov, dtype=bool)
         for a, i in enumerate(left_old):
             for b, j in enumerate(left_new):
-                if old.elements[i].cls == new.elements[j].cls:
+                if A.cls_index[i] == B.cls_index[j]:
                     continue
-                pa, pb = px_old[i], px_new[j]
+                pa, pb = A.filled[i], B.filled[j]
                 inter = np.intersect1d(pa, pb, assume_unique=True).size
                 ov[a, b] = inter / max(1, min(pa.size, pb.size))
-                feasible[a, b] = ov[a, b] > p.class_overlap
-        from eval.distance import mask_iou
-
-        for a, b in _assign(-ov, feasible):
+        taken_old, taken_new = set(), set()
+        for a, b in _assign(-ov, ov > p.class_overlap):
             i, j = left_old[a], left_new[b]
-            d_on, d_no = _cross_distance(old_i, new_i, i, j, p)
+            d_on, d_no = instance_chamfer(A.thin[i], B.thin[j], p.resolution)
+            oi, nj = A.index[i], B.index[j]
             changes.append(Change(
-                "changed_class", old_index=i, new_index=j, old_class=old.elements[i].cls,
-                new_class=new.elements[j].cls, old_id=_eid(old, i), new_id=_eid(new, j),
+                "changed_class", old_index=oi, new_index=nj, old_class=old.elements[oi].cls,
+                new_class=new.elements[nj].cls, old_id=_eid(old, oi), new_id=_eid(new, nj),
                 distance_m=0.5 * (d_on + d_no), cd_old_to_new_m=d_on, cd_new_to_old_m=d_no,
-                iou=mask_iou(px_old[i], px_new[j]), overlap=float(ov[a, b]),
+                iou=mask_iou(A.filled[i], B.filled[j]), overlap=float(ov[a, b]),
             ))  # fmt: skip
-        taken_old = {c.old_index for c in changes if c.kind == "changed_class"}
-        taken_new = {c.new_index for c in changes if c.kind == "changed_class"}
+            taken_old.add(i)
+            taken_new.add(j)
         left_old = [i for i in left_old if i not in taken_old]
         left_new = [j for j in left_new if j not in taken_new]
-    for side, left, vmap in (("old", left_old, old), ("new", left_new, new)):
-        for i in left:
-            near_pair = nearest.get((side, i))
+    for side, left, inst, vmap in (("old", left_old, A, old), ("new", left_new, B, new)):
+        for pos in left:
+            near_pair = nearest.get((side, pos))
             d = dict(zip(("distance_m", "cd_old_to_new_m", "cd_new_to_old_m", "iou"),
                          (None,) * 4 if near_pair is None else map(float, near_pair),
                          strict=True))  # fmt: skip
+            i = inst.index[pos]
             cls = vmap.elements[i].cls
             if side == "old":
                 changes.append(Change("removed", old_index=i, old_class=cls, old_id=_eid(old, i),
@@ -404,8 +430,8 @@ def diff_maps(old: VectorMap, new: VectorMap, *, params: DiffParams | None = Non
         changes=tuple(sorted(changes, key=order)),
         unchanged=tuple(sorted(unchanged)),
         outside_patch={
-            "old": [i for i in range(len(old)) if i not in inside["old"]],
-            "new": [j for j in range(len(new)) if j not in inside["new"]],
+            "old": sorted(set(range(len(old))) - set(A.index)),
+            "new": sorted(set(range(len(new))) - set(B.index)),
         },
         params=p,
     )

@@ -191,6 +191,34 @@ def test_elements_outside_the_patch_are_not_compared():
                                                                 params=shifted))  # fmt: skip
 
 
+def test_pair_quantities_are_the_metrics_instance_distance():
+    """``pair_matrices`` equals ``eval.metrics.pairwise_instances`` (1-px CD, 5-px IoU) on
+    every pair it computes, and the pairs it skips are truly beyond ``2 * match_radius_m``."""
+    from eval.metrics import CLASS_KEYS, pairwise_instances
+
+    p = changes.DiffParams()
+    old, new = intersection(), edited()
+    thin = pairwise_instances(old, new, params=p.metric_params(p.distance_thickness))
+    band = pairwise_instances(old, new, params=p.metric_params(p.overlap_thickness))
+    A, B = changes.instances(old, p), changes.instances(new, p)
+    skipped = 0
+    for c, name in enumerate(CLASS_KEYS):
+        rows = [i for i, k in enumerate(A.cls_index) if k == c]
+        cols = [j for j, k in enumerate(B.cls_index) if k == c]
+        assert [old.elements[A.index[i]].element_id for i in rows] == thin[name]["pred_ids"]
+        assert [new.elements[B.index[j]].element_id for j in cols] == thin[name]["gt_ids"]
+        d_on, d_no, iou = changes.pair_matrices(A, B, rows, cols, p)
+        ref_on = np.array(thin[name]["cd_pred_to_gt"]).reshape(d_on.shape)
+        ref_no = np.array(thin[name]["cd_gt_to_pred"]).reshape(d_on.shape)
+        np.testing.assert_array_equal(iou, np.array(band[name]["mask_iou"]).reshape(iou.shape))
+        done = np.isfinite(d_on)
+        np.testing.assert_array_equal(d_on[done], ref_on[done])
+        np.testing.assert_array_equal(d_no[done], ref_no[done])
+        assert np.all(0.5 * (ref_on + ref_no)[~done] >= 2 * p.match_radius_m)
+        skipped += int((~done).sum())
+    assert skipped > 20  # the pruning is exercised
+
+
 def _best_matching(cost, feasible):
     """Brute force: over every one-to-one set of feasible pairs, the most pairs, then the
     smallest total cost."""
