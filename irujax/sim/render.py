@@ -41,6 +41,7 @@ class FrameOutput:
       intensity: (N,) float32 in [0, 1], multiples of 1/255.
       point_class: (N,) uint8 map class of the paint under the beam spot (0 elsewhere).
       point_ground: (N,) bool, the return came from the ground surface.
+      point_road: (N,) bool, a ground return on the road (kerb to kerb).
       camera_occlusion: fraction of road pixels (static ground view) hidden by movers.
       lidar_occlusion: fraction of road rays 15-65 m whose ground is hidden by movers.
       overflow: tiles whose mover candidate lists overflowed (0 normally).
@@ -52,6 +53,7 @@ class FrameOutput:
     intensity: np.ndarray | None
     point_class: np.ndarray | None
     point_ground: np.ndarray | None
+    point_road: np.ndarray | None
     camera_occlusion: float
     lidar_occlusion: float
     overflow: int
@@ -211,10 +213,11 @@ def _lidar_frame(origin, dirs, static_hit, movers, box_mat, cyl_mat, key, params
     retro = jnp.where(mv, retro_m, retro_s)
     label = jnp.where(mv, 0, label_s)
     pts, inten, valid, cls, ground = lidar_returns(origin, dirs, t, kind, normal, rho, retro, label, key, params)
+    road = ground & road_s
     dist = jnp.linalg.norm(jnp.where(jnp.isfinite(hit_s.t), hit_s.t, 0.0)[:, None] * dirs[:, :2], axis=-1)
     band = road_s & (dist >= 15.0) & (dist < 65.0)
     occl = jnp.sum(band & mv) / jnp.maximum(jnp.sum(band), 1)
-    return pts, inten, valid, cls, ground, occl
+    return pts, inten, valid, cls, ground, road, occl
 
 
 # ------------------------------------------------------------------------------------------
@@ -308,28 +311,30 @@ class Renderer:
         return np.asarray(rgb), np.asarray(label), float(occ), int(overflow)
 
     def lidar_frame(self, index: int):
-        """(points, intensity, point_class, point_ground, road occlusion) of frame ``index``."""
+        """(points, intensity, point_class, point_ground, point_road, road occlusion) of frame
+        ``index``."""
         s = self.lidar_state()
         mv = self.movers(float(index))
         key = jax.random.fold_in(self.key, index)
-        pts, inten, valid, cls, ground, occ = _lidar_frame(
+        pts, inten, valid, cls, ground, road, occ = _lidar_frame(
             s["origin"], s["dirs"], s["static"], *mv, key, s["params"], s["world"], jitter=s["jitter"])
         valid = np.asarray(valid)
         return (np.asarray(pts)[valid].astype(np.float32), np.asarray(inten)[valid].astype(np.float32),
-                np.asarray(cls)[valid].astype(np.uint8), np.asarray(ground)[valid], float(occ))
+                np.asarray(cls)[valid].astype(np.uint8), np.asarray(ground)[valid], np.asarray(road)[valid],
+                float(occ))
 
     def frame(self, index: int, *, camera: bool = True, lidar: bool = True) -> FrameOutput:
         """Renders frame ``index`` (0-based)."""
         if not 0 <= index < self.scene.num_frames:
             raise ValueError(f"frame index {index} outside [0, {self.scene.num_frames})")
-        img = lab = pts = inten = cls = grd = None
+        img = lab = pts = inten = cls = grd = road = None
         occ_c = occ_l = 0.0
         overflow = 0
         if camera:
             img, lab, occ_c, overflow = self.camera_frame(index)
         if lidar:
-            pts, inten, cls, grd, occ_l = self.lidar_frame(index)
-        return FrameOutput(img, lab, pts, inten, cls, grd, occ_c, occ_l, overflow)
+            pts, inten, cls, grd, road, occ_l = self.lidar_frame(index)
+        return FrameOutput(img, lab, pts, inten, cls, grd, road, occ_c, occ_l, overflow)
 
 
 _RENDERERS: "weakref.WeakKeyDictionary[Scene, Renderer]" = weakref.WeakKeyDictionary()

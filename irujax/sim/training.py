@@ -167,7 +167,7 @@ def bev_samples(
         s = jnp.zeros(grid.shape, jnp.float32)
         n = jnp.zeros(grid.shape, jnp.int32)
         for f in range(v * frames, (v + 1) * frames):
-            pts, inten, _, ground, _ = renderer.lidar_frame(f)
+            pts, inten, _, ground, _, _ = renderer.lidar_frame(f)
             ds, dn = bev.scatter_sum(pts, inten, ground, grid=grid)
             s, n = s + ds, n + dn
         out[j] = np.asarray(bev.bev_image(s, n))
