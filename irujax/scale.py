@@ -742,6 +742,9 @@ def map_many(
     previous = None if previous is None else Path(previous).absolute()
     if previous is not None and not previous.is_dir():
         raise MissingDataError("no such directory", path=previous, field="--previous")
+    if previous is not None and previous.resolve() == out.resolve():
+        raise ConfigError("must be an earlier output, not --out itself", path=previous,
+                          field="--previous")  # fmt: skip
     if diff_params is None and previous is not None:
         from irujax.changes import DiffParams
 

@@ -321,6 +321,8 @@ def test_previous_flags_changed_intersections(datasets, reference, tmp_path):
     shifted = dataclasses.replace(kept[0], points=kept[0].points + [1.2, 1.2])  # ... and 1 moved
     write_geojson(prev / NAMES[0] / "map.geojson",
                   VectorMap([shifted, *kept[1:]], frame=vmap.frame))  # fmt: skip
+    with pytest.raises(ConfigError, match="not --out itself"):
+        scale.map_many(tasks, job, previous=out)
     m = scale.map_many(tasks, job, previous=prev)  # a and b finished: only compared
     recs = _records(m)
     a, b = recs[NAMES[0]], recs[NAMES[1]]
