@@ -317,6 +317,7 @@ def _map_set(path: tuple, value) -> Callable[[dict], None]:
 
 
 _DELETE = object()
+_EMPTIED = "a cloud with no usable point read as an empty frame, exit 0"
 _LOGGED = "the repair note went to stderr as a log line, not into the report"
 _NO_FIELD = "the error named no field"
 _BIG_INT = "1" + "0" * 400  # beyond float's range as a JSON integer
@@ -338,7 +339,7 @@ CASES: tuple[Case, ...] = (
     Case("pcd-ascii-garbled-number", E, "pcd", PCD, "DATA", _pcd(_ascii_garbled())),
     Case("pcd-binary-truncated", E, "pcd", PCD, "DATA", _pcd(_binary()[:-7])),
     Case("pcd-binary-garbled-all-rows", E, "pcd", PCD, "x/y/z",
-         _pcd(_binary_rows_ff(slice(0, None))), "all-NaN cloud read as an empty one, silently"),
+         _pcd(_binary_rows_ff(slice(0, None))), _EMPTIED),
     Case("pcd-binary-garbled-some-rows", R, "pcd", PCD, "3 of 21 points have non-finite",
          _pcd(_binary_rows_ff(slice(5, 8)))),
     Case("pcd-compressed-truncated", E, "pcd", PCD, "DATA", _pcd(_compressed()[:-9])),
@@ -361,7 +362,7 @@ CASES: tuple[Case, ...] = (
          _pcd(pcd_bytes(_cols(), width=10**12, points=10**12))),
     Case("pcd-compressed-claims-1e8-points", E, "pcd", PCD, "DATA",
          _pcd(_compressed_claims(10**8)),
-         "LZF was asked for a 1.6 GB output buffer before the mismatch was seen"),
+         "LZF was asked for a 1.6 GB buffer before the mismatch was seen (no visible fault)"),
     # PCD: fields, SIZE / TYPE / COUNT, DATA mode, header bytes
     Case("pcd-no-intensity", E, "pcd", PCD, "intensity",
          _pcd(pcd_bytes({k: v for k, v in _cols().items() if k != "intensity"}))),
@@ -385,6 +386,10 @@ CASES: tuple[Case, ...] = (
          _pcd(_replace(_binary(), b"# .PCD v0.7", b"# .PCD v0.7 \xff\xfe\xc3("))),
     Case("pcd-padding-fields", OK, "pcd", PCD, "", _pcd(_padded()),
          "PCL '_' padding fields: ValueError 'no field of name _' (pypcd4 renames them)"),
+    Case("pcd-field-name-control-char", OK, "pcd", PCD, "",
+         _pcd(_replace(pcd_bytes({**_cols(), "time": np.zeros(21)}), b"FIELDS x y z intensity time",
+                       b"FIELDS x y z intensity t\x00me")),
+         "ValueError 'no field of name t me' (pypcd4 rewrote the name; found by fuzzing)"),
     # PCD: non-finite, zero and absurd points
     Case("pcd-few-nan", R, "pcd", PCD, "2 of 21 points have non-finite",
          _pcd(_rows_set("x", slice(3, 5), np.nan))),
@@ -394,14 +399,14 @@ CASES: tuple[Case, ...] = (
     Case("pcd-few-inf-ascii", R, "pcd", PCD, "1 of 21 points have non-finite",
          _pcd(_rows_set("z", slice(9, 10), np.inf, data="ascii"))),
     Case("pcd-all-nan", E, "pcd", PCD, "x/y/z", _pcd(_rows_set("xyz", slice(0, None), np.nan)),
-         "all-NaN cloud read as an empty one, silently"),
+         _EMPTIED),
     Case("pcd-zero-points", R, "pcd", PCD, "holds no points",
          _pcd(pcd_bytes({k: v[:0] for k, v in _cols().items()}, data="binary_compressed")),
-         "an empty scan passed without a word"),
+         "an empty scan read with no warning"),
     Case("pcd-few-1e30", R, "pcd", PCD, "2 of 21 points lie beyond 1000 m",
-         _pcd(_rows_set("y", slice(0, 2), 1e30)), "1e30 points passed silently"),
+         _pcd(_rows_set("y", slice(0, 2), 1e30)), "1e30 points were kept"),
     Case("pcd-all-1e30", E, "pcd", PCD, "x/y/z", _pcd(_rows_set("xyz", slice(0, None), 1e30)),
-         "1e30 points passed silently"),
+         "1e30 points were kept"),
     Case("pcd-millimetres", E, "pcd", PCD, "x/y/z",
          _pcd(pcd_bytes(_with(x=lambda a: a * 0 + 5e4, y=lambda a: a * 1000.0)())),
          "a cloud in millimetres passed silently"),
@@ -494,7 +499,7 @@ CASES: tuple[Case, ...] = (
          lambda root: _put(root, IMAGE, "this is not a picture\n" * 20)),
     Case("image-is-a-directory", E, "dataset", IMAGE, "image_path", _image_dir),
     Case("image-link-to-dev-zero", E, "dataset", IMAGE, "image_path",
-         _symlink(IMAGE, "/dev/zero"), "a link to a device would be read forever"),
+         _symlink(IMAGE, "/dev/zero")),
     # data_info.json
     Case("info-not-json", E, "dataset", INFO, "data_info.json", _raw(INFO, "[{\"frame_id\": ")),
     Case("info-object-not-list", E, "dataset", INFO, "data_info.json",
@@ -548,7 +553,10 @@ CASES: tuple[Case, ...] = (
          "OverflowError traceback"),
     Case("map-point-1e300", E, "map", MAP, "CROSSWALK.cw_1.polygon[2]",
          _map(_map_set(("CROSSWALK", "cw_1", "polygon", 2), "(1e300, 2089.0)")),
-         "overflow to inf in the sensor-frame transform: ValueError traceback"),
+         "accepted (a few times larger overflows the sensor-frame transform)"),
+    Case("map-element-id-control-chars", E, "map", MAP, "CROSSWALK.cw\\x1b[2J\\n1.polygon[0]",
+         _map(lambda d: d["CROSSWALK"].__setitem__("cw\x1b[2J\n1", {"polygon": ["(1; 2)"]})),
+         "a newline and a terminal escape from a JSON key printed raw (found by fuzzing)"),
     Case("map-empty-polygon", R, "map", MAP, "CROSSWALK.cw_2.polygon: 0 vertices; skipped",
          _map(_map_set(("CROSSWALK", "cw_2", "polygon"), []))),
     Case("map-polygon-two-points", R, "map", MAP, "CROSSWALK.cw_2.polygon: 2 vertices; skipped",

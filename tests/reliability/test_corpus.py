@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from irujax.cli import main
-from irujax.errors import IrujaxError
+from irujax.errors import IrujaxError, one_line
 from irujax.io import index_dataset, read_calibration, read_image, read_pcd, read_v2x_map
 from irujax.io.calib import read_extrinsic
 from tests.reliability.corpus import (
@@ -129,7 +129,7 @@ def test_reader(case, template, tmp_path):
             reader_warnings(case, root)
         text = str(e.value)
         assert text.startswith(f"{root}/{case.target}: {case.field}: "), text
-        assert e.value.field == case.field
+        assert one_line(e.value.field) == case.field
         assert len(text.splitlines()) == 1 and "\n" not in text
     else:
         notes = reader_warnings(case, root)
