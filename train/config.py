@@ -37,21 +37,26 @@ ViTAdapterSize = _size_dataclass("vit_adapter", "ViTAdapterSize")
 class DataConfig:
     """Where training and validation samples come from.
 
-    Training scenes use ``irujax.sim.suite.training_seed(i)`` for ``i`` in
-    ``[0, train_scenes)``; validation scenes ``i`` in ``[val_first, val_first + val_scenes)``
-    (held out from training, and, like all training seeds, disjoint from the 7 benchmark
-    intersections, which is asserted).
+    Samples come in *shards*: shard ``i`` is one call of the simulator's training-sample
+    generator with seed ``i`` (``irujax.sim.training``: sample ``j`` of shard ``i`` is drawn
+    from scene ``training_seed(i * 2**20 + j // views_per_scene)``), and one cache file.
+    Training shards are ``i`` in ``[0, train_shards)``, validation shards ``i`` in
+    ``[val_first, val_first + val_shards)``: other scenes of the same generator, held out. No
+    shard uses a benchmark intersection (checked for every scene seed).
     """
 
     source: str = "sim"  # "sim" (irujax.sim.training) or "synthetic" (stripes on noise, tests)
-    train_scenes: int = 8  # scenes generated for training
-    samples_per_scene: int = 16  # camera frames / BEV maps per training scene
-    val_first: int = 10_000  # first validation scene index (training-seed index space)
-    val_scenes: int = 2
-    val_samples_per_scene: int = 8
+    train_shards: int = 16  # generator calls for training
+    samples_per_shard: int = 24  # camera frames / BEV maps per training shard
+    val_first: int = 10_000  # first validation shard index
+    val_shards: int = 2
+    val_samples_per_shard: int = 12
     image_width: int = 512  # camera input, pixels (the paper: 512 x 512; 288 keeps 16:9)
     image_height: int = 288
-    bev_frames: int = 20  # LiDAR frames accumulated into one BEV sample
+    camera_views_per_scene: int = 3  # camera samples per simulated scene (new camera each)
+    camera_supersample: int = 2  # render at this factor, then reduce (antialiasing)
+    bev_frames: tuple[int, ...] = (10, 30)  # LiDAR frames per BEV sample, by shard (cycled)
+    bev_views_per_scene: int = 1  # BEV samples per simulated scene
     grid: GridSpec = GridSpec()  # BEV grid (default 600 x 600 at 0.1 m)
     augment: bool = True  # photometric + geometric augmentation of training batches
     cache_dir: str = ""  # sample cache (npz); "" = <workdir>/cache
@@ -59,13 +64,20 @@ class DataConfig:
     def __post_init__(self):
         if self.source not in ("sim", "synthetic"):
             raise ValueError(f"data.source: expected 'sim' or 'synthetic', got {self.source!r}")
-        for name in ("train_scenes", "samples_per_scene", "val_scenes", "val_samples_per_scene",
-                     "image_width", "image_height", "bev_frames"):
+        for name in ("train_shards", "samples_per_shard", "val_shards", "val_samples_per_shard",
+                     "image_width", "image_height", "camera_views_per_scene",
+                     "camera_supersample", "bev_views_per_scene"):
             if getattr(self, name) < 1:
                 raise ValueError(f"data.{name} must be >= 1")
-        if self.val_first < self.train_scenes:
-            raise ValueError(f"data.val_first ({self.val_first}) must be >= data.train_scenes "
-                             f"({self.train_scenes}) so validation scenes are held out")
+        if not self.bev_frames or min(self.bev_frames) < 1:
+            raise ValueError("data.bev_frames: expected one or more frame counts >= 1")
+        if self.val_first < self.train_shards:
+            raise ValueError(f"data.val_first ({self.val_first}) must be >= data.train_shards "
+                             f"({self.train_shards}) so validation shards are held out")
+
+    def frames_of(self, shard: int) -> int:
+        """LiDAR frames accumulated in the BEV samples of shard ``shard``."""
+        return self.bev_frames[shard % len(self.bev_frames)]
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -1,17 +1,18 @@
 """Training and validation samples for the segmentation networks, cached on disk.
 
 Sources (``DataConfig.source``):
-- ``"sim"``: ``irujax.sim.training.camera_samples(seed, count, size)`` (camera frames and
-  their label images at ``size`` = (width, height)) and ``bev_samples(seed, count, grid,
+- ``"sim"``: ``irujax.sim.training.camera_samples(shard, count, size)`` (camera frames and
+  their label images at ``size`` = (width, height)) and ``bev_samples(shard, count, grid,
   frames)`` (``irujax.bev.bev_image`` of ``frames`` accumulated LiDAR frames and the label
-  raster on ``grid``), one call per scene seed ``irujax.sim.suite.training_seed(i)``. Seeds of
-  the 7 benchmark intersections are refused (checked for every scene, not assumed).
+  raster on ``grid``), one call per shard; the simulator draws every scene from
+  ``irujax.sim.suite.training_seed``. Scene seeds of the 7 benchmark intersections are refused
+  (checked for every scene a shard uses, not assumed).
 - ``"synthetic"``: stripes on noise (thin "dividers", bars as "stop lines", zebra blocks as
   "crossings") drawn with NumPy; a trivially learnable stand-in for tests and smoke runs.
 
-Every scene's samples are cached as ``<cache>/<modality>-<source>-<digest>.npz``; the digest
-covers the seed, count, size / grid / frames and a fingerprint of the generator's source
-code, so a changed simulator never serves stale samples. Arrays: camera inputs (N, H, W, 3)
+Every shard is cached as ``<cache>/<modality>-<source>-<digest>.npz``; the digest covers the
+shard, count, size / grid / frames and a fingerprint of the generator's source code (all of
+``irujax/sim/*.py``), so a changed simulator never serves stale samples. Arrays: camera inputs (N, H, W, 3)
 uint8; BEV inputs (N, nx, ny, 2) float16 (intensity and occupancy; float16 keeps 3 decimals
 of [0, 1] and halves the memory); labels (N, H, W) uint8 class ids (255 = ignored).
 
@@ -139,65 +140,47 @@ def _benchmark_seeds() -> set[int]:
     return seeds
 
 
-def scene_seeds(cfg, split: str) -> list[int]:
-    """Scene seeds of ``split`` ("train" or "val") for ``cfg.data``.
-
-    ``sim``: ``training_seed(i)``, every one checked against the benchmark's seeds (a
-    RuntimeError if one coincides: a training run must never see a benchmark intersection).
-    ``synthetic``: ``i`` itself.
-    """
+def shards(cfg, split: str) -> list[int]:
+    """Shard indices of ``split`` ("train" or "val") (the generator's seeds)."""
     d = cfg.data
-    idx = (range(d.train_scenes) if split == "train"
-           else range(d.val_first, d.val_first + d.val_scenes))
-    if d.source == "synthetic":
-        return list(idx)
+    if split == "train":
+        return list(range(d.train_shards))
+    return list(range(d.val_first, d.val_first + d.val_shards))
+
+
+def shard_scene_seeds(cfg, shard: int, count: int) -> list[int]:
+    """Scene seeds the simulator uses for ``count`` samples of ``shard`` (the documented rule
+    of ``irujax.sim.training``: ``training_seed(shard * 2**20 + j // views_per_scene)``), each
+    checked against the benchmark's seeds: a RuntimeError if one coincides (a training run
+    must never see a benchmark intersection)."""
     from irujax.sim import suite
 
-    seeds = [int(suite.training_seed(i)) for i in idx]
-    bench = _benchmark_seeds()
-    clash = sorted(set(seeds) & bench)
+    d = cfg.data
+    views = d.camera_views_per_scene if cfg.modality == "camera" else d.bev_views_per_scene
+    seeds = [int(suite.training_seed(shard * 2**20 + k)) for k in range(-(-count // views))]
+    clash = sorted(set(seeds) & _benchmark_seeds())
     if clash:
-        raise RuntimeError(f"training seeds {clash} are benchmark intersections; refusing to "
-                           f"train on them")
+        raise RuntimeError(f"shard {shard}: scene seeds {clash} are benchmark intersections; "
+                           f"refusing to train on them")
     return seeds
 
 
 def _as_arrays(result: Any, what: str) -> tuple[np.ndarray, np.ndarray]:
-    """Accepts ``(inputs, labels)`` arrays or a sequence of samples with input/label
-    attributes or keys (the simulator's ``training`` module returns one of these)."""
-    if isinstance(result, tuple) and len(result) == 2 and hasattr(result[0], "shape"):
-        return np.asarray(result[0]), np.asarray(result[1])
-    ins, labs = [], []
-    for s in result:
-        get = (lambda k, s=s: s[k]) if isinstance(s, dict) else (lambda k, s=s: getattr(s, k))
-        for ik in ("image", "bev", "inputs", "input"):
-            try:
-                ins.append(np.asarray(get(ik)))
-                break
-            except (KeyError, AttributeError):
-                continue
-        else:
-            raise TypeError(f"{what}: sample {type(s).__name__} has no image/bev field")
-        for lk in ("label", "labels", "label_image", "label_raster"):
-            try:
-                labs.append(np.asarray(get(lk)))
-                break
-            except (KeyError, AttributeError):
-                continue
-        else:
-            raise TypeError(f"{what}: sample {type(s).__name__} has no label field")
-    return np.stack(ins), np.stack(labs)
+    """``(inputs, labels)`` arrays from the generator's result (checked)."""
+    if not (isinstance(result, tuple) and len(result) == 2):
+        raise RuntimeError(f"{what} returned {type(result).__name__}, expected (inputs, labels)")
+    return np.asarray(result[0]), np.asarray(result[1])
 
 
 def _generator(cfg) -> tuple[Callable[[int, int], tuple[np.ndarray, np.ndarray]], str]:
-    """(seed, count) -> (inputs, labels) for ``cfg``, and a fingerprint of its code."""
+    """(shard, count) -> (inputs, labels) for ``cfg``, and a fingerprint of its code."""
     d = cfg.data
     if d.source == "synthetic":
         fn = synthetic_camera_samples if cfg.modality == "camera" else synthetic_bev_samples
         code = inspect.getsource(_draw_markings) + inspect.getsource(fn)
         if cfg.modality == "camera":
-            return (lambda seed, n: fn(seed, n, (d.image_width, d.image_height))), code
-        return (lambda seed, n: fn(seed, n, d.grid, d.bev_frames)), code
+            return (lambda shard, n: fn(shard, n, (d.image_width, d.image_height))), code
+        return (lambda shard, n: fn(shard, n, d.grid, d.frames_of(shard))), code
     try:
         from irujax.sim import training
     except ImportError as e:
@@ -207,81 +190,90 @@ def _generator(cfg) -> tuple[Callable[[int, int], tuple[np.ndarray, np.ndarray]]
     sim_dir = Path(training.__file__).parent
     code = "".join(p.read_text() for p in sorted(sim_dir.glob("*.py")))
     if cfg.modality == "camera":
-        return (lambda seed, n: _as_arrays(training.camera_samples(
-            seed, n, (d.image_width, d.image_height)), "camera_samples")), code
-    return (lambda seed, n: _as_arrays(training.bev_samples(seed, n, d.grid, d.bev_frames),
-                                       "bev_samples")), code
+        def camera(shard, n):
+            shard_scene_seeds(cfg, shard, n)
+            return _as_arrays(training.camera_samples(
+                shard, n, (d.image_width, d.image_height), supersample=d.camera_supersample,
+                views_per_scene=d.camera_views_per_scene), "camera_samples")
+        return camera, code
+
+    def bev(shard, n):
+        shard_scene_seeds(cfg, shard, n)
+        return _as_arrays(training.bev_samples(shard, n, d.grid, d.frames_of(shard),
+                                               views_per_scene=d.bev_views_per_scene),
+                          "bev_samples")
+    return bev, code
 
 
-def _check(inputs: np.ndarray, labels: np.ndarray, cfg, seed: int) -> tuple[np.ndarray,
-                                                                          np.ndarray]:
+def _check(inputs: np.ndarray, labels: np.ndarray, cfg, shard: int) -> tuple[np.ndarray,
+                                                                           np.ndarray]:
     d = cfg.data
     hw = ((d.image_height, d.image_width) if cfg.modality == "camera"
           else (d.grid.nx, d.grid.ny))
     c = 3 if cfg.modality == "camera" else 2
     if inputs.shape[1:] != (*hw, c) or labels.shape[1:] != hw or len(inputs) != len(labels):
-        raise RuntimeError(f"scene {seed}: generator returned inputs {inputs.shape} and labels "
+        raise RuntimeError(f"shard {shard}: generator returned inputs {inputs.shape} and labels "
                            f"{labels.shape}; expected (n, {hw[0]}, {hw[1]}, {c}) and "
                            f"(n, {hw[0]}, {hw[1]})")
     labels = np.asarray(labels)
     bad = (labels > 3) & (labels != 255)
     if bad.any():
-        raise RuntimeError(f"scene {seed}: label values {np.unique(labels[bad])[:5]} are not "
+        raise RuntimeError(f"shard {shard}: label values {np.unique(labels[bad])[:5]} are not "
                            f"class ids 0-3 or 255")
     if cfg.modality == "camera":
         if inputs.dtype != np.uint8:
-            raise RuntimeError(f"scene {seed}: camera images must be uint8, got {inputs.dtype}")
+            raise RuntimeError(f"shard {shard}: camera images must be uint8, got {inputs.dtype}")
         return inputs, labels.astype(np.uint8)
     return np.asarray(inputs, np.float32).astype(np.float16), labels.astype(np.uint8)
 
 
-def _scene_key(cfg, seed: int, count: int, code: str) -> str:
+def _shard_key(cfg, shard: int, count: int, code: str) -> str:
     d = cfg.data
-    desc = {"modality": cfg.modality, "source": d.source, "seed": seed, "count": count,
+    desc = {"modality": cfg.modality, "source": d.source, "shard": shard, "count": count,
             "code": hashlib.sha1(code.encode()).hexdigest()}
     if cfg.modality == "camera":
-        desc["size"] = [d.image_width, d.image_height]
+        desc.update(size=[d.image_width, d.image_height], views=d.camera_views_per_scene,
+                    supersample=d.camera_supersample)
     else:
-        desc["grid"] = dataclasses.asdict(d.grid)
-        desc["frames"] = d.bev_frames
+        desc.update(grid=dataclasses.asdict(d.grid), frames=d.frames_of(shard),
+                    views=d.bev_views_per_scene)
     digest = hashlib.sha1(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:16]
     return f"{cfg.modality}-{d.source}-{digest}"
 
 
 def load_split(cfg, split: str, cache_dir: str | Path, *,
                progress: Callable[[int, int], None] | None = None) -> SampleArrays:
-    """All samples of ``split`` ("train" / "val"), generated once per scene and cached.
+    """All samples of ``split`` ("train" / "val"), generated once per shard and cached.
 
     Args:
       cfg: the ``SegNetConfig``.
       split: "train" or "val".
-      cache_dir: where scene npz files live.
-      progress: called ``progress(done_scenes, total_scenes)`` after each scene.
+      cache_dir: where shard npz files live.
+      progress: called ``progress(done_shards, total_shards)`` after each shard.
     """
     if split not in SPLITS:
         raise ValueError(f"split: expected one of {SPLITS}, got {split!r}")
-    count = cfg.data.samples_per_scene if split == "train" else cfg.data.val_samples_per_scene
-    seeds = scene_seeds(cfg, split)
+    count = cfg.data.samples_per_shard if split == "train" else cfg.data.val_samples_per_shard
+    ids = shards(cfg, split)
     gen, code = _generator(cfg)
     cache = Path(cache_dir)
     cache.mkdir(parents=True, exist_ok=True)
     ins, labs = [], []
-    for k, seed in enumerate(seeds):
-        path = cache / f"{_scene_key(cfg, seed, count, code)}.npz"
+    for k, shard in enumerate(ids):
+        path = cache / f"{_shard_key(cfg, shard, count, code)}.npz"
         if path.is_file():
             with np.load(path) as z:
                 x, y = z["inputs"], z["labels"]
         else:
-            log.info("generating %s %s scene %d (seed %d, %d samples)", cfg.modality, split, k,
-                     seed, count)
-            x, y = _check(*gen(seed, count), cfg, seed)
+            log.info("generating %s %s shard %d (%d samples)", cfg.modality, split, shard, count)
+            x, y = _check(*gen(shard, count), cfg, shard)
             buf = io.BytesIO()
             np.savez(buf, inputs=x, labels=y)
             write_bytes(path, buf.getvalue())
         ins.append(x)
         labs.append(y)
         if progress is not None:
-            progress(k + 1, len(seeds))
+            progress(k + 1, len(ids))
     return SampleArrays(np.concatenate(ins), np.concatenate(labs))
 
 

@@ -458,13 +458,16 @@ def model_card(meta: dict[str, Any]) -> str:
         inp = (f"`irujax.bev.bev_image` on a {g['nx']} x {g['ny']} grid of {g['cell']} m cells "
                f"(x from {g['x_min']} m, y from {g['y_min']} m)")
     if d["source"] == "sim":
-        data_line = (f"`irujax.sim.training` scenes `training_seed(i)`, i in [0, "
-                     f"{d['train_scenes']}) x {d['samples_per_scene']} samples; validation "
-                     f"i in [{d['val_first']}, {d['val_first'] + d['val_scenes']}) x "
-                     f"{d['val_samples_per_scene']}. No benchmark intersection was used.")
+        frames = (f", BEV frames per sample {d['bev_frames']} by shard"
+                  if meta["modality"] == "bev" else "")
+        data_line = (f"`irujax.sim.training` shards i in [0, {d['train_shards']}) x "
+                     f"{d['samples_per_shard']} samples (scenes `training_seed(i * 2**20 + k)`)"
+                     f"{frames}; validation shards i in [{d['val_first']}, "
+                     f"{d['val_first'] + d['val_shards']}) x {d['val_samples_per_shard']}. "
+                     f"No benchmark intersection was used.")
     else:
-        data_line = (f"synthetic stripes-on-noise ({d['train_scenes']} x "
-                     f"{d['samples_per_scene']} samples); NOT a usable road model.")
+        data_line = (f"synthetic stripes-on-noise ({d['train_shards']} x "
+                     f"{d['samples_per_shard']} samples); NOT a usable road model.")
     return f"""# {meta['architecture']} — {meta['modality']} segmentation network (irujax)
 
 Produced by irujax's own training command; no pretrained weights were used.

@@ -154,6 +154,16 @@ def load(path: str | Path) -> tuple[nnx.Module, dict[str, Any]]:
             sharding=device), abs_pure)
     ck = ocp.StandardCheckpointer()
     try:
+        stored_tree = ck.metadata(path / "params").item_metadata
+        have, want = _shapes(stored_tree), _shapes(target)
+        if have != want:
+            key = sorted(set(have) ^ set(want)) or sorted(
+                k for k in want if have.get(k) != want[k])
+            k = key[0]
+            raise DataFormatError(
+                f"stored variables do not fit the {meta['architecture']} it describes: {k} is "
+                f"{have.get(k, 'missing')}, the network needs {want.get(k, 'nothing')}",
+                path=path / "params")
         restored = ck.restore(path / "params", target)
     except (ValueError, KeyError, TypeError) as e:
         raise DataFormatError(f"stored variables do not fit the {meta['architecture']} "
@@ -163,6 +173,15 @@ def load(path: str | Path) -> tuple[nnx.Module, dict[str, Any]]:
     restored = jax.tree.map(lambda a, s: a.astype(s.dtype), restored, abs_pure)
     nnx.replace_by_pure_dict(abs_state, restored)
     return nnx.merge(graphdef, abs_state), meta
+
+
+def _shapes(tree) -> dict[str, tuple[int, ...]]:
+    """``{"a/b/c": shape}`` of a pytree's leaves (dict keys and indices as strings)."""
+    import jax
+
+    flat, _ = jax.tree_util.tree_flatten_with_path(tree)
+    return {"/".join(str(getattr(k, "key", getattr(k, "idx", k))) for k in p): tuple(x.shape)
+            for p, x in flat}
 
 
 def default_path(branch: str) -> Path:

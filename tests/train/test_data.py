@@ -15,8 +15,8 @@ from train.config import DataConfig, SegNetConfig
 
 
 def _cfg(**data_kw):
-    base = dict(source="synthetic", train_scenes=2, samples_per_scene=3, val_first=50,
-                val_scenes=1, val_samples_per_scene=2, image_width=24, image_height=16)
+    base = dict(source="synthetic", train_shards=2, samples_per_shard=3, val_first=50,
+                val_shards=1, val_samples_per_shard=2, image_width=24, image_height=16)
     base.update(data_kw)
     return SegNetConfig(data=DataConfig(**base))
 
@@ -69,27 +69,36 @@ def test_split_is_cached_per_scene(tmp_path, monkeypatch):
         data.load_split(_cfg(image_width=32), "train", tmp_path)
 
 
-def test_validation_scenes_are_held_out():
+def test_validation_shards_are_held_out():
     cfg = _cfg()
-    assert not set(data.scene_seeds(cfg, "train")) & set(data.scene_seeds(cfg, "val"))
+    assert not set(data.shards(cfg, "train")) & set(data.shards(cfg, "val"))
     with pytest.raises(ValueError, match="held out"):
-        DataConfig(train_scenes=10, val_first=5)
+        DataConfig(train_shards=10, val_first=5)
 
 
 def test_benchmark_seeds_are_refused(monkeypatch):
-    """With the simulator source, a training seed equal to a benchmark seed is an error."""
+    """A shard whose scenes include a benchmark seed is refused; the rule of
+    irujax.sim.training is training_seed(shard * 2**20 + sample // views_per_scene)."""
     fake_sim = types.ModuleType("irujax.sim")
     suite = types.ModuleType("irujax.sim.suite")
     suite.training_seed = lambda i: 1000 + i
-    suite.BENCHMARK = {"a": 7, "b": 1001}
+    suite.BENCHMARK = {"a": types.SimpleNamespace(seed=7), "b": types.SimpleNamespace(seed=1001)}
     fake_sim.suite = suite
     monkeypatch.setitem(sys.modules, "irujax.sim", fake_sim)
     monkeypatch.setitem(sys.modules, "irujax.sim.suite", suite)
-    cfg = _cfg(source="sim")
+    cfg = _cfg(source="sim", camera_views_per_scene=3)
+    assert data.shard_scene_seeds(cfg, 0, 3) == [1000]
     with pytest.raises(RuntimeError, match="benchmark"):
-        data.scene_seeds(cfg, "train")
-    suite.BENCHMARK = {"a": 7, "b": 9}
-    assert data.scene_seeds(cfg, "train") == [1000, 1001]
+        data.shard_scene_seeds(cfg, 0, 4)  # two scenes: 1000, 1001
+    assert data.shard_scene_seeds(cfg, 1, 6) == [1000 + 2**20, 1001 + 2**20]
+
+
+def test_real_suite_training_shards_avoid_the_benchmark():
+    sim_suite = pytest.importorskip("irujax.sim.suite")
+    cfg = _cfg(source="sim")
+    bench = {b.seed for b in sim_suite.BENCHMARK.values()}
+    for shard in [0, 1, 2, 10_000]:
+        assert not set(data.shard_scene_seeds(cfg, shard, 24)) & bench
 
 
 def test_generator_output_is_checked():

@@ -100,7 +100,7 @@ def test_interrupted_run_resumes_to_the_same_result_bitwise(tmp_path):
 def test_loss_decreases_on_a_trivial_problem(tmp_path):
     cfg = tiny_cfg("unet", steps=40, batch_size=4, lr=5e-3, log_every=1, eval_every=1000,
                    checkpoint_every=1000, lr_decay_at=(1.0,),
-                   data={"augment": False, "samples_per_scene": 4},
+                   data={"augment": False, "samples_per_shard": 4},
                    unet=UNetSize(base=8, depth=2, max_width=32))
     summary = trainer.train_and_evaluate(cfg, tmp_path)
     recs = [json.loads(ln) for ln in (tmp_path / "metrics.jsonl").read_text().splitlines()]
@@ -170,9 +170,9 @@ def test_cli_refuses_to_overwrite_and_checks_resumed_config(tmp_path, capsys):
     base = ["--model", "unet", "--modality", "camera", "--workdir", str(tmp_path / "run"),
             "--steps", "2", "--batch-size", "2", "--no-progress",
             "--set", "data.source=synthetic", "--set", "data.image_width=32",
-            "--set", "data.image_height=24", "--set", "data.train_scenes=1",
-            "--set", "data.samples_per_scene=2", "--set", "data.val_first=9",
-            "--set", "data.val_scenes=1", "--set", "data.val_samples_per_scene=2",
+            "--set", "data.image_height=24", "--set", "data.train_shards=1",
+            "--set", "data.samples_per_shard=2", "--set", "data.val_first=9",
+            "--set", "data.val_shards=1", "--set", "data.val_samples_per_shard=2",
             "--set", "unet.base=4", "--set", "unet.depth=2", "--stop-at", "1"]
     assert segnet.main(base) == 0
     assert "stopped at step 1" in capsys.readouterr().out

@@ -1,0 +1,219 @@
+"""Measure a segmentation checkpoint's IoU on the 7 benchmark intersections (evaluation only).
+
+Examples:
+  python -m eval.segnet --checkpoint runs/camera/model
+  python -m eval.segnet --checkpoint irujax/checkpoints/bev --frames 30 --out bev_bench.json
+  python -m eval.segnet --checkpoint runs/camera/model --scenes cross-wide-4lane,t-skew60-2lane
+
+Camera checkpoints are scored on image-space label images: for each scene, ``--images``
+frames ``0, every, 2 every, ...`` are rendered at ``supersample`` x the network input size and
+reduced as the simulator's training samples are (box-averaged image, majority label), then
+segmented. BEV checkpoints are scored on grid label rasters: the ground returns of the first
+``--frames`` LiDAR frames are gridded into ``irujax.bev.bev_image`` on the checkpoint's grid
+and compared with ``irujax.sim.training.bev_label_raster``. The numbers are IoU per map class
+(pixels or cells pooled over all evaluated samples of a scene, and over all scenes for the
+total) and their mean over the three classes. Nothing is trained here.
+"""
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from irujax.errors import ConfigError, IrujaxError
+
+PROG = "python -m eval.segnet"
+log = logging.getLogger(__name__)
+
+
+def reduce_image(img: np.ndarray, ss: int) -> np.ndarray:
+    """Box average over ``ss`` x ``ss`` blocks, rounded to uint8."""
+    h, w = img.shape[0] // ss, img.shape[1] // ss
+    sub = img[: h * ss, : w * ss].reshape(h, ss, w, ss, -1).astype(np.float32)
+    return np.clip(np.round(sub.mean(axis=(1, 3))), 0, 255).astype(np.uint8)
+
+
+def reduce_label(lab: np.ndarray, ss: int) -> np.ndarray:
+    """Per ``ss`` x ``ss`` block the map class covering at least half of it, else 0 (the
+    rule of the simulator's training samples; ties go to the lower class id)."""
+    h, w = lab.shape[0] // ss, lab.shape[1] // ss
+    sub = lab[: h * ss, : w * ss].reshape(h, ss, w, ss)
+    counts = np.stack([np.sum(sub == c, axis=(1, 3)) for c in (1, 2, 3)])  # (3, h, w)
+    best = np.argmax(counts, axis=0)
+    return np.where(2 * counts.max(axis=0) >= ss * ss, best + 1, 0).astype(np.uint8)
+
+
+def _scene(bench, frames: int, image_size: tuple[int, int]):
+    from irujax.sim.scene import make_scene
+
+    return make_scene(bench.seed, frames=frames, image_size=image_size, params=bench.params,
+                      name=bench.name, intersection=bench.intersection)
+
+
+def camera_samples(bench, size: tuple[int, int], *, images: int, every: int,
+                   supersample: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """``images`` frames of a benchmark scene at ``size`` = (w, h): (uint8 images, labels)."""
+    from irujax.sim.render import Renderer
+
+    w, h = size
+    scene = _scene(bench, (images - 1) * every + 1, (w * supersample, h * supersample))
+    r = Renderer(scene)
+    imgs, labs = [], []
+    for f in range(0, images * every, every):
+        img, lab, _, _ = r.camera_frame(f)
+        imgs.append(reduce_image(img, supersample))
+        labs.append(reduce_label(lab, supersample))
+    return np.stack(imgs), np.stack(labs)
+
+
+def bev_sample(bench, grid, *, frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """The BEV image of the ground returns of frames ``0..frames-1`` and the label raster."""
+    import jax.numpy as jnp
+
+    from irujax import bev
+    from irujax.sim.render import Renderer
+    from irujax.sim.training import bev_label_raster
+
+    scene = _scene(bench, frames, (64, 36))
+    r = Renderer(scene)
+    s = jnp.zeros(grid.shape, jnp.float32)
+    n = jnp.zeros(grid.shape, jnp.int32)
+    for f in range(frames):
+        pts, inten, _, ground, _, _ = r.lidar_frame(f)
+        ds, dn = bev.scatter_sum(pts, inten, ground, grid=grid)
+        s, n = s + ds, n + dn
+    return np.asarray(bev.bev_image(s, n))[None], bev_label_raster(scene, grid)[None]
+
+
+def _predictor(model, modality: str):
+    import jax
+    from flax import nnx
+
+    from irujax.models import preprocess_camera
+
+    graphdef, state = nnx.split(model)
+
+    @jax.jit
+    def predict(state, x):
+        m = nnx.merge(graphdef, state)
+        x = preprocess_camera(x) if modality == "camera" else x
+        return jax.numpy.argmax(m(x), axis=-1).astype(jax.numpy.int32)
+
+    return lambda x: np.asarray(predict(state, x))
+
+
+def _confusion(labels: np.ndarray, preds: np.ndarray) -> np.ndarray:
+    y = labels.astype(np.int64).ravel()
+    keep = y < 4
+    return np.bincount(4 * y[keep] + preds.ravel()[keep], minlength=16).reshape(4, 4)
+
+
+def _scores(cm: np.ndarray) -> dict[str, Any]:
+    from train.losses import map_class_miou
+
+    out = map_class_miou(cm)
+    out["confusion"] = cm.tolist()
+    return out
+
+
+def evaluate_checkpoint(path: str | Path, *, modality: str | None = None, images: int = 8,
+                        every: int = 10, frames: int = 30, scenes: list[str] | None = None,
+                        batch_size: int = 4) -> dict[str, Any]:
+    """IoUs of the checkpoint at ``path`` on the benchmark scenes (see the module docstring).
+
+    Raises:
+      ConfigError: ``modality`` disagrees with the checkpoint, or an unknown scene name.
+    """
+    from irujax import models
+    from irujax.sim.suite import BENCHMARK
+    from irujax.types import GridSpec
+
+    model, meta = models.load(path)
+    if modality is not None and modality != meta["modality"]:
+        raise ConfigError(f"the checkpoint is a {meta['modality']} network, not {modality}",
+                          field="--modality")
+    modality = meta["modality"]
+    names = list(BENCHMARK) if not scenes else scenes
+    unknown = [s for s in names if s not in BENCHMARK]
+    if unknown:
+        raise ConfigError(f"unknown benchmark scene(s) {unknown}; known: {', '.join(BENCHMARK)}",
+                          field="--scenes")
+    predict = _predictor(model, modality)
+    grid = GridSpec(**meta["grid"]) if modality == "bev" else None
+    per_scene, total = {}, np.zeros((4, 4), np.int64)
+    for name in names:
+        bench = BENCHMARK[name]
+        if modality == "camera":
+            x, y = camera_samples(bench, tuple(meta["input_size"]), images=images, every=every)
+        else:
+            x, y = bev_sample(bench, grid, frames=frames)
+        cm = np.zeros((4, 4), np.int64)
+        for s in range(0, len(x), batch_size):
+            cm += _confusion(y[s:s + batch_size], predict(x[s:s + batch_size]))
+        total += cm
+        per_scene[name] = _scores(cm)
+        log.info("%s: mIoU %s", name, per_scene[name]["miou"])
+    return {"checkpoint": str(path), "modality": modality, "architecture": meta["architecture"],
+            "samples_per_scene": images if modality == "camera" else 1,
+            "frames": frames if modality == "bev" else None,
+            "every": every if modality == "camera" else None,
+            "scenes": per_scene, "total": _scores(total)}
+
+
+def _table(result: dict[str, Any]) -> str:
+    def f(v):
+        return "   n/a" if v is None else f"{v:6.3f}"
+
+    rows = [f"{'scene':24s}  {'mIoU':>6s}  {'divider':>7s}  {'stop':>6s}  {'cross':>6s}"]
+    for name, r in [*result["scenes"].items(), ("TOTAL", result["total"])]:
+        i = r["iou"]
+        rows.append(f"{name:24s}  {f(r['miou'])}  {f(i['lane_divider']):>7s}  "
+                    f"{f(i['stop_line'])}  {f(i['ped_crossing'])}")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                epilog="\n\n".join(__doc__.split("\n\n")[1:]),
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", required=True, help="a checkpoint directory (meta.json)")
+    p.add_argument("--modality", choices=["camera", "bev"],
+                   help="what the checkpoint must be (default: what it is)")
+    p.add_argument("--images", type=int, default=8, help="camera frames per scene")
+    p.add_argument("--every", type=int, default=10, help="camera frame spacing (10 Hz frames)")
+    p.add_argument("--frames", type=int, default=30, help="LiDAR frames per BEV image")
+    p.add_argument("--scenes", help="comma-separated benchmark scene names (default: all 7)")
+    p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--out", help="write the result as JSON here")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        for name in ("images", "every", "frames", "batch_size"):
+            if getattr(args, name) < 1:
+                raise ConfigError("must be >= 1", field=f"--{name.replace('_', '-')}")
+        from irujax.runtime import enable_compilation_cache
+
+        enable_compilation_cache()
+        result = evaluate_checkpoint(
+            args.checkpoint, modality=args.modality, images=args.images, every=args.every,
+            frames=args.frames, scenes=args.scenes.split(",") if args.scenes else None,
+            batch_size=args.batch_size)
+        if args.out:
+            from irujax.atomic import write_json
+
+            write_json(args.out, result)
+    except IrujaxError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        return 130
+    print(_table(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
