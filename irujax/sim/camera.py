@@ -76,7 +76,8 @@ def from_tiles(a, height: int, width: int, tile: int = TILE):
 
 
 def _material_albedo(mat, n_z, z_rel):
-    """Albedo (n, 3) and LiDAR reflectivity (n,), retro (n,) of object hits from material rows."""
+    """Albedo (n, 3) and LiDAR reflectivity (n,), retro (n,) of object hits from material rows
+    (no procedural pattern; see ``object_albedo``)."""
     top = mat[:, 0:3]
     side = mat[:, 3:6]
     upper = mat[:, 6:9]
@@ -85,6 +86,67 @@ def _material_albedo(mat, n_z, z_rel):
     albedo = jnp.where(is_top[:, None], top, jnp.where((z_rel > split)[:, None], upper, side))
     rho = jnp.where(z_rel > split, mat[:, 11], mat[:, 10])
     return albedo, rho, mat[:, 12]
+
+
+def box_local(kind, index, p, prims: rc.Prims):
+    """Box-frame coordinates (lx forward, ly left, z above the bottom) and half extents of box
+    hits (zeros for other kinds)."""
+    b = prims.boxes
+    bi = jnp.clip(index, 0, b.center.shape[0] - 1)
+    c, h, yaw = b.center[bi], b.half[bi], b.yaw[bi]
+    cs, sn = jnp.cos(yaw), jnp.sin(yaw)
+    rx, ry = p[:, 0] - c[:, 0], p[:, 1] - c[:, 1]
+    lx = cs * rx + sn * ry
+    ly = -sn * rx + cs * ry
+    isb = kind == rc.KIND_BOX
+    return jnp.where(isb, lx, 0.0), jnp.where(isb, ly, 0.0), h
+
+
+def object_albedo(mat, kind, index, p, normal, prims: rc.Prims):
+    """Camera albedo (n, 3) of object hits with the materials' procedural patterns: building
+    windows, vehicle tyres / lights / sills, cabin glass pillars, foliage clumps."""
+    z_rel = p[:, 2] - object_bottom(kind, index, prims)
+    alb, _, _ = _material_albedo(mat, normal[:, 2], z_rel)
+    pat = mat[:, 13]
+    lx, ly, h = box_local(kind, index, p, prims)
+    side = jnp.abs(normal[:, 2]) < 0.5
+    on_xface = jnp.abs(jnp.abs(lx) - h[:, 0]) < 1e-2 * jnp.maximum(h[:, 0], 1.0)  # front / back
+    u = jnp.where(on_xface, ly, lx)  # horizontal coordinate along the face
+    # windows: floors of p1 metres, columns of p2 metres
+    fz = z_rel / jnp.maximum(mat[:, 14], 0.5)
+    fu = u / jnp.maximum(mat[:, 15], 0.5)
+    fz = fz - jnp.floor(fz)
+    fu = fu - jnp.floor(fu)
+    window = side & (z_rel > 1.5) & (fz > 0.3) & (fz < 0.8) & (fu > 0.15) & (fu < 0.85)
+    lit = texture.hash2(jnp.floor(u / jnp.maximum(mat[:, 15], 0.5)).astype(jnp.int32),
+                        jnp.floor(z_rel / jnp.maximum(mat[:, 14], 0.5)).astype(jnp.int32), jnp.int32(11))
+    wcol = mat[:, 6:9] * (0.6 + 0.8 * lit)[:, None]
+    alb = jnp.where(((pat == 1) & window)[:, None], wcol, alb)
+    # vehicles: tyres near the axles, a dark sill, lights at the ends
+    hx = h[:, 0]
+    r_t = 0.33
+    ax = jnp.minimum(jnp.maximum(hx - 0.8, 0.3), 0.75 * hx)
+    dxw = jnp.minimum(jnp.abs(lx - ax), jnp.abs(lx + ax))
+    tyre = side & ~on_xface & (dxw * dxw + (z_rel - r_t) ** 2 < r_t * r_t)
+    sill = side & (z_rel < 0.22)
+    lamp = side & on_xface & (z_rel > 0.45) & (z_rel < 0.7) & (jnp.abs(ly) > 0.55 * h[:, 1]) & (jnp.abs(ly) < 0.92 * h[:, 1])
+    lamp_col = jnp.where((lx > 0)[:, None], jnp.array([0.85, 0.82, 0.7], jnp.float32),
+                         jnp.array([0.6, 0.05, 0.03], jnp.float32))
+    veh = pat == 2
+    alb = jnp.where((veh & (tyre | sill))[:, None], jnp.full_like(alb, 0.03), alb)
+    alb = jnp.where((veh & lamp)[:, None], lamp_col, alb)
+    # cabin glass: body-coloured pillars at the ends of the glass band
+    pillar = side & ~on_xface & (jnp.abs(jnp.abs(lx) - hx) < 0.12)
+    alb = jnp.where(((pat == 4) & pillar)[:, None], mat[:, 0:3], alb)
+    # foliage: leaf clumps
+    n1 = texture.value_noise(p[:, 0] + 0.7 * p[:, 2], p[:, 1] - 0.6 * p[:, 2], 0.35, jnp.float32(21.0))
+    n2 = texture.value_noise(p[:, 1] + p[:, 2], p[:, 0] - p[:, 2], 0.12, jnp.float32(23.0))
+    leaf = 0.45 + 0.8 * n1 + 0.3 * n2
+    alb = jnp.where((pat == 3)[:, None], alb * leaf[:, None], alb)
+    # everything else: mild grime
+    grain = texture.value_noise(p[:, 0] + p[:, 2], p[:, 1] - p[:, 2], 0.5, jnp.float32(9.0))
+    alb = jnp.where(((pat == 0) | (pat == 1))[:, None], alb * (0.9 + 0.2 * grain)[:, None], alb)
+    return jnp.clip(alb, 0.0, 1.0)
 
 
 def object_bottom(kind, index, prims: rc.Prims):
@@ -117,13 +179,14 @@ def sky_radiance(dirs, light):
     w = jnp.sqrt(el)[..., None]
     base = hor * (1 - w) + zen * w
     cosg = jnp.clip(jnp.sum(dirs * sun, axis=-1), -1.0, 1.0)
-    glow = (0.6 * jnp.exp((cosg - 1.0) / 0.02) + 0.25 * jnp.exp((cosg - 1.0) / 0.3)) * (1.0 - cloud)
-    # clouds: noise on a plane 1 km up
+    e_sun = jnp.mean(light[3:6])
+    glow = e_sun * (4.0 * jnp.exp((cosg - 1.0) / 0.002) + 0.25 * jnp.exp((cosg - 1.0) / 0.05))
+    # clouds: noise on a plane 1 km up, lit by sun and sky
     tz = 1000.0 / jnp.maximum(dirs[..., 2], 0.02)
     cx, cy = dirs[..., 0] * tz, dirs[..., 1] * tz
     cn = texture.fbm(cx, cy, 600.0, 4, 71.0)
     cov = jnp.clip((cn - (0.75 - 0.5 * cloud)) * 4.0, 0.0, 1.0)[..., None]
-    cloud_col = jnp.full_like(base, 0.85)
+    cloud_col = (0.6 * light[3:6] + 1.2 * light[6:9]) * (0.85 + 0.3 * cn[..., None])
     return base * (1 - cov) + cloud_col * cov + glow[..., None]
 
 
@@ -174,11 +237,7 @@ def render_static(
     is_ground = hit.kind == rc.KIND_GROUND
     surf = surface.evaluate(p[:, :2], jac, tables)
     mat = object_material(hit.kind, hit.index, box_mat, cyl_mat, sph_mat)
-    z_rel = p[:, 2] - object_bottom(hit.kind, hit.index, prims)
-    obj_alb, _, _ = _material_albedo(mat, hit.normal[:, 2], z_rel)
-    # object texture: a little noise so boxes are not flat colour
-    grain = texture.value_noise(p[:, 0] + p[:, 2], p[:, 1] - p[:, 2], 0.5, jnp.float32(9.0))
-    obj_alb = obj_alb * (0.9 + 0.2 * grain)[:, None]
+    obj_alb = object_albedo(mat, hit.kind, hit.index, p, hit.normal, prims)
     albedo = jnp.where(is_ground[:, None], surf.albedo, obj_alb)
     # shadows of the static world (shadow rays through the same hit routine)
     sun = light[0:3]
@@ -329,9 +388,8 @@ def render_movers(
     kind = hit.kind.reshape(-1)
     index = hit.index.reshape(-1)
     mat = object_material(kind, index, box_mat, cyl_mat, cyl_mat[:1])
-    z_rel = p_m.reshape(-1, 3)[:, 2] - object_bottom(kind, index, mp)
     n = hit.normal.reshape(-1, 3)
-    alb, _, _ = _material_albedo(mat, n[:, 2], z_rel)
+    alb = object_albedo(mat, kind, index, p_m.reshape(-1, 3), n, mp)
     cos_sun = jnp.clip(n @ sun, 0.0, 1.0)
     sky_fac = 0.5 * (1.0 + n[:, 2])
     visf = vis.reshape(-1)
@@ -375,7 +433,7 @@ def haze(radiance, t, light):
     """Aerial perspective: attenuation towards the horizon colour with distance."""
     tt = jnp.where(jnp.isfinite(t), t, 1e5)
     tau = jnp.exp(-tt / light[15])[..., None]
-    air = light[12:15] * 0.9
+    air = light[12:15]  # the horizon sky's radiance
     return jnp.where(jnp.isfinite(t)[..., None], radiance * tau + air * (1.0 - tau), radiance)
 
 
@@ -411,9 +469,16 @@ def develop(
 
 
 def auto_exposure(static_sun: np.ndarray, static_sky: np.ndarray, is_ground: np.ndarray, ev: float) -> float:
-    """Exposure so that the ground's median radiance maps to mid-grey (0.18), times 2**ev."""
+    """Average-metering auto exposure: the log-average luminance of the whole static frame
+    (sky included, as a camera meters) maps to 0.15 (a slightly low key, so that bright paint
+    and white cars keep detail), times ``2**ev``; the ground's median is kept between 0.05 and
+    0.2 so that the road never turns black or white."""
     rad = static_sun + static_sky
     lum = 0.2126 * rad[..., 0] + 0.7152 * rad[..., 1] + 0.0722 * rad[..., 2]
+    key = float(np.exp(np.mean(np.log(np.maximum(lum, 1e-4)))))
+    exposure = 0.15 / max(key, 1e-4)
     g = lum[is_ground > 0.5]
-    ref = float(np.median(g)) if g.size else float(np.median(lum))
-    return float(0.18 / max(ref, 1e-4) * 2.0**ev)
+    if g.size:
+        gm = float(np.median(g))
+        exposure = float(np.clip(exposure, 0.05 / max(gm, 1e-4), 0.2 / max(gm, 1e-4)))
+    return float(exposure * 2.0**ev)

@@ -93,14 +93,23 @@ class Material:
     rho: float = 0.3
     rho_upper: float | None = None
     retro: float = 0.0
+    pattern: int = 0  # PATTERN_* (procedural detail of the camera albedo)
+    p1: float = 0.0  # pattern parameters (windows: floor height, column pitch)
+    p2: float = 0.0
 
     def row(self) -> list[float]:
         up = self.upper if self.upper is not None else self.side
         ru = self.rho_upper if self.rho_upper is not None else self.rho
-        return [*self.top, *self.side, *up, self.z_split, self.rho, ru, self.retro]
+        return [*self.top, *self.side, *up, self.z_split, self.rho, ru, self.retro, float(self.pattern),
+                self.p1, self.p2]
 
 
-MATERIAL_COLUMNS = 13
+MATERIAL_COLUMNS = 16
+PATTERN_PLAIN = 0
+PATTERN_WINDOWS = 1  # building facades: a grid of dark windows
+PATTERN_VEHICLE = 2  # vehicle body: tyres, lights, a dark sill
+PATTERN_FOLIAGE = 3  # leaf clumps
+PATTERN_GLASS = 4  # vehicle cabin: glass with pillars
 
 
 @dataclasses.dataclass
@@ -855,9 +864,11 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
         obj.boxes.append((np.r_[cxy, kerb_h / 2], np.array([L / 2 + 0.02, kerb_w / 2, kerb_h / 2]),
                           math.atan2(d[1], d[0]), kerb_mat))
     green = (float(rng.uniform(0.04, 0.09)), float(rng.uniform(0.1, 0.18)), float(rng.uniform(0.03, 0.07)))
-    hedge = Material(top=green, side=tuple(g * 0.8 for g in green), rho=float(rng.uniform(0.25, 0.45)))
+    hedge = Material(top=green, side=tuple(g * 0.8 for g in green), rho=float(rng.uniform(0.25, 0.45)),
+                     pattern=PATTERN_FOLIAGE)
     trunk = Material(top=(0.12, 0.1, 0.08), side=(0.13, 0.11, 0.09), rho=0.3)
-    canopy = Material(top=green, side=tuple(g * 0.9 for g in green), rho=float(rng.uniform(0.2, 0.4)))
+    canopy = Material(top=green, side=tuple(g * 0.9 for g in green), rho=float(rng.uniform(0.2, 0.4)),
+                      pattern=PATTERN_FOLIAGE)
     pole_g = float(rng.uniform(0.2, 0.5))
     pole_mat = Material(top=(pole_g,) * 3, side=(pole_g,) * 3, rho=0.4)
     for a in arms:
@@ -934,7 +945,10 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
                 h = float(np.exp(rng.uniform(math.log(6.0), math.log(35.0))))
                 g = float(np.clip(bmat_g * rng.uniform(0.7, 1.3), 0.08, 0.6))
                 tint = rng.uniform(0.9, 1.1, 3)
-                mat = Material(top=tuple(g * 0.8 * tint), side=tuple(g * tint), rho=float(rng.uniform(0.2, 0.5)))
+                glass = tuple(float(v) for v in rng.uniform(0.03, 0.12, 3) * np.array([0.9, 1.0, 1.15]))
+                mat = Material(top=tuple(g * 0.8 * tint), side=tuple(g * tint), upper=glass,
+                               rho=float(rng.uniform(0.2, 0.5)), pattern=PATTERN_WINDOWS,
+                               p1=float(rng.uniform(2.9, 3.6)), p2=float(rng.uniform(1.5, 4.0)))
                 obj.boxes.append((np.r_[p, h / 2], np.array([w / 2, d / 2, h / 2]), yaw, mat))
                 break
     del kind

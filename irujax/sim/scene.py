@@ -243,11 +243,16 @@ def _draw_lighting(rng) -> Lighting:
     else:
         sun, sky, cloud = 0.0, float(rng.uniform(0.5, 0.9)), 1.0
         sky_col = np.array([0.97, 1.0, 1.03])
-    zenith = np.array([0.18, 0.3, 0.65]) * (1 - cloud) + np.array([0.6, 0.62, 0.65]) * cloud
-    horizon = np.array([0.65, 0.72, 0.85]) * (1 - cloud) + np.array([0.75, 0.76, 0.78]) * cloud
+    # sky radiance in the ground's units (a white Lambertian surface under the sky alone has
+    # radiance = sky irradiance): a uniform sky has radiance ~ its irradiance; clear skies are
+    # darker and bluer at the zenith and brighter at the horizon
+    clear_z = np.array([0.35, 0.55, 1.0]) * 0.7
+    clear_h = np.array([0.85, 0.92, 1.05]) * 1.5
+    zenith = sky * (clear_z * (1 - cloud) + np.array([0.9, 0.92, 0.95]) * cloud)
+    horizon = sky * (clear_h * (1 - cloud) + np.array([1.1, 1.1, 1.12]) * cloud)
     haze = float(np.exp(rng.uniform(math.log(400.0), math.log(4000.0))))
-    return Lighting(sun_dir, sun * sun_col, sky * sky_col, zenith * float(rng.uniform(0.7, 1.3)),
-                    horizon * float(rng.uniform(0.8, 1.2)), haze, cloud, weather)
+    return Lighting(sun_dir, sun * sun_col, sky * sky_col, zenith * float(rng.uniform(0.8, 1.2)),
+                    horizon * float(rng.uniform(0.85, 1.15)), haze, cloud, weather)
 
 
 def _draw_style(rng) -> CameraStyle:

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from irujax.sim.layout import Layout, Material
+from irujax.sim.layout import PATTERN_GLASS, PATTERN_VEHICLE, Layout, Material
 
 # (length, width, height) ranges and cabin layout per class (SIMULATOR.md §5.3)
 VEHICLE_CLASSES = {
@@ -135,20 +135,21 @@ def _material_for(rng, kind: str) -> tuple[Material, Material | None]:
     body = np.array(cols[int(rng.choice(len(cols), p=np.array(ps) / sum(ps)))]) * rng.uniform(0.85, 1.15)
     body = tuple(float(c) for c in np.clip(body, 0, 0.9))
     rho = float(np.clip(np.mean(body) * 0.8 + rng.uniform(0.03, 0.15), 0.04, 0.6))
+    V = PATTERN_VEHICLE
     if kind in ("car", "suv"):
-        low = Material(top=body, side=body, rho=rho)
-        cabin = Material(top=body, side=_GLASS, rho=0.05, retro=0.0)
+        low = Material(top=body, side=body, rho=rho, pattern=V)
+        cabin = Material(top=body, side=_GLASS, rho=0.05, retro=0.0, pattern=PATTERN_GLASS)
         return low, cabin
     if kind == "bus":
         side = tuple(float(c) for c in np.clip(np.array(body) + 0.2, 0, 0.9))
         return Material(top=(0.6, 0.6, 0.6), side=side, upper=_GLASS, z_split=1.1, rho=rho,
-                        rho_upper=0.05), None
+                        rho_upper=0.05, pattern=V), None
     if kind == "truck":
-        return Material(top=body, side=body, upper=body, rho=rho), None
+        return Material(top=body, side=body, upper=body, rho=rho, pattern=V), None
     if kind in ("van", "tricycle"):
         return Material(top=body, side=body, upper=_GLASS, z_split=1.1 if kind == "van" else 0.9,
-                        rho=rho, rho_upper=0.05), None
-    return Material(top=body, side=body, rho=rho), None  # scooter
+                        rho=rho, rho_upper=0.05, pattern=V), None
+    return Material(top=body, side=body, rho=rho, pattern=V), None  # scooter
 
 
 def _ped_material(rng) -> Material:
@@ -364,7 +365,7 @@ def frame_primitives(plan: TrafficPlan, frame: int, ground_z):
             cab = p + fwd * (l / 2 - cab_l / 2)
             boxes.append((np.r_[cab, z + 0.2 + (h * 0.8) / 2], np.array([cab_l / 2, w / 2, h * 0.4]), yaw,
                           Material(top=ag.material.top, side=ag.material.side, upper=_GLASS, z_split=1.5,
-                                   rho=ag.material.rho, rho_upper=0.05)))
+                                   rho=ag.material.rho, rho_upper=0.05, pattern=PATTERN_VEHICLE)))
             box_c = p - fwd * (cab_l / 2 + 0.1)
             boxes.append((np.r_[box_c, z + 0.5 + (h - 0.5) / 2], np.array([(l - cab_l - 0.2) / 2, w / 2, (h - 0.5) / 2]),
                           yaw, Material(top=(0.7, 0.7, 0.7), side=(0.65, 0.65, 0.62), rho=0.45)))
