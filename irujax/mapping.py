@@ -136,6 +136,8 @@ def map_sequence(
         notes.append("no camera image could be read: the camera branch saw nothing")
     if stats.skipped:
         notes.append(f"{len(stats.skipped)} frame(s) or sensor files skipped as unreadable")
+    if stats.repaired:
+        notes.append(f"{len(stats.repaired)} repair(s) while reading (see frames.repaired)")
     return SequenceMap(
         sequence=sequence,
         result=result,
@@ -197,6 +199,7 @@ def summary(smap: SequenceMap, evaluation: dict | None = None) -> dict:
             "without_image": smap.read.without_image,
             "without_points": smap.read.without_points,
             "skipped": list(smap.read.skipped),
+            "repaired": list(smap.read.repaired),
             "pairing_dropped_images": list(seq.pairing.dropped_image_ids),
             "pairing_dropped_pointclouds": list(seq.pairing.dropped_pointcloud_ids),
         },

@@ -28,12 +28,14 @@ log = logging.getLogger(__name__)
 
 @dataclasses.dataclass
 class ReadStats:
-    """What reading did: frames read, and frames or sensors skipped (with reasons)."""
+    """What reading did: frames read, frames or sensors skipped, oddities repaired (with
+    reasons, one line each: dropped NaN rows, grayscale images, ...)."""
 
     frames: int = 0
     without_image: int = 0
     without_points: int = 0
     skipped: list[str] = dataclasses.field(default_factory=list)
+    repaired: list[str] = dataclasses.field(default_factory=list)
 
 
 def _bucket(n: int, multiple: int) -> int:
@@ -42,13 +44,16 @@ def _bucket(n: int, multiple: int) -> int:
 
 def _load(
     record: FrameRecord, size: tuple[int, int] | None, load_images: bool = True
-) -> tuple[Frame | None, list[str]]:
-    """Loads one frame, tolerating a broken sensor: returns what could be read + problems."""
+) -> tuple[Frame | None, list[str], list[str]]:
+    """Loads one frame, tolerating a broken sensor: returns what could be read, the problems
+    (unreadable files) and the notes of repairs made while reading."""
     problems: list[str] = []
+    notes: list[str] = []
     points = intensity = image = None
     if record.pointcloud_path is not None:
         try:
             pc = io.read_pcd(record.pointcloud_path)
+            notes.extend(pc.warnings)
             points, intensity = pc.points, pc.intensity
             if len(points) == 0:
                 problems.append(f"{record.pointcloud_path}: no points")
@@ -57,7 +62,8 @@ def _load(
             problems.append(str(e))
     if record.image_path is not None and load_images:
         try:
-            image = io.read_image(record.image_path, expected_size=record.calibration.image_size)
+            image = io.read_image(record.image_path, expected_size=record.calibration.image_size,
+                                  notes=notes)  # fmt: skip
             if size is not None and (image.shape[1], image.shape[0]) != tuple(size):
                 image = np.asarray(
                     Image.fromarray(image).resize(size, Image.Resampling.BILINEAR, reducing_gap=2.0)
@@ -65,8 +71,8 @@ def _load(
         except IrujaxError as e:
             problems.append(str(e))
     if points is None and (image is None or not load_images):
-        return None, problems
-    return Frame(record=record, points=points, intensity=intensity, image=image), problems
+        return None, problems, notes
+    return Frame(record=record, points=points, intensity=intensity, image=image), problems, notes
 
 
 def iter_chunks(
@@ -111,11 +117,14 @@ def iter_chunks(
         while pending:
             frames: list[Frame] = []
             while pending and len(frames) < chunk_size:
-                frame, problems = pending.popleft().result()
+                frame, problems, notes = pending.popleft().result()
                 fill()
                 for p in problems:
                     log.warning("skipped: %s", p)
                     stats.skipped.append(p)
+                for n in notes:
+                    log.info("repaired: %s", n)
+                    stats.repaired.append(n)
                 if frame is None:
                     continue
                 frames.append(frame)
