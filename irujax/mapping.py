@@ -106,10 +106,14 @@ def map_sequence(
     if modality == "fusion" and not has_images:
         modality = "lidar"
         notes.append("no camera images: mapped with the LiDAR branch alone")
-    if modality == "fusion" and not has_points:
-        raise IrujaxError("no point clouds: camera-only mapping needs LiDAR ground points "
-                          "(inverse perspective mapping is not available)",
-                          path=sequence.side_root, field="pointcloud_path")  # fmt: skip
+    ipm = False
+    if not has_points:
+        if modality == "lidar" or not has_images:
+            raise IrujaxError("no point clouds: the LiDAR branch has nothing to map",
+                              path=sequence.side_root, field="pointcloud_path")  # fmt: skip
+        modality, ipm = "camera", True
+        notes.append("no point clouds: mapped from the camera alone by inverse perspective "
+                     f"mapping onto the plane z = {cfg.ipm_ground_z} m (ipm_ground_z)")
     if modality != cfg.modality:
         cfg = dataclasses.replace(cfg, modality=modality)
     camera = nets.camera if cfg.uses_camera else None
@@ -128,12 +132,31 @@ def map_sequence(
     result = pipeline.map_chunks(
         chunks, cfg=cfg, camera=camera, bev_net=bev_net, timer=timer, on_chunk=on_frames,
         meta={"sequence_id": sequence.sequence_id, "intersection": sequence.intersection},
+        ipm=ipm,
     )  # fmt: skip
     if stats.frames == 0:
         raise IrujaxError("no frame of the sequence could be read", path=sequence.side_root,
                           field="frames")  # fmt: skip
-    if camera is not None and stats.without_image == stats.frames:
-        notes.append("no camera image could be read: the camera branch saw nothing")
+    if not ipm and stats.without_points == stats.frames:
+        # every point cloud was unreadable: the camera alone, by inverse perspective mapping
+        if camera is None or stats.without_image == stats.frames:
+            raise IrujaxError("no point cloud and no image of the sequence could be read",
+                              path=sequence.side_root, field="frames")  # fmt: skip
+        cfg = dataclasses.replace(cfg, modality="camera")
+        notes.append("no point cloud could be read: mapped from the camera alone by inverse "
+                     f"perspective mapping onto the plane z = {cfg.ipm_ground_z} m (ipm_ground_z)")
+        ipm, stats, timer = True, ReadStats(), StageTimer()
+        chunks = iter_chunks(records, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
+                             image_size=size, workers=workers, stats=stats)  # fmt: skip
+        result = pipeline.map_chunks(
+            chunks, cfg=cfg, camera=camera, bev_net=None, timer=timer,
+            meta={"sequence_id": sequence.sequence_id, "intersection": sequence.intersection},
+            ipm=True,
+        )  # fmt: skip
+    elif camera is not None and stats.without_image == stats.frames:
+        notes.append("no camera image could be read: mapped with the LiDAR branch alone")
+        if cfg.modality == "fusion":
+            cfg = dataclasses.replace(cfg, modality="lidar")
     if stats.skipped:
         notes.append(f"{len(stats.skipped)} frame(s) or sensor files skipped as unreadable")
     if stats.repaired:
@@ -143,7 +166,7 @@ def map_sequence(
         result=result,
         read=stats,
         config=cfg,
-        modality_used=cfg.modality,
+        modality_used="camera (inverse perspective mapping)" if ipm else cfg.modality,
         notes=tuple(notes),
         seconds_total=time.perf_counter() - t0,
     )

@@ -124,6 +124,9 @@ class PipelineConfig:
       min_labelled_capacity: smallest per-class capacity of the labelled-point program.
       grid: the BEV grid (cells, bounds).
       ground, project, camera, lidar, outliers, cluster, vectorize: stage parameters.
+      ipm_ground_z: height of the ground plane in the sensor frame, metres, assumed when a
+        sequence has no point clouds and the camera maps alone by inverse perspective mapping
+        (DAIR-V2X's virtual-LiDAR ground is about 1.7 m below the origin).
       accumulate_backend: ``warp``, ``jnp`` or ``auto`` for the BEV accumulation; ``auto``
         is ``jnp`` on CPU (XLA uses every core, Warp's CPU launches one) and ``warp`` on GPUs.
     """
@@ -142,6 +145,7 @@ class PipelineConfig:
     outliers: OutlierParams = OutlierParams()
     cluster: ClusterParams = ClusterParams()
     vectorize: VectorizeParams = VectorizeParams()
+    ipm_ground_z: float = -1.7
     accumulate_backend: str = "auto"
 
     def __post_init__(self):
@@ -360,6 +364,50 @@ def chunk_update(
     return geometry_update(state, chunk, class_map, cfg=cfg)
 
 
+def ipm_update(
+    state: bev.BevState,
+    chunk: Chunk,
+    camera: SegNet,
+    *,
+    cfg: PipelineConfig,
+) -> tuple[bev.BevState, ChunkOutput]:
+    """Camera-only mapping without LiDAR: inverse perspective mapping onto a known plane.
+
+    Every BEV cell centre, placed on the plane ``z = cfg.ipm_ground_z``, is projected into
+    each frame's class map and votes for the class it lands on, as a ground point there
+    would; it also counts as one point at the cell centre (so the downstream branches,
+    fusion and clustering run unchanged, with the LiDAR intensity gate inactive).
+    """
+    class_map = camera_stage(chunk, camera, cfg=cfg)
+    xs, ys = cfg.grid.cell_centers()
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    cells = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, cfg.ipm_ground_z)], 1)
+    b = class_map.shape[0]
+    pts = jnp.broadcast_to(jnp.asarray(cells, jnp.float32), (b, *cells.shape))
+    visible = jnp.broadcast_to(jnp.asarray(chunk.has_image)[:, None], pts.shape[:2])
+    cls, _ = project.camera_classes_batch(pts, visible, chunk.P, class_map, params=cfg.project)
+    seen = (cls >= 0).astype(jnp.int32)
+    votes = jnp.sum(jax.nn.one_hot(cls, NUM_CLASSES, dtype=jnp.int32), axis=0)
+    n = jnp.sum(seen, axis=0).reshape(cfg.grid.shape)
+    nf = n.astype(jnp.float32)
+    half = jnp.float32(0.5 * cfg.grid.cell)
+    state = bev.BevState(
+        sum_intensity=state.sum_intensity,
+        count=state.count + n,
+        sum_dx=state.sum_dx + half * nf,
+        sum_dy=state.sum_dy + half * nf,
+        sum_z=state.sum_z + jnp.float32(cfg.ipm_ground_z) * nf,
+        votes=state.votes + votes.reshape(state.votes.shape),
+    )
+    plane = jnp.array([0.0, 0.0, 1.0, -cfg.ipm_ground_z], jnp.float32)
+    out = ChunkOutput(
+        planes=jnp.broadcast_to(plane, (b, 4)),
+        ground_points=jnp.zeros(b, jnp.int32),
+        camera_votes=jnp.sum(cls > 0, axis=1, dtype=jnp.int32),
+    )
+    return state, out
+
+
 # --------------------------------------------------------------------------------------------
 # After the last chunk: branches, fusion, labelled points
 # --------------------------------------------------------------------------------------------
@@ -525,6 +573,7 @@ def denoise_and_cluster(labels: CellLabels, *, capacity: int, cfg: PipelineConfi
 
 # module-level jitted entries (one per use case; STYLE.md 3.2)
 chunk_update_jit = jax.jit(chunk_update, static_argnames=("cfg",))
+ipm_update_jit = jax.jit(ipm_update, static_argnames=("cfg",))
 finish_jit = jax.jit(finish, static_argnames=("cfg",))
 denoise_and_cluster_jit = jax.jit(denoise_and_cluster, static_argnames=("capacity", "cfg"))
 
@@ -619,11 +668,17 @@ def map_chunks(
     on_chunk: Callable[[int], None] | None = None,
     counts: tuple[int, int] = (0, 0),
     meta: dict | None = None,
+    ipm: bool = False,
 ) -> MapResult:
     """Maps a stream of prepared chunks (``(chunk, real_frames_in_it)``).
 
     ``counts`` = (frames without image, frames without points) among them, for the summary.
+    ``ipm``: the chunks carry no point clouds; the camera maps alone by inverse perspective
+    mapping (``ipm_update``; elements get ``source="ipm"``).
     """
+    if ipm and (camera is None or cfg.modality != "camera"):
+        raise ConfigError("inverse perspective mapping needs the camera modality and a camera "
+                          "network", field="--modality")  # fmt: skip
     timer = timer or StageTimer()
     if cfg.uses_camera and camera is None and cfg.modality == "camera":
         raise ConfigError("the camera modality needs a camera network", field="--camera-model")
@@ -639,7 +694,10 @@ def map_chunks(
             except StopIteration:
                 break
         with timer.stage("chunk"):
-            state, out = chunk_update_jit(state, chunk, camera, cfg=cfg)
+            if ipm:
+                state, out = ipm_update_jit(state, chunk, camera, cfg=cfg)
+            else:
+                state, out = chunk_update_jit(state, chunk, camera, cfg=cfg)
             timer.mark(state)
         planes.append(np.asarray(out.planes)[:real])
         frames += real
@@ -664,7 +722,7 @@ def map_chunks(
         with timer.stage("denoise+cluster"):
             lp = denoise_and_cluster_jit(labels, capacity=capacity, cfg=cfg)
             timer.mark(lp)
-        source = {"camera": "camera", "lidar": "lidar", "fusion": "fusion"}[cfg.modality]
+        source = "ipm" if ipm else cfg.modality
         with timer.stage("vectorize"):
             vmap = _vectorize_points(lp, cfg=cfg, source=source, frames_used=frames)
     meta = dict(meta or {})

@@ -160,3 +160,41 @@ def test_cli_bad_input_is_one_line(tmp_path):
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def _break(dataset, tmp_path, pattern):
+    import shutil
+
+    root = tmp_path / "broken"
+    shutil.copytree(dataset, root)
+    for f in (root / "infrastructure-side").glob(pattern):
+        f.write_bytes(f.read_bytes()[:40])  # truncated: unreadable
+    return root
+
+
+def _map(root):
+    from irujax import io
+
+    (seq,) = io.open_dataset(root)
+    cfg = pipeline.PipelineConfig(grid=scene.GRID, chunk_size=2, point_bucket=4096)
+    return mapping.map_sequence(seq, cfg, mapping.Networks(*scene.networks(seq.records[0].calibration)),
+                                workers=2)  # fmt: skip
+
+
+def test_unreadable_point_clouds_fall_back_to_inverse_perspective_mapping(dataset, tmp_path):
+    smap = _map(_break(dataset, tmp_path, "velodyne/*.pcd"))
+    assert smap.modality_used.startswith("camera (inverse perspective")
+    assert any("inverse perspective" in n for n in smap.notes)
+    assert len(smap.read.skipped) == 3
+    divs = smap.vector_map.of_class(1)
+    assert len(divs) >= 2 and all(e.source == "ipm" for e in smap.vector_map.elements)
+    # the plane is the true road here (z = -1.7), so the dividers land where they are
+    for e in divs:
+        assert np.all(np.min(np.abs(e.xy[:, 1:2] - np.array(scene.DIVIDERS_Y)[None]), axis=1) < 0.3)
+
+
+def test_unreadable_images_map_with_lidar_alone(dataset, tmp_path):
+    smap = _map(_break(dataset, tmp_path, "image/*.jpg"))
+    assert smap.modality_used == "lidar"
+    assert any("LiDAR branch alone" in n for n in smap.notes)
+    assert len(smap.vector_map.of_class(2)) == 1
