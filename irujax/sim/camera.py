@@ -32,6 +32,11 @@ from irujax.sim import texture
 TILE = 16
 
 
+def _vec(v, ndim: int):
+    """A trailing-axis vector shaped to broadcast explicitly against a rank-``ndim`` array."""
+    return v.reshape((1,) * (ndim - 1) + (v.shape[-1],))
+
+
 class StaticImage(NamedTuple):
     """Per-pixel static render, tiled: arrays are (T, P) with T tiles of P = TILE² pixels."""
 
@@ -130,8 +135,8 @@ def object_albedo(mat, kind, index, p, normal, prims: rc.Prims):
     tyre = side & ~on_xface & (dxw * dxw + (z_rel - r_t) ** 2 < r_t * r_t)
     sill = side & (z_rel < 0.22)
     lamp = side & on_xface & (z_rel > 0.45) & (z_rel < 0.7) & (jnp.abs(ly) > 0.55 * h[:, 1]) & (jnp.abs(ly) < 0.92 * h[:, 1])
-    lamp_col = jnp.where((lx > 0)[:, None], jnp.array([0.85, 0.82, 0.7], jnp.float32),
-                         jnp.array([0.6, 0.05, 0.03], jnp.float32))
+    lamp_col = jnp.where((lx > 0)[:, None], jnp.array([[0.85, 0.82, 0.7]], jnp.float32),
+                         jnp.array([[0.6, 0.05, 0.03]], jnp.float32))
     veh = pat == 2
     alb = jnp.where((veh & (tyre | sill))[:, None], jnp.full_like(alb, 0.03), alb)
     alb = jnp.where((veh & lamp)[:, None], lamp_col, alb)
@@ -173,12 +178,13 @@ def object_material(kind, index, box_mat, cyl_mat, sph_mat):
 def sky_radiance(dirs, light):
     """Background radiance for rays that hit nothing (gradient, sun glow, clouds)."""
     sun = light[0:3]
-    zen, hor = light[9:12], light[12:15]
+    nd = dirs.ndim
+    zen, hor = _vec(light[9:12], nd), _vec(light[12:15], nd)
     cloud = light[16]
     el = jnp.clip(dirs[..., 2], 0.0, 1.0)
     w = jnp.sqrt(el)[..., None]
     base = hor * (1 - w) + zen * w
-    cosg = jnp.clip(jnp.sum(dirs * sun, axis=-1), -1.0, 1.0)
+    cosg = jnp.clip(jnp.sum(dirs * _vec(sun, nd), axis=-1), -1.0, 1.0)
     e_sun = jnp.mean(light[3:6])
     glow = e_sun * (4.0 * jnp.exp((cosg - 1.0) / 0.002) + 0.25 * jnp.exp((cosg - 1.0) / 0.05))
     # clouds: noise on a plane 1 km up, lit by sun and sky
@@ -186,7 +192,7 @@ def sky_radiance(dirs, light):
     cx, cy = dirs[..., 0] * tz, dirs[..., 1] * tz
     cn = texture.fbm(cx, cy, 600.0, 4, 71.0)
     cov = jnp.clip((cn - (0.75 - 0.5 * cloud)) * 4.0, 0.0, 1.0)[..., None]
-    cloud_col = (0.6 * light[3:6] + 1.2 * light[6:9]) * (0.85 + 0.3 * cn[..., None])
+    cloud_col = _vec(0.6 * light[3:6] + 1.2 * light[6:9], nd) * (0.85 + 0.3 * cn[..., None])
     return base * (1 - cov) + cloud_col * cov + glow[..., None]
 
 
@@ -244,10 +250,10 @@ def render_static(
     sdir = jnp.broadcast_to(sun, d.shape)
     shadow = rc.cast(p, sdir, prims, None, t_max=3000.0)
     vis = jnp.where(jnp.isfinite(shadow.t), 0.0, 1.0)
-    cos_sun = jnp.clip(jnp.sum(hit.normal * sun, axis=-1), 0.0, 1.0)
+    cos_sun = jnp.clip(jnp.sum(hit.normal * sun[None, :], axis=-1), 0.0, 1.0)
     sky_fac = 0.5 * (1.0 + hit.normal[:, 2])
-    sun_rad = albedo * light[3:6] * (cos_sun * vis)[:, None]
-    sky_rad = albedo * light[6:9] * sky_fac[:, None]
+    sun_rad = albedo * light[None, 3:6] * (cos_sun * vis)[:, None]
+    sky_rad = albedo * light[None, 6:9] * sky_fac[:, None]
     sky_rad = jnp.where(finite[:, None], sky_rad, sky_radiance(d, light))
     sun_rad = jnp.where(finite[:, None], sun_rad, 0.0)
     label = jnp.where(is_ground, surf.label, 0)
@@ -289,7 +295,7 @@ def _screen_boxes(corners, valid, P_34, width, height, sun, ground: rc.Ground, m
     zg = rc.ground_height(corners[..., 0], corners[..., 1], ground)
     h = jnp.maximum(corners[..., 2] - zg, 0.0)
     sz = jnp.maximum(sun[2], 0.05)
-    shadow = corners - (h / sz)[..., None] * sun
+    shadow = corners - (h / sz)[..., None] * sun[None, None, :]
     pts = jnp.concatenate([corners, shadow], axis=1)  # (m, 16, 3)
     hom = jnp.concatenate([pts, jnp.ones(pts.shape[:-1] + (1,), pts.dtype)], -1) @ P_34.T
     zc = hom[..., 2]
@@ -393,10 +399,10 @@ def render_movers(
     cos_sun = jnp.clip(n @ sun, 0.0, 1.0)
     sky_fac = 0.5 * (1.0 + n[:, 2])
     visf = vis.reshape(-1)
-    mover_rad = alb * (light[3:6] * (cos_sun * visf)[:, None] + light[6:9] * sky_fac[:, None])
+    mover_rad = alb * (light[None, 3:6] * (cos_sun * visf)[:, None] + light[None, 6:9] * sky_fac[:, None])
     # glass and paint reflect some sky
     spec = 0.04 * (1.0 - jnp.abs(jnp.sum(n * static.dirs.reshape(-1, 3), -1)))
-    mover_rad = mover_rad + spec[:, None] * light[12:15]
+    mover_rad = mover_rad + spec[:, None] * light[None, 12:15]
     static_rad = static.sky_rad + static.sun_rad * vis[..., None]
     rad = jnp.where(covered[..., None], mover_rad.reshape(T, P, 3), static_rad)
     label = jnp.where(covered, 0, static.label)
@@ -433,7 +439,7 @@ def haze(radiance, t, light):
     """Aerial perspective: attenuation towards the horizon colour with distance."""
     tt = jnp.where(jnp.isfinite(t), t, 1e5)
     tau = jnp.exp(-tt / light[15])[..., None]
-    air = light[12:15]  # the horizon sky's radiance
+    air = _vec(light[12:15], radiance.ndim)  # the horizon sky's radiance
     return jnp.where(jnp.isfinite(t)[..., None], radiance * tau + air * (1.0 - tau), radiance)
 
 
@@ -450,7 +456,7 @@ def develop(
     yy, xx = jnp.meshgrid(jnp.linspace(-1.0, 1.0, H), jnp.linspace(-1.0, 1.0, W), indexing="ij")
     r2 = (xx * xx + yy * yy * (H / W) ** 2) / (1.0 + (H / W) ** 2)
     y = y * (1.0 - style[10] * r2)[..., None]
-    y = y * style[1:4]  # white balance
+    y = y * _vec(style[1:4], 3)  # white balance
     var = style[7] * jnp.clip(y, 0.0, None) + style[8]
     y = y + jnp.sqrt(var) * noise
     y = blur(y, blur_sigma)

@@ -650,7 +650,8 @@ def _arm_markings(b: _Builder, center, a: Arm, crossings: list[Crossing]) -> lis
         vi = edges[i]
         b.line(center, a, s_entry0, min(s_solid_end, L), vi, dw, label=MapClass.LANE_DIVIDER)
         if s_solid_end < L - 2:
-            b.line(center, a, s_solid_end, L, vi, dw, label=MapClass.LANE_DIVIDER,
+            # the dashed run's polygon starts mid-gap (see the zebra note)
+            b.line(center, a, s_solid_end + gap / 2, L, vi, dw, label=MapClass.LANE_DIVIDER,
                    dashed=(dash, gap, s_solid_end + gap, 1))
     # --- exit lanes ---
     v = -hm
@@ -701,10 +702,15 @@ def _arm_markings(b: _Builder, center, a: Arm, crossings: list[Crossing]) -> lis
         s0, s1 = a.s_cross0, a.s_cross1
         verts = np.array([_arm_xy(center, a, s0, v_start), _arm_xy(center, a, s1, v_start),
                           _arm_xy(center, a, s1, v_start + span), _arm_xy(center, a, s0, v_start + span)])
+        # the painted decal reaches half a gap past the outer bars, so that its outline never
+        # coincides with a bar edge (the box filter multiplies outline and bar coverage)
+        m = 0.5 * bg
+        paint = np.array([_arm_xy(center, a, s0, v_start - m), _arm_xy(center, a, s1, v_start - m),
+                          _arm_xy(center, a, s1, v_start + span + m), _arm_xy(center, a, s0, v_start + span + m)])
         p_anchor = _arm_xy(center, a, 0.0, v_start)
         pattern = (float(a.n[0]), float(a.n[1]), float(a.n @ p_anchor), period, bw)
         wheel = (float(a.n[0]), float(a.n[1]), float(a.n @ _arm_xy(center, a, 0.0, hm)), lw)
-        b.paint_quad(verts, label=MapClass.PED_CROSSING, pattern=pattern, wheel=wheel)
+        b.paint_quad(paint, label=MapClass.PED_CROSSING, pattern=pattern, wheel=wheel)
         b.gt.append((MapClass.PED_CROSSING, verts.copy(),
                      {"bar_width": bw, "bar_gap": bg, "bars": n_bars}))
         crossings.append(Crossing(a.index, s0, s1, v_start, v_start + span))

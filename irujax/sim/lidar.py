@@ -87,7 +87,7 @@ _BAND_CENTRES = np.array([20.0, 30.0, 40.0, 50.0, 60.0])
 _BAND_DENSITY = np.array([54.0, 42.0, 25.0, 20.0, 11.0])
 
 
-def paper_density(d: np.ndarray, scale: float = 1.0) -> np.ndarray:
+def paper_density(d: "float | np.ndarray", scale: float = 1.0) -> np.ndarray:
     """The paper's Table 5 (54/42/25/20/11 pts/m² in the 10 m bands centred at 20..60 m) as a
     function of distance: log-linear between band centres, extrapolated with the exponential
     fit's slope (``exp(-d / 25.5 m)``) outside; times ``scale``."""
@@ -95,15 +95,15 @@ def paper_density(d: np.ndarray, scale: float = 1.0) -> np.ndarray:
     logd = np.interp(d, _BAND_CENTRES, np.log(_BAND_DENSITY))
     logd = np.where(d < 20.0, np.log(54.0) - (d - 20.0) / 25.5, logd)
     logd = np.where(d > 60.0, np.log(11.0) - (d - 60.0) / 25.5, logd)
-    return scale * np.exp(logd)
+    return np.asarray(scale * np.exp(logd))
 
 
-def target_density(d: np.ndarray, scale: float = 0.6) -> np.ndarray:
+def target_density(d: "float | np.ndarray", scale: float = 0.6) -> np.ndarray:
     """The beam table's design density: ``scale`` times the paper's fit, raised by up to 30 %
     beyond 45 m where weak asphalt returns start to drop out (so that the *measured* density
     keeps the paper's shape)."""
     d = np.asarray(d, float)
-    return paper_density(d, scale) * (1.0 + 0.3 * np.clip((d - 45.0) / 20.0, 0.0, 1.0))
+    return np.asarray(paper_density(d, scale) * (1.0 + 0.3 * np.clip((d - 45.0) / 20.0, 0.0, 1.0)))
 
 
 PAPER_TABLE5 = {"15-25": 54.0, "25-35": 42.0, "35-45": 25.0, "45-55": 20.0, "55-65": 11.0}

@@ -183,7 +183,7 @@ def lidar_returns(origin, d, t, kind, normal, rho_d, retro, label, key, p):
     keep = finite & (jax.random.uniform(k1, t.shape) < keep_p) & (t < _lp(p, "max_range"))
     sigma = (_lp(p, "range_sigma0") + _lp(p, "range_sigma_k") * R) * (1.0 + 0.3 / jnp.sqrt(jnp.maximum(snr, 0.05)))
     rn = R + sigma * jax.random.normal(k2, t.shape)
-    pts = origin + rn[:, None] * d
+    pts = origin[None, :] + rn[:, None] * d
     inten = _lp(p, "gain") * jnp.power(jnp.maximum(r, 1e-6), _lp(p, "gamma"))
     inten = inten * jnp.exp(_lp(p, "intensity_noise") * jax.random.normal(k3, t.shape))
     q = jnp.round(jnp.clip(inten, 0.0, 1.0) * 255.0) / 255.0

@@ -332,7 +332,7 @@ def make_scene(
         return z0 + sx_ * np.asarray(x) + sy_ * np.asarray(y) + k * (ax * np.asarray(x) + ay * np.asarray(y) - c) ** 2
 
     materials = surface.draw_base_materials(r_mat, layout.sidewalk_width)
-    tables = surface.build_tables(layout, materials)
+    tables = surface.build_tables(layout.decals, layout.road_polygon, materials)
     objects = _lift_objects(_clear_view(layout.objects), gz)
     world = static_world(objects)
 

@@ -266,14 +266,14 @@ def draw_base_materials(rng: np.random.Generator, sidewalk_width: float) -> Base
         sidewalk_width=float(sidewalk_width), seed=float(rng.uniform(0, 1000)))
 
 
-def build_tables(layout: L.Layout, materials: BaseMaterials) -> SurfaceTables:
-    """Device tables of a layout (decals, cell lists, road SDF raster, base materials)."""
-    polys = [d for d in layout.decals if d.shape == L.SHAPE_POLY]
-    rings = [d for d in layout.decals if d.shape == L.SHAPE_RING]
-    bounds = _bounds(layout.decals)
+def build_tables(decals: list[L.Decal], road_polygon, materials: BaseMaterials) -> SurfaceTables:
+    """Device tables of a layout's decals, road polygon (shapely) and base materials."""
+    polys = [d for d in decals if d.shape == L.SHAPE_POLY]
+    rings = [d for d in decals if d.shape == L.SHAPE_RING]
+    bounds = _bounds(decals)
     plists, (cx0, cy0, cs, ncx, ncy) = bin_decals(polys, bounds=bounds)
     rlists, _ = bin_decals(rings, bounds=bounds)
-    sdf, (sx0, sy0, sr, nsx, nsy) = road_sdf(layout.road_polygon)
+    sdf, (sx0, sy0, sr, nsx, nsy) = road_sdf(road_polygon)
     geom = np.array([cx0, cy0, cs, ncx, ncy, sx0, sy0, sr, nsx, nsy], np.float32)
     return SurfaceTables(jnp.asarray(_pad_rows(decal_table(polys), 128).T), jnp.asarray(_pad_rows(plists, 16384, -1)),
                          jnp.asarray(_pad_rows(decal_table(rings), 32).T), jnp.asarray(_pad_rows(rlists, 16384, -1)),
@@ -387,7 +387,7 @@ def _paint_keep(r, x, y, keep_noise, wheel: bool):
     else:
         wear = r[_WEAR] * 0.6
     keep = jnp.clip((keep_noise - wear) * (1.0 / 0.08) + 0.5, 0.0, 1.0)
-    return jnp.where(r[_KIND] == L.DECAL_PAINT, keep, 1.0)
+    return jnp.where((r[_KIND] == L.DECAL_PAINT) & (wear > 0), keep, 1.0)
 
 
 def _poly_coverage(x, y, jac, r, keep_noise):
@@ -470,7 +470,7 @@ def _evaluate_chunk(x, y, jac4, t: SurfaceTables):
     seed = t.base[18]
     wn = (0.65 * texture.value_noise(x, y, 0.25, seed + 101.0)
           + 0.35 * texture.value_noise(x, y, 0.07, seed + 202.0))
-    wn = 0.5 + (wn - 0.5) * 1.6  # spread towards [0, 1]
+    wn = jnp.clip(0.5 + (wn - 0.5) * 1.6, 0.0, 1.0)  # spread towards [0, 1]
     g = t.geometry
     cx = jnp.floor((x - g[0]) / g[2])
     cy = jnp.floor((y - g[1]) / g[2])
