@@ -527,7 +527,9 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
 
     # pole placement: beside the near arm, D metres from the centre, looking at the junction
     near = arms_i[0]
-    D = params.center_distance or float(rng.uniform(30.0, 44.0))
+    # 32-52 m: the junction fills the evaluation patch and the camera (47° wide, bottom edge at
+    # ~15 m) sees the near approach's dividers and stop line as well as the junction
+    D = params.center_distance or float(rng.uniform(32.0, 52.0))
     side = 1.0 if rng.random() < 0.5 else -1.0
     kerb = near.v_left if side > 0 else -near.v_right
     v_pole = side * (kerb + float(rng.uniform(0.8, 3.5)))
@@ -961,13 +963,39 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
     return obj
 
 
-def layout_vector_map(layout: Layout, ground_z, *, spacing: float = 2.0) -> VectorMap:
-    """The ground-truth map in the sensor frame: vertices densified to ``spacing`` metres and
-    lifted onto the ground surface (``ground_z(x, y) -> z``)."""
-    elements = []
-    counters: dict[int, int] = {}
+MAP_REGION = (5.0, -35.0, 75.0, 35.0)
+"""The annotated region of the ground-truth map, sensor frame (x_min, y_min, x_max, y_max): the
+evaluation patch (x 10-70, |y| < 30) with a margin. Paint continues beyond it (so images look
+right) and is labelled in label images, but the vector map, like an annotation of the
+intersection, stops here."""
+
+
+def _clip_polyline(pts: np.ndarray, region) -> list[np.ndarray]:
+    import shapely
+
+    if len(pts) < 2:
+        return []
+    g = shapely.LineString(pts).intersection(shapely.box(*region))
+    parts = [g] if g.geom_type == "LineString" else list(getattr(g, "geoms", []))
+    return [np.asarray(p.coords) for p in parts if p.geom_type == "LineString" and p.length > 0.5]
+
+
+def layout_vector_map(layout: Layout, ground_z, *, spacing: float = 2.0, region=MAP_REGION) -> VectorMap:
+    """The ground-truth map in the sensor frame: polylines clipped to ``region`` (crossings kept
+    when their centroid is in it), vertices densified to ``spacing`` metres and lifted onto the
+    ground surface (``ground_z(x, y) -> z``)."""
+    items = []
     for cls, pts, attrs in layout.gt_elements:
         pts = np.asarray(pts, float)
+        if cls == MapClass.PED_CROSSING:
+            c = pts.mean(axis=0)
+            if region[0] <= c[0] <= region[2] and region[1] <= c[1] <= region[3]:
+                items.append((cls, pts, attrs))
+        else:
+            items += [(cls, part, attrs) for part in _clip_polyline(pts, region)]
+    elements = []
+    counters: dict[int, int] = {}
+    for cls, pts, attrs in items:
         if cls == MapClass.PED_CROSSING:
             dense = pts
         else:

@@ -302,7 +302,7 @@ class Renderer:
         c = self.camera_state()
         frng = np.random.default_rng(np.random.SeedSequence([sc.seed, 1, index]))
         offset = sc.style.image_offset_us / 100_000.0
-        mv = self.movers(min(index + offset, sc.num_frames - 1))
+        mv = self.movers(float(min(index + offset, sc.num_frames - 1)))
         noise_offset = jnp.asarray(frng.integers(0, 32, 2), jnp.int32)
         exposure = jnp.float32(c["exposure"] * (1.0 + 0.02 * frng.standard_normal()))
         rgb, label, occ, overflow = _camera_frame(
