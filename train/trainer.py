@@ -305,6 +305,7 @@ def train_and_evaluate(
     val_set = data.load_split(cfg, "val", cache,
                               progress=on_data and functools.partial(on_data, "val"))
     log.info("data: %d training and %d validation samples", len(train_set), len(val_set))
+    data_time = time.time() - t_start
 
     tx = make_optimizer(cfg)
     mngr = _manager(workdir, cfg)
@@ -379,7 +380,7 @@ def train_and_evaluate(
     _append(workdir / "metrics.jsonl", {"step": step, "val": _brief(val), "final": True})
     model = nnx.merge(model_def, jax.device_get(rounded))
     meta = export_meta(cfg, step=step, wall_time_s=wall(), val=val, devices=devices,
-                       command=command, n_train=len(train_set))
+                       command=command, n_train=len(train_set), data_time_s=data_time)
     model_dir = models.save(workdir / "model", model, meta, store_dtype=cfg.export_dtype,
                             files={"MODEL_CARD.md": model_card(meta)}, force=True)
     write_json(workdir / "metrics.json", {"step": step, "val": val, "wall_time_s": wall()})
@@ -411,7 +412,7 @@ def _truncate_metrics(path: Path, step: int) -> None:
 
 
 def export_meta(cfg: SegNetConfig, *, step: int, wall_time_s: float, val: dict, devices,
-                command: str | None, n_train: int) -> dict[str, Any]:
+                command: str | None, n_train: int, data_time_s: float = 0.0) -> dict[str, Any]:
     return {
         "architecture": cfg.model,
         "sizes": cfg.sizes,
@@ -432,6 +433,7 @@ def export_meta(cfg: SegNetConfig, *, step: int, wall_time_s: float, val: dict, 
             "train_samples": n_train,
             "device": describe_devices(devices),
             "wall_time_s": round(wall_time_s, 1),
+            "data_time_s": round(data_time_s, 1),
             "python": platform.python_version(),
             "config": cfglib.to_dict(cfg),
         },
@@ -479,7 +481,7 @@ Produced by irujax's own training command; no pretrained weights were used.
 | steps | {tr['steps']} (batch {tr['batch_size']}, {tr['train_samples']} training samples) |
 | optimiser | AdamW lr {c['lr']} (x{c['lr_decay']} at {c['lr_decay_at']} of training), betas ({c['b1']}, {c['b2']}), weight decay {c['weight_decay']} |
 | device | {tr['device']} |
-| wall time | {tr['wall_time_s']} s |
+| wall time | {tr['wall_time_s']} s in all runs of the command; {tr.get('data_time_s', 0)} s of the last one loaded or generated samples |
 | input | {inp} |
 | classes | {', '.join(meta['class_names'])} |
 | sizes | `{json.dumps(meta['sizes'])}` |

@@ -51,7 +51,7 @@ class UNet(nnx.Module):
         *,
         in_channels: int,
         num_classes: int,
-        base: int = 16,
+        base: int = 8,
         depth: int = 4,
         max_width: int = 256,
         rngs: nnx.Rngs,

@@ -180,4 +180,4 @@ def test_config_overrides_reach_nested_sizes():
     cfg = apply_overrides(SegNetConfig(), ["pidnet.planes=32", "data.grid.nx=64", "lr=3e-4"])
     assert cfg.pidnet.planes == 32 and cfg.data.grid.nx == 64 and cfg.lr == 3e-4
     assert cfg.sizes["planes"] == 32
-    assert dataclasses.asdict(cfg.unet) == {"base": 16, "depth": 4, "max_width": 256}
+    assert dataclasses.asdict(cfg.unet) == {"base": 8, "depth": 4, "max_width": 256}
