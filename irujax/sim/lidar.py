@@ -16,8 +16,10 @@ intensity medians falling from ~0.25 at 15-25 m to ~0.06 at 55-65 m and paint sa
 1.0; the defaults reproduce that.)
 
 **Drop-outs.** A return needs raw power ``r / R² · exp(-2 κ R)`` above the power of a 10 %
-target at ``R_min`` (220-260 m); around the threshold the keep probability is logistic in the
-SNR (width 0.2), plus a random drop of 1-3 %.
+target at ``R_min`` (300-360 m: aged asphalt returns to well past 65 m, the darkest fresh asphalt
+(ρ 0.07) seen from a 5 m pole fades out near 65 m, and all asphalt by ~130 m); around the
+threshold the keep probability is
+logistic in the SNR (width 0.2), plus a random drop of 1-3 %.
 
 **Noise.** Range noise ``σ = σ0 + k R`` (1.5-2 cm + 2e-4 R), growing as the SNR falls;
 optional per-frame angular jitter of the beams (0.01-0.03°).
@@ -61,7 +63,7 @@ class LidarSpec:
     gamma: float = 1.0
     intensity_noise: float = 0.15
     rho_min: float = 0.1
-    r_min: float = 240.0
+    r_min: float = 330.0
     threshold_width: float = 0.2
     random_drop: float = 0.02
     range_sigma0: float = 0.017
@@ -190,7 +192,7 @@ def draw_lidar(rng: np.random.Generator, origin: np.ndarray, height: float, *,
     return LidarSpec(
         elevations_deg=el, azimuths_deg=az, origin=np.asarray(origin, float), R_tilt=Ry @ Rx,
         gain=float(rng.uniform(5.0, 8.0)), gamma=float(rng.uniform(0.9, 1.1)),
-        intensity_noise=float(rng.uniform(0.1, 0.2)), r_min=float(rng.uniform(220.0, 260.0)),
+        intensity_noise=float(rng.uniform(0.1, 0.2)), r_min=float(rng.uniform(300.0, 360.0)),
         random_drop=float(rng.uniform(0.01, 0.03)), range_sigma0=float(rng.uniform(0.015, 0.02)),
         atmosphere=float(rng.uniform(0.0005, 0.002)), divergence_deg=float(rng.uniform(0.04, 0.09)),
         jitter_deg=float(rng.uniform(0.01, 0.03)) if jitter else 0.0)

@@ -120,14 +120,17 @@ def test_paint_contrast_grows_with_distance():
     assert np.all(np.diff(ratio) > 0)
 
 
-def test_detection_threshold_drops_far_asphalt():
-    """Asphalt (ρ 0.12) at 6 m height survives to 65 m and mostly drops out beyond 90 m."""
+@pytest.mark.parametrize("rho, h, dist, lo, hi", [
+    (0.07, 5.0, 40.0, 0.99, 1.01),  # dark asphalt, low pole: kept
+    (0.07, 5.0, 65.0, 0.45, 1.0),  # ... half of it still at the 65 m edge of the paper's range
+    (0.12, 6.0, 65.0, 0.99, 1.01),
+    (0.12, 6.0, 130.0, 0.0, 0.2),  # asphalt fades out far away
+])
+def test_detection_threshold(rho, h, dist, lo, hi):
     spec = lm.LidarSpec(elevations_deg=np.array([0.0]), azimuths_deg=np.array([0.0]), origin=np.zeros(3),
-                        R_tilt=np.eye(3), r_min=240.0)
-    h = 6.0
-    for dist, lo, hi in ((40.0, 0.99, 1.01), (65.0, 0.75, 1.0), (100.0, 0.0, 0.15)):
-        R = math.hypot(h, dist)
-        r = 0.12 * h / R
-        snr = r / R**2 * math.exp(-2 * spec.atmosphere * R) / (spec.rho_min / spec.r_min**2)
-        keep = 1 / (1 + math.exp(-(snr - 1) / spec.threshold_width))
-        assert lo <= keep <= hi, (dist, keep)
+                        R_tilt=np.eye(3), r_min=300.0)  # the low end of the drawn range
+    R = math.hypot(h, dist)
+    r = rho * h / R
+    snr = r / R**2 * math.exp(-2 * spec.atmosphere * R) / (spec.rho_min / spec.r_min**2)
+    keep = 1 / (1 + math.exp(-(snr - 1) / spec.threshold_width))
+    assert lo <= keep <= hi, (dist, keep)
