@@ -23,7 +23,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, Bool, Float, Int
 
 from irujax.sim import raycast as rc
 from irujax.sim import surface
@@ -288,40 +288,54 @@ def _cyl_corners(center, z_range, radius):
     return jnp.concatenate([lo, hi], axis=1)
 
 
+_NEAR = 0.1
+_PAIRS = np.array([(i, j) for i in range(16) for j in range(i + 1, 16)], np.int32)
+
+
+def _clipped_bbox(hom, n: int, margin: float):
+    """Pixel bbox of the convex hull of the first ``n`` homogeneous points of each primitive,
+    clipped to the camera's near plane: the hull's part in front is the hull of the points in
+    front and of the near-plane crossings of all segments between points (exact bbox)."""
+    big = 1e7
+    h = hom[:, :n]
+    z = h[..., 2]
+    front = z >= _NEAR
+    pairs = _PAIRS[(_PAIRS[:, 0] < n) & (_PAIRS[:, 1] < n)]
+    a, b = h[:, pairs[:, 0]], h[:, pairs[:, 1]]
+    za, zb = a[..., 2], b[..., 2]
+    cross = (za - _NEAR) * (zb - _NEAR) < 0
+    t = jnp.where(cross, (_NEAR - za) / jnp.where(cross, zb - za, 1.0), 0.0)
+    c = a + t[..., None] * (b - a)
+    pts = jnp.concatenate([h, c], axis=1)
+    ok = jnp.concatenate([front, cross], axis=1)
+    zz = jnp.maximum(pts[..., 2], _NEAR)
+    u = pts[..., 0] / zz
+    v = pts[..., 1] / zz
+    umin = jnp.min(jnp.where(ok, u, big), 1) - margin
+    umax = jnp.max(jnp.where(ok, u, -big), 1) + margin
+    vmin = jnp.min(jnp.where(ok, v, big), 1) - margin
+    vmax = jnp.max(jnp.where(ok, v, -big), 1) + margin
+    return jnp.stack([umin, umax, vmin, vmax], -1), jnp.any(front, axis=1)
+
+
 def _screen_boxes(corners, valid, P_34, width, height, sun, ground: rc.Ground, margin=2.0):
     """Pixel bounding boxes (umin, umax, vmin, vmax) of primitives (body) and of body + ground
-    shadow, plus a depth key. Corners behind the camera make the box cover the whole image."""
-    m = corners.shape[0]
+    shadow (clipped to the near plane), plus a depth key for ordering."""
     zg = rc.ground_height(corners[..., 0], corners[..., 1], ground)
     h = jnp.maximum(corners[..., 2] - zg, 0.0)
     sz = jnp.maximum(sun[2], 0.05)
     shadow = corners - (h / sz)[..., None] * sun[None, None, :]
     pts = jnp.concatenate([corners, shadow], axis=1)  # (m, 16, 3)
     hom = jnp.concatenate([pts, jnp.ones(pts.shape[:-1] + (1,), pts.dtype)], -1) @ P_34.T
+    body, body_front = _clipped_bbox(hom, 8, margin)
+    both, both_front = _clipped_bbox(hom, 16, margin)
     zc = hom[..., 2]
-    behind = jnp.any(zc < 0.1, axis=1)
-    u = hom[..., 0] / jnp.maximum(zc, 0.1)
-    v = hom[..., 1] / jnp.maximum(zc, 0.1)
+    depth = jnp.min(jnp.where(zc[:, :8] > _NEAR, zc[:, :8], 1e4), axis=1)
     big = 1e7
-
-    def bbox(uu, vv, beh):
-        umin = jnp.where(beh, -big, jnp.min(uu, 1) - margin)
-        umax = jnp.where(beh, big, jnp.max(uu, 1) + margin)
-        vmin = jnp.where(beh, -big, jnp.min(vv, 1) - margin)
-        vmax = jnp.where(beh, big, jnp.max(vv, 1) + margin)
-        return jnp.stack([umin, umax, vmin, vmax], -1)
-
-    behind_body = jnp.any(zc[:, :8] < 0.1, axis=1)
-    body = bbox(u[:, :8], v[:, :8], behind_body)
-    both = bbox(u, v, behind)
-    # entirely behind the camera: cannot be seen (its shadow still can)
-    valid_body = valid & ~jnp.all(zc[:, :8] < 0.1, axis=1)
-    valid_both = valid & ~jnp.all(zc < 0.1, axis=1)
-    depth = jnp.min(jnp.where(zc[:, :8] > 0, zc[:, :8], 0.0), axis=1)
     off = jnp.array([big, -big, big, -big], jnp.float32)
-    body = jnp.where(valid_body[:, None], body, off)
-    both = jnp.where(valid_both[:, None], both, off)
-    del m, width, height
+    body = jnp.where((valid & body_front)[:, None], body, off)
+    both = jnp.where((valid & both_front)[:, None], both, off)
+    del width, height
     return body, both, depth
 
 
@@ -344,19 +358,20 @@ def _tile_candidates(bbox, depth, width: int, height: int, k: int, tile: int = T
     return idx, jnp.sum(ov, axis=1)
 
 
-class FrameImage(NamedTuple):
-    radiance: Float[Array, "t p 3"]
-    label: Int[Array, "t p"]
-    covered: Float[Array, "t p"]
+class MoverBins(NamedTuple):
+    """Per-tile candidate movers of one frame: primary-ray lists (body boxes) and shadow-ray
+    lists (body + ground shadow), for boxes and cylinders, and which tiles have any."""
+
+    cand_b: Int[Array, "t kb"]
+    cand_c: Int[Array, "t kc"]
+    shad_b: Int[Array, "t kb"]
+    shad_c: Int[Array, "t kc"]
+    active: Bool[Array, " t"]
     overflow: Int[Array, ""]
 
 
-def render_movers(
-    static: StaticImage,
-    origin: Float[Array, "3"],
+def bin_movers(
     movers: rc.Prims,
-    box_mat: Float[Array, "nb m"],
-    cyl_mat: Float[Array, "nc m"],
     ground: rc.Ground,
     P_34: Float[Array, "3 4"],
     light: Float[Array, "20"],
@@ -365,8 +380,8 @@ def render_movers(
     height: int,
     k_box: int = 8,
     k_cyl: int = 4,
-) -> FrameImage:
-    """Composites the moving objects (primary hits and cast shadows) over the static render."""
+) -> MoverBins:
+    """Candidate lists per 16x16 tile from the movers' projected boxes (nearest first)."""
     sun = light[0:3]
     b, c = movers.boxes, movers.cylinders
     bc = _box_corners(b.center, b.half, b.yaw)
@@ -378,35 +393,89 @@ def render_movers(
     shad_b, sb = _tile_candidates(b_both, b_depth, width, height, k_box)
     shad_c, sc = _tile_candidates(c_both, c_depth, width, height, k_cyl)
     overflow = (jnp.sum(nb > k_box) + jnp.sum(nc > k_cyl) + jnp.sum(sb > k_box) + jnp.sum(sc > k_cyl)).astype(jnp.int32)
-    T, P = static.t.shape
-    o = jnp.broadcast_to(origin, (T, P, 3))
-    no_sph = rc.Spheres(jnp.zeros((1, 3)), jnp.ones((1,)), jnp.zeros((1,), bool))
-    mp = rc.Prims(b, c, no_sph)
-    hit = rc.cast_binned(o, static.dirs, mp, None, cand_b, cand_c, t_max=3000.0)
-    covered = hit.t < static.t
-    p_m = o + jnp.where(covered, hit.t, 0.0)[..., None] * static.dirs
+    active = jnp.any(shad_b >= 0, axis=1) | jnp.any(shad_c >= 0, axis=1)  # shadow lists include the bodies
+    return MoverBins(cand_b, cand_c, shad_b, shad_c, active, overflow)
+
+
+class FrameImage(NamedTuple):
+    radiance: Float[Array, "t p 3"]
+    label: Int[Array, "t p"]
+    covered: Float[Array, "t p"]
+    overflow: Int[Array, ""]
+
+
+def _shade_tiles(t_static, point, dirs, sky_rad, sun_rad, label, origin, mp, box_mat, cyl_mat, bins_sel, light):
+    """Primary + shadow rays against the movers for a set of tiles (arrays (n, P, ...))."""
+    sun = light[0:3]
+    cand_b, cand_c, shad_b, shad_c = bins_sel
+    n, P = t_static.shape
+    o = jnp.broadcast_to(origin, (n, P, 3))
+    hit = rc.cast_binned(o, dirs, mp, None, cand_b, cand_c, t_max=3000.0)
+    covered = hit.t < t_static
+    p_m = o + jnp.where(covered, hit.t, 0.0)[..., None] * dirs
     # one shadow ray per pixel from whatever it sees first, against the movers
-    p_first = jnp.where(covered[..., None], p_m, static.point)
+    p_first = jnp.where(covered[..., None], p_m, point)
     sdir = jnp.broadcast_to(sun, p_first.shape)
-    sh = rc.cast_binned(p_first, sdir, mp, None, shad_b, shad_c, t_max=3000.0)
-    vis = jnp.where(jnp.isfinite(sh.t), 0.0, 1.0)
-    # mover shading
+    vis = jnp.where(rc.occluded_binned(p_first, sdir, mp, shad_b, shad_c, t_max=3000.0), 0.0, 1.0)
     kind = hit.kind.reshape(-1)
     index = hit.index.reshape(-1)
     mat = object_material(kind, index, box_mat, cyl_mat, cyl_mat[:1])
-    n = hit.normal.reshape(-1, 3)
-    alb = object_albedo(mat, kind, index, p_m.reshape(-1, 3), n, mp)
-    cos_sun = jnp.clip(n @ sun, 0.0, 1.0)
-    sky_fac = 0.5 * (1.0 + n[:, 2])
+    nrm = hit.normal.reshape(-1, 3)
+    alb = object_albedo(mat, kind, index, p_m.reshape(-1, 3), nrm, mp)
+    cos_sun = jnp.clip(nrm @ sun, 0.0, 1.0)
+    sky_fac = 0.5 * (1.0 + nrm[:, 2])
     visf = vis.reshape(-1)
     mover_rad = alb * (light[None, 3:6] * (cos_sun * visf)[:, None] + light[None, 6:9] * sky_fac[:, None])
     # glass and paint reflect some sky
-    spec = 0.04 * (1.0 - jnp.abs(jnp.sum(n * static.dirs.reshape(-1, 3), -1)))
+    spec = 0.04 * (1.0 - jnp.abs(jnp.sum(nrm * dirs.reshape(-1, 3), -1)))
     mover_rad = mover_rad + spec[:, None] * light[None, 12:15]
-    static_rad = static.sky_rad + static.sun_rad * vis[..., None]
-    rad = jnp.where(covered[..., None], mover_rad.reshape(T, P, 3), static_rad)
-    label = jnp.where(covered, 0, static.label)
-    return FrameImage(rad, label, covered.astype(jnp.float32), overflow)
+    static_rad = sky_rad + sun_rad * vis[..., None]
+    rad = jnp.where(covered[..., None], mover_rad.reshape(n, P, 3), static_rad)
+    return rad, jnp.where(covered, 0, label), covered.astype(jnp.float32)
+
+
+def render_movers(
+    static: StaticImage,
+    origin: Float[Array, "3"],
+    movers: rc.Prims,
+    box_mat: Float[Array, "nb m"],
+    cyl_mat: Float[Array, "nc m"],
+    bins: MoverBins,
+    light: Float[Array, "20"],
+    *,
+    capacity: int,
+) -> FrameImage:
+    """Composites the moving objects (primary hits and cast shadows) over the static render.
+
+    Only tiles with candidates are traced: up to ``capacity`` of them (static, bucketed by the
+    caller from ``sum(bins.active)``) are gathered, traced and scattered back; the other tiles
+    keep the static render. ``capacity`` below the number of active tiles drops the excess (a
+    caller error; ``render_frame`` always passes enough).
+    """
+    T, P = static.t.shape
+    no_sph = rc.Spheres(jnp.zeros((1, 3)), jnp.ones((1,)), jnp.zeros((1,), bool))
+    mp = rc.Prims(movers.boxes, movers.cylinders, no_sph)
+    idx = jnp.nonzero(bins.active, size=capacity, fill_value=T)[0]
+    safe = jnp.clip(idx, 0, T - 1)
+    sel = lambda a: a[safe]  # noqa: E731
+    rad_a, lab_a, cov_a = _shade_tiles(
+        sel(static.t), sel(static.point), sel(static.dirs), sel(static.sky_rad), sel(static.sun_rad),
+        sel(static.label), origin, mp, box_mat, cyl_mat,
+        (sel(bins.cand_b), sel(bins.cand_c), sel(bins.shad_b), sel(bins.shad_c)), light)
+    rad = (static.sky_rad + static.sun_rad).at[idx].set(rad_a, mode="drop")
+    label = static.label.at[idx].set(lab_a, mode="drop")
+    covered = jnp.zeros((T, P), jnp.float32).at[idx].set(cov_a, mode="drop")
+    return FrameImage(rad, label, covered, bins.overflow)
+
+
+def tile_capacity(n_active: int, num_tiles: int) -> int:
+    """Bucketed number of tiles to trace (few distinct compiled shapes): the next of
+    ``num_tiles / 64 * 2**k`` at or above ``n_active``."""
+    step = max(1, num_tiles // 64)
+    cap = step
+    while cap < n_active:
+        cap *= 2
+    return min(cap, num_tiles)
 
 
 # ------------------------------------------------------------------------------------------

@@ -461,6 +461,31 @@ def cast_binned(
     return Hit(t, kind, index, normal)
 
 
+def occluded_binned(
+    origins: Float[Array, "t p 3"],
+    dirs: Float[Array, "t p 3"],
+    prims: Prims,
+    box_candidates: Int[Array, "t kb"],
+    cylinder_candidates: Int[Array, "t kc"],
+    *,
+    t_max: float = 1000.0,
+) -> Bool[Array, "t p"]:
+    """Any-hit form of ``cast_binned`` for shadow rays: whether the ray hits any candidate box or
+    cylinder (no ground, no spheres) closer than ``t_max``. Same hit routine, no nearest-hit
+    bookkeeping and no normals."""
+    rays = _rays_soa(origins, dirs)
+    hit = jnp.zeros(origins.shape[:-1], bool)
+    for fn, fields, cand in ((_box_t, _box_fields(prims.boxes), box_candidates),
+                             (_cylinder_t, _cylinder_fields(prims.cylinders), cylinder_candidates)):
+        g = _gather_fields(fields, cand)
+
+        def body(h, params, fn=fn):
+            return h | (fn(*rays, params) < t_max), None
+
+        hit, _ = jax.lax.scan(body, hit, g)
+    return hit
+
+
 def ground_height(
     x: Float[Array, "*s"], y: Float[Array, "*s"], ground: Ground
 ) -> Float[Array, "*s"]:

@@ -100,11 +100,13 @@ def _interp_plan(plan: traffic_mod.TrafficPlan, f: float) -> traffic_mod.Traffic
 _render_static = jax.jit(cam.render_static)
 
 
-@functools.partial(jax.jit, static_argnames=("width", "height"))
-def _camera_frame(static_img, origin, movers, box_mat, cyl_mat, ground, P, light, style, exposure,
-                  noise_tile, noise_offset, blur_sigma, road, *, width, height):
-    img = cam.render_movers(static_img, origin, movers, box_mat, cyl_mat, ground, P, light,
-                            width=width, height=height)
+_bin_movers = jax.jit(cam.bin_movers, static_argnames=("width", "height", "k_box", "k_cyl"))
+
+
+@functools.partial(jax.jit, static_argnames=("width", "height", "capacity"))
+def _camera_frame(static_img, origin, movers, box_mat, cyl_mat, bins, light, style, exposure,
+                  noise_tile, noise_offset, blur_sigma, road, *, width, height, capacity):
+    img = cam.render_movers(static_img, origin, movers, box_mat, cyl_mat, bins, light, capacity=capacity)
     rad = cam.haze(img.radiance, jnp.where(img.covered > 0, 100.0, static_img.t), light)
     rad = cam.from_tiles(rad, height, width)
     noise = jax.lax.dynamic_slice(noise_tile, (noise_offset[0], noise_offset[1], 0), (height, width, 3))
@@ -305,9 +307,12 @@ class Renderer:
         mv = self.movers(float(min(index + offset, sc.num_frames - 1)))
         noise_offset = jnp.asarray(frng.integers(0, 32, 2), jnp.int32)
         exposure = jnp.float32(c["exposure"] * (1.0 + 0.02 * frng.standard_normal()))
+        bins = _bin_movers(mv[0], sc.ground, c["P"], c["light"], width=self.width, height=self.height)
+        T = c["static"].t.shape[0]
+        cap = cam.tile_capacity(int(jnp.sum(bins.active)), T)
         rgb, label, occ, overflow = _camera_frame(
-            c["static"], c["origin"], *mv, sc.ground, c["P"], c["light"], c["style"], exposure, c["noise"],
-            noise_offset, c["blur"], c["road"], width=self.width, height=self.height)
+            c["static"], c["origin"], *mv, bins, c["light"], c["style"], exposure, c["noise"],
+            noise_offset, c["blur"], c["road"], width=self.width, height=self.height, capacity=cap)
         return np.asarray(rgb), np.asarray(label), float(occ), int(overflow)
 
     def lidar_frame(self, index: int):
