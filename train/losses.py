@@ -53,10 +53,13 @@ def soft_dice_loss(logits: Float[Array, "b h w c"], labels: Int[Array, "b h w"],
     return 1.0 - jnp.mean((2.0 * inter + smooth) / (denom + smooth))
 
 
-def boundary_targets(labels: Int[Array, "b h w"]) -> tuple[Float[Array, "b h w"],
-                                                           Float[Array, "b h w"]]:
-    """PIDNet's boundary ground truth from a label map: a pixel is an edge when a 4-neighbour
-    within 1 px has another class (ignored pixels are never edges and are masked out).
+def boundary_targets(labels: Int[Array, "b h w"], dilate: int = 3
+                     ) -> tuple[Float[Array, "b h w"], Float[Array, "b h w"]]:
+    """PIDNet's boundary ground truth from a label map: a pixel is on a class boundary when a
+    4-neighbour has another (non-ignored) class; the boundary is then dilated by a ``dilate``
+    x ``dilate`` window (PIDNet: Canny edges of the label map dilated by 4 x 4, a band about
+    4 px wide; here 1-px edges on both sides of a change widened by 3 x 3 give the same width).
+    Ignored pixels are masked out.
 
     Returns:
       (edge, valid): float 0/1 maps.
@@ -68,8 +71,13 @@ def boundary_targets(labels: Int[Array, "b h w"]) -> tuple[Float[Array, "b h w"]
     for di, dj in ((0, 1), (2, 1), (1, 0), (1, 2)):
         nb = pad[:, di:di + h, dj:dj + w]
         edge = edge | ((nb != labels) & (nb != IGNORE))
-    edge = edge & c_valid
-    return edge.astype(jnp.float32), c_valid.astype(jnp.float32)
+    edge = (edge & c_valid).astype(jnp.float32)
+    if dilate > 1:
+        p = dilate // 2
+        edge = jax.lax.reduce_window(edge, -jnp.inf, jax.lax.max, (1, dilate, dilate),
+                                     (1, 1, 1), ((0, 0), (p, dilate - 1 - p), (p, dilate - 1 - p)))
+    valid = c_valid.astype(jnp.float32)
+    return edge * valid, valid
 
 
 def boundary_bce(boundary_logits: Float[Array, "b h w 1"], edge: Float[Array, "b h w"],

@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
                 bar.set_postfix(loss=f"{metrics['loss']:.4f}", img_s=f"{rate:.2f}")
 
         def on_data(split, done, total):
-            logging.getLogger(PROG).info("%s samples: scene %d/%d", split, done, total)
+            logging.getLogger(PROG).info("%s samples: shard %d/%d", split, done, total)
 
         command = " ".join([PROG, *(shlex.quote(a) for a in argv)])
         summary = train_and_evaluate(cfg, args.workdir, resume=args.resume,

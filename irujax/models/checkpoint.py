@@ -39,10 +39,12 @@ REQUIRED_META: tuple[str, ...] = (
 def _abstract_model(meta: dict[str, Any], where: Path) -> nnx.Module:
     from irujax.models import build  # the package imports this module
 
+    # JSON has no tuples: size keywords such as ViTAdapter's pos_grid come back as lists
+    sizes = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["sizes"].items()}
     try:
         return nnx.eval_shape(lambda: build(
             meta["architecture"], in_channels=int(meta["in_channels"]),
-            num_classes=int(meta["num_classes"]), rngs=nnx.Rngs(0), **meta["sizes"]))
+            num_classes=int(meta["num_classes"]), rngs=nnx.Rngs(0), **sizes))
     except Exception as e:  # ConfigError from build, TypeError from odd sizes
         raise DataFormatError(f"cannot build the network it describes: {e}", path=where,
                               field="architecture") from None

@@ -116,3 +116,14 @@ def test_preprocess_camera_matches_numpy(rng):
     const = np.full((6, 8, 3), 77, np.uint8)
     np.testing.assert_allclose(np.asarray(models.preprocess_camera(const, size=(4, 3))),
                                np.asarray(models.preprocess_camera(const))[:3, :4], atol=1e-5)
+
+
+def test_tuple_sizes_survive_json(tiny_models, tmp_path):
+    """ViT-Adapter's pos_grid is a tuple; meta.json stores a list; load rebuilds the tuple."""
+    meta = dict(META, architecture="vit_adapter", sizes=TINY_SIZES["vit_adapter"])
+    models.save(tmp_path / "ck", tiny_models["vit_adapter"], meta)
+    assert json.loads((tmp_path / "ck" / "meta.json").read_text())["sizes"]["pos_grid"] == [4, 4]
+    loaded, _ = models.load(tmp_path / "ck")
+    assert loaded.pos_grid == (4, 4)
+    for a, b in zip(_leaves(tiny_models["vit_adapter"]), _leaves(loaded), strict=True):
+        np.testing.assert_array_equal(a, b)

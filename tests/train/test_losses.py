@@ -64,15 +64,23 @@ def test_ignored_pixels_change_nothing(rng):
 def test_boundary_targets_match_a_loop(rng):
     labels = rng.integers(0, 3, size=(1, 6, 7)).astype(np.int32)
     labels[0, 2, 3] = 255
-    edge, valid = (np.asarray(a) for a in losses.boundary_targets(jnp.asarray(labels)))
+    edge, valid = (np.asarray(a) for a in losses.boundary_targets(jnp.asarray(labels),
+                                                                   dilate=1))
+    thin = np.zeros((6, 7), bool)
     for i in range(6):
         for j in range(7):
             v = labels[0, i, j]
             nbs = [labels[0, i + di, j + dj] for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1))
                    if 0 <= i + di < 6 and 0 <= j + dj < 7]
-            want = v != 255 and any(n != v and n != 255 for n in nbs)
-            assert edge[0, i, j] == float(want), (i, j)
+            thin[i, j] = v != 255 and any(n != v and n != 255 for n in nbs)
+            assert edge[0, i, j] == float(thin[i, j]), (i, j)
             assert valid[0, i, j] == float(v != 255)
+    # the default widens the band by a 3 x 3 dilation (on labelled pixels)
+    wide, _ = (np.asarray(a) for a in losses.boundary_targets(jnp.asarray(labels)))
+    from scipy.ndimage import binary_dilation
+
+    want = binary_dilation(thin, np.ones((3, 3), bool)) & (labels[0] != 255)
+    np.testing.assert_array_equal(wide[0], want.astype(np.float32))
 
 
 def test_pidnet_terms_appear_with_the_heads(rng):

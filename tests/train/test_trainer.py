@@ -40,7 +40,7 @@ def _leaves(tree):
 
 @pytest.mark.parametrize("model,modality", [
     ("pidnet", "camera"),
-    pytest.param("unet", "bev", marks=pytest.mark.slow),
+    ("unet", "bev"),
     pytest.param("vit_adapter", "camera", marks=pytest.mark.slow),
 ])
 def test_two_steps_save_restore_export(tmp_path, model, modality):
