@@ -12,9 +12,10 @@ Sources (``DataConfig.source``):
 
 Every shard is cached as ``<cache>/<modality>-<source>-<digest>.npz``; the digest covers the
 shard, count, size / grid / frames and a fingerprint of the generator's source code (all of
-``irujax/sim/*.py``), so a changed simulator never serves stale samples. Arrays: camera inputs (N, H, W, 3)
-uint8; BEV inputs (N, nx, ny, 2) float16 (intensity and occupancy; float16 keeps 3 decimals
-of [0, 1] and halves the memory); labels (N, H, W) uint8 class ids (255 = ignored).
+``irujax/sim/*.py``), so a changed simulator never serves stale samples. Arrays: camera
+inputs (N, H, W, 3) uint8; BEV inputs (N, nx, ny, 2) float16 (intensity and occupancy;
+float16 keeps 3 decimals of [0, 1] and halves the memory); labels (N, H, W) uint8 class ids
+(255 = ignored).
 
 Order: ``batch_indices(n, batch_size, seed, step)`` is a pure function of its arguments (an
 epoch-wise permutation drawn from ``(seed, epoch)``), so the data position of a run is its step.

@@ -452,6 +452,10 @@ def model_card(meta: dict[str, Any]) -> str:
         return "n/a" if v is None else f"{v:.3f}"
 
     rows = "\n".join(f"| {k} | {fmt(v)} |" for k, v in mt["iou"].items())
+    optimiser = (f"AdamW lr {c['lr']} (x{c['lr_decay']} at {c['lr_decay_at']} of training), "
+                 f"betas ({c['b1']}, {c['b2']}), weight decay {c['weight_decay']}")
+    wall = (f"{tr['wall_time_s']} s in all runs of the command; {tr.get('data_time_s', 0)} s "
+            f"of the last one loaded or generated samples")
     if meta["modality"] == "camera":
         inp = (f"RGB resized to {meta['input_size'][0]} x {meta['input_size'][1]}, "
                f"`irujax.models.preprocess_camera`")
@@ -479,9 +483,9 @@ Produced by irujax's own training command; no pretrained weights were used.
 | command | `{tr['command'] or 'train.trainer.train_and_evaluate'}` |
 | seed | {tr['seed']} |
 | steps | {tr['steps']} (batch {tr['batch_size']}, {tr['train_samples']} training samples) |
-| optimiser | AdamW lr {c['lr']} (x{c['lr_decay']} at {c['lr_decay_at']} of training), betas ({c['b1']}, {c['b2']}), weight decay {c['weight_decay']} |
+| optimiser | {optimiser} |
 | device | {tr['device']} |
-| wall time | {tr['wall_time_s']} s in all runs of the command; {tr.get('data_time_s', 0)} s of the last one loaded or generated samples |
+| wall time | {wall} |
 | input | {inp} |
 | classes | {', '.join(meta['class_names'])} |
 | sizes | `{json.dumps(meta['sizes'])}` |

@@ -25,7 +25,9 @@ from jaxtyping import Array, Float
 
 
 def bilinear_sample(
-    value: Float[Array, "b h w n d"], loc: Float[Array, "b q n p 2"], weight: Float[Array, "b q n p"]
+    value: Float[Array, "b h w n d"],
+    loc: Float[Array, "b q n p 2"],
+    weight: Float[Array, "b q n p"],
 ) -> Float[Array, "b q n d"]:
     """Weighted sum of bilinear reads of per-head maps at normalised locations.
 

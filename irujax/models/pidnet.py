@@ -248,5 +248,6 @@ class PIDNet(nnx.Module):
             return SegOutputs(up(logits))
         return SegOutputs(up(logits), up(self.head_p(aux_p)), up(self.head_d(aux_d)))
 
-    def __call__(self, x: Float[Array, "b h w c"], *, train: bool = False) -> Float[Array, "b h w k"]:
+    def __call__(self, x: Float[Array, "b h w c"], *, train: bool = False
+                 ) -> Float[Array, "b h w k"]:
         return self.heads(x, train=False).logits

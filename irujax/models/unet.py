@@ -90,6 +90,7 @@ class UNet(nnx.Module):
             x = dec(jnp.concatenate([up(x), skip], axis=-1))
         return SegOutputs(layers.crop(self.classifier(x), hw))
 
-    def __call__(self, x: Float[Array, "b h w c"], *, train: bool = False) -> Float[Array, "b h w k"]:
+    def __call__(self, x: Float[Array, "b h w c"], *, train: bool = False
+                 ) -> Float[Array, "b h w k"]:
         return self.heads(x, train=train).logits
 

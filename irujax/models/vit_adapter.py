@@ -320,6 +320,7 @@ class ViTAdapter(nnx.Module):
         logits = layers.resize(self.head(feats), (h, w))
         return SegOutputs(layers.crop(logits, hw))
 
-    def __call__(self, x: Float[Array, "b h w c"], *, train: bool = False) -> Float[Array, "b h w k"]:
+    def __call__(self, x: Float[Array, "b h w c"], *, train: bool = False
+                 ) -> Float[Array, "b h w k"]:
         return self.heads(x, train=train).logits
 

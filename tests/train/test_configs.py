@@ -29,5 +29,6 @@ def test_config_file(path: Path):
 
 
 def test_defaults_are_the_shipped_modalities():
-    assert segnet.load_config_file(str(REPO_ROOT / "train/configs/camera_default.py")).modality == "camera"
-    assert segnet.load_config_file(str(REPO_ROOT / "train/configs/bev_default.py")).modality == "bev"
+    configs = REPO_ROOT / "train" / "configs"
+    assert segnet.load_config_file(str(configs / "camera_default.py")).modality == "camera"
+    assert segnet.load_config_file(str(configs / "bev_default.py")).modality == "bev"

@@ -86,7 +86,8 @@ def test_interrupted_run_resumes_to_the_same_result_bitwise(tmp_path):
     assert all(np.array_equal(a, b) for a, b in zip(_leaves(oa), _leaves(ob), strict=True))
 
     def losses(run):
-        recs = [json.loads(ln) for ln in (tmp_path / run / "metrics.jsonl").read_text().splitlines()]
+        text = (tmp_path / run / "metrics.jsonl").read_text()
+        recs = [json.loads(ln) for ln in text.splitlines()]
         return [(r["step"], r["loss"]) for r in recs if "loss" in r]
 
     assert losses("a") == losses("b") and len(losses("a")) == 4
