@@ -7,7 +7,9 @@
 - ``suite.BENCHMARK`` / ``suite.training_seed``; ``training.camera_samples`` /
   ``training.bev_samples``.
 
-See ``irujax/sim/README.md``-style docstrings of each module for the physics.
+Module docstrings hold the physics: ``layout`` (geometry, markings, GT), ``surface`` (paint,
+wear, box-filtered sampling), ``raycast`` (the hit routine), ``lidar`` (beam table, returns),
+``camera`` (image formation), ``traffic``, ``scene``, ``render``, ``sequence`` (on-disk layout).
 """
 
 from irujax.sim.scene import Scene, SceneParams, make_scene

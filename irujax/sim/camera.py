@@ -191,7 +191,9 @@ def sky_radiance(dirs, light):
     tz = 1000.0 / jnp.maximum(dirs[..., 2], 0.02)
     cx, cy = dirs[..., 0] * tz, dirs[..., 1] * tz
     cn = texture.fbm(cx, cy, 600.0, 4, 71.0)
-    cov = jnp.clip((cn - (0.75 - 0.5 * cloud)) * 4.0, 0.0, 1.0)[..., None]
+    # clouds thin out towards the horizon (the plane's projection degenerates there)
+    fade = jnp.clip((dirs[..., 2] - 0.03) / 0.12, 0.0, 1.0)
+    cov = (jnp.clip((cn - (0.75 - 0.5 * cloud)) * 4.0, 0.0, 1.0) * fade)[..., None]
     cloud_col = _vec(0.6 * light[3:6] + 1.2 * light[6:9], nd) * (0.85 + 0.3 * cn[..., None])
     return base * (1 - cov) + cloud_col * cov + glow[..., None]
 
@@ -429,9 +431,37 @@ def _shade_tiles(t_static, point, dirs, sky_rad, sun_rad, label, origin, mp, box
     # glass and paint reflect some sky
     spec = 0.04 * (1.0 - jnp.abs(jnp.sum(nrm * dirs.reshape(-1, 3), -1)))
     mover_rad = mover_rad + spec[:, None] * light[None, 12:15]
-    static_rad = sky_rad + sun_rad * vis[..., None]
+    # skylight blocked next to and under vehicles / pedestrians (contact shadows)
+    ao = _ambient_occlusion(point, mp, shad_b, shad_c)
+    static_rad = sky_rad * ao[..., None] + sun_rad * vis[..., None]
     rad = jnp.where(covered[..., None], mover_rad.reshape(n, P, 3), static_rad)
     return rad, jnp.where(covered, 0, label), covered.astype(jnp.float32)
+
+
+def _ambient_occlusion(point, mp: rc.Prims, cand_b, cand_c, reach: float = 0.35, depth: float = 0.65):
+    """Sky visibility of ground points near the movers' footprints: ``1 - depth *
+    exp(-d / reach)`` for the 2-D distance ``d`` outside a footprint (``1 - depth`` under it),
+    multiplied over the tile's candidates whose bottom is near the ground."""
+    x, y, z = point[..., 0], point[..., 1], point[..., 2]
+    b, c = mp.boxes, mp.cylinders
+    ao = jnp.ones(x.shape, jnp.float32)
+    gb = rc._gather_fields(rc._box_fields(b), cand_b)  # (K, n, 1) each
+    for k in range(cand_b.shape[1]):
+        cx, cy, cz, hx, hy, hz, cs, sn, valid = (f[k] for f in gb)
+        rx, ry = x - cx, y - cy
+        qx = jnp.abs(cs * rx + sn * ry) - hx
+        qy = jnp.abs(-sn * rx + cs * ry) - hy
+        d = jnp.sqrt(jnp.maximum(qx, 0.0) ** 2 + jnp.maximum(qy, 0.0) ** 2)
+        near_ground = (cz - hz) - z < 0.6
+        f = 1.0 - depth * jnp.exp(-d / reach)
+        ao = ao * jnp.where(valid & near_ground & (z < cz + hz), f, 1.0)
+    gc = rc._gather_fields(rc._cylinder_fields(c), cand_c)
+    for k in range(cand_c.shape[1]):
+        cx, cy, z0, z1, r, valid = (f[k] for f in gc)
+        d = jnp.maximum(jnp.sqrt((x - cx) ** 2 + (y - cy) ** 2) - r, 0.0)
+        f = 1.0 - 0.5 * depth * jnp.exp(-d / (0.5 * reach))
+        ao = ao * jnp.where(valid & (z0 - z < 0.3) & (z < z1), f, 1.0)
+    return ao
 
 
 def render_movers(

@@ -928,6 +928,29 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
             for k in range(min(3, len(a.entry_widths))):
                 hp = p - a.n * (arm_len * (0.4 + 0.25 * k))
                 obj.boxes.append((np.r_[hp, h - 0.5], np.array([0.2, 0.6, 0.35]), a.heading, dark))
+    # behind the sidewalks: hedge rows and bushes, so the verge is not an empty plain
+    for a in arms:
+        sw = style["sidewalk_width"]
+        for sgn, v_k in ((1, a.v_left), (-1, a.v_right)):
+            if rng.random() < 0.55:
+                h = float(rng.uniform(0.5, 1.3))
+                w = float(rng.uniform(0.6, 1.5))
+                v = v_k + sgn * (sw + 0.3 + w / 2)
+                s0 = a.s_cross1 + float(rng.uniform(3.0, 10.0))
+                while s0 < a.length - 5:
+                    L_seg = float(rng.uniform(8.0, 25.0))
+                    s1 = min(s0 + L_seg, a.length)
+                    mid = _arm_xy(center, a, (s0 + s1) / 2, v)
+                    obj.boxes.append((np.r_[mid, h / 2], np.array([(s1 - s0) / 2, w / 2, h / 2]), a.heading, hedge))
+                    s0 = s1 + float(rng.uniform(2.0, 8.0))
+            for _ in range(int(rng.integers(0, 5))):
+                s_b = float(rng.uniform(a.s_cross1 + 3.0, a.length))
+                v_b = v_k + sgn * (sw + float(rng.uniform(2.0, 12.0)))
+                p = _arm_xy(center, a, s_b, v_b)
+                if road.distance(shapely.Point(p)) < 2.0:
+                    continue
+                r = float(rng.uniform(0.6, 1.6))
+                obj.spheres.append((np.r_[p, 0.6 * r], r, canopy))
     # traffic cones near the kerbs
     cone = Material(top=(0.8, 0.25, 0.05), side=(0.75, 0.22, 0.04), upper=(0.85, 0.85, 0.85),
                     z_split=0.45, rho=0.35, retro=1.2)

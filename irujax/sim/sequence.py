@@ -93,14 +93,29 @@ def scene_summary(scene: Scene) -> dict:
     }
 
 
+def _cached_sector():
+    """``eval.bands.SectorArea`` (ring ∩ ±50° FOV, no patch) with its band areas memoised (the
+    shapely polygons are costly and the same every frame)."""
+    import functools
+
+    from eval.bands import SectorArea
+
+    class _Cached(SectorArea):
+        @functools.lru_cache(maxsize=None)  # noqa: B019 (one object per report)
+        def area(self, band):
+            return SectorArea.area(self, band)
+
+    return _Cached(patch=None, azimuth_deg=(-50.0, 50.0))
+
+
 class _Report:
     """Accumulates the ``--report`` statistics over frames."""
 
     def __init__(self):
-        from eval.bands import DISTANCE_BANDS, SectorArea
+        from eval.bands import DISTANCE_BANDS
 
         self.bands = DISTANCE_BANDS
-        self.area = SectorArea(patch=None, azimuth_deg=(-50.0, 50.0))
+        self.area = _cached_sector()
         self.single = []
         self.pooled = []
         self.cam_occ = []
