@@ -86,26 +86,47 @@ class LidarSpec:
 
 
 _BAND_CENTRES = np.array([20.0, 30.0, 40.0, 50.0, 60.0])
-_BAND_DENSITY = np.array([54.0, 42.0, 25.0, 20.0, 11.0])
+DENSITY_PROFILES: dict[str, np.ndarray] = {
+    # the paper's Table 5
+    "paper": np.array([54.0, 42.0, 25.0, 20.0, 11.0]),
+    # measured here on one real DAIR-V2X-C infrastructure scan (frame 001366, 53,653 points;
+    # ground = |z + 1.72| < 0.25 m; area = band ring within ±50°): far steeper (18:1)
+    "dair_c": np.array([29.6, 13.0, 6.1, 4.0, 1.6]),
+}
+"""Single-frame ground density (pts/m²) in the 10 m bands centred at 20, 30, ..., 60 m."""
+DEFAULT_SCALE = {"paper": 0.64, "dair_c": 1.0}
+"""Scale of each profile used for beam tables: the paper's densities times 64 % fit a cloud of
+~70-80k points (see ``target_density``); the DAIR-V2X-C profile is used as measured."""
 
 
-def paper_density(d: "float | np.ndarray", scale: float = 1.0) -> np.ndarray:
-    """The paper's Table 5 (54/42/25/20/11 pts/m² in the 10 m bands centred at 20..60 m) as a
-    function of distance: log-linear between band centres, extrapolated with the exponential
-    fit's slope (``exp(-d / 25.5 m)``) outside; times ``scale``."""
+def profile_density(d: "float | np.ndarray", profile: str = "paper", scale: float = 1.0) -> np.ndarray:
+    """A density profile as a function of distance: log-linear between band centres,
+    extrapolated outside with the end bands' log slope; times ``scale``."""
+    if profile not in DENSITY_PROFILES:
+        raise ValueError(f"unknown density profile {profile!r}; known: {sorted(DENSITY_PROFILES)}")
+    v = np.log(DENSITY_PROFILES[profile])
     d = np.asarray(d, float)
-    logd = np.interp(d, _BAND_CENTRES, np.log(_BAND_DENSITY))
-    logd = np.where(d < 20.0, np.log(54.0) - (d - 20.0) / 25.5, logd)
-    logd = np.where(d > 60.0, np.log(11.0) - (d - 60.0) / 25.5, logd)
+    logd = np.interp(d, _BAND_CENTRES, v)
+    near_slope = (v[1] - v[0]) / 10.0  # per metre
+    far_slope = min((v[-1] - v[-2]) / 10.0, -1.0 / 25.5)
+    logd = np.where(d < 20.0, v[0] + (d - 20.0) * near_slope, logd)
+    logd = np.where(d > 60.0, v[-1] + (d - 60.0) * far_slope, logd)
     return np.asarray(scale * np.exp(logd))
 
 
-def target_density(d: "float | np.ndarray", scale: float = 0.6) -> np.ndarray:
-    """The beam table's design density: ``scale`` times the paper's fit, raised by up to 30 %
-    beyond 45 m where weak asphalt returns start to drop out (so that the *measured* density
-    keeps the paper's shape)."""
+def paper_density(d: "float | np.ndarray", scale: float = 1.0) -> np.ndarray:
+    """The paper's Table 5 (54/42/25/20/11 pts/m² in the bands centred at 20..60 m) as a
+    function of distance (``profile_density(d, "paper", scale)``)."""
+    return profile_density(d, "paper", scale)
+
+
+def target_density(d: "float | np.ndarray", scale: float = 0.64, profile: str = "paper") -> np.ndarray:
+    """The beam table's design density: ``scale`` times the profile, raised by up to 40 % from
+    40 to 60 m, where weak asphalt returns start to drop out and vehicle shadows grow (so that
+    the *measured* density keeps the profile's shape)."""
     d = np.asarray(d, float)
-    return np.asarray(paper_density(d, scale) * (1.0 + 0.3 * np.clip((d - 45.0) / 20.0, 0.0, 1.0)))
+    boost = 1.0 + 0.4 * np.clip((d - 40.0) / 20.0, 0.0, 1.0)
+    return np.asarray(profile_density(d, profile, scale) * boost)
 
 
 PAPER_TABLE5 = {"15-25": 54.0, "25-35": 42.0, "35-45": 25.0, "45-55": 20.0, "55-65": 11.0}
@@ -168,7 +189,8 @@ def elevation_table(
 
 def draw_lidar(rng: np.random.Generator, origin: np.ndarray, height: float, *,
                num_lines: int = 300, azimuth_step_deg: float = 0.2,
-               density_scale: float = 0.64, jitter: bool = False) -> LidarSpec:
+               density_scale: float | None = None, jitter: bool = False,
+               profile: str = "paper") -> LidarSpec:
     """A randomised DAIR-like roadside LiDAR (100° x 40°, 300 lines, horizon-dense).
 
     The 40° vertical field of view is pitched down just enough for the lowest beam to reach
@@ -183,10 +205,11 @@ def draw_lidar(rng: np.random.Generator, origin: np.ndarray, height: float, *,
     cy, sy = math.cos(tilt[1]), math.sin(tilt[1])
     Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
     Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    scale = density_scale * float(rng.uniform(0.97, 1.08))
+    base = DEFAULT_SCALE[profile] if density_scale is None else density_scale
+    scale = base * float(rng.uniform(0.97, 1.08))
     el = elevation_table(height, num_lines=num_lines, azimuth_step_deg=azimuth_step_deg,
                          fov_deg=(-20.0 - pitch, 20.0 - pitch),
-                         density=lambda d: target_density(d, scale))
+                         density=lambda d: target_density(d, scale, profile))
     half = 50.0
     az = np.arange(-half, half + 1e-9, azimuth_step_deg)
     return LidarSpec(

@@ -41,7 +41,9 @@ class SceneParams:
       lidar_jitter: per-frame angular jitter of the LiDAR beams (non-repeating pattern).
       lidar_lines: number of beams (300 as DAIR's).
       lidar_azimuth_step: degrees between columns.
-      lidar_density_scale: the beam table's target density relative to the paper's Table 5.
+      lidar_profile: the beam table's target density: ``"paper"`` (Table 5, scaled to fit the
+        point budget) or ``"dair_c"`` (as measured on a real DAIR-V2X-C scan, far sparser).
+      lidar_density_scale: scale of that profile (None: the profile's default).
     """
 
     layout: L.LayoutParams = L.LayoutParams()
@@ -49,13 +51,18 @@ class SceneParams:
     lidar_jitter: bool = False
     lidar_lines: int = 300
     lidar_azimuth_step: float = 0.2
-    lidar_density_scale: float = 0.64
+    lidar_profile: str = "paper"
+    lidar_density_scale: float | None = None
 
     def __post_init__(self):
         if self.busy is not None and not 0.0 <= self.busy <= 1.0:
             raise ValueError(f"SceneParams.busy must be in [0, 1], got {self.busy}")
         if self.lidar_lines < 50:
             raise ValueError("SceneParams.lidar_lines must be >= 50")
+        from irujax.sim.lidar import DENSITY_PROFILES
+
+        if self.lidar_profile not in DENSITY_PROFILES:
+            raise ValueError(f"SceneParams.lidar_profile must be one of {sorted(DENSITY_PROFILES)}")
         if not 0.02 <= self.lidar_azimuth_step <= 2.0:
             raise ValueError("SceneParams.lidar_azimuth_step must be in [0.02, 2] degrees")
 
@@ -342,7 +349,8 @@ def make_scene(
     lidar_origin = np.array([0.0, 0.0, z_pole + h_lidar])
     lidar = lidar_mod.draw_lidar(r_sensor, lidar_origin, h_lidar, num_lines=params.lidar_lines,
                                  azimuth_step_deg=params.lidar_azimuth_step,
-                                 density_scale=params.lidar_density_scale, jitter=params.lidar_jitter)
+                                 density_scale=params.lidar_density_scale, jitter=params.lidar_jitter,
+                                 profile=params.lidar_profile)
     camera = _draw_camera(r_sensor, image_size, lidar_origin, dz)
     lighting = _draw_lighting(r_light)
     style = _draw_style(r_style)

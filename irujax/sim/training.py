@@ -9,7 +9,10 @@ j // views_per_scene)``: calls with different seeds never share scenes (``count`
   that covers at least half of its sub-pixels, else background). Several views per scene:
   each view redraws the camera (height, pose, intrinsics), lighting and camera style and
   takes a traffic state 3 s apart, so views differ more than consecutive frames do.
-- ``bev_samples``: ``frames`` consecutive LiDAR frames of a scene; the *ground* returns are
+- ``bev_samples``: ``frames`` consecutive LiDAR frames of a scene whose beam table follows,
+  at random per scene, the paper's Table 5 density or the far sparser density measured on a
+  real DAIR-V2X-C scan (``irujax.sim.lidar.DENSITY_PROFILES``), so that a BEV network sees
+  both; the *ground* returns are
   gridded with ``irujax.bev.scatter_sum`` and turned into the BEV network input by
   ``irujax.bev.bev_image`` (channel 0 mean intensity in [0, 1], 0 where empty; channel 1
   occupancy); the label raster is the ground-truth paint of the three map classes, per cell
@@ -150,7 +153,7 @@ def bev_samples(
 
     from irujax import bev
     from irujax.sim.render import Renderer
-    from irujax.sim.scene import make_scene
+    from irujax.sim.scene import SceneParams, make_scene
 
     _check(count)
     if frames < 1 or views_per_scene < 1:
@@ -161,7 +164,10 @@ def bev_samples(
     for j in range(count):
         k, v = divmod(j, views_per_scene)
         if v == 0:
-            scene = make_scene(_scene_seed(seed, k), frames=frames * views_per_scene, image_size=(64, 36))
+            sseed = _scene_seed(seed, k)
+            profile = "paper" if np.random.default_rng([sseed, 9]).random() < 0.5 else "dair_c"
+            scene = make_scene(sseed, frames=frames * views_per_scene, image_size=(64, 36),
+                               params=SceneParams(lidar_profile=profile))
             renderer = Renderer(scene)
             label = bev_label_raster(scene, grid)
         s = jnp.zeros(grid.shape, jnp.float32)

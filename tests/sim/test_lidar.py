@@ -32,6 +32,14 @@ def test_elevation_table_realises_the_target_density(height):
     assert np.all(rho[(d_mid > 15) & (d_mid < 70)] >= 0.92 * lm.target_density(d_mid[(d_mid > 15) & (d_mid < 70)]))
 
 
+def test_dair_profile_is_sparser_and_steeper():
+    d = np.array([20.0, 60.0])
+    paper, dair = lm.profile_density(d, "paper"), lm.profile_density(d, "dair_c")
+    assert np.all(dair < paper) and dair[0] / dair[1] > paper[0] / paper[1]
+    with pytest.raises(ValueError):
+        lm.profile_density(d, "nope")
+
+
 def test_paper_density_interpolates_table5():
     np.testing.assert_allclose(lm.paper_density(np.array([20.0, 30.0, 40.0, 50.0, 60.0])), PAPER)
     assert lm.paper_density(np.array([70.0]))[0] < 11.0 < lm.paper_density(np.array([55.0]))[0]

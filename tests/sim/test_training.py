@@ -59,9 +59,11 @@ def test_bev_samples_match_np_add_at_reference():
     assert lab.shape == (1, 120, 120) and set(np.unique(lab)) <= {0, 1, 2, 3}
     # reference: the same scene's ground returns, gridded with np.add.at
     from irujax.sim.render import Renderer
-    from irujax.sim.scene import make_scene
+    from irujax.sim.scene import SceneParams, make_scene
 
-    scene = make_scene(training._scene_seed(0, 0), frames=2, image_size=(64, 36))
+    sseed = training._scene_seed(0, 0)
+    profile = "paper" if np.random.default_rng([sseed, 9]).random() < 0.5 else "dair_c"
+    scene = make_scene(sseed, frames=2, image_size=(64, 36), params=SceneParams(lidar_profile=profile))
     r = Renderer(scene)
     s = np.zeros(grid.shape)
     n = np.zeros(grid.shape, int)
