@@ -30,8 +30,7 @@ def scene_by_name(name: str, **kwargs) -> Scene:
 
     if name not in BENCHMARK:
         raise KeyError(f"unknown scene {name!r}; known: {', '.join(sorted(BENCHMARK))}")
-    b = BENCHMARK[name]
-    return make_scene(b.seed, params=b.params, name=b.name, intersection=b.intersection, **kwargs)
+    return make_scene(name, **kwargs)
 
 
 def simulate_sequence(out_dir, scene, **kwargs):

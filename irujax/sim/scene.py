@@ -296,7 +296,7 @@ def _draw_camera(rng, image_size, lidar_origin, cam_height_above_lidar) -> Camer
 
 
 def make_scene(
-    seed: int,
+    seed: "int | str",
     *,
     frames: int = 100,
     image_size: tuple[int, int] = (1920, 1080),
@@ -307,13 +307,22 @@ def make_scene(
     """Draws a complete scene from ``seed`` (see the module docstring).
 
     Args:
-      seed: non-negative integer; the same seed gives the same scene.
+      seed: non-negative integer (the same seed gives the same scene), or the name of a
+        benchmark scene (``irujax.sim.suite.BENCHMARK``: its seed and parameters).
       frames: number of 10 Hz frames the traffic is simulated for.
       image_size: (width, height) of the camera.
       params: what to draw (``SceneParams()``: everything random).
       name: a display name (defaults to ``seed<N>``).
       intersection: ``intersection_loc`` written into the dataset (defaults to ``simNNNNNN``).
     """
+    if isinstance(seed, str):
+        from irujax.sim.suite import BENCHMARK
+
+        if seed not in BENCHMARK:
+            raise ValueError(f"unknown scene {seed!r}; known: {', '.join(sorted(BENCHMARK))}")
+        b = BENCHMARK[seed]
+        return make_scene(b.seed, frames=frames, image_size=image_size, params=params or b.params,
+                          name=name or b.name, intersection=intersection or b.intersection)
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
     if frames < 1:

@@ -5,8 +5,8 @@ roads, 1-4 lanes per approach), each a fixed seed plus fixed layout parameters. 
 uses ``training_seed(i) = TRAINING_SEED_BASE + i``; every benchmark seed is below
 ``TRAINING_SEED_BASE``, so no training scene can be a benchmark scene.
 
->>> sorted(BENCHMARK)[:2]
-['cross-skew70-3lane', 'cross-wide-4lane']
+>>> len(BENCHMARK), sorted(BENCHMARK)[0]
+(7, 'cross-2lane-quiet')
 >>> training_seed(0) > max(b.seed for b in BENCHMARK.values())
 True
 """

@@ -142,3 +142,26 @@ def test_detection_threshold(rho, h, dist, lo, hi):
     snr = r / R**2 * math.exp(-2 * spec.atmosphere * R) / (spec.rho_min / spec.r_min**2)
     keep = 1 / (1 + math.exp(-(snr - 1) / spec.threshold_width))
     assert lo <= keep <= hi, (dist, keep)
+
+
+@pytest.mark.slow  # renders a full 300-line frame of a real scene (~20 s)
+@pytest.mark.parametrize("name", ["cross-skew70-3lane", "t-junction-3lane"])
+def test_scene_density_meets_targets_without_traffic(name):
+    """The slow variant: a whole scene's single frame (full beam table, street furniture, no
+    traffic) measured like the report does."""
+    import dataclasses
+
+    from eval.bands import DISTANCE_BANDS, SectorArea, band_key, ground_point_density
+    from irujax.sim.render import Renderer
+    from irujax.sim.suite import BENCHMARK
+    from irujax.sim.scene import make_scene
+
+    b = BENCHMARK[name]
+    scene = make_scene(b.seed, frames=1, image_size=(64, 36), params=dataclasses.replace(b.params, busy=0.0))
+    pts, inten, cls, ground, road, occ = Renderer(scene).lidar_frame(0)
+    d = ground_point_density(pts[ground], area=SectorArea(patch=None, azimuth_deg=(-50.0, 50.0)))
+    dens = np.array([d[band_key(x)]["density_per_m2"] for x in DISTANCE_BANDS])
+    rel = dens / np.array(PAPER)
+    assert np.all((rel > 0.5) & (rel < 2.0)), rel
+    assert 3.0 <= dens[0] / dens[-1] <= 8.0, dens
+    assert 40_000 < len(pts) < 100_000
