@@ -8,6 +8,7 @@ building removes the temporary directory and leaves the old output, if any, unto
 """
 
 import contextlib
+import gc
 import json
 import os
 import shutil
@@ -18,7 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from irujax.errors import OutputExistsError
+from irujax.errors import IrujaxError, OutputExistsError
 
 
 def write_bytes(path: str | Path, data: bytes) -> Path:
@@ -28,6 +29,7 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), 0o666 & ~_umask())  # mkstemp makes 0600; open() would not
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
@@ -49,25 +51,142 @@ def write_json(path: str | Path, obj: Any, *, indent: int | None = 2) -> Path:
     return write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
 
 
-class _SignalsToExceptions:
-    """Turns SIGTERM into KeyboardInterrupt while active (main thread only), so that cleanup
-    in ``finally`` blocks runs for both SIGINT and SIGTERM."""
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived while an ``interrupt_guard`` was active.
 
-    def __enter__(self):
-        self._old = None
-        if threading.current_thread() is threading.main_thread():
-            self._old = signal.getsignal(signal.SIGTERM)
+    A ``KeyboardInterrupt`` (so existing handlers treat both signals alike) that knows its
+    signal; the CLI exits ``128 + signum`` (130 for SIGINT, 143 for SIGTERM).
+    """
 
-            def _raise(signum, frame):
-                raise KeyboardInterrupt(f"signal {signum}")
+    def __init__(self, signum: int):
+        super().__init__(f"signal {signum}")
+        self.signum = int(signum)
 
-            signal.signal(signal.SIGTERM, _raise)
-        return self
 
-    def __exit__(self, *exc):
-        if self._old is not None:
-            signal.signal(signal.SIGTERM, self._old)
-        return False
+_GUARDED = (signal.SIGINT, signal.SIGTERM)
+_guard_depth = 0
+_defer_depth = 0
+_caught: list[int] = []
+_old_handlers: dict[int, Any] = {}
+
+
+def _unraisable_context(frame) -> bool:
+    """Whether ``frame`` runs inside a garbage-collector callback or a ``__del__``, where
+    CPython prints an exception as "ignored" (a traceback on stderr) and drops it."""
+    codes = {getattr(cb, "__code__", None) for cb in gc.callbacks}
+    for _ in range(64):
+        if frame is None:
+            return False
+        if frame.f_code in codes or frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _handler(signum, frame):
+    _caught.append(signum)
+    if _defer_depth == 0 and not _unraisable_context(frame):
+        raise Interrupted(signum)
+    # else: recorded; raise_if_interrupted raises it at the next safe point
+
+
+def interrupted() -> int | None:
+    """The first signal caught by the active guard, or None."""
+    return _caught[0] if _caught else None
+
+
+def raise_if_interrupted() -> None:
+    """Raises ``Interrupted`` if a signal arrived but its exception was lost.
+
+    Python runs signal handlers between bytecodes, also inside garbage-collector callbacks
+    (JAX registers one), where an exception would be printed as "ignored" and dropped; the
+    handler then only records the signal, and this raises it at a safe point (per chunk,
+    before a commit, when a command returns).
+    """
+    if _caught:
+        raise Interrupted(_caught[0])
+
+
+@contextlib.contextmanager
+def interrupt_guard() -> Iterator[None]:
+    """While active (re-entrant; main thread only, elsewhere a no-op), SIGINT and SIGTERM
+    raise ``Interrupted`` and are remembered (``interrupted``, ``raise_if_interrupted``).
+
+    A signal whose disposition is "ignore" when the outermost guard starts (``nohup``, a
+    background job of a non-interactive shell) stays ignored.
+    """
+    global _guard_depth
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    if _guard_depth == 0:
+        _caught.clear()
+        _old_handlers.clear()
+        for s in _GUARDED:
+            old = signal.getsignal(s)
+            if old is not signal.SIG_IGN:
+                _old_handlers[s] = old
+                signal.signal(s, _handler)
+    _guard_depth += 1
+    try:
+        yield
+    finally:
+        _guard_depth -= 1
+        if _guard_depth == 0:
+            for s, old in _old_handlers.items():
+                signal.signal(s, old if old is not None else signal.SIG_DFL)
+            _old_handlers.clear()
+            _caught.clear()
+
+
+@contextlib.contextmanager
+def _deferred_signals() -> Iterator[None]:
+    """Signals arriving inside are recorded but raise nothing until the block is done, so a
+    rename pair or a clean-up is never cut in half."""
+    global _defer_depth
+    _defer_depth += 1
+    try:
+        yield
+    finally:
+        _defer_depth -= 1
+
+
+def _umask() -> int:
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _missing_parents(path: Path) -> list[Path]:
+    """The ancestors of ``path`` that do not exist yet, outermost first."""
+    missing = []
+    for p in path.parents:
+        if os.path.lexists(p):
+            break
+        missing.append(p)
+    return missing[::-1]
+
+
+def _commit(tmp: Path, path: Path) -> None:
+    if os.path.lexists(path):
+        old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+        os.rmdir(old)
+        os.replace(path, old)
+        try:
+            os.replace(tmp, path)
+        except BaseException:
+            os.replace(old, path)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, path)
 
 
 @contextlib.contextmanager
@@ -76,31 +195,56 @@ def output_directory(path: str | Path, *, force: bool = False) -> Iterator[Path]
 
     Yields a temporary directory next to ``path``; write everything there. On normal exit it
     is renamed to ``path`` (an existing ``path`` is replaced only with ``force=True``). On an
-    exception, SIGINT or SIGTERM the temporary directory is removed and ``path`` is untouched.
+    exception, SIGINT or SIGTERM the temporary directory is removed and ``path`` is untouched;
+    so are the folders above ``path`` (those created for it are removed again). A signal
+    that arrives while renaming or cleaning up is acted on once that is done. A symbolic link
+    ``path`` is followed: the directory it leads to is replaced and the link kept. The
+    directory gets the permissions of one made with ``mkdir`` (the umask decides).
 
     Raises:
-      OutputExistsError: ``path`` exists, is not empty and ``force`` is False (raised before
-        anything is written).
+      OutputExistsError: ``path`` exists, is not empty and ``force`` is False, or it is not
+        a directory (a file is never replaced by a directory, even with ``force``); raised
+        before anything is written.
+      IrujaxError: the directory cannot be made or moved into place (permissions, ...).
+      Interrupted: SIGINT or SIGTERM.
     """
-    path = Path(path).absolute()
-    if path.exists() and not force:
-        if not path.is_dir() or any(path.iterdir()):
-            raise OutputExistsError(
-                "exists; pass --force to replace it", path=path, field="--out"
-            )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
-    try:
-        with _SignalsToExceptions():
+    path = Path(os.path.realpath(Path(path).absolute()))
+    if os.path.lexists(path):
+        if not path.is_dir():
+            raise OutputExistsError("exists and is not a directory; refusing to replace it",
+                                    path=path, field="--out")
+        if not force and any(path.iterdir()):
+            raise OutputExistsError("exists; pass --force to replace it", path=path,
+                                    field="--out")
+    with interrupt_guard():
+        raise_if_interrupted()
+        created = _missing_parents(path)
+        tmp = None
+        try:
+            with _deferred_signals():
+                try:
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial",
+                                                dir=path.parent))
+                    os.chmod(tmp, 0o777 & ~_umask())
+                except OSError as e:
+                    raise IrujaxError(f"cannot create the output directory here "
+                                      f"({e.strerror or e})", path=path, field="--out") from None
+            raise_if_interrupted()
             yield tmp
-            if path.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
-                os.rmdir(old)
-                os.replace(path, old)
-                os.replace(tmp, path)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
+            raise_if_interrupted()
+            with _deferred_signals():
+                try:
+                    _commit(tmp, path)
+                except OSError as e:
+                    raise IrujaxError(f"cannot move the finished output into place "
+                                      f"({e.strerror or e})", path=path, field="--out") from None
+                created = []
+            raise_if_interrupted()
+        finally:
+            with _deferred_signals():
+                if tmp is not None and tmp.exists():
+                    shutil.rmtree(tmp, ignore_errors=True)
+                for p in reversed(created):
+                    with contextlib.suppress(OSError):
+                        p.rmdir()

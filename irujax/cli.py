@@ -3,7 +3,7 @@
 Each subcommand lives in ``irujax/commands/<name>.py`` with two functions:
 ``add_arguments(parser)`` and ``run(args) -> int``; heavy imports happen inside ``run``.
 User errors (``IrujaxError``) print one line, ``irujax: error: <file>: <field>: <message>``,
-and exit 2 without a traceback; Ctrl-C exits 130.
+and exit 2 without a traceback; SIGINT (Ctrl-C) exits 130 and SIGTERM 143, with one line.
 """
 
 import argparse
@@ -76,14 +76,27 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     _configure_logging(args.verbose, args.quiet)
-    try:
-        return int(args._module.run(args) or 0)
-    except IrujaxError as e:
-        print(f"irujax: error: {e}", file=sys.stderr)
-        return e.exit_code
-    except KeyboardInterrupt:
-        print("irujax: interrupted", file=sys.stderr)
-        return 130
+    from irujax import atomic
+
+    with atomic.interrupt_guard():
+        try:
+            code = int(args._module.run(args) or 0)
+            atomic.raise_if_interrupted()  # a signal whose exception was dropped (gc callback)
+            return code
+        except IrujaxError as e:
+            print(f"irujax: error: {e}", file=sys.stderr)
+            return e.exit_code
+        except KeyboardInterrupt as e:
+            print("irujax: interrupted", file=sys.stderr)
+            return 128 + getattr(e, "signum", 2)
+        except Exception:
+            # an interrupt inside a C extension's import surfaces as e.g. ImportError
+            signum = atomic.interrupted()
+            if signum is None:
+                raise
+            logging.getLogger(__name__).debug("after signal %d:", signum, exc_info=True)
+            print("irujax: interrupted", file=sys.stderr)
+            return 128 + signum
 
 
 if __name__ == "__main__":
