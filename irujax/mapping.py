@@ -103,6 +103,9 @@ def map_sequence(
     has_points = any(r.pointcloud_path is not None for r in records)
     notes: list[str] = []
     modality = cfg.modality
+    if modality == "camera" and not has_images:
+        raise IrujaxError("no camera images: the camera modality has nothing to map",
+                          path=sequence.side_root, field="image_path")  # fmt: skip
     if modality == "fusion" and not has_images:
         modality = "lidar"
         notes.append("no camera images: mapped with the LiDAR branch alone")
@@ -154,9 +157,19 @@ def map_sequence(
             ipm=True,
         )  # fmt: skip
     elif camera is not None and stats.without_image == stats.frames:
+        if bev_net is None:  # the camera modality: nothing else to map with
+            raise IrujaxError("no camera image could be read: the camera modality has nothing "
+                              "to map", path=sequence.side_root, field="frames")  # fmt: skip
         notes.append("no camera image could be read: mapped with the LiDAR branch alone")
-        if cfg.modality == "fusion":
-            cfg = dataclasses.replace(cfg, modality="lidar")
+        cfg = dataclasses.replace(cfg, modality="lidar")
+        # the camera branch saw nothing, so the map is the LiDAR branch's: label it so
+        vm = result.vector_map
+        elements = tuple(dataclasses.replace(e, source="lidar") if e.source == "fusion" else e
+                         for e in vm.elements)  # fmt: skip
+        vm = VectorMap(elements, frame=vm.frame,
+                       meta={**dict(vm.meta), "source": "lidar", "modality": "lidar",
+                             "config": to_dict(cfg)})  # fmt: skip
+        result = dataclasses.replace(result, vector_map=vm)
     if stats.skipped:
         notes.append(f"{len(stats.skipped)} frame(s) or sensor files skipped as unreadable")
     if stats.repaired:

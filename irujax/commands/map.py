@@ -110,17 +110,70 @@ def setup_runtime(device: str | None) -> None:
 
 
 def select_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float):
+    return open_sequences(data_dir, sequence, tolerance_ms)[1]
+
+
+def open_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float):
+    """(dataset root, the sequences to map) of ``data_dir``."""
     from irujax import io
     from irujax.errors import MissingDataError
 
-    seqs = io.open_dataset(data_dir, tolerance_ms=tolerance_ms)
+    index = io.index_dataset(data_dir, tolerance_ms=tolerance_ms)
+    seqs = list(index.sequences)
     if sequence is not None:
         seqs = [s for s in seqs if s.sequence_id == sequence]
         if not seqs:
             raise MissingDataError(f"no sequence {sequence!r}", path=data_dir, field="--sequence")
     if not seqs:
         raise MissingDataError("no sequences found", path=data_dir, field="data_info.json")
-    return seqs
+    return index.root, seqs
+
+
+def check_output_outside_inputs(out: Path, dataset_roots: list[Path], inputs: list[Path]) -> None:
+    """Refuses an ``--out`` that would replace what the run reads (even with ``--force``).
+
+    ``out`` may not be, contain or lie inside a dataset root, nor be or contain any input
+    file or directory (frames, calibrations, maps, checkpoints, config), links resolved:
+    replacing it would delete the user's data.
+
+    Raises:
+      OutputExistsError: naming ``--out`` and the input it overlaps.
+    """
+    import os
+
+    from irujax.errors import OutputExistsError
+
+    o = Path(os.path.realpath(out))
+    for root in dataset_roots:
+        r = Path(os.path.realpath(root))
+        if o == r or o in r.parents or r in o.parents:
+            where = "is" if o == r else "contains" if o in r.parents else "is inside"
+            raise OutputExistsError(f"{where} the dataset {root}; write maps outside the input "
+                                    "data", path=out, field="--out")  # fmt: skip
+    for p in inputs:
+        q = Path(os.path.realpath(p))
+        if o == q or o in q.parents:
+            where = "is" if o == q else "contains"
+            raise OutputExistsError(f"{where} an input of the run ({p}); write maps elsewhere",
+                                    path=out, field="--out")
+
+
+def run_inputs(args: argparse.Namespace, seqs) -> list[Path]:
+    """Every file and directory the run reads besides the dataset root."""
+    paths: list[Path] = [args.data_dir]
+    for name in ("camera_model", "bev_model"):
+        v = getattr(args, name, None)
+        if v is not None and str(v) != "default":
+            paths.append(Path(v))
+    if getattr(args, "config", None) is not None:
+        paths.append(args.config)
+    for seq in seqs:
+        paths.append(seq.side_root)
+        if seq.map_path is not None:
+            paths.append(seq.map_path)
+        for r in seq.records:
+            paths += [p for p in (r.image_path, r.pointcloud_path) if p is not None]
+    return paths
 
 
 def sequence_dirname(seq) -> str:
@@ -134,7 +187,8 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = build_config(args)
     origin = parse_origin(args.origin)
-    seqs = select_sequences(args.data_dir, args.sequence, args.tolerance_ms)
+    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms)
+    check_output_outside_inputs(args.out, [root, args.data_dir], run_inputs(args, seqs))
     with atomic.output_directory(args.out, force=args.force) as tmp:
         setup_runtime(args.device)
         nets = mapping.load_networks(cfg, args.camera_model, args.bev_model)
@@ -143,7 +197,11 @@ def run(args: argparse.Namespace) -> int:
             n = min(len(seq), cfg.max_frames or len(seq))
             with tqdm(total=n, unit="frame", desc=sequence_dirname(seq),
                       disable=args.quiet, leave=False) as bar:  # fmt: skip
-                smap = mapping.map_sequence(seq, cfg, nets, on_frames=bar.update)
+                def progress(k: int, bar=bar) -> None:
+                    atomic.raise_if_interrupted()  # a signal whose exception was lost
+                    bar.update(k)
+
+                smap = mapping.map_sequence(seq, cfg, nets, on_frames=progress)
             summ = mapping.write_outputs(target, smap, origin_latlon=origin,
                                          pictures=not args.no_pictures)  # fmt: skip
             if not args.quiet:
