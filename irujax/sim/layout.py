@@ -525,12 +525,16 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
             arms_i[b].median, arms_i[b].median_width = arms_i[a].median, arms_i[a].median_width
     arms_i[0].has_crossing = True
 
-    # pole placement: beside the near arm, D metres from the centre, looking at the junction
+    # crossings and stop lines (arm-local, so before the pole pose is known)
+    _place_crossings([arms_i[k] for k in sorted(arms_i)], np.zeros(2), style, rng)
+    # pole placement: beside the near arm, D metres from the centre, looking at the junction,
+    # with the near crossing's inner edge 20-32 m ahead: the camera (bottom edge at ~15 m) and
+    # the LiDAR (first ground ring at 13-15 m) see the near stop line, the near crossing and the
+    # junction, and a compact junction fills the evaluation patch
     near = arms_i[0]
-    # 32-52 m: the junction fills the evaluation patch and the camera (47° wide, bottom edge at
-    # ~15 m) sees the near approach's dividers and stop line as well as the junction
-    D = params.center_distance or float(rng.uniform(32.0, 52.0))
-    side = 1.0 if rng.random() < 0.5 else -1.0
+    D = params.center_distance or float(near.s_cross0 + rng.uniform(20.0, 32.0))
+    # mostly on the exit side of the near arm, so the queue at its stop line is across the road
+    side = 1.0 if rng.random() < 0.3 else -1.0
     kerb = near.v_left if side > 0 else -near.v_right
     v_pole = side * (kerb + float(rng.uniform(0.8, 3.5)))
     u0 = np.array([math.cos(near.heading), math.sin(near.heading)])
@@ -552,7 +556,6 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
     for a in arms[1:]:
         a.length = float(rng.uniform(75.0, 120.0))
 
-    _place_crossings(arms, center, style, rng)
     b = _Builder(rng, style)
     lanes: list[Lane] = []
     crossings: list[Crossing] = []

@@ -94,8 +94,8 @@ DENSITY_PROFILES: dict[str, np.ndarray] = {
     "dair_c": np.array([29.6, 13.0, 6.1, 4.0, 1.6]),
 }
 """Single-frame ground density (pts/m²) in the 10 m bands centred at 20, 30, ..., 60 m."""
-DEFAULT_SCALE = {"paper": 0.64, "dair_c": 1.0}
-"""Scale of each profile used for beam tables: the paper's densities times 64 % fit a cloud of
+DEFAULT_SCALE = {"paper": 0.7, "dair_c": 1.0}
+"""Scale of each profile used for beam tables: the paper's densities times 70 % fit a cloud of
 ~70-80k points (see ``target_density``); the DAIR-V2X-C profile is used as measured."""
 
 
@@ -120,7 +120,7 @@ def paper_density(d: "float | np.ndarray", scale: float = 1.0) -> np.ndarray:
     return profile_density(d, "paper", scale)
 
 
-def target_density(d: "float | np.ndarray", scale: float = 0.64, profile: str = "paper") -> np.ndarray:
+def target_density(d: "float | np.ndarray", scale: float = 0.7, profile: str = "paper") -> np.ndarray:
     """The beam table's design density: ``scale`` times the profile, raised by up to 40 % from
     40 to 60 m, where weak asphalt returns start to drop out and vehicle shadows grow (so that
     the *measured* density keeps the profile's shape)."""

@@ -38,7 +38,7 @@ def _b(name, seed, kind, angle, lanes, busy, desc, loc):
 BENCHMARK: dict[str, BenchmarkScene] = {
     b.name: b
     for b in (
-        _b("cross-wide-4lane", 20250501, "cross", 90.0, 4, 0.8, "4-way cross, 4 through lanes, busy", "simbench01"),
+        _b("cross-wide-4lane", 20250501, "cross", 90.0, 4, 0.6, "4-way cross, 4 through lanes, busy", "simbench01"),
         _b("cross-skew70-3lane", 20250502, "cross", 70.0, 3, 0.5, "4-way cross skewed 70°, 3 lanes", "simbench02"),
         _b("cross-2lane-quiet", 20250503, "cross", 90.0, 2, 0.2, "4-way cross, 2 lanes, light traffic", "simbench03"),
         _b("t-junction-3lane", 20250504, "T", 90.0, 3, 0.8, "T junction, 3 lanes, busy", "simbench04"),

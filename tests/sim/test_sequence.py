@@ -90,7 +90,16 @@ def _gt_samples(scene, cls, step=0.15, r_max=65.0):
     for e in scene.gt_map.of_class(cls):
         p = e.points
         if cls == MapClass.PED_CROSSING:
-            # bar centres: sample the polygon's interior on a grid, keep points on bars only
+            # the outline runs along the outer edges of the first and last bar (p0 -> p3 across
+            # the road); sample the centre line of every bar
+            ev = (p[3] - p[0]) / np.linalg.norm(p[3] - p[0])
+            period = e.attributes["bar_width"] + e.attributes["bar_gap"]
+            for k in range(e.attributes["bars"]):
+                off = (k * period + 0.5 * e.attributes["bar_width"]) * ev
+                a, b = p[0] + off, p[1] + off
+                n = max(2, int(np.linalg.norm(b[:2] - a[:2]) / step))
+                t = np.linspace(0.05, 0.95, n)[:, None]
+                out.append(a + t * (b - a))
             continue
         for a, b in zip(p[:-1], p[1:]):
             n = max(2, int(np.linalg.norm(b[:2] - a[:2]) / step))
@@ -119,7 +128,7 @@ def test_gt_lines_land_on_labelled_and_bright_paint(written):
     lab = np.asarray(Image.open(root / "infrastructure-side" / LABEL_DIR / "000000.png"))
     img = load_frame(seq.records[0]).image.astype(np.float64).mean(axis=2)
     hits = brighter = total = 0
-    for cls in (MapClass.LANE_DIVIDER, MapClass.STOP_LINE):
+    for cls in (MapClass.LANE_DIVIDER, MapClass.STOP_LINE, MapClass.PED_CROSSING):
         pts = _gt_samples(scene, cls, r_max=90.0)
         uv, ok = _project(scene, pts)
         # labels mark paint covering half a pixel or more: at 320 px wide a 10-15 cm line is
@@ -137,7 +146,8 @@ def test_gt_lines_land_on_labelled_and_bright_paint(written):
                     brighter += 1
     assert total > 100
     assert hits / total > 0.85, (hits, total)
-    assert brighter / max(hits, 1) > 0.8, (brighter, hits)
+    # worn-away paint stays labelled (labels are the marking) but is not bright: most is
+    assert brighter / max(hits, 1) > 0.7, (brighter, hits)
 
 
 def test_gt_lines_land_on_high_intensity_returns(written):
