@@ -553,6 +553,18 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
         a.index = k
     near = arms[0]
     near.length = D + 30.0
+    # movements that lead nowhere (through at the stem of a T, ...) become the ones that exist
+    order = ["left", "through", "right"]
+    for a in arms:
+        avail = [t for t in order if turn_target(arms, a.index, t) is not None]
+        fixed = []
+        for i, turns in enumerate(a.entry_turns):
+            keep = tuple(t for t in turns if t in avail)
+            if not keep:
+                # the inner lanes turn to the first available side, the outer ones to the last
+                keep = (avail[0],) if i < len(a.entry_turns) / 2 else (avail[-1],)
+            fixed.append(keep)
+        a.entry_turns = fixed
     for a in arms[1:]:
         a.length = float(rng.uniform(75.0, 120.0))
 
@@ -567,6 +579,21 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
     return Layout(kind=kind, center=center, arms=arms, lanes=lanes, crossings=crossings,
                   road_polygon=road, sidewalk_width=style["sidewalk_width"], decals=b.decals,
                   gt_elements=b.gt, objects=objects, style=style)
+
+
+def turn_target(arms: list[Arm], arm: int, turn: str) -> int | None:
+    """The arm a movement from ``arm`` leads to (None if the junction has no such arm)."""
+    a = arms[arm]
+    travel = math.atan2(-a.u[1], -a.u[0])
+    want = travel + {"through": 0.0, "left": math.pi / 2, "right": -math.pi / 2}[turn]
+    best, best_err = None, math.radians(50)
+    for b in arms:
+        if b.index == arm:
+            continue
+        err = abs((b.heading - want + math.pi) % (2 * math.pi) - math.pi)
+        if err < best_err:
+            best, best_err = b.index, err
+    return best
 
 
 def _place_crossings(arms: list[Arm], center: np.ndarray, style: dict, rng) -> None:

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from irujax.sim.layout import PATTERN_GLASS, PATTERN_VEHICLE, Layout, Material
+from irujax.sim.layout import PATTERN_GLASS, PATTERN_VEHICLE, Layout, Material, turn_target
 
 # (length, width, height) ranges and cabin layout per class (SIMULATOR.md §5.3)
 VEHICLE_CLASSES = {
@@ -102,17 +102,7 @@ def _bezier(p0, t0, p3, t3, n=16):
 
 def _turn_target(layout: Layout, arm: int, turn: str) -> int | None:
     """The exit arm a movement leads to (None if the junction has no such arm)."""
-    a = layout.arms[arm]
-    travel = math.atan2(-a.u[1], -a.u[0])
-    want = travel + {"through": 0.0, "left": math.pi / 2, "right": -math.pi / 2}[turn]
-    best, best_err = None, math.radians(50)
-    for b in layout.arms:
-        if b.index == arm:
-            continue
-        err = abs((b.heading - want + math.pi) % (2 * math.pi) - math.pi)
-        if err < best_err:
-            best, best_err = b.index, err
-    return best
+    return turn_target(layout.arms, arm, turn)
 
 
 def _route(layout: Layout, lane_in, lane_out) -> Path:
@@ -208,7 +198,7 @@ def simulate_traffic(rng: np.random.Generator, layout: Layout, num_frames: int, 
     for k, ln in lanes_in:
         if k not in lane_routes:
             continue
-        rate = busy * (0.04 if ln.bike else 0.11) * float(rng.uniform(0.5, 1.3))  # veh/s
+        rate = busy * (0.04 if ln.bike else 0.085) * float(rng.uniform(0.5, 1.3))  # veh/s
         arrivals = []
         t = float(rng.exponential(1 / max(rate, 1e-6)))
         while t < n_steps * dt:
