@@ -52,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after this step (a checkpoint is saved; --resume continues)")
     p.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="stop with a checkpoint once this much wall time has passed")
+    p.add_argument("--time-budget", type=float, metavar="SECONDS",
+                   help="finish within this wall time: the step count is lowered to what fits "
+                        "(measured after the data is loaded; the schedule follows it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -138,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         command = " ".join([PROG, *(shlex.quote(a) for a in argv)])
         summary = train_and_evaluate(cfg, args.workdir, resume=args.resume,
                                      stop_at=args.stop_at, time_limit_s=args.time_limit,
+                                     time_budget_s=args.time_budget,
                                      command=command, on_step=on_step, on_data=on_data)
         if bar is not None:
             bar.close()

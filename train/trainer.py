@@ -255,6 +255,7 @@ def train_and_evaluate(
     resume: bool = False,
     stop_at: int | None = None,
     time_limit_s: float | None = None,
+    time_budget_s: float | None = None,
     command: str | None = None,
     on_step: Callable[[int, dict | None], None] | None = None,
     on_data: Callable[[str, int, int], None] | None = None,
@@ -269,6 +270,10 @@ def train_and_evaluate(
         ``cfg``); without it a workdir that holds a run is refused.
       stop_at: stop after this global step (checkpoint saved): a planned interruption.
       time_limit_s: stop (checkpoint saved) once this much wall time has passed in this call.
+      time_budget_s: finish *within* this much wall time (data and compilation included):
+        after the data is loaded, a few probe steps measure the step time, and ``cfg.steps``
+        is lowered to what fits (the learning-rate schedule follows the new count; the
+        resolved config records it, so ``--steps N`` reproduces the run). Fresh runs only.
       command: the command line recorded in the model card.
       on_step: called ``on_step(step_done, metrics_or_None)`` after every step; metrics (host
         floats) come every ``cfg.log_every`` steps and on the last one.
@@ -307,6 +312,10 @@ def train_and_evaluate(
     log.info("data: %d training and %d validation samples", len(train_set), len(val_set))
     data_time = time.time() - t_start
 
+    if time_budget_s is not None and not resume:
+        cfg = _fit_steps_to_budget(cfg, devices, time_budget_s - (time.time() - t_start),
+                                   train_set)  # fmt: skip
+        write_json(workdir / "config.json", cfglib.to_dict(cfg))
     tx = make_optimizer(cfg)
     mngr = _manager(workdir, cfg)
     start, wall_before = 0, 0.0
@@ -386,6 +395,51 @@ def train_and_evaluate(
     write_json(workdir / "metrics.json", {"step": step, "val": val, "wall_time_s": wall()})
     summary.update(val=val, model_dir=str(model_dir))
     return summary
+
+
+def _fit_steps_to_budget(cfg: SegNetConfig, devices, budget_s: float, train_set,
+                         probe_steps: int = 12) -> SegNetConfig:  # fmt: skip
+    """``cfg`` with ``steps`` lowered so that training, the evaluations and the export fit in
+    ``budget_s`` seconds, from the time of ``probe_steps`` throw-away steps (the first two,
+    which compile, are left out of the rate). The real run then compiles once more."""
+    t0 = time.time()
+    model = make_model(cfg)
+    opt = nnx.Optimizer(model, make_optimizer(cfg), wrt=nnx.Param)
+    model_def, model_state = nnx.split(model)
+    opt_def, opt_state = nnx.split(opt)
+    steps = make_steps(cfg, model_def, opt_def, devices)
+    model_state = jax.device_put(model_state, steps.replicated)
+    opt_state = jax.device_put(opt_state, steps.replicated)
+    t_timed = None
+    for k in range(probe_steps):
+        if k == 2:
+            jax.block_until_ready(model_state)
+            t_timed = time.time()
+        idx = data.batch_indices(len(train_set), cfg.batch_size, cfg.seed, k)
+        x = jax.device_put(train_set.inputs[idx], steps.batch)
+        y = jax.device_put(train_set.labels[idx], steps.batch)
+        model_state, opt_state, _ = steps.train(
+            model_state, opt_state, x, y, jax.device_put(jnp.int32(k), steps.replicated))
+    jax.block_until_ready(model_state)
+    per_step = (time.time() - t_timed) / (probe_steps - 2)
+    compile_s = t_timed - t0
+    evals = max(1, cfg.steps // cfg.eval_every)
+    # the real run compiles again (train and eval steps); evaluations, the final checkpoint
+    # and the export cost a few steps' worth each, plus a tenth of the budget as a margin
+    left = (budget_s - (time.time() - t0) - 2.0 * compile_s - 20.0 * per_step * (evals + 1)
+            - 0.1 * budget_s)
+    fit = max(1, int(left / per_step))
+    new = min(cfg.steps, fit)
+    log.info("time budget: %.3f s/step, compile %.1f s, %d of %d steps fit", per_step, compile_s, new, cfg.steps)
+    if new < min(10, cfg.steps):
+        raise ConfigError(f"only {new} steps fit in the time budget ({per_step:.3f} s/step)",
+                          field="--time-budget")  # fmt: skip
+    scale = new / cfg.steps
+    return dataclasses.replace(
+        cfg, steps=new,
+        eval_every=max(1, int(cfg.eval_every * scale)),
+        checkpoint_every=max(1, int(cfg.checkpoint_every * scale)),
+    )  # fmt: skip
 
 
 def _brief(val: dict) -> dict:

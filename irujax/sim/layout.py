@@ -986,6 +986,8 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
                     z_split=0.45, rho=0.35, retro=1.2)
     for _ in range(int(rng.integers(0, 7))):
         a = arms[int(rng.integers(0, len(arms)))]
+        if min(a.length, 60) <= a.s_cross1 + 2:
+            continue  # an arm too short to hold a cone beyond its crossing
         s = float(rng.uniform(a.s_cross1 + 2, min(a.length, 60)))
         v = a.v_left - float(rng.uniform(0.4, 1.5)) if rng.random() < 0.5 else a.v_right + float(rng.uniform(0.4, 1.5))
         p = _arm_xy(center, a, s, v)

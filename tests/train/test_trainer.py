@@ -186,3 +186,31 @@ def test_cli_refuses_to_overwrite_and_checks_resumed_config(tmp_path, capsys):
     assert "done: step 2" in capsys.readouterr().out
     assert segnet.main([*base[:-2], "--set", "nonsense=1"]) == 2
     assert "unknown config field" in capsys.readouterr().err
+
+
+def test_time_budget_too_small_is_a_clear_error(tmp_path):
+    from irujax.errors import ConfigError
+
+    cfg = tiny_cfg("unet", "bev", steps=100_000, eval_every=50_000, checkpoint_every=50_000)
+    with pytest.raises(ConfigError, match="time budget"):
+        trainer.train_and_evaluate(cfg, tmp_path / "c", command="test", time_budget_s=0.5)
+
+
+@pytest.mark.slow
+def test_time_budget_lowers_steps_and_the_schedule_follows(tmp_path):
+    """A budget too small for the configured steps gives fewer steps, recorded in the saved
+    config (so --steps N reproduces it), and the run still finishes within it and exports; a
+    budget that fits leaves the steps alone."""
+    import time
+
+    cfg = tiny_cfg("unet", "bev", steps=100_000, eval_every=50_000, checkpoint_every=50_000,
+                   log_every=1000)
+    t0 = time.time()
+    summary = trainer.train_and_evaluate(cfg, tmp_path / "a", command="test", time_budget_s=100.0)
+    assert time.time() - t0 < 110.0  # the budget, give or take the timer noise of a shared CPU
+    saved = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert summary["finished"] and 10 <= saved["steps"] < 100_000 == cfg.steps
+    assert summary["step"] == saved["steps"]
+    fits = tiny_cfg("unet", "bev")
+    summary = trainer.train_and_evaluate(fits, tmp_path / "b", command="test", time_budget_s=600.0)
+    assert summary["step"] == fits.steps
