@@ -92,8 +92,17 @@ def write_lanelet2_osm(
     Raises:
       IrujaxError: lanelet2 is not installed.
     """
+    import itertools
+
     ll = _lanelet2()
-    from lanelet2.core import Area, AttributeMap, LaneletMap, LineString3d, Point3d, getId
+    from lanelet2.core import Area, AttributeMap, LaneletMap, LineString3d, Point3d
+
+    # ids from a counter of this file, not lanelet2's process-wide getId(): the same map
+    # gives the same bytes however many exports the process made before
+    ids = itertools.count(1)
+
+    def getId() -> int:  # noqa: N802  (mirrors lanelet2.core.getId)
+        return next(ids)
 
     if T_world_lidar is not None and vmap.frame != FRAME_LIDAR:
         raise ValueError(

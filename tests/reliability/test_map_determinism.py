@@ -132,9 +132,6 @@ def test_chunk_size_changes_only_float32_rounding(sequence_and_nets, tmp_path):
             assert ja == jb
 
 
-@pytest.mark.xfail(strict=True, reason="irujax/export/osm.py numbers OSM elements with "
-                   "lanelet2.core.getId(), a process-wide counter: a second export in the same "
-                   "process (map-many workers, demo, tests) gets other ids than irujax map")
 def test_osm_ids_do_not_depend_on_earlier_exports_of_the_process(tmp_path):
     from irujax.export import write_lanelet2_osm
     from irujax.types import MapElement, VectorMap
