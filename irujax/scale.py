@@ -264,7 +264,7 @@ def plan(entries: list[DatasetEntry], *, tolerance_ms: float = 50.0,
     for entry in entries:
         label = entry.name or entry.path.name
         try:
-            seqs = io.open_dataset(entry.path, tolerance_ms=tolerance_ms)
+            seqs = io.open_dataset(entry.path, tolerance_ms=tolerance_ms, missing_sensor_files="skip")
             if not seqs:
                 raise MissingDataError("no sequences found", path=entry.path,
                                        field="data_info.json")  # fmt: skip

@@ -118,7 +118,7 @@ def open_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float):
     from irujax import io
     from irujax.errors import MissingDataError
 
-    index = io.index_dataset(data_dir, tolerance_ms=tolerance_ms)
+    index = io.index_dataset(data_dir, tolerance_ms=tolerance_ms, missing_sensor_files="skip")
     seqs = list(index.sequences)
     if sequence is not None:
         seqs = [s for s in seqs if s.sequence_id == sequence]

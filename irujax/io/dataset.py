@@ -114,6 +114,7 @@ class _Entry:
     pointcloud_timestamp_us: int | None
     splits: tuple[tuple[str, str], ...]
     num_frames: int | None
+    missing: set = dataclasses.field(default_factory=set)  # sensor paths tolerated missing
 
 
 def _abspath(p: str | Path) -> Path:
@@ -277,8 +278,17 @@ def _relink_hint(root: Path) -> str:
     return ""
 
 
+SENSOR_FILES = ("image_path", "pointcloud_path")
+"""The per-frame sensor files that ``missing_sensor_files="skip"`` tolerates."""
+
+
 class _Reader:
-    def __init__(self, path: str | Path, tolerance_ms: float | int):
+    def __init__(self, path: str | Path, tolerance_ms: float | int,
+                 missing_sensor_files: str = "error"):  # fmt: skip
+        if missing_sensor_files not in ("error", "skip"):
+            raise ValueError(f"missing_sensor_files must be 'error' or 'skip', "
+                             f"got {missing_sensor_files!r}")  # fmt: skip
+        self.missing_sensor_files = missing_sensor_files
         try:
             self.tolerance_us = tolerance_us_from_ms(tolerance_ms)
         except ValueError as e:
@@ -410,6 +420,9 @@ class _Reader:
                                       field=canon) from None
             if not ok:
                 hint = _relink_hint(self.root) if canon == "image_path" else ""
+                if not exists and canon in SENSOR_FILES and self.missing_sensor_files == "skip":
+                    e.missing.add(canon)  # the frame maps with its other sensor
+                    continue
                 if not exists:
                     raise MissingDataError(f"missing; {ref}{hint}", path=p, field=canon)
                 raise DataFormatError(f"not a regular file; {ref}", path=p, field=canon)
@@ -458,6 +471,12 @@ class _Reader:
         outside: list[tuple[Path, Path]] = []
         for e in entries:
             outside += self.check_files(e)
+        for canon, what in (("image_path", "image"), ("pointcloud_path", "point cloud")):
+            gone = [e for e in entries if canon in e.missing]
+            if gone:
+                warnings.append(f"{label}: {len(gone)} {what} file(s) referenced by {self.info} "
+                                f"are missing (e.g. {gone[0].paths[canon]}); those frames go "
+                                "on without it")  # fmt: skip
         if outside:
             p, real = outside[0]
             warnings.append(f"{label}: {len(outside)} referenced file(s) are reached through "
@@ -542,8 +561,10 @@ class _Reader:
                 differing += 1
             records.append(FrameRecord(
                 frame_id=pc_e.frame_id, sequence_id=key if layout != LAYOUT_DAIR_I else "",
-                intersection=intersection, image_path=img_e.paths["image_path"],
-                pointcloud_path=pc_e.paths["pointcloud_path"],
+                intersection=intersection,
+                image_path=None if "image_path" in img_e.missing else img_e.paths["image_path"],
+                pointcloud_path=(None if "pointcloud_path" in pc_e.missing
+                                 else pc_e.paths["pointcloud_path"]),
                 image_timestamp_us=img_e.image_timestamp_us,
                 pointcloud_timestamp_us=pc_e.pointcloud_timestamp_us, calibration=cal))
         for n, (c, named, mine) in notes.items():
@@ -572,14 +593,21 @@ class _Reader:
                         map_path=map_path, warnings=tuple(warnings))
 
 
-def index_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0) -> DatasetIndex:
+def index_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0,
+                  missing_sensor_files: str = "error") -> DatasetIndex:  # fmt: skip
     """Reads and checks a dataset's ``data_info.json``; pairs its sequences (module docstring).
+
+    ``missing_sensor_files``: ``"error"`` (a referenced image or point cloud that does not
+    exist is a ``MissingDataError``, what ``irujax info`` reports) or ``"skip"`` (such a frame
+    keeps its other sensor, its record's path is None, and the sequence's warnings say how
+    many were missing; what mapping uses so that one deleted file does not stop a run).
+    Calibration files are always required.
 
     Raises:
       MissingDataError, DataFormatError, CalibrationError, PairingError: one-line errors
         naming the file and the field.
     """
-    r = _Reader(path, tolerance_ms)
+    r = _Reader(path, tolerance_ms, missing_sensor_files)
     layout, entries = r.parse_entries()
     groups: dict[str, list[_Entry]] = {}
     for e in entries:
@@ -589,14 +617,17 @@ def index_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0) -> Data
                         num_entries=len(entries), sequences=tuple(seqs), warnings=tuple(r.warnings))
 
 
-def open_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0) -> list[Sequence]:
+def open_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0,
+                 missing_sensor_files: str = "error") -> list[Sequence]:  # fmt: skip
     """The paired sequences of an SPD / DAIR-V2X-C / DAIR-V2X-I infrastructure side.
 
     Args:
       path: the dataset root, the side folder, or its ``data_info.json``.
       tolerance_ms: largest image - LiDAR time difference a pair may have.
+      missing_sensor_files: ``"error"`` or ``"skip"`` (see ``index_dataset``).
     """
-    return list(index_dataset(path, tolerance_ms=tolerance_ms).sequences)
+    return list(index_dataset(path, tolerance_ms=tolerance_ms,
+                              missing_sensor_files=missing_sensor_files).sequences)
 
 
 def load_frame(record: FrameRecord, *,

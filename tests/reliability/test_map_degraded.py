@@ -207,21 +207,17 @@ def test_nothing_usable_is_one_line_and_writes_nothing(modality, broken, needle,
     assert snapshot(tmp_path) == before  # no out, no .partial, no new/ folder
 
 
-def test_deleted_file_is_a_one_line_error_naming_it(map_dataset, tiny_checkpoints, tmp_path,
-                                                    capsys):
-    """What a deleted frame file gets today: ``open_dataset`` checks every referenced file
-    before mapping starts, so the run stops with one line naming it (see the xfail below)."""
+def test_deleted_file_is_a_one_line_error_for_info(map_dataset, tmp_path, capsys):
+    """``irujax info`` checks a dataset strictly: a deleted frame file is named in one line
+    (mapping, below, goes on without it)."""
     root = _copy(map_dataset, tmp_path / "data")
     image(root, 2).unlink()
     before = snapshot(tmp_path)
-    rc, stdout, err = cli(map_args(root, tmp_path / "out", tiny_checkpoints, "-q"), capsys)
+    rc, stdout, err = cli(["info", str(root)], capsys)
     assert_one_line_error(rc, stdout, err, str(image(root, 2)), "image_path", "missing")
     assert snapshot(tmp_path) == before
 
 
-@pytest.mark.xfail(strict=True, reason="issue 9 asks that frames whose image or point cloud "
-                   "is missing (file deleted) be skipped and counted; irujax.io.open_dataset "
-                   "refuses the whole dataset instead (a MissingDataError at indexing time)")
 def test_deleted_files_are_skipped_and_counted(map_dataset, tiny_checkpoints, tmp_path, capsys):
     root = _copy(map_dataset, tmp_path / "data")
     image(root, 1).unlink()
