@@ -483,6 +483,11 @@ def test_cli_map_many_equals_irujax_map(datasets, checkpoints, tmp_path, capsys)
     assert main(["map-many", str(datasets), "--out", str(out), "--address", "auto"]) == 2
     assert main(["map-many", str(datasets), "--out", str(out), "--camera-model",
                  str(tmp_path / "no-such-checkpoint")]) == 2  # fmt: skip
+    # an output root inside the input datasets would be replaced by --force: refused
+    before = sorted(p.relative_to(datasets) for p in datasets.rglob("*"))
+    inside = sorted(p for p in datasets.iterdir() if p.is_dir())[0] / "maps"
+    assert main(["map-many", str(datasets), "--out", str(inside), "--force"]) == 2
+    assert sorted(p.relative_to(datasets) for p in datasets.rglob("*")) == before
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and all(line.startswith("irujax: error: ") for line in err)
-    assert "--camera-model" in err[2] and "--address" in err[1]
+    assert len(err) == 4 and all(line.startswith("irujax: error: ") for line in err)
+    assert "--camera-model" in err[2] and "--address" in err[1] and "--out" in err[3]

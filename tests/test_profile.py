@@ -46,3 +46,11 @@ def test_profile_cli_writes_json_table_and_plot(dataset, tmp_path):
     assert data["paper_table4"]["seconds"][-1] == 33.459
     assert (out / "profile.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["profile", str(dataset), "--out", str(out), "--frames", "0"]) == 2
+
+
+def test_profile_refuses_an_out_inside_the_dataset(dataset):
+    from irujax.cli import main
+
+    before = sorted(p.relative_to(dataset) for p in dataset.rglob("*"))
+    assert main(["profile", str(dataset), "--out", str(dataset / "maps"), "--force", "-q"]) == 2
+    assert sorted(p.relative_to(dataset) for p in dataset.rglob("*")) == before

@@ -160,7 +160,7 @@ def check_output_outside_inputs(out: Path, dataset_roots: list[Path], inputs: li
 
 def run_inputs(args: argparse.Namespace, seqs) -> list[Path]:
     """Every file and directory the run reads besides the dataset root."""
-    paths: list[Path] = [args.data_dir]
+    paths: list[Path] = [args.data_dir] if getattr(args, "data_dir", None) is not None else []
     for name in ("camera_model", "bev_model"):
         v = getattr(args, name, None)
         if v is not None and str(v) != "default":

@@ -125,6 +125,12 @@ def run(args: argparse.Namespace) -> int:
               leave=False) as bar:  # fmt: skip
         tasks, failures = scale.plan(entries, tolerance_ms=args.tolerance_ms,
                                      on_dataset=lambda _: bar.update(1))  # fmt: skip
+    # the output root may not be, hold or lie inside any input (a --force would delete it)
+    from irujax.commands.map import check_output_outside_inputs, run_inputs
+
+    inputs = run_inputs(args, [t.sequence for t in tasks])
+    check_output_outside_inputs(args.out, [t.dataset for t in tasks] + [e.path for e in entries],
+                                inputs)  # fmt: skip
     if args.executor == "local":
         setup_runtime(args.device)
     job = scale.MapJob(out=args.out, cfg=cfg, networks=networks, origin_latlon=origin,

@@ -14,7 +14,14 @@ examples:
 import argparse
 from pathlib import Path
 
-from irujax.commands.map import add_pipeline_arguments, build_config, select_sequences, setup_runtime
+from irujax.commands.map import (
+    add_pipeline_arguments,
+    build_config,
+    check_output_outside_inputs,
+    open_sequences,
+    run_inputs,
+    setup_runtime,
+)
 from irujax.errors import ConfigError
 
 
@@ -51,7 +58,9 @@ def run(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         raise ConfigError("must be >= 1", field="--repeats")
     cfg = build_config(args)
-    seq = select_sequences(args.data_dir, args.sequence, args.tolerance_ms)[0]
+    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms)
+    seq = seqs[0]
+    check_output_outside_inputs(args.out, [root, args.data_dir], run_inputs(args, [seq]))
     cfg = dataclasses.replace(cfg, max_frames=None)
     with atomic.output_directory(args.out, force=args.force) as tmp:
         setup_runtime(args.device)
