@@ -486,7 +486,7 @@ def test_cli_map_many_equals_irujax_map(datasets, checkpoints, tmp_path, capsys)
     # an output root inside the input datasets would be replaced by --force: refused
     before = sorted(p.relative_to(datasets) for p in datasets.rglob("*"))
     inside = sorted(p for p in datasets.iterdir() if p.is_dir())[0] / "maps"
-    assert main(["map-many", str(datasets), "--out", str(inside), "--force"]) == 2
+    assert main(["map-many", str(datasets), "--out", str(inside), "--force", "-q"]) == 2
     assert sorted(p.relative_to(datasets) for p in datasets.rglob("*")) == before
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 4 and all(line.startswith("irujax: error: ") for line in err)
