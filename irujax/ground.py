@@ -44,6 +44,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from irujax.arrays import point_cloud
+
 _In = Array | np.ndarray
 
 _FALLBACK_PLANE = (0.0, 0.0, 1.0, 0.0)
@@ -88,16 +90,6 @@ class GroundParams:
             raise ValueError(f"GroundParams.chunk must be >= 1, got {self.chunk}")
 
 
-def _inputs(points: _In, valid: _In) -> tuple[jax.Array, jax.Array]:
-    p = jnp.asarray(points, dtype=jnp.float32)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise ValueError(f"points: expected (N, 3), got {p.shape}")
-    v = jnp.asarray(valid)
-    if v.dtype != jnp.bool_ or v.shape != p.shape[:1]:
-        raise ValueError(f"valid: expected bool {p.shape[:1]}, got {v.dtype} {v.shape}")
-    return p, v
-
-
 def sample_hypotheses(
     points: Float[_In, "n 3"], valid: Bool[_In, " n"], *, params: GroundParams
 ) -> tuple[Int[Array, "h 3"], Float[Array, "h 4"], Bool[Array, " h"]]:
@@ -108,7 +100,7 @@ def sample_hypotheses(
       float32 ``[a, b, c, d]`` with unit normal and ``c >= 0`` (zeros where degenerate), and
       (H,) bool (non-degenerate, tilt within ``max_tilt_deg``, at least 3 valid points).
     """
-    p, v = _inputs(points, valid)
+    p, v = point_cloud(points, valid)
     n = p.shape[0]
     H = params.num_iterations
     n_valid = jnp.sum(v, dtype=jnp.int32)
@@ -157,7 +149,7 @@ def score_hypotheses(
     Returns:
       (H,) int32 counts.
     """
-    p, v = _inputs(points, valid)
+    p, v = point_cloud(points, valid)
     pl = jnp.asarray(planes, dtype=jnp.float32)
     H = pl.shape[0]
     c = min(chunk, H)
@@ -202,7 +194,7 @@ def fit_ground_plane(
       ``distance_threshold`` of the returned plane). See the module docstring for the edge
       cases (fewer than 3 valid points: ``(0, 0, 1, 0)`` and no inliers).
     """
-    p, v = _inputs(points, valid)
+    p, v = point_cloud(points, valid)
     _, planes, ok = sample_hypotheses(p, v, params=params)
     counts = score_hypotheses(
         p, v, planes, distance_threshold=params.distance_threshold, chunk=params.chunk

@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
+from irujax.arrays import point_cloud
 from kernels import neighbors as _knb
 
 BACKENDS = ("warp", "jnp")
@@ -92,16 +93,6 @@ class OutlierParams:
             raise ValueError(f"OutlierParams.block_size must be >= 1, got {self.block_size}")
 
 
-def _inputs(points: _In, valid: _In) -> tuple[jax.Array, jax.Array]:
-    p = jnp.asarray(points, dtype=jnp.float32)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise ValueError(f"points: expected (N, 3), got {p.shape}")
-    v = jnp.asarray(valid)
-    if v.dtype != jnp.bool_ or v.shape != p.shape[:1]:
-        raise ValueError(f"valid: expected bool {p.shape[:1]}, got {v.dtype} {v.shape}")
-    return p, v
-
-
 def compact(
     points: Float[_In, "n 3"], valid: Bool[_In, " n"]
 ) -> tuple[Float[Array, "n 3"], Array, Array]:
@@ -110,7 +101,7 @@ def compact(
     ``packed[pos[i]] == points[i]`` for valid ``i`` (``pos`` is the exclusive rank of i among
     the valid points); rows past ``num_valid`` are zero. ``num_valid`` has shape (1,) int32.
     """
-    p, v = _inputs(points, valid)
+    p, v = point_cloud(points, valid)
     n = p.shape[0]
     pos = jnp.cumsum(v, dtype=jnp.int32) - 1
     packed = jnp.zeros_like(p).at[jnp.where(v, pos, n)].set(p, mode="drop")
@@ -148,7 +139,7 @@ def knn_mean_distances(
 
     Returns (N,) float32, 0 for invalid points.
     """
-    p, v = _inputs(points, valid)
+    p, v = point_cloud(points, valid)
     n = p.shape[0]
     if n == 0:
         return jnp.zeros((0,), jnp.float32)
@@ -188,7 +179,7 @@ def remove_statistical_outliers(
     Returns:
       (N,) bool: True for valid inliers (Open3D's returned indices), False otherwise.
     """
-    p, v = _inputs(points, valid)
+    p, v = point_cloud(points, valid)
     if p.shape[0] == 0:
         return jnp.zeros((0,), bool)
     m = knn_mean_distances(p, v, params=params)

@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from irujax.arrays import point_cloud
 from kernels import projection as _kproj
 
 BACKENDS = ("jnp", "warp")
@@ -65,16 +66,6 @@ class ProjectParams:
             )
 
 
-def _inputs(points: _In, valid: _In) -> tuple[jax.Array, jax.Array]:
-    p = jnp.asarray(points, dtype=jnp.float32)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise ValueError(f"points: expected (N, 3), got {p.shape}")
-    v = jnp.asarray(valid)
-    if v.dtype != jnp.bool_ or v.shape != p.shape[:1]:
-        raise ValueError(f"valid: expected bool {p.shape[:1]}, got {v.dtype} {v.shape}")
-    return p, v
-
-
 def project_points(
     points: Float[_In, "n 3"],
     valid: Bool[_In, " n"],
@@ -99,7 +90,7 @@ def project_points(
       point is invalid or not in front of the camera; ``u/w, v/w`` otherwise, even when
       outside the image) and (N,) bool.
     """
-    p, v = _inputs(points, valid)
+    p, v = point_cloud(points, valid)
     Pm = jnp.asarray(P, dtype=jnp.float32)
     if Pm.shape != (3, 4):
         raise ValueError(f"P: expected (3, 4), got {Pm.shape}")
