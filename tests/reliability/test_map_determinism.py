@@ -108,9 +108,11 @@ def test_reader_threads_and_padding_change_no_byte(sequence_and_nets, tmp_path):
                point_bucket=4 * cfg.point_bucket)
     _same_state_and_labels(ref, one, exact_floats=True)
     _same_state_and_labels(ref, pad, exact_floats=True)
-    # map.osm: see test_osm_ids_do_not_depend_on_earlier_exports_of_the_process
+    # only summary.json (wall-clock timings) may differ; map.osm numbers its ids per file
+    # (see test_osm_ids_do_not_depend_on_earlier_exports_of_the_process)
     sr, so = snapshot(tmp_path / "ref"), snapshot(tmp_path / "one")
-    assert sorted(k for k in sr if sr[k] != so[k]) == ["map.osm", "summary.json"]
+    assert "map.osm" in sr
+    assert sorted(k for k in sr if sr[k] != so[k]) == ["summary.json"]
     assert _without_timings(json.loads((tmp_path / "ref" / "summary.json").read_text())) == \
         _without_timings(json.loads((tmp_path / "one" / "summary.json").read_text()))
     # the padded run differs only in the recorded point_bucket of config.json (and the same
