@@ -8,7 +8,7 @@ Writes into --out (default ./irujax-demo/):
           config.json and summary.json
 
 It needs no network and no data: everything comes from irujax's simulator and the
-checkpoints shipped with it. About 2-3 minutes on a 2-core CPU.
+checkpoints shipped with it. About a minute on a 2-core CPU.
 
 examples:
   irujax demo
