@@ -187,6 +187,31 @@ def _send_to_self(sig: int) -> None:
     os.kill(os.getpid(), sig)
 
 
+@pytest.fixture(autouse=True)
+def _sigint_not_ignored():
+    """A shell starts background jobs with SIGINT ignored (``cmd &`` without job control), and
+    irujax rightly leaves an ignored signal ignored; the in-process tests below need it
+    handled, as in a terminal."""
+    old = signal.getsignal(signal.SIGINT)
+    if old is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+def test_an_ignored_signal_stays_ignored(tmp_path):
+    """``nohup``-style: with SIGTERM ignored on entry, a SIGTERM neither interrupts nor discards."""
+    old = signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        with atomic.output_directory(tmp_path / "out") as tmp:
+            _send_to_self(signal.SIGTERM)
+            (tmp / "x").write_text("x")
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    assert (tmp_path / "out" / "x").read_text() == "x"
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_between_the_two_renames_of_a_commit(sig, tmp_path, monkeypatch):
     """The commit of a --force replacement is two renames (old aside, new in): a signal in
