@@ -263,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
     from irujax import atomic, mapping, runtime
+    from irujax.commands.simulate import parse_image_size
     from irujax.errors import IrujaxError
     from irujax.pipeline import CameraParams, PipelineConfig
     from irujax.profiling import device_description
@@ -274,9 +275,9 @@ def main(argv: list[str] | None = None) -> int:
     frames = args.frames or (20 if args.quick else 100)
     if args.quick and not args.scenes:
         scenes = scenes[:2]
-    w, h = (int(v) for v in (args.image_size or ("960x540" if args.quick else "1920x1080")).split("x"))
     data = args.data or (Path.home() / ".cache" / "irujax" / ("benchmark-quick" if args.quick else "benchmark"))
     try:
+        w, h = parse_image_size(args.image_size or ("960x540" if args.quick else "1920x1080"))
         with atomic.output_directory(args.out, force=args.force) as tmp:
             names = None
             if not args.no_simulate:

@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from irujax import io
 from irujax.cli import main
 from irujax.models.checkpoint import default_path
 
@@ -49,4 +50,5 @@ def test_demo_maps_and_evaluates_a_small_scene(tmp_path, capsys):
     for name in ("map.geojson", "map_maptr.json", "map_v2x.json", "map.osm", "bev.png",
                  "camera.png", "config.json"):  # fmt: skip
         assert (out / "map" / name).stat().st_size > 0, name
-    assert (out / "data" / "infrastructure-side").is_dir() or any((out / "data").iterdir())
+    (seq,) = io.open_dataset(out / "data")  # the simulated sequence is a readable SPD dataset
+    assert len(seq) == 3 and seq.map_path is not None

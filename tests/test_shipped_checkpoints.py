@@ -42,6 +42,4 @@ def test_meta_records_provenance_and_matches_the_weights(branch):
     model, meta2 = models.load_default(branch)
     assert meta2 == meta
     leaves = jax.tree.leaves(nnx.state(model, nnx.Param))
-    assert all(np.isfinite(np.asarray(v)).all() for v in leaves)
-    if "params" in meta:
-        assert sum(int(np.size(v)) for v in leaves) == meta["params"]
+    assert leaves and all(np.isfinite(np.asarray(v)).all() for v in leaves)

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
     from irujax import atomic, io, mapping, runtime
     from irujax.commands.map import parse_origin
-    from irujax.commands.simulate import _image_size
+    from irujax.commands.simulate import parse_image_size
     from irujax.errors import ConfigError
     from irujax.pipeline import PipelineConfig
     from irujax.sim.scene import make_scene
@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"unknown scene {args.scene!r}; see irujax simulate --list", field="--scene")
     if not 1 <= args.frames <= 1000:
         raise ConfigError(f"expected 1..1000 frames, got {args.frames}", field="--frames")
-    size = _image_size(args.image_size)
+    size = parse_image_size(args.image_size)
     origin = parse_origin(args.origin)
     say = (lambda *a: None) if args.quiet else print
     t0 = time.perf_counter()

@@ -109,10 +109,6 @@ def setup_runtime(device: str | None) -> None:
         runtime.select_device(device)
 
 
-def select_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float):
-    return open_sequences(data_dir, sequence, tolerance_ms)[1]
-
-
 def open_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float):
     """(dataset root, the sequences to map) of ``data_dir``."""
     from irujax import io

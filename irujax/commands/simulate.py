@@ -35,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--busy", type=float, metavar="X", help="traffic density in [0, 1] (default: random)")
 
 
-def _image_size(text: str) -> tuple[int, int]:
+def parse_image_size(text: str) -> tuple[int, int]:
+    """``"WxH"`` -> (width, height), validated (``ConfigError`` naming ``--image-size``)."""
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"must be in [0, 1], got {args.busy}", field="--busy")
     if args.seed is not None and args.seed < 0:
         raise ConfigError(f"must be >= 0, got {args.seed}", field="--seed")
-    size = _image_size(args.image_size)
+    size = parse_image_size(args.image_size)
 
     import dataclasses
 

@@ -69,3 +69,11 @@ def test_benchmark_on_a_dataset_irujax_did_not_simulate(tmp_path, capsys):
         assert r["mIoU"] is None or 0.0 <= r["mIoU"] <= 1.0, m
     assert (out / "benchmark.md").read_text().startswith("# irujax benchmark")
     assert (out / "benchmark.png").is_file()
+
+
+def test_bad_image_size_is_a_one_line_error(tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert benchmark.main(["--image-size", "960by540", "--data", str(tmp_path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "--image-size" in err
+    assert not out.exists()

@@ -164,9 +164,9 @@ def test_no_readable_image_maps_with_lidar_alone_and_says_so(map_dataset, tiny_c
     rc, _, _ = cli(map_args(map_dataset, ref, tiny_checkpoints, "-q", "--modality", "lidar"),
                    capsys)
     assert rc == 0
-    # (map.osm not: its ids depend on earlier exports of the process, see the xfail in
-    # test_map_determinism.py); the maps' own metadata says "lidar" too
-    for name in ("map.geojson", "map_maptr.json", "map_v2x.json", "config.json", "bev.png"):
+    # every export and picture, byte for byte; the maps' own metadata says "lidar" too
+    for name in ("map.geojson", "map_maptr.json", "map_v2x.json", "map.osm", "config.json",
+                 "bev.png"):
         assert (earlier / name).read_bytes() == (ref / name).read_bytes(), name
 
 
