@@ -60,13 +60,14 @@ class DataConfig:
     grid: GridSpec = GridSpec()  # BEV grid (default 600 x 600 at 0.1 m)
     augment: bool = True  # photometric + geometric augmentation of training batches
     cache_dir: str = ""  # sample cache (npz); "" = <workdir>/cache
+    workers: int = 1  # processes that generate missing shards at once (1 = in this process)
 
     def __post_init__(self):
         if self.source not in ("sim", "synthetic"):
             raise ValueError(f"data.source: expected 'sim' or 'synthetic', got {self.source!r}")
         for name in ("train_shards", "samples_per_shard", "val_shards", "val_samples_per_shard",
                      "image_width", "image_height", "camera_views_per_scene",
-                     "camera_supersample", "bev_views_per_scene"):
+                     "camera_supersample", "bev_views_per_scene", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"data.{name} must be >= 1")
         if not self.bev_frames or min(self.bev_frames) < 1:

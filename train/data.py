@@ -242,39 +242,104 @@ def _shard_key(cfg, shard: int, count: int, code: str) -> str:
     return f"{cfg.modality}-{d.source}-{digest}"
 
 
+def _write_shard(cfg, shard: int, count: int, path: Path) -> None:
+    """Generates shard ``shard`` (``count`` samples) and writes it to ``path`` atomically."""
+    gen, _ = _generator(cfg)
+    x, y = _check(*gen(shard, count), cfg, shard)
+    buf = io.BytesIO()
+    np.savez(buf, inputs=x, labels=y)
+    write_bytes(path, buf.getvalue())
+
+
+def _worker_init() -> None:
+    """A generator process: JAX on the host CPU only (the parent keeps the accelerator), one
+    BLAS/XLA thread (the processes are the parallelism)."""
+    import os
+    import sys
+
+    os.environ["JAX_PLATFORMS"] = "cpu"
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_cpu_multi_thread_eigen=false").strip()
+    if "jax" in sys.modules:  # imported with the main module: its platform is read already
+        sys.modules["jax"].config.update("jax_platforms", "cpu")
+
+
+def _generate_missing(cfg, missing: list[tuple[int, Path]], count: int,
+                      done: Callable[[], None]) -> None:
+    """Writes the shards of ``missing`` ((shard, path) pairs), ``cfg.data.workers`` at once
+    in spawned processes (or here, when one worker or one shard)."""
+    workers = min(cfg.data.workers, len(missing))
+    if workers <= 1:
+        for shard, path in missing:
+            log.info("generating %s shard %d (%d samples)", cfg.modality, shard, count)
+            _write_shard(cfg, shard, count, path)
+            done()
+        return
+    import concurrent.futures
+    import multiprocessing
+
+    log.info("generating %d %s shards in %d processes", len(missing), cfg.modality, workers)
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds JAX threads
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx,
+                                                initializer=_worker_init) as pool:
+        futures = {pool.submit(_write_shard, cfg, shard, count, path): shard
+                   for shard, path in missing}
+        try:
+            for f in concurrent.futures.as_completed(futures):
+                f.result()  # a failed shard raises here, as it would in this process
+                done()
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
 def load_split(cfg, split: str, cache_dir: str | Path, *,
                progress: Callable[[int, int], None] | None = None) -> SampleArrays:
     """All samples of ``split`` ("train" / "val"), generated once per shard and cached.
+
+    Missing shards are generated first (``cfg.data.workers`` processes at once; every shard
+    is a pure function of the config and its index, so the cache is the same however many
+    worker processes wrote it), then all shards are read in order.
 
     Args:
       cfg: the ``SegNetConfig``.
       split: "train" or "val".
       cache_dir: where shard npz files live.
-      progress: called ``progress(done_shards, total_shards)`` after each shard.
+      progress: called ``progress(done_shards, total_shards)`` after each shard generated
+        or read.
     """
     if split not in SPLITS:
         raise ValueError(f"split: expected one of {SPLITS}, got {split!r}")
     count = cfg.data.samples_per_shard if split == "train" else cfg.data.val_samples_per_shard
     ids = shards(cfg, split)
-    gen, code = _generator(cfg)
+    _, code = _generator(cfg)
     cache = Path(cache_dir)
     cache.mkdir(parents=True, exist_ok=True)
-    ins, labs = [], []
-    for k, shard in enumerate(ids):
-        path = cache / f"{_shard_key(cfg, shard, count, code)}.npz"
-        if path.is_file():
-            with np.load(path) as z:
-                x, y = z["inputs"], z["labels"]
-        else:
-            log.info("generating %s %s shard %d (%d samples)", cfg.modality, split, shard, count)
-            x, y = _check(*gen(shard, count), cfg, shard)
-            buf = io.BytesIO()
-            np.savez(buf, inputs=x, labels=y)
-            write_bytes(path, buf.getvalue())
-        ins.append(x)
-        labs.append(y)
+    paths = [cache / f"{_shard_key(cfg, shard, count, code)}.npz" for shard in ids]
+    missing = [(shard, path) for shard, path in zip(ids, paths) if not path.is_file()]
+    done = [0]
+
+    def tick() -> None:
+        done[0] += 1
         if progress is not None:
-            progress(k + 1, len(ids))
+            progress(done[0], len(ids))
+
+    if missing:
+        if cfg.data.source == "sim":
+            for shard, _ in missing:  # refuse a benchmark scene before any work starts
+                shard_scene_seeds(cfg, shard, count)
+        _generate_missing(cfg, missing, count, tick)
+    generated = {path for _, path in missing}
+    ins, labs = [], []
+    for path in paths:
+        with np.load(path) as z:
+            ins.append(z["inputs"])
+            labs.append(z["labels"])
+        if path not in generated:
+            tick()
     return SampleArrays(np.concatenate(ins), np.concatenate(labs))
 
 

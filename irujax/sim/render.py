@@ -235,7 +235,11 @@ class Renderer:
         self.width, self.height = scene.camera.image_size
         nb = nc = 1
         for f in range(scene.num_frames):
-            b, c = traffic_mod.frame_primitives(scene.traffic, f, scene.ground_z)
+            # ``movers`` renders fractional frames (LiDAR sweep time, camera offsets); one in
+            # [f, f + 1) holds every agent present at frame f or f + 1 (``_interp_plan``),
+            # which can be more than either frame holds (one agent leaves as another enters)
+            plan = _interp_plan(scene.traffic, f + 0.5)
+            b, c = traffic_mod.frame_primitives(plan, 0, scene.ground_z)
             nb, nc = max(nb, len(b)), max(nc, len(c))
         self.cap_b = int(math.ceil(nb / 32) * 32)
         self.cap_c = int(math.ceil(nc / 32) * 32)
