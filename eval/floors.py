@@ -14,8 +14,8 @@ Work per stage, for F frames of N points (``--points``, the profile's mean when 
 one) and the default ``PipelineConfig``:
 
 - ground: RANSAC scores ``num_iterations`` hypotheses on every point (6 flops each: a dot
-  product, an offset, an abs, a compare) in ``num_iterations / chunk`` passes over the points,
-  then ``refine_iterations`` refits (one pass each); a pass reads 16 bytes a point (xyz +
+  product, an offset, an abs, a compare) in one pass over the points, then
+  ``refine_iterations`` refits (one pass each); a pass reads 16 bytes a point (xyz +
   intensity, float32);
 - projection+lookup: a 3 x 4 projection (about 30 flops) and one class-map read per point;
   16 bytes in, 1 out;
@@ -93,7 +93,7 @@ def stage_work(frames: int, points: int, nets: dict) -> dict:
     from irujax.pipeline import PipelineConfig
 
     g = PipelineConfig().ground
-    passes = -(-g.num_iterations // g.chunk) + g.refine_iterations
+    passes = 1 + g.refine_iterations
     n = frames * points
     return {
         "ground": (passes * n * 16.0, g.num_iterations * n * 6.0),

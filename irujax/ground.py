@@ -13,11 +13,15 @@ The paper finds the ground points "by the RANSAC plane fitting method". Here all
    Roadside scans hold walls, vehicle sides and poles; restricting normals to near-horizontal
    planes makes the dominant low plane, the road, win.
 3. Scoring. ``count_h = #{valid p : |n_h . p + d_h| <= distance_threshold}``, computed for all
-   hypotheses in blocks of ``chunk`` (one fused pass over the points per block).
+   hypotheses at once over blocks of ``block_points`` points (a (block, H) distance matrix per
+   block, summed over its points; points-major so that the sum runs along contiguous rows).
 4. Selection. The hypothesis with the most inliers (the first one on ties).
 5. Refinement (``refine_iterations`` times). Total least squares on the current inliers: the
    plane through their centroid whose normal is the covariance's eigenvector of the smallest
-   eigenvalue (the SVD plane fit), oriented ``c > 0``; then the inliers are recomputed.
+   eigenvalue (the SVD plane fit), oriented ``c > 0``; then the inliers are recomputed. The
+   first and second moments are summed in one pass, about the current plane's point nearest
+   the origin (coordinates relative to a point on the plane keep float32 cancellation out of
+   the normal direction).
 
 The returned inliers are those of the final plane. The ground need not be at z = 0 (it is at
 about -1.7 m in DAIR-V2X's virtual-LiDAR frame) and may be sloped up to ``max_tilt_deg``.
@@ -61,7 +65,8 @@ class GroundParams:
       max_tilt_deg: hypotheses whose normal is further than this from +z are discarded.
       refine_iterations: least-squares refits on the inliers after selection (0 = none).
       seed: seed of the hypothesis sampler (``jax.random.key(seed)``).
-      chunk: hypotheses scored per block (bounds the (chunk, N) distance matrix in memory).
+      block_points: points per scoring block (bounds the (block_points, num_iterations)
+        distance matrix in memory; 4096 x 256 float32 = 4 MiB).
     """
 
     distance_threshold: float = 0.1
@@ -69,7 +74,7 @@ class GroundParams:
     max_tilt_deg: float = 15.0
     refine_iterations: int = 2
     seed: int = 0
-    chunk: int = 32
+    block_points: int = 4096
 
     def __post_init__(self):
         if not self.distance_threshold > 0:
@@ -86,8 +91,8 @@ class GroundParams:
             raise ValueError(
                 f"GroundParams.refine_iterations must be >= 0, got {self.refine_iterations}"
             )
-        if self.chunk < 1:
-            raise ValueError(f"GroundParams.chunk must be >= 1, got {self.chunk}")
+        if self.block_points < 1:
+            raise ValueError(f"GroundParams.block_points must be >= 1, got {self.block_points}")
 
 
 def sample_hypotheses(
@@ -104,16 +109,13 @@ def sample_hypotheses(
     n = p.shape[0]
     H = params.num_iterations
     n_valid = jnp.sum(v, dtype=jnp.int32)
-    # indices of the valid points, in order, at the front
-    pos = jnp.cumsum(v, dtype=jnp.int32) - 1
-    order = (
-        jnp.zeros(max(n, 1), jnp.int32)
-        .at[jnp.where(v, pos, n)]
-        .set(jnp.arange(n, dtype=jnp.int32), mode="drop")
-    )
     key = jax.random.key(params.seed)
     u = jax.random.randint(key, (H, 3), 0, jnp.maximum(n_valid, 1), dtype=jnp.int32)
-    triples = order[u]
+    # the u-th valid point (0-based): the first index whose running count of valid points
+    # exceeds u (a binary search of 3H draws, not a scatter of all N points)
+    seen = jnp.cumsum(v, dtype=jnp.int32)
+    triples = jnp.searchsorted(seen, u + 1, side="left").astype(jnp.int32)
+    triples = jnp.minimum(triples, max(n - 1, 0))
     q = jnp.zeros((1, 3), jnp.float32) if n == 0 else p
     p0, p1, p2 = q[triples[:, 0]], q[triples[:, 1]], q[triples[:, 2]]
     e1, e2 = p1 - p0, p2 - p0
@@ -135,7 +137,7 @@ def score_hypotheses(
     planes: Float[_In, "h 4"],
     *,
     distance_threshold: float,
-    chunk: int = 32,
+    block_points: int = 4096,
 ) -> Int[Array, " h"]:
     """Step 3: inlier count ``#{valid p : |a x + b y + c z + d| <= threshold}`` per plane.
 
@@ -144,39 +146,63 @@ def score_hypotheses(
       valid: (N,) bool.
       planes: (H, 4) float32 ``[a, b, c, d]``.
       distance_threshold: metres (non-strict).
-      chunk: planes per block of the (chunk, N) distance matrix.
+      block_points: points per block of the (block, H) distance matrix.
 
     Returns:
       (H,) int32 counts.
     """
     p, v = point_cloud(points, valid)
     pl = jnp.asarray(planes, dtype=jnp.float32)
-    H = pl.shape[0]
-    c = min(chunk, H)
-    pad = (-H) % c
-    blocks = jnp.concatenate([pl, jnp.zeros((pad, 4), jnp.float32)]).reshape(-1, c, 4)
+    n, H = p.shape[0], pl.shape[0]
+    b = max(1, min(block_points, n))
+    pad = (-n) % b
+    pts = jnp.concatenate([p, jnp.zeros((pad, 3), jnp.float32)]).reshape(-1, b, 3)
+    use = jnp.concatenate([v, jnp.zeros(pad, bool)]).reshape(-1, b)
     thr = jnp.float32(distance_threshold)
-    x, y, z = p[None, :, 0], p[None, :, 1], p[None, :, 2]
+    a, bb, c, d = pl[None, :, 0], pl[None, :, 1], pl[None, :, 2], pl[None, :, 3]
 
-    def count(block: jax.Array) -> jax.Array:
-        # elementwise, not a K=4 matmul: XLA fuses distance, test and count into one pass
-        dist = block[:, 0:1] * x + block[:, 1:2] * y + block[:, 2:3] * z + block[:, 3:4]
-        return jnp.sum((jnp.abs(dist) <= thr) & v[None, :], axis=1, dtype=jnp.int32)
+    def add(total: jax.Array, block: tuple[jax.Array, jax.Array]) -> tuple[jax.Array, None]:
+        q, u = block
+        # elementwise, not a K=4 matmul: XLA fuses distance, test and sum into one pass; the
+        # sum is over the block's points (rows), each a contiguous vector of H hypotheses
+        dist = q[:, 0:1] * a + q[:, 1:2] * bb + q[:, 2:3] * c + d
+        inside = (jnp.abs(dist) <= thr) & u[:, None]
+        # float32 sums of 0/1 are exact below 2**24 points and vectorise better than int32
+        return total + jnp.sum(jnp.where(inside, 1.0, 0.0), axis=0), None
 
-    return jax.lax.map(count, blocks).reshape(-1)[:H]
+    total, _ = jax.lax.scan(add, jnp.zeros(H, jnp.float32), (pts, use))
+    return total.astype(jnp.int32)
 
 
-def _refit(p: jax.Array, use: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Total-least-squares plane through the points where ``use``: (normal, d)."""
-    total = jnp.maximum(jnp.sum(use, dtype=jnp.int32), 1).astype(jnp.float32)
-    # where, not a 0/1 weight: a masked-out NaN row must not poison the sums
-    centroid = jnp.sum(jnp.where(use[:, None], p, 0.0), axis=0) / total
-    r = jnp.where(use[:, None], p - centroid[None, :], 0.0)
-    cov = r.T @ r / total
-    _, vecs = jnp.linalg.eigh(cov)
+_PAIRS_I = np.array([0, 0, 0, 1, 1, 2])
+_PAIRS_J = np.array([0, 1, 2, 1, 2, 2])
+
+
+def _refit(
+    p: jax.Array, use: jax.Array, origin: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Total-least-squares plane through the points where ``use``: (normal, d, count).
+
+    The count and the first and second moments of ``p - origin`` over the used points are ten
+    sums that XLA fuses into one pass; the covariance is ``E[q q^T] - E[q] E[q]^T``.
+    """
+    q = p - origin[None, :]
+    x, y, z = q[:, 0], q[:, 1], q[:, 2]
+
+    def total(e: jax.Array) -> jax.Array:
+        # where, not a 0/1 weight: a masked-out NaN row must not poison the sums
+        return jnp.sum(jnp.where(use, e, 0.0))
+
+    count = total(jnp.ones_like(x))
+    sums = jnp.stack([total(e) for e in (x, y, z, x * x, x * y, x * z, y * y, y * z, z * z)])
+    mom = sums / jnp.maximum(count, 1.0)
+    m = mom[:3]
+    second = (jnp.zeros((3, 3), jnp.float32).at[_PAIRS_I, _PAIRS_J].set(mom[3:])
+              .at[_PAIRS_J, _PAIRS_I].set(mom[3:]))
+    _, vecs = jnp.linalg.eigh(second - jnp.outer(m, m))
     normal = vecs[:, 0]
     normal = normal * jnp.where(normal[2] < 0, -1.0, 1.0)
-    return normal, -jnp.dot(normal, centroid)
+    return normal, -jnp.dot(normal, origin + m), count
 
 
 def fit_ground_plane(
@@ -197,7 +223,8 @@ def fit_ground_plane(
     p, v = point_cloud(points, valid)
     _, planes, ok = sample_hypotheses(p, v, params=params)
     counts = score_hypotheses(
-        p, v, planes, distance_threshold=params.distance_threshold, chunk=params.chunk
+        p, v, planes, distance_threshold=params.distance_threshold,
+        block_points=params.block_points,
     )
     counts = jnp.where(ok, counts, -1)
     best = jnp.argmax(counts)
@@ -208,14 +235,13 @@ def fit_ground_plane(
     def inliers_of(normal: jax.Array, d: jax.Array) -> jax.Array:
         return v & (jnp.abs(p @ normal + d) <= thr)
 
-    inl = inliers_of(normal, d)
     for _ in range(params.refine_iterations):
-        new_normal, new_d = _refit(p, inl)
+        new_normal, new_d, count = _refit(p, inliers_of(normal, d), -d * normal)
         # a refit needs three points; otherwise keep the hypothesis
-        use = jnp.sum(inl) >= 3
+        use = count >= 3
         normal = jnp.where(use, new_normal, normal)
         d = jnp.where(use, new_d, d)
-        inl = inliers_of(normal, d)
+    inl = inliers_of(normal, d)
     plane = jnp.concatenate([normal, d[None]])
     plane = jnp.where(found, plane, jnp.array(_FALLBACK_PLANE, jnp.float32))
     return plane, inl & found
@@ -227,8 +253,8 @@ def fit_ground_plane_batch(
     """``fit_ground_plane`` for each of B frames (``jax.lax.map``: one frame at a time).
 
     ``jax.vmap(fit_ground_plane)`` gives the same result but scores every frame's hypotheses
-    at once (B x chunk x N temporaries), which is slower on CPU; this keeps the memory of one
-    frame.
+    at once (B x block_points x H temporaries), which is slower on CPU; this keeps the memory
+    of one frame.
     """
     p = jnp.asarray(points, dtype=jnp.float32)
     v = jnp.asarray(valid)

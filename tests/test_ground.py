@@ -226,11 +226,34 @@ def test_compiles_once_for_repeated_shapes(device):
     assert traces == 1
 
 
+@pytest.mark.parametrize("block_points", [1, 7, 1000, 4096, 20_000])
+def test_counts_do_not_depend_on_the_point_blocking(block_points):
+    """Blocks (and the padding of the last one) change the summation order only: the counts
+    are the same integers for every block size, and the same as the float64 reference's
+    wherever no point sits on a band edge."""
+    rng = np.random.default_rng(5)
+    pts, _, _ = road_scene(rng, 5003)
+    valid = rng.random(5003) < 0.9
+    _, planes, _ = ground.sample_hypotheses(pts, valid, params=PARAMS)
+    score = jax.jit(functools.partial(ground.score_hypotheses, distance_threshold=0.1,
+                                      block_points=block_points))
+    counts = np.asarray(score(pts, valid, planes))
+    one_block = np.asarray(ground.score_hypotheses(pts, valid, planes, distance_threshold=0.1,
+                                                   block_points=5003))
+    np.testing.assert_array_equal(counts, one_block)
+    want = ref.plane_inlier_counts(pts, valid, np.asarray(planes), 0.1)
+    edge = ((ref.plane_distance_margin(pts, np.asarray(planes), 0.1) < BAND_EPS)
+            & valid[None, :]).sum(axis=1)
+    assert np.all(np.abs(counts - want) <= edge)
+
+
 def test_bad_params_and_inputs():
     with pytest.raises(ValueError, match="distance_threshold"):
         ground.GroundParams(distance_threshold=0.0)
     with pytest.raises(ValueError, match="max_tilt_deg"):
         ground.GroundParams(max_tilt_deg=120.0)
+    with pytest.raises(ValueError, match="block_points"):
+        ground.GroundParams(block_points=0)
     with pytest.raises((ValueError, TypeError), match="points"):
         ground.fit_ground_plane(np.zeros((5, 2), np.float32), np.ones(5, bool), params=PARAMS)
 

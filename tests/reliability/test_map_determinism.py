@@ -86,7 +86,10 @@ def _same_state_and_labels(a, b, *, exact_floats: bool) -> None:
     la, lb = jax.device_get(a.result.labels), jax.device_get(b.result.labels)
     for name in ("camera", "lidar", "selected", "counts"):
         np.testing.assert_array_equal(getattr(la, name), getattr(lb, name), err_msg=name)
-    np.testing.assert_array_equal(a.result.planes, b.result.planes)
+    if exact_floats:
+        np.testing.assert_array_equal(a.result.planes, b.result.planes)
+    else:  # the chunk's point capacity (its largest cloud, bucketed) sets the refits' sum order
+        np.testing.assert_allclose(a.result.planes, b.result.planes, rtol=0, atol=1e-6)
 
 
 def _same_elements(a, b, *, atol: float) -> None:
