@@ -74,7 +74,7 @@ def test_worker_processes_write_the_same_cache_as_one_process(tmp_path):
     those generated here; progress counts every shard once; an existing shard is kept."""
     one, two = tmp_path / "one", tmp_path / "two"
     serial = data.load_split(_cfg(train_shards=3), "train", one)
-    (two).mkdir()
+    two.mkdir()
     kept = sorted(one.glob("*.npz"))[0]
     (two / kept.name).write_bytes(kept.read_bytes())
     ticks = []
