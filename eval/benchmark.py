@@ -76,10 +76,8 @@ def ensure_sequences(data: Path, scenes: list[str], frames: int, image_size: tup
                 "image_size": list(image_size)}  # fmt: skip
         if marker.is_file() and json.loads(marker.read_text()) == want:
             continue
-        b = BENCHMARK[name]
         with atomic.output_directory(out, force=True) as tmp:
-            scene = make_scene(b.seed, frames=frames, image_size=image_size, params=b.params,
-                               name=b.name, intersection=b.intersection)  # fmt: skip
+            scene = make_scene(name, frames=frames, image_size=image_size)
             with tqdm(total=frames, desc=f"simulate {name}", unit="frame", leave=False) as bar:
                 simulate_sequence(tmp, scene, on_frame=lambda i: bar.update(1))
             atomic.write_json(tmp / "benchmark.json", want)
@@ -103,25 +101,32 @@ class Runner:
     def __init__(self, seqs, nets_by_arch):
         self.seqs = seqs
         self.nets_by_arch = nets_by_arch
+        self._warm: set = set()  # (arch, config) pairs already mapped: their programs compiled
 
     def run(self, cfg, arch="default", *, timed=False):
         """Maps every sequence; returns (evaluation pooled over sequences, per-sequence
-        seconds (warm, when ``timed``), the maps, the results)."""
+        seconds (warm, when ``timed``), the results). A timed run maps each sequence once
+        untimed first, unless an earlier run with the same config and networks compiled it."""
         from eval import metrics
         from irujax import mapping
 
         nets = self.nets_by_arch[arch]
+        warm = (arch, cfg) in self._warm
         preds, gts, secs, results = [], [], [], []
         for seq in self.seqs:
-            smap = mapping.map_sequence(seq, cfg, nets)
-            if timed:  # the first run compiled; time a second one
+            if timed:
+                if not warm:
+                    mapping.map_sequence(seq, cfg, nets)
                 t = time.perf_counter()
                 smap = mapping.map_sequence(seq, cfg, nets)
                 secs.append(time.perf_counter() - t)
+            else:
+                smap = mapping.map_sequence(seq, cfg, nets)
             gt = mapping.ground_truth(smap)
             preds.append(smap.vector_map)
             gts.append(gt)
             results.append(smap)
+        self._warm.add((arch, cfg))
         return metrics.evaluate(preds, gts), secs, results
 
 

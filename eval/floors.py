@@ -35,20 +35,24 @@ import time
 from pathlib import Path
 
 
+def _best_seconds(f, *args) -> float:
+    """Best of 5 timed calls of the jitted ``f(*args)``, after one that compiles."""
+    f(*args).block_until_ready()
+    best = float("inf")
+    for _ in range(5):
+        t = time.perf_counter()
+        f(*args).block_until_ready()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
 def measure_bandwidth_gbs(mib: int = 256) -> float:
     """Best-of-5 bytes moved per second (read + write) by a jitted copy of ``mib`` MiB."""
     import jax
     import jax.numpy as jnp
 
     x = jnp.ones((mib * 1024 * 1024 // 4,), jnp.float32)
-    f = jax.jit(lambda a: a * 1.0001)
-    f(x).block_until_ready()
-    best = float("inf")
-    for _ in range(5):
-        t = time.perf_counter()
-        f(x).block_until_ready()
-        best = min(best, time.perf_counter() - t)
-    return 2 * x.nbytes / best / 1e9
+    return 2 * x.nbytes / _best_seconds(jax.jit(lambda a: a * 1.0001), x) / 1e9
 
 
 def measure_gflops(n: int = 2048) -> float:
@@ -57,14 +61,7 @@ def measure_gflops(n: int = 2048) -> float:
     import jax.numpy as jnp
 
     a = jnp.ones((n, n), jnp.float32)
-    f = jax.jit(lambda u, v: u @ v)
-    f(a, a).block_until_ready()
-    best = float("inf")
-    for _ in range(5):
-        t = time.perf_counter()
-        f(a, a).block_until_ready()
-        best = min(best, time.perf_counter() - t)
-    return 2 * n**3 / best / 1e9
+    return 2 * n**3 / _best_seconds(jax.jit(lambda u, v: u @ v), a, a) / 1e9
 
 
 def network_cost(modality: str) -> dict:

@@ -60,8 +60,7 @@ def run(args: argparse.Namespace) -> int:
     with atomic.output_directory(args.out, force=args.force) as tmp:
         runtime.enable_compilation_cache()
         b = BENCHMARK[args.scene]
-        scene = make_scene(b.seed, frames=args.frames, image_size=size, params=b.params,
-                           name=b.name, intersection=b.intersection)  # fmt: skip
+        scene = make_scene(args.scene, frames=args.frames, image_size=size)
         data = tmp / "data"
         with tqdm(total=args.frames, desc=f"simulate {b.name}", unit="frame",
                   disable=args.quiet, leave=False) as bar:  # fmt: skip

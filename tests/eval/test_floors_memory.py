@@ -34,6 +34,9 @@ def test_floors_of_a_profile(tmp_path, capsys):
     proj = rows[(4, "projection+lookup")]  # 4000 points: 17 B each at 10 GB/s vs 30 flops at 100
     assert proj["floor_s"] == pytest.approx(max(4000 * 17 / 10e9, 4000 * 30 / 100e9))
     assert proj["ratio"] == pytest.approx(0.04 / proj["floor_s"])
+    ground = rows[(4, "ground")]  # one scoring pass + 2 refits over 16 B points vs 256 x 6 flops
+    assert ground["floor_s"] == pytest.approx(max(3 * 4000 * 16 / 10e9, 256 * 4000 * 6 / 100e9))
+    assert ground["bound"] == "compute"
     cam1, cam4 = rows[(1, "camera_net")], rows[(4, "camera_net")]
     assert cam4["floor_s"] == pytest.approx(4 * cam1["floor_s"])  # once per frame
     assert rows[(1, "bev_net")]["floor_s"] == pytest.approx(rows[(4, "bev_net")]["floor_s"])
