@@ -459,9 +459,10 @@ def intensity_contrast(
     inten, occ = image[..., 0], image[..., 1]
 
     def box(a: jax.Array) -> jax.Array:
-        return jax.lax.reduce_window(
-            a, 0.0, jax.lax.add, (window, window), (1, 1), padding="SAME"
-        )
+        # separable: a column pass then a row pass, 2 * window adds a cell (XLA's CPU
+        # reduce_window does the window x window square literally: ~10x slower at 21)
+        a = jax.lax.reduce_window(a, 0.0, jax.lax.add, (window, 1), (1, 1), padding="SAME")
+        return jax.lax.reduce_window(a, 0.0, jax.lax.add, (1, window), (1, 1), padding="SAME")
 
     n = box(occ)
     background = box(inten * occ) / jnp.maximum(n, 1.0)

@@ -135,3 +135,34 @@ def test_camera_cell_classes_rule():
     assert got.tolist() == [[1, 0, 0, 3]]
     got = np.asarray(pipeline.camera_cell_classes(votes, pipeline.CameraParams(min_fraction=0.4)))
     assert got.tolist() == [[1, 1, 1, 3]]
+
+
+def _contrast_reference(image: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """float64, one window offset at a time: each occupied cell's mean intensity over the
+    mean of the occupied cells in the window x window square around it (zero padding)."""
+    inten, occ = image[..., 0].astype(np.float64), image[..., 1].astype(np.float64)
+    r = window // 2
+    pi, po = np.pad(inten * occ, r), np.pad(occ, r)
+    num, den = np.zeros_like(inten), np.zeros_like(occ)
+    nx, ny = occ.shape
+    for di in range(window):
+        for dj in range(window):
+            num += pi[di:di + nx, dj:dj + ny]
+            den += po[di:di + nx, dj:dj + ny]
+    ok = (den > 0) & (num > 0)
+    return np.where(ok, inten / np.where(ok, num / np.maximum(den, 1), 1), 0), ok
+
+
+@pytest.mark.parametrize("window", [1, 5, 21])
+@pytest.mark.parametrize("jit", [False, True])
+def test_intensity_contrast_matches_reference(window, jit):
+    rng = np.random.default_rng(window)
+    occ = rng.random((70, 53)) < 0.5
+    occ[:30, :20] = False  # an empty block: background undefined near its middle
+    image = np.stack([np.where(occ, rng.gamma(2.0, 10.0, occ.shape), 0), occ], -1).astype(np.float32)
+    fn = jax.jit(pipeline.intensity_contrast, static_argnums=1) if jit else pipeline.intensity_contrast
+    got, defined = fn(jax.numpy.asarray(image), window)
+    want, want_defined = _contrast_reference(image, window)
+    np.testing.assert_array_equal(np.asarray(defined), want_defined)
+    assert not want_defined.all() and want_defined.any()
+    np.testing.assert_allclose(np.asarray(got), want, rtol=2e-5, atol=1e-6)
