@@ -332,24 +332,27 @@ def update(
         )
         return BevState(*(a[0] for a in out))
     ij, inside = cell_indices(p, v, grid=grid)
-    cells = jnp.where(inside, ij[:, 0] * grid.ny + ij[:, 1], grid.nx * grid.ny)
     num = grid.nx * grid.ny
+    cells = jnp.where(inside, ij[:, 0] * grid.ny + ij[:, 1], num)
     x0 = jnp.float32(grid.x_min) + ij[:, 0].astype(jnp.float32) * jnp.float32(grid.cell)
     y0 = jnp.float32(grid.y_min) + ij[:, 1].astype(jnp.float32) * jnp.float32(grid.cell)
-
-    def add(total: jax.Array, x: jax.Array) -> jax.Array:
-        return total + jax.ops.segment_sum(x, cells, num_segments=num).reshape(grid.shape)
-
-    seen = inside & (cls >= 0) & (cls < num_classes)
-    vote_ids = jnp.where(seen, cells * num_classes + cls, num * num_classes)
-    votes = jax.ops.segment_sum(jnp.ones_like(vote_ids), vote_ids, num_segments=num * num_classes)
+    # two scatters instead of six: the four float sums as the rows of one, and the votes with
+    # one more slot for "not seen by the camera", whose slots then sum to the count
+    sums = jax.ops.segment_sum(
+        jnp.stack([inten, p[:, 0] - x0, p[:, 1] - y0, p[:, 2]], axis=-1), cells, num_segments=num
+    ).reshape(*grid.shape, 4)
+    slot = jnp.where((cls >= 0) & (cls < num_classes), cls, num_classes)
+    vote_ids = jnp.where(inside, cells * (num_classes + 1) + slot, num * (num_classes + 1))
+    votes = jax.ops.segment_sum(
+        jnp.ones_like(vote_ids), vote_ids, num_segments=num * (num_classes + 1)
+    ).reshape(*grid.shape, num_classes + 1)
     return BevState(
-        sum_intensity=add(state.sum_intensity, inten),
-        count=add(state.count, jnp.ones_like(cells)),
-        sum_dx=add(state.sum_dx, p[:, 0] - x0),
-        sum_dy=add(state.sum_dy, p[:, 1] - y0),
-        sum_z=add(state.sum_z, p[:, 2]),
-        votes=state.votes + votes.reshape(state.votes.shape),
+        sum_intensity=state.sum_intensity + sums[..., 0],
+        count=state.count + jnp.sum(votes, axis=-1),
+        sum_dx=state.sum_dx + sums[..., 1],
+        sum_dy=state.sum_dy + sums[..., 2],
+        sum_z=state.sum_z + sums[..., 3],
+        votes=state.votes + votes[..., :num_classes],
     )
 
 
