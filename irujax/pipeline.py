@@ -120,7 +120,10 @@ class PipelineConfig:
         ``vectors`` (union of the two branches' vector maps, duplicates merged).
       max_frames: map at most this many frames (the first ones); None = all.
       chunk_size: frames per jitted chunk (B). Larger is faster on a GPU, uses more memory.
-      point_bucket: point capacities are rounded up to a multiple of this (fewer compiles).
+      point_bucket: point capacities are rounded up to a multiple of this. Every padded
+        point is scored by RANSAC and scattered like a real one, so a coarse bucket costs
+        time (84k-point clouds padded to 98304 at 16384: 15 % of the dense work); a fine one
+        costs a compile per distinct capacity (cached across runs).
       min_labelled_capacity: smallest per-class capacity of the labelled-point program.
       grid: the BEV grid (cells, bounds).
       ground, project, camera, lidar, outliers, cluster, vectorize: stage parameters.
@@ -135,7 +138,7 @@ class PipelineConfig:
     fusion_method: str = "points"
     max_frames: int | None = None
     chunk_size: int = 10
-    point_bucket: int = 16384
+    point_bucket: int = 4096
     min_labelled_capacity: int = 4096
     grid: GridSpec = GridSpec()
     ground: GroundParams = GroundParams()
