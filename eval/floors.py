@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         f = r["frames"]
         work = stage_work(f, points, nets)
         for stage, secs in r["seconds"].items():
-            if stage in ("fused", "from_files", "geometric"):
+            if stage in ("fused", "from_files", "streamed", "geometric"):
                 continue
             entry = {"frames": f, "stage": stage, "measured_s": secs}
             if stage in work:

@@ -87,7 +87,7 @@ def map_sequence(
     nets: Networks,
     *,
     on_frames: Callable[[int], None] | None = None,
-    workers: int = 4,
+    workers: int | None = None,
 ) -> SequenceMap:
     """Maps one sequence (at most ``cfg.max_frames`` frames, the first ones).
 

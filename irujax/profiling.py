@@ -11,7 +11,10 @@ warm-up, and the median wall-clock seconds of each stage are reported:
   temporary directory);
 - ``fused``: the production path (``pipeline.map_chunks``: one jitted program per chunk and
   one for SOR + clustering) on chunks already in memory, vectorization included;
-- ``from_files``: ``read`` + ``fused``.
+- ``from_files``: ``read`` + ``fused``, the two run one after the other;
+- ``streamed``: the production path from the files (``pipeline.map_chunks`` fed by the
+  prefetching reader, as ``irujax map`` runs it): decoding overlaps the device's work, so
+  this is normally less than ``from_files``; vectorization included, export not.
 
 Compilation is measured separately (the first call of each program, ``compile_seconds``)
 and is cached across runs by JAX's persistent compilation cache. The NumPy/SciPy reference
@@ -132,7 +135,7 @@ def profile_sequence(
     *,
     repeats: int = 3,
     reference: bool = True,
-    workers: int = 4,
+    workers: int | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> list[ProfileRow]:
     """Profiles mapping the first F frames of ``seq`` for each F in ``frame_counts``."""
@@ -172,10 +175,19 @@ def profile_sequence(
                 res = pipeline.map_chunks(iter(chunks), cfg=cfg_f, camera=nets.camera,
                                           bev_net=nets.bev)  # fmt: skip
                 fused.append(time.perf_counter() - t)
+            streamed = []
+            for _ in range(repeats):
+                t = time.perf_counter()
+                pipeline.map_chunks(
+                    iter_chunks(records, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
+                                image_size=size, workers=workers, load_images=size is not None),
+                    cfg=cfg_f, camera=nets.camera, bev_net=nets.bev)  # fmt: skip
+                streamed.append(time.perf_counter() - t)
             med = _median(staged)
             med["read"] = statistics.median(reads)
             med["fused"] = statistics.median(fused)
             med["from_files"] = med["read"] + med["fused"]
+            med["streamed"] = statistics.median(streamed)
             med["geometric"] = sum(med.get(k, 0.0) for k in GEOMETRIC)
             ref_s = None
             if reference:
@@ -215,7 +227,7 @@ def rows_to_json(rows: list[ProfileRow], cfg: pipeline.PipelineConfig, extra: di
 
 def format_table(rows: list[ProfileRow]) -> str:
     """The Markdown table of a profile (our numbers, then the paper's Table 4)."""
-    cols = ["frames", "mIoU", "from files s", "fused s", "read", "camera_net", "ground",
+    cols = ["frames", "mIoU", "from files s", "streamed s", "fused s", "read", "camera_net", "ground",
             "proj+lookup", "gridding", "bev_net", "fusion", "SOR", "cluster", "vector", "export",
             "compile s", "geometric s", "NumPy geometric s", "speed-up"]  # fmt: skip
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -226,7 +238,7 @@ def format_table(rows: list[ProfileRow]) -> str:
     for r in rows:
         s = r.seconds
         sp = None if not r.reference_geometric or not s["geometric"] else r.reference_geometric / s["geometric"]
-        vals = [str(r.frames), f(r.miou), f(s["from_files"]), f(s["fused"])] + [
+        vals = [str(r.frames), f(r.miou), f(s["from_files"]), f(s.get("streamed")), f(s["fused"])] + [
             f(s.get(k)) for k in ("read", "camera_net", "ground", "projection+lookup", "gridding",
                                   "bev_net", "fusion", "outliers", "clustering", "vectorization",
                                   "export")  # fmt: skip
@@ -250,7 +262,8 @@ def plot(rows: list[ProfileRow], path: Path) -> None:
 
     fr = [r.frames for r in rows]
     fig, ax = plt.subplots(1, 2, figsize=(10, 4), dpi=100)
-    ax[0].plot(fr, [r.seconds["from_files"] for r in rows], "o-", label="irujax, from files")
+    ax[0].plot(fr, [r.seconds["from_files"] for r in rows], "o-", label="irujax, read then mapped")
+    ax[0].plot(fr, [r.seconds["streamed"] for r in rows], "d-", label="irujax, streamed from files")
     ax[0].plot(fr, [r.seconds["fused"] for r in rows], "s-", label="irujax, in memory")
     ax[0].plot(PAPER_TABLE4["frames"], PAPER_TABLE4["seconds"], "^--", label="paper (RTX 3090)")
     ax[0].set_xlabel("frames")

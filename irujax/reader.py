@@ -12,6 +12,7 @@ frame (no image, or no point cloud) leaves that frame to the other sensor.
 import concurrent.futures
 import dataclasses
 import logging
+import os
 from collections import deque
 from collections.abc import Iterator, Sequence
 
@@ -75,13 +76,19 @@ def _load(
     return Frame(record=record, points=points, intensity=intensity, image=image), problems, notes
 
 
+def default_workers() -> int:
+    """Decoding threads when none are asked for: one per core, at least 4 (JPEG and PCD
+    decoding release the GIL, and a thread waiting on the disk costs nothing), at most 16."""
+    return max(4, min(16, os.cpu_count() or 1))
+
+
 def iter_chunks(
     records: Sequence[FrameRecord],
     *,
     chunk_size: int,
     point_bucket: int,
     image_size: tuple[int, int] | None,
-    workers: int = 4,
+    workers: int | None = None,
     stats: ReadStats | None = None,
     load_images: bool = True,
 ) -> Iterator[tuple[Chunk, int]]:
@@ -93,12 +100,13 @@ def iter_chunks(
       point_bucket: point capacity is the chunk's largest cloud rounded up to a multiple.
       image_size: (width, height) to resize images to (the camera net's input), or None to
         keep the calibrated size.
-      workers: decoding threads.
+      workers: decoding threads (default ``default_workers()``).
       stats: filled with what was read and skipped.
       load_images: False skips decoding images (the LiDAR modality needs none); chunks then
         carry 1 x 1 placeholder images.
     """
     stats = stats if stats is not None else ReadStats()
+    workers = default_workers() if workers is None else workers
     pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, workers))
     pending: deque = deque()
     it = iter(records)

@@ -24,6 +24,7 @@ def test_profile_rows_have_every_stage(dataset):
         for k in profiling.STAGES:
             assert r.seconds[k] >= 0.0, k
         assert r.seconds["from_files"] == pytest.approx(r.seconds["read"] + r.seconds["fused"])
+        assert r.seconds["streamed"] > 0.0
         assert r.reference_geometric > 0 and r.miou is not None
     # the analytic scene with its exact networks maps well from a single frame
     assert rows[-1].per_class_iou["lane_divider"] > 0.8

@@ -147,3 +147,11 @@ def test_osm_ids_do_not_depend_on_earlier_exports_of_the_process(tmp_path):
     a = write_lanelet2_osm(tmp_path / "a.osm", vmap, origin_latlon=(39.79, 116.49))
     b = write_lanelet2_osm(tmp_path / "b.osm", vmap, origin_latlon=(39.79, 116.49))
     assert a.read_bytes() == b.read_bytes()
+
+
+@pytest.mark.parametrize("cores,want", [(None, 4), (1, 4), (2, 4), (12, 12), (64, 16)])
+def test_default_reader_threads_follow_the_host(monkeypatch, cores, want):
+    from irujax import reader
+
+    monkeypatch.setattr(reader.os, "cpu_count", lambda: cores)
+    assert reader.default_workers() == want
