@@ -2,13 +2,16 @@
 
 The camera network shipped as ``irujax/checkpoints/camera``: PIDNet (small topology, planes
 16: 1.94M parameters; forward 37-46 ms per 512 x 288 image on the 2-core CI CPU) on 512 x 288
-RGB frames of the simulator's training scenes, 16 shards x 24 = 384 images.
+RGB frames of the simulator's training scenes, 24 shards x 24 = 576 images.
 
 Expected runtime on the 2-core CPU: sample generation ~3-5 s per image (once; cached in
-<workdir>/cache, ~30 min), then ~2.8 s per batch-8 step (measured 1.4 s per batch-4 step),
-so 6000 steps ~ 5 h; a GPU is much faster. Expected metric: not measured yet (this recipe
-has not been run to the end); the validation mIoU over the 3 map classes of the run that
-produced the shipped checkpoint is in its MODEL_CARD.md.
+<workdir>/cache; 11 shards took 10 minutes with ``--set data.workers=2``), then ~1.3 s per
+batch-8 step alone on the machine, so 6000 steps ~ 2.2 h; a GPU is much faster.
+
+Measured: the shipped network is this config run with ``--time-budget 4500``, which on
+this CPU fitted 2950 steps: validation mIoU 0.533 over the 3 map classes, 0.578 on the 7
+benchmark intersections (``python -m eval.segnet``); its MODEL_CARD.md has the exact command.
+The full 6000 steps have not been run.
 
 Departures from the paper's recipe, on purpose: no ImageNet-pretrained backbone exists here,
 so the learning rate is 1e-3 (the paper fine-tunes pretrained nets at 1e-4), with the paper's
@@ -29,5 +32,5 @@ def get_config() -> SegNetConfig:
         lr=1e-3,
         eval_every=1000,
         checkpoint_every=500,
-        data=dataclasses.replace(DataConfig(), train_shards=16, samples_per_shard=24),
+        data=dataclasses.replace(DataConfig(), train_shards=24, samples_per_shard=24),
     )
