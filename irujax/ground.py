@@ -174,8 +174,9 @@ def score_hypotheses(
     return total.astype(jnp.int32)
 
 
-_PAIRS_I = np.array([0, 0, 0, 1, 1, 2])
-_PAIRS_J = np.array([0, 1, 2, 1, 2, 2])
+# where each entry of the symmetric second-moment matrix sits in the moments vector
+# [x, y, z, xx, xy, xz, yy, yz, zz]
+_SECOND = np.array([[3, 4, 5], [4, 6, 7], [5, 7, 8]])
 
 
 def _refit(
@@ -197,9 +198,7 @@ def _refit(
     sums = jnp.stack([total(e) for e in (x, y, z, x * x, x * y, x * z, y * y, y * z, z * z)])
     mom = sums / jnp.maximum(count, 1.0)
     m = mom[:3]
-    second = (jnp.zeros((3, 3), jnp.float32).at[_PAIRS_I, _PAIRS_J].set(mom[3:])
-              .at[_PAIRS_J, _PAIRS_I].set(mom[3:]))
-    _, vecs = jnp.linalg.eigh(second - jnp.outer(m, m))
+    _, vecs = jnp.linalg.eigh(mom[_SECOND] - jnp.outer(m, m))
     normal = vecs[:, 0]
     normal = normal * jnp.where(normal[2] < 0, -1.0, 1.0)
     return normal, -jnp.dot(normal, origin + m), count

@@ -238,7 +238,7 @@ def format_table(rows: list[ProfileRow]) -> str:
     for r in rows:
         s = r.seconds
         sp = None if not r.reference_geometric or not s["geometric"] else r.reference_geometric / s["geometric"]
-        vals = [str(r.frames), f(r.miou), f(s["from_files"]), f(s.get("streamed")), f(s["fused"])] + [
+        vals = [str(r.frames), f(r.miou), f(s["from_files"]), f(s["streamed"]), f(s["fused"])] + [
             f(s.get(k)) for k in ("read", "camera_net", "ground", "projection+lookup", "gridding",
                                   "bev_net", "fusion", "outliers", "clustering", "vectorization",
                                   "export")  # fmt: skip
