@@ -120,6 +120,7 @@ class PipelineConfig:
         ``vectors`` (union of the two branches' vector maps, duplicates merged).
       max_frames: map at most this many frames (the first ones); None = all.
       chunk_size: frames per jitted chunk (B). Larger is faster on a GPU, uses more memory.
+        A shorter last chunk runs with ``reader.frame_slots`` frames (the next power of two).
       point_bucket: point capacities are rounded up to a multiple of this. Every padded
         point is scored by RANSAC and scattered like a real one, so a coarse bucket costs
         time (84k-point clouds padded to 98304 at 16384: 15 % of the dense work); a fine one

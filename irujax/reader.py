@@ -3,7 +3,8 @@
 ``iter_chunks`` reads the records of a sequence with a thread pool (Pillow's JPEG decoder and
 the LZF decompression of binary_compressed PCDs release the GIL), keeps a bounded number of
 frames in flight, and assembles fixed-shape ``pipeline.Chunk``s: points padded to a bucketed
-capacity with a validity mask, images resized on the host to the camera network's input
+capacity with a validity mask, a short last chunk padded to a power-of-two number of frames
+(``frame_slots``), images resized on the host to the camera network's input
 size, and the projection matrix of each frame scaled to that size. Frames whose files are
 missing or unreadable are skipped and counted (``ReadStats``); a sensor that is missing in a
 frame (no image, or no point cloud) leaves that frame to the other sensor.
@@ -41,6 +42,16 @@ class ReadStats:
 
 def _bucket(n: int, multiple: int) -> int:
     return max(multiple, -(-n // multiple) * multiple)
+
+
+def frame_slots(frames: int, chunk_size: int) -> int:
+    """Frame slots of a chunk holding ``frames`` real frames: the next power of two, at most
+    ``chunk_size``. A short chunk (a sequence's last, or a 1-frame map) thus runs a program
+    of about its own size instead of ``chunk_size`` frames, at the cost of at most
+    ``log2(chunk_size) + 1`` compiled shapes (cached across runs like the rest)."""
+    if not 0 < frames <= chunk_size:
+        raise ValueError(f"expected 1..{chunk_size} frames, got {frames}")
+    return min(chunk_size, 1 << (frames - 1).bit_length())
 
 
 def _load(
@@ -96,7 +107,8 @@ def iter_chunks(
 
     Args:
       records: the frames to read, in time order.
-      chunk_size: frames per chunk; the last chunk is padded with empty frames.
+      chunk_size: frames per chunk; a short last chunk is padded with empty frames to
+        ``frame_slots`` (the next power of two, at most ``chunk_size``).
       point_bucket: point capacity is the chunk's largest cloud rounded up to a multiple.
       image_size: (width, height) to resize images to (the camera net's input), or None to
         keep the calibrated size.
@@ -155,19 +167,19 @@ def assemble_chunk(
     point_bucket: int,
     image_size: tuple[int, int] | None,
 ) -> Chunk:
-    """Pads ``frames`` (at most ``chunk_size``) into one fixed-shape ``Chunk``."""
-    if not 0 < len(frames) <= chunk_size:
-        raise ValueError(f"expected 1..{chunk_size} frames, got {len(frames)}")
+    """Pads ``frames`` (at most ``chunk_size``) into one fixed-shape ``Chunk`` of
+    ``frame_slots(len(frames), chunk_size)`` frames."""
+    slots = frame_slots(len(frames), chunk_size)
     n = max((len(f.points) for f in frames if f.points is not None), default=0)
     cap = _bucket(n, point_bucket)
     cal0 = frames[0].calibration
     w, h = image_size if image_size is not None else cal0.image_size
-    points = np.zeros((chunk_size, cap, 3), np.float32)
-    intensity = np.zeros((chunk_size, cap), np.float32)
-    valid = np.zeros((chunk_size, cap), bool)
-    images = np.zeros((chunk_size, h, w, 3), np.uint8)
-    has_image = np.zeros(chunk_size, bool)
-    P = np.zeros((chunk_size, 3, 4), np.float32)
+    points = np.zeros((slots, cap, 3), np.float32)
+    intensity = np.zeros((slots, cap), np.float32)
+    valid = np.zeros((slots, cap), bool)
+    images = np.zeros((slots, h, w, 3), np.uint8)
+    has_image = np.zeros(slots, bool)
+    P = np.zeros((slots, 3, 4), np.float32)
     placeholder = (w, h) == (1, 1)
     for b, f in enumerate(frames):
         if f.points is not None:

@@ -13,7 +13,7 @@ import pytest
 from shapely.geometry import LineString
 
 from irujax import pipeline
-from irujax.reader import assemble_chunk
+from irujax.reader import assemble_chunk, frame_slots
 from irujax.types import Frame, FrameRecord, MapClass
 from tests import pipeline_scene as scene
 
@@ -123,6 +123,34 @@ def test_chunking_does_not_change_the_accumulation(frames, nets):
     np.testing.assert_array_equal(np.asarray(a.state.count), np.asarray(b.state.count))
     np.testing.assert_allclose(np.asarray(a.state.sum_intensity), np.asarray(b.state.sum_intensity),
                                rtol=1e-5, atol=1e-5)  # fmt: skip
+
+
+def test_frame_slots_rule():
+    got = [frame_slots(n, 10) for n in range(1, 11)]
+    assert got == [1, 2, 4, 4, 8, 8, 8, 8, 10, 10]
+    assert [frame_slots(n, 16) for n in (1, 3, 9, 16)] == [1, 4, 16, 16]
+    with pytest.raises(ValueError, match="1..10"):
+        frame_slots(11, 10)
+    with pytest.raises(ValueError, match="1..10"):
+        frame_slots(0, 10)
+
+
+def test_short_chunk_maps_as_if_padded_to_the_full_chunk(frames, nets):
+    """3 frames in a chunk of 8: 4 slots; padding to all 8 slots by hand changes no number."""
+    cfg = dataclasses.replace(_cfg(), chunk_size=8)
+    size = frames[0].calibration.image_size
+    short = assemble_chunk(frames, chunk_size=8, point_bucket=cfg.point_bucket, image_size=size)
+    assert short.points.shape[0] == 4 and not short.valid[3].any() and not short.has_image[3]
+    full = pipeline.Chunk(*(np.concatenate([a, np.zeros((4, *a.shape[1:]), a.dtype)])
+                            for a in short))  # fmt: skip
+    cam, bev_net = nets
+    a = pipeline.map_chunks([(short, 3)], cfg=cfg, camera=cam, bev_net=bev_net)
+    b = pipeline.map_chunks([(full, 3)], cfg=cfg, camera=cam, bev_net=bev_net)
+    for name in ("count", "votes", "sum_intensity", "sum_dx", "sum_dy", "sum_z"):
+        np.testing.assert_array_equal(np.asarray(getattr(a.state, name)),
+                                      np.asarray(getattr(b.state, name)), err_msg=name)
+    np.testing.assert_array_equal(np.asarray(a.planes), np.asarray(b.planes))
+    assert len(a.vector_map.elements) == len(b.vector_map.elements) > 0
 
 
 def test_camera_cell_classes_rule():
