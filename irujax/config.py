@@ -35,6 +35,8 @@ def _coerce(value: Any, annotation: Any, where: str) -> Any:
     origin = typing.get_origin(annotation)
     if annotation is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
+    if annotation is bool and isinstance(value, str) and value.lower() in ("true", "false"):
+        return value.lower() == "true"
     if annotation is bool and not isinstance(value, bool):
         raise ConfigError(f"expected true/false (True/False), got {value!r}", field=where)
     if annotation in (int, float, str) and not isinstance(value, annotation):

@@ -27,6 +27,7 @@ class Outer:
     frames: int = 10
     name: str = "x"
     bands: tuple[float, ...] = (15.0, 25.0)
+    gate: bool = True
 
 
 def test_dotted_overrides_and_validation():
@@ -40,8 +41,20 @@ def test_dotted_overrides_and_validation():
         apply_overrides(Outer(), ["frames=abc"])
 
 
+@pytest.mark.parametrize("text,want", [("true", True), ("False", False), ("TRUE", True),
+                                       ("false", False), ("True", True)])
+def test_bool_overrides_take_either_spelling(text, want):
+    assert apply_overrides(Outer(gate=not want), [f"gate={text}"]).gate is want
+
+
+@pytest.mark.parametrize("text", ["1", "yes", "0", "'true'x"])
+def test_bool_overrides_refuse_other_values(text):
+    with pytest.raises(ConfigError, match="expected true/false"):
+        apply_overrides(Outer(), [f"gate={text}"])
+
+
 def test_dict_round_trip():
-    cfg = Outer(Inner(0.7, 5), 3, "y", (1.0,))
+    cfg = Outer(Inner(0.7, 5), 3, "y", (1.0,), False)
     assert from_dict(Outer, to_dict(cfg)) == cfg
     with pytest.raises(ConfigError):
         from_dict(Outer, {"bogus": 1})
