@@ -10,9 +10,14 @@ frames ``0, every, 2 every, ...`` are rendered at ``supersample`` x the network 
 reduced as the simulator's training samples are (box-averaged image, majority label), then
 segmented. BEV checkpoints are scored on grid label rasters: the ground returns of the first
 ``--frames`` LiDAR frames are gridded into ``irujax.bev.bev_image`` on the checkpoint's grid
-and compared with ``irujax.sim.training.bev_label_raster``. The numbers are IoU per map class
-(pixels or cells pooled over all evaluated samples of a scene, and over all scenes for the
-total) and their mean over the three classes. Nothing is trained here.
+and compared with ``irujax.sim.training.bev_label_raster`` on the cells that hold a return,
+the only cells whose class the mapping pipeline takes from the BEV network
+(``irujax.pipeline.lidar_stage``). The score on all cells of the grid is reported beside it,
+with its bound: the IoU of labels that are right on every cell with a return and background
+elsewhere, which no network can exceed without painting cells it has no data for. The
+numbers are IoU per map class (pixels or cells pooled over all evaluated samples of a scene,
+and over all scenes for the total) and their mean over the three classes. Nothing is trained
+here.
 """
 
 import argparse
@@ -24,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from irujax.errors import ConfigError, IrujaxError
+from train.data import IGNORE, observed_labels
 
 PROG = "python -m eval.segnet"
 log = logging.getLogger(__name__)
@@ -70,7 +76,8 @@ def camera_samples(bench, size: tuple[int, int], *, images: int, every: int,
 
 
 def bev_sample(bench, grid, *, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """The BEV image of the ground returns of frames ``0..frames-1`` and the label raster."""
+    """The BEV image of the ground returns of frames ``0..frames-1`` and the label raster
+    (every cell labelled; see ``train.data.observed_labels``)."""
     import jax.numpy as jnp
 
     from irujax import bev
@@ -111,6 +118,16 @@ def _confusion(labels: np.ndarray, preds: np.ndarray) -> np.ndarray:
     return np.bincount(4 * y[keep] + preds.ravel()[keep], minlength=16).reshape(4, 4)
 
 
+def bev_confusions(inputs: np.ndarray, labels: np.ndarray, preds: np.ndarray
+                   ) -> dict[str, np.ndarray]:
+    """A BEV batch's (4, 4) confusion matrices: ``cells`` on the cells with a LiDAR return,
+    ``all`` on every cell, ``bound`` on every cell for the labels of the cells with a return
+    and background elsewhere (the best that the input's returns allow)."""
+    observed = observed_labels(inputs, labels)
+    return {"cells": _confusion(observed, preds), "all": _confusion(labels, preds),
+            "bound": _confusion(labels, np.where(observed == IGNORE, 0, observed))}
+
+
 def _scores(cm: np.ndarray) -> dict[str, Any]:
     from train.losses import map_class_miou
 
@@ -143,24 +160,40 @@ def evaluate_checkpoint(path: str | Path, *, modality: str | None = None, images
                           field="--scenes")
     predict = _predictor(model, modality)
     grid = GridSpec(**meta["grid"]) if modality == "bev" else None
-    per_scene, total = {}, np.zeros((4, 4), np.int64)
+    # BEV: "cells" = cells with a return (the headline), "all" = every cell, "bound" = all
+    # cells scored for labels right where there is a return and background elsewhere
+    kinds = ("cells",) if modality == "camera" else ("cells", "all", "bound")
+    per_scene = {k: {} for k in kinds}
+    total = {k: np.zeros((4, 4), np.int64) for k in kinds}
     for name in names:
         bench = BENCHMARK[name]
         if modality == "camera":
             x, y = camera_samples(bench, tuple(meta["input_size"]), images=images, every=every)
         else:
             x, y = bev_sample(bench, grid, frames=frames)
-        cm = np.zeros((4, 4), np.int64)
+        cm = {k: np.zeros((4, 4), np.int64) for k in kinds}
         for s in range(0, len(x), batch_size):
-            cm += _confusion(y[s:s + batch_size], predict(x[s:s + batch_size]))
-        total += cm
-        per_scene[name] = _scores(cm)
-        log.info("%s: mIoU %s", name, per_scene[name]["miou"])
-    return {"checkpoint": str(path), "modality": modality, "architecture": meta["architecture"],
-            "samples_per_scene": images if modality == "camera" else 1,
-            "frames": frames if modality == "bev" else None,
-            "every": every if modality == "camera" else None,
-            "scenes": per_scene, "total": _scores(total)}
+            xb, yb = x[s:s + batch_size], y[s:s + batch_size]
+            pred = predict(xb)
+            if modality == "camera":
+                cm["cells"] += _confusion(yb, pred)
+                continue
+            for k, c in bev_confusions(xb, yb, pred).items():
+                cm[k] += c
+        for k in kinds:
+            total[k] += cm[k]
+            per_scene[k][name] = _scores(cm[k])
+        log.info("%s: mIoU %s", name, per_scene["cells"][name]["miou"])
+    out = {"checkpoint": str(path), "modality": modality, "architecture": meta["architecture"],
+           "samples_per_scene": images if modality == "camera" else 1,
+           "frames": frames if modality == "bev" else None,
+           "every": every if modality == "camera" else None,
+           "scored": "pixels" if modality == "camera" else "cells with a LiDAR return",
+           "scenes": per_scene["cells"], "total": _scores(total["cells"])}
+    if modality == "bev":
+        out["all_cells"] = {"scenes": per_scene["all"], "total": _scores(total["all"])}
+        out["all_cells_bound"] = {"scenes": per_scene["bound"], "total": _scores(total["bound"])}
+    return out
 
 
 def _table(result: dict[str, Any]) -> str:
@@ -172,6 +205,14 @@ def _table(result: dict[str, Any]) -> str:
         i = r["iou"]
         rows.append(f"{name:24s}  {f(r['miou'])}  {f(i['lane_divider']):>7s}  "
                     f"{f(i['stop_line'])}  {f(i['ped_crossing'])}")
+    if result["modality"] == "bev":
+        rows.insert(0, "scored on the cells with a LiDAR return (those the pipeline takes from "
+                       "the BEV network)")
+        for label, key in (("all cells", "all_cells"), ("all-cells bound", "all_cells_bound")):
+            r = result[key]["total"]
+            i = r["iou"]
+            rows.append(f"{label.upper():24s}  {f(r['miou'])}  {f(i['lane_divider']):>7s}  "
+                        f"{f(i['stop_line'])}  {f(i['ped_crossing'])}")
     return "\n".join(rows)
 
 

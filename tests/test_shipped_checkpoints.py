@@ -11,6 +11,7 @@ from flax import nnx
 from irujax import models
 from irujax.models.checkpoint import default_path
 from irujax.types import CLASS_NAMES
+from train.trainer import model_card
 
 BRANCHES = ("camera", "bev")
 pytestmark = pytest.mark.skipif(
@@ -39,6 +40,9 @@ def test_meta_records_provenance_and_matches_the_weights(branch):
     assert tr["steps"] >= 100
     card = (default_path(branch) / "MODEL_CARD.md").read_text()
     assert tr["command"] in card
+    assert card == model_card(meta)  # the card is what the trainer renders from meta.json
+    ignored = tr["config"]["data"].get("bev_ignore_empty", False)
+    assert ("cells without a LiDAR return are ignored" in card) == (branch == "bev" and ignored)
     model, meta2 = models.load_default(branch)
     assert meta2 == meta
     leaves = jax.tree.leaves(nnx.state(model, nnx.Param))

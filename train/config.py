@@ -58,6 +58,9 @@ class DataConfig:
     bev_frames: tuple[int, ...] = (10, 30)  # LiDAR frames per BEV sample, by shard (cycled)
     bev_views_per_scene: int = 1  # BEV samples per simulated scene
     grid: GridSpec = GridSpec()  # BEV grid (default 600 x 600 at 0.1 m)
+    # BEV: cells without a LiDAR return get the ignore label, so the loss and the validation
+    # mIoU count only the cells whose class the pipeline takes from the network
+    bev_ignore_empty: bool = False
     augment: bool = True  # photometric + geometric augmentation of training batches
     cache_dir: str = ""  # sample cache (npz); "" = <workdir>/cache
     workers: int = 1  # processes that generate missing shards at once (1 = in this process)

@@ -15,7 +15,8 @@ shard, count, size / grid / frames and a fingerprint of the generator's source c
 ``irujax/sim/*.py``), so a changed simulator never serves stale samples. Arrays: camera
 inputs (N, H, W, 3) uint8; BEV inputs (N, nx, ny, 2) float16 (intensity and occupancy;
 float16 keeps 3 decimals of [0, 1] and halves the memory); labels (N, H, W) uint8 class ids
-(255 = ignored).
+(255 = ignored). With ``data.bev_ignore_empty`` the BEV labels of cells without a LiDAR return
+are set to 255 as the split loads (``observed_labels``; the cache keeps every label).
 
 Order: ``batch_indices(n, batch_size, seed, step)`` is a pure function of its arguments (an
 epoch-wise permutation drawn from ``(seed, epoch)``), so the data position of a run is its step.
@@ -36,6 +37,7 @@ import numpy as np
 from irujax.atomic import write_bytes
 from irujax.errors import ConfigError, MissingDataError
 from irujax.types import GridSpec
+from train.losses import IGNORE
 
 log = logging.getLogger(__name__)
 
@@ -340,7 +342,16 @@ def load_split(cfg, split: str, cache_dir: str | Path, *,
             labs.append(z["labels"])
         if path not in generated:
             tick()
-    return SampleArrays(np.concatenate(ins), np.concatenate(labs))
+    inputs, labels = np.concatenate(ins), np.concatenate(labs)
+    if cfg.modality == "bev" and cfg.data.bev_ignore_empty:
+        labels = observed_labels(inputs, labels)
+    return SampleArrays(inputs, labels)
+
+
+def observed_labels(inputs: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """BEV labels with every cell that holds no LiDAR return (occupancy channel 0) ignored:
+    the mapping pipeline takes the BEV network's class only where there are returns."""
+    return np.where(np.asarray(inputs)[..., 1] > 0, labels, IGNORE).astype(np.uint8)
 
 
 def batch_indices(n: int, batch_size: int, seed: int, step: int) -> np.ndarray:

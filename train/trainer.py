@@ -520,6 +520,9 @@ def model_card(meta: dict[str, Any]) -> str:
     if d["source"] == "sim":
         frames = (f", BEV frames per sample {d['bev_frames']} by shard"
                   if meta["modality"] == "bev" else "")
+        if meta["modality"] == "bev" and d.get("bev_ignore_empty"):
+            frames += ("; cells without a LiDAR return are ignored (the loss and the "
+                       "validation mIoU count only cells with returns)")
         data_line = (f"`irujax.sim.training` shards i in [0, {d['train_shards']}) x "
                      f"{d['samples_per_shard']} samples (scenes `training_seed(i * 2**20 + k)`)"
                      f"{frames}; validation shards i in [{d['val_first']}, "

@@ -30,6 +30,27 @@ def test_confusion_counts_labelled_pixels(rng):
     assert cm[1].sum() == (y == 1).sum() and cm[:, 2].sum() == (p[y < 4] == 2).sum()
 
 
+def test_bev_scores_count_only_cells_with_returns_and_bound_the_all_cells_score(rng):
+    lab = rng.integers(0, 4, size=(3, 16, 12)).astype(np.uint8)
+    occ = rng.uniform(size=lab.shape) < 0.4
+    x = np.stack([rng.uniform(size=lab.shape) * occ, occ.astype(np.float32)], -1)
+    pred = rng.integers(0, 4, size=lab.shape)
+    cm = ev.bev_confusions(x, lab, pred)
+    assert cm["cells"].sum() == occ.sum() and cm["all"].sum() == lab.size
+    want = np.zeros((4, 4), np.int64)  # float64-free reference: count cell by cell
+    for t, p, o in zip(lab.ravel(), pred.ravel(), occ.ravel()):
+        want[t, p] += o
+    np.testing.assert_array_equal(cm["cells"], want)
+    # a prediction right on every cell with a return scores 1 there and exactly the bound
+    # on all cells; perfect labels beat the bound only by painting cells without returns
+    oracle = np.where(occ, lab, 0)
+    right = ev.bev_confusions(x, lab, oracle)
+    assert ev._scores(right["cells"])["miou"] == 1.0
+    np.testing.assert_array_equal(right["all"], right["bound"])
+    assert ev._scores(cm["bound"])["miou"] < 1.0
+    assert ev._scores(ev.bev_confusions(x, lab, lab)["all"])["miou"] == 1.0
+
+
 @pytest.mark.slow
 def test_camera_checkpoint_on_one_benchmark_scene(tmp_path, capsys):
     pytest.importorskip("irujax.sim.suite")
