@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 
 from irujax.errors import ConfigError, IrujaxError
-from train.data import IGNORE, observed_labels
+from train.data import observed_labels
+from train.losses import IGNORE
 
 PROG = "python -m eval.segnet"
 log = logging.getLogger(__name__)

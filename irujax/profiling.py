@@ -23,6 +23,7 @@ and the speed-up of irujax's geometric path over it is reported in the same run.
 """
 
 import dataclasses
+import functools
 import logging
 import statistics
 import tempfile
@@ -152,14 +153,13 @@ def profile_sequence(
             if progress:
                 progress(f"{F} frames")
             cfg_f = dataclasses.replace(cfg, max_frames=len(records))
+            read = functools.partial(iter_chunks, records, chunk_size=cfg.chunk_size,
+                                     point_bucket=cfg.point_bucket, image_size=size,
+                                     workers=workers, load_images=size is not None)  # fmt: skip
             reads, chunks = [], None
             for _ in range(repeats):
                 t = time.perf_counter()
-                stats = ReadStats()
-                chunks = list(iter_chunks(records, chunk_size=cfg.chunk_size,
-                                          point_bucket=cfg.point_bucket, image_size=size,
-                                          workers=workers, stats=stats,
-                                          load_images=size is not None))  # fmt: skip
+                chunks = list(read())
                 reads.append(time.perf_counter() - t)
             chunks = [(jax.device_put(c), real) for c, real in chunks]
             # warm-up: compiles every program (cached across processes)
@@ -178,10 +178,7 @@ def profile_sequence(
             streamed = []
             for _ in range(repeats):
                 t = time.perf_counter()
-                pipeline.map_chunks(
-                    iter_chunks(records, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
-                                image_size=size, workers=workers, load_images=size is not None),
-                    cfg=cfg_f, camera=nets.camera, bev_net=nets.bev)  # fmt: skip
+                pipeline.map_chunks(read(), cfg=cfg_f, camera=nets.camera, bev_net=nets.bev)
                 streamed.append(time.perf_counter() - t)
             med = _median(staged)
             med["read"] = statistics.median(reads)

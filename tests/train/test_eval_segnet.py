@@ -37,7 +37,7 @@ def test_bev_scores_count_only_cells_with_returns_and_bound_the_all_cells_score(
     pred = rng.integers(0, 4, size=lab.shape)
     cm = ev.bev_confusions(x, lab, pred)
     assert cm["cells"].sum() == occ.sum() and cm["all"].sum() == lab.size
-    want = np.zeros((4, 4), np.int64)  # float64-free reference: count cell by cell
+    want = np.zeros((4, 4), np.int64)  # the reference: count cell by cell
     for t, p, o in zip(lab.ravel(), pred.ravel(), occ.ravel()):
         want[t, p] += o
     np.testing.assert_array_equal(cm["cells"], want)
