@@ -165,6 +165,14 @@ def _f(v, p=3):
     return "-" if v is None else f"{v:.{p}f}"
 
 
+def shipped_names(camera_arch: str, bev_arch: str) -> dict[str, str]:
+    """Table 2's network name per modality for the shipped pair: the camera row is the camera
+    network's architecture, the LiDAR row the BEV network's, the fusion row both ("camera +
+    bev" when they differ; the paper's rows pair equal architectures only)."""
+    both = camera_arch if camera_arch == bev_arch else f"{camera_arch} + {bev_arch}"
+    return {"camera": camera_arch, "lidar": bev_arch, "fusion": both}
+
+
 def markdown(res: dict) -> str:
     P = PAPER
     out = [f"# irujax benchmark\n\nCommand: `{res['command']}`  \nDevice: {res['device']}  \n"
@@ -314,9 +322,11 @@ def main(argv: list[str] | None = None) -> int:
                 if m == "fusion":
                     results_n, ev_fusion = results, ev
             table2 = {}
-            default_arch = nets["default"].camera.meta.get("architecture", "default")
+            shipped = shipped_names(*(n.meta.get("architecture", "default") if n is not None
+                                      else "none" for n in (nets["default"].camera,
+                                                            nets["default"].bev)))
             for m in ("camera", "lidar", "fusion"):
-                table2[f"{m}/{default_arch} (shipped)"] = table1[m]
+                table2[f"{m}/{shipped[m]} (shipped)"] = table1[m]
                 for arch in archs:
                     print(f"table 2: {m} {arch}", flush=True)
                     ev, _, _ = runner.run(dataclasses.replace(cfg, modality=m), arch)

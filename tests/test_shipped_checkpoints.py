@@ -47,3 +47,38 @@ def test_meta_records_provenance_and_matches_the_weights(branch):
     assert meta2 == meta
     leaves = jax.tree.leaves(nnx.state(model, nnx.Param))
     assert leaves and all(np.isfinite(np.asarray(v)).all() for v in leaves)
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+# what a run sets for itself (time budget, machine, cache) rather than what the network is
+_RUN_KEYS = {"steps", "eval_every", "checkpoint_every", "batch_size", "data.cache_dir",
+             "data.workers"}
+
+
+@pytest.mark.parametrize("branch", BRANCHES)
+def test_default_config_describes_the_shipped_network(branch):
+    """``train/configs/<branch>_default.py`` is the recipe of the shipped network: the same
+    architecture, sizes, data, loss and optimiser as the config recorded in its meta.json
+    (keys the record predates are skipped)."""
+    import dataclasses
+
+    from tests.conftest import REPO_ROOT
+    from train import segnet
+
+    cfg = segnet.load_config_file(str(REPO_ROOT / "train" / "configs" / f"{branch}_default.py"))
+    ours = _flat(dataclasses.asdict(cfg))
+    recorded = _flat(json.loads((default_path(branch) / "meta.json").read_text())
+                     ["training"]["config"])
+    assert recorded["model"] == cfg.model
+    differ = {k: (ours[k], recorded[k]) for k in ours.keys() & recorded.keys() - _RUN_KEYS
+              if ours[k] != recorded[k]}
+    assert not differ, differ

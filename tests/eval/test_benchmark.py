@@ -48,6 +48,21 @@ def test_markdown_puts_the_papers_numbers_beside_ours():
     assert "nan" not in md.lower()
 
 
+def test_table2_names_each_modality_by_the_network_it_ran():
+    names = benchmark.shipped_names("pidnet", "unet")
+    assert names == {"camera": "pidnet", "lidar": "unet", "fusion": "pidnet + unet"}
+    assert benchmark.shipped_names("unet", "unet")["fusion"] == "unet"
+    res = _res()
+    res["table2"] = {f"{m}/{n} (shipped)": _row(0.5) for m, n in names.items()}
+    lines = benchmark.markdown(res).splitlines()
+    lidar = next(l for l in lines if l.startswith("| lidar | unet (shipped) |"))
+    assert lidar.endswith("| 0.206 / 0.103 / 0.265 |")  # the paper's U-Net LiDAR row
+    camera = next(l for l in lines if l.startswith("| camera | pidnet (shipped) |"))
+    assert camera.endswith("| 0.348 / 0.324 / 0.532 |")  # the paper's PIDNet camera row
+    mixed = next(l for l in lines if l.startswith("| fusion | pidnet + unet (shipped) |"))
+    assert mixed.endswith("| - |")  # no paper row pairs two architectures
+
+
 def test_plots_write_a_png(tmp_path):
     benchmark.plots(_res(), tmp_path)
     assert (tmp_path / "benchmark.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
