@@ -273,7 +273,8 @@ def train_and_evaluate(
       time_budget_s: finish *within* this much wall time (data and compilation included):
         after the data is loaded, a few probe steps measure the step time, and ``cfg.steps``
         is lowered to what fits (the learning-rate schedule follows the new count; the
-        resolved config records it, so ``--steps N`` reproduces the run). Fresh runs only.
+        resolved config records it, so ``--steps N`` reproduces the run). ``eval_every`` and
+        ``checkpoint_every`` keep their values, capped at the new count. Fresh runs only.
       command: the command line recorded in the model card.
       on_step: called ``on_step(step_done, metrics_or_None)`` after every step; metrics (host
         floats) come every ``cfg.log_every`` steps and on the last one.
@@ -423,22 +424,24 @@ def _fit_steps_to_budget(cfg: SegNetConfig, devices, budget_s: float, train_set,
     jax.block_until_ready(model_state)
     per_step = (time.time() - t_timed) / (probe_steps - 2)
     compile_s = t_timed - t0
-    evals = max(1, cfg.steps // cfg.eval_every)
     # the real run compiles again (train and eval steps); evaluations, the final checkpoint
     # and the export cost a few steps' worth each, plus a tenth of the budget as a margin
-    left = (budget_s - (time.time() - t0) - 2.0 * compile_s - 20.0 * per_step * (evals + 1)
-            - 0.1 * budget_s)
-    fit = max(1, int(left / per_step))
+    left = budget_s - (time.time() - t0) - 2.0 * compile_s - 0.1 * budget_s
+    # the evaluations of the steps that would fit without them: at least as many as the
+    # steps that do fit will run, so the fit stays inside the budget
+    evals = min(cfg.steps, max(1, int(left / per_step))) // cfg.eval_every
+    fit = max(1, int((left - 20.0 * per_step * (evals + 1)) / per_step))
     new = min(cfg.steps, fit)
     log.info("time budget: %.3f s/step, compile %.1f s, %d of %d steps fit", per_step, compile_s, new, cfg.steps)
     if new < min(10, cfg.steps):
         raise ConfigError(f"only {new} steps fit in the time budget ({per_step:.3f} s/step)",
                           field="--time-budget")  # fmt: skip
-    scale = new / cfg.steps
+    # the intervals keep their meaning in steps (a large --steps left for the budget to cut
+    # must not turn "evaluate every 1000 steps" into "every 11"); at most the whole run
     return dataclasses.replace(
         cfg, steps=new,
-        eval_every=max(1, int(cfg.eval_every * scale)),
-        checkpoint_every=max(1, int(cfg.checkpoint_every * scale)),
+        eval_every=min(cfg.eval_every, new),
+        checkpoint_every=min(cfg.checkpoint_every, new),
     )  # fmt: skip
 
 

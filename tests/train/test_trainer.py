@@ -1,6 +1,7 @@
 """The training loop: smoke runs of every model, save/restore, exact resume, determinism,
 learning on a trivial problem, the data-parallel step, the CLI."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -15,7 +16,7 @@ from flax import nnx
 from irujax import models
 from tests.conftest import REPO_ROOT
 from tests.train.conftest import tiny_cfg
-from train import segnet, trainer
+from train import data, segnet, trainer
 from train.config import UNetSize
 
 
@@ -194,6 +195,21 @@ def test_time_budget_too_small_is_a_clear_error(tmp_path):
     cfg = tiny_cfg("unet", "bev", steps=100_000, eval_every=50_000, checkpoint_every=50_000)
     with pytest.raises(ConfigError, match="time budget"):
         trainer.train_and_evaluate(cfg, tmp_path / "c", command="test", time_budget_s=0.5)
+
+
+def test_time_budget_keeps_the_intervals_in_steps(tmp_path):
+    """Cutting a large --steps to the budget leaves "evaluate every N steps" meaning N steps
+    (it once scaled N by the cut: 1000 of 100000 steps became every 11 of 1187)."""
+    cfg = tiny_cfg("unet", "bev", steps=100_000, eval_every=40, checkpoint_every=25)
+    train_set = data.load_split(cfg, "train", tmp_path)
+    fitted = trainer._fit_steps_to_budget(cfg, jax.devices(), 20.0, train_set)
+    assert 40 <= fitted.steps < cfg.steps
+    assert (fitted.eval_every, fitted.checkpoint_every) == (40, 25)
+    assert fitted.lr_decay_at == cfg.lr_decay_at  # the schedule is in fractions of the steps
+    short = trainer._fit_steps_to_budget(
+        dataclasses.replace(cfg, eval_every=10**9, checkpoint_every=10**9), jax.devices(),
+        20.0, train_set)
+    assert short.eval_every == short.checkpoint_every == short.steps  # capped at the run
 
 
 @pytest.mark.slow
