@@ -322,9 +322,8 @@ def main(argv: list[str] | None = None) -> int:
                 if m == "fusion":
                     results_n, ev_fusion = results, ev
             table2 = {}
-            shipped = shipped_names(*(n.meta.get("architecture", "default") if n is not None
-                                      else "none" for n in (nets["default"].camera,
-                                                            nets["default"].bev)))
+            shipped = shipped_names(nets["default"].camera.meta.get("architecture", "default"),
+                                    nets["default"].bev.meta.get("architecture", "default"))
             for m in ("camera", "lidar", "fusion"):
                 table2[f"{m}/{shipped[m]} (shipped)"] = table1[m]
                 for arch in archs:

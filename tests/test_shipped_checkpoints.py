@@ -8,9 +8,12 @@ import pytest
 
 from flax import nnx
 
+from irujax import config as cfglib
 from irujax import models
 from irujax.models.checkpoint import default_path
 from irujax.types import CLASS_NAMES
+from tests.conftest import REPO_ROOT
+from train import segnet
 from train.trainer import model_card
 
 BRANCHES = ("camera", "bev")
@@ -50,12 +53,10 @@ def test_meta_records_provenance_and_matches_the_weights(branch):
 
 
 def _flat(d: dict, prefix: str = "") -> dict:
+    """``{"data": {"grid": {"nx": 600}}}`` -> ``{"data.grid.nx": 600}``."""
     out = {}
     for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = list(v) if isinstance(v, tuple) else v
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
     return out
 
 
@@ -69,13 +70,8 @@ def test_default_config_describes_the_shipped_network(branch):
     """``train/configs/<branch>_default.py`` is the recipe of the shipped network: the same
     architecture, sizes, data, loss and optimiser as the config recorded in its meta.json
     (keys the record predates are skipped)."""
-    import dataclasses
-
-    from tests.conftest import REPO_ROOT
-    from train import segnet
-
     cfg = segnet.load_config_file(str(REPO_ROOT / "train" / "configs" / f"{branch}_default.py"))
-    ours = _flat(dataclasses.asdict(cfg))
+    ours = _flat(cfglib.to_dict(cfg))  # as the trainer writes config.json
     recorded = _flat(json.loads((default_path(branch) / "meta.json").read_text())
                      ["training"]["config"])
     assert recorded["model"] == cfg.model

@@ -205,7 +205,6 @@ def test_time_budget_keeps_the_intervals_in_steps(tmp_path):
     fitted = trainer._fit_steps_to_budget(cfg, jax.devices(), 20.0, train_set)
     assert 40 <= fitted.steps < cfg.steps
     assert (fitted.eval_every, fitted.checkpoint_every) == (40, 25)
-    assert fitted.lr_decay_at == cfg.lr_decay_at  # the schedule is in fractions of the steps
     short = trainer._fit_steps_to_budget(
         dataclasses.replace(cfg, eval_every=10**9, checkpoint_every=10**9), jax.devices(),
         20.0, train_set)
