@@ -9,8 +9,8 @@ Camera checkpoints are scored on image-space label images: for each scene, ``--i
 frames ``0, every, 2 every, ...`` are rendered at ``supersample`` x the network input size and
 reduced as the simulator's training samples are (box-averaged image, majority label), then
 segmented. BEV checkpoints are scored on grid label rasters: the ground returns of the first
-``--frames`` LiDAR frames are gridded into ``irujax.bev.bev_image`` on the checkpoint's grid
-and compared with ``irujax.sim.training.bev_label_raster`` on the cells that hold a return,
+``--frames`` LiDAR frames are gridded into the network's input (``irujax.bev.network_input``
+of the checkpoint's ``bev_input``) on the checkpoint's grid and compared with ``irujax.sim.training.bev_label_raster`` on the cells that hold a return,
 the only cells whose class the mapping pipeline takes from the BEV network
 (``irujax.pipeline.lidar_stage``). The score on all cells of the grid is reported beside it,
 with its bound: the IoU of labels that are right on every cell with a return and background
@@ -77,37 +77,34 @@ def camera_samples(bench, size: tuple[int, int], *, images: int, every: int,
 
 
 def bev_sample(bench, grid, *, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """The BEV image of the ground returns of frames ``0..frames-1`` and the label raster
-    (every cell labelled; see ``train.data.observed_labels``)."""
-    import jax.numpy as jnp
-
-    from irujax import bev
+    """``irujax.bev.cell_stats`` of the ground returns of frames ``0..frames-1`` (ground found
+    as the pipeline finds it) and the label raster (every cell labelled; see
+    ``train.data.observed_labels``)."""
     from irujax.sim.render import Renderer
-    from irujax.sim.training import bev_label_raster
+    from irujax.sim.training import bev_label_raster, lidar_cell_stats
 
     scene = _scene(bench, frames, (64, 36))
-    r = Renderer(scene)
-    s = jnp.zeros(grid.shape, jnp.float32)
-    n = jnp.zeros(grid.shape, jnp.int32)
-    for f in range(frames):
-        pts, inten, _, ground, _, _ = r.lidar_frame(f)
-        ds, dn = bev.scatter_sum(pts, inten, ground, grid=grid)
-        s, n = s + ds, n + dn
-    return np.asarray(bev.bev_image(s, n))[None], bev_label_raster(scene, grid)[None]
+    stats = lidar_cell_stats(Renderer(scene), range(frames), grid)
+    return stats[None], bev_label_raster(scene, grid)[None]
 
 
-def _predictor(model, modality: str):
+def _predictor(model, modality: str, *, bev_input: str = "intensity", grid=None):
+    """Class per pixel / cell of a batch: camera images (uint8) or BEV ``cell_stats``."""
+    import functools
+
     import jax
     from flax import nnx
 
+    from irujax import bev
     from irujax.models import preprocess_camera
 
     graphdef, state = nnx.split(model)
+    to_input = functools.partial(bev.network_input, kind=bev_input, grid=grid)
 
     @jax.jit
     def predict(state, x):
         m = nnx.merge(graphdef, state)
-        x = preprocess_camera(x) if modality == "camera" else x
+        x = preprocess_camera(x) if modality == "camera" else jax.vmap(to_input)(x)
         return jax.numpy.argmax(m(x), axis=-1).astype(jax.numpy.int32)
 
     return lambda x: np.asarray(predict(state, x))
@@ -159,8 +156,9 @@ def evaluate_checkpoint(path: str | Path, *, modality: str | None = None, images
     if unknown:
         raise ConfigError(f"unknown benchmark scene(s) {unknown}; known: {', '.join(BENCHMARK)}",
                           field="--scenes")
-    predict = _predictor(model, modality)
     grid = GridSpec(**meta["grid"]) if modality == "bev" else None
+    predict = _predictor(model, modality, bev_input=meta.get("bev_input") or "intensity",
+                         grid=grid)
     # BEV: "cells" = cells with a return (the headline), "all" = every cell, "bound" = all
     # cells scored for labels right where there is a return and background elsewhere
     kinds = ("cells",) if modality == "camera" else ("cells", "all", "bound")

@@ -191,6 +191,53 @@ def bev_image(
     return jnp.stack([mean, (n > 0).astype(jnp.float32)], axis=-1)
 
 
+BEV_INPUTS = ("intensity", "ring_contrast")
+"""What a BEV network sees (its checkpoint's ``meta["bev_input"]``): ``"intensity"`` is
+``bev_image`` (mean intensity, occupancy; networks trained before the sensor-invariant input),
+``"ring_contrast"`` is ``irujax.ring_contrast.ring_contrast_features`` (contrast against each
+range ring's asphalt, rank, occupancy, height above the ground)."""
+
+
+def input_channels(kind: str) -> int:
+    """Channels of the BEV network input ``kind`` (one of ``BEV_INPUTS``)."""
+    from irujax import ring_contrast
+
+    if kind not in BEV_INPUTS:
+        raise ValueError(f"BEV input must be one of {BEV_INPUTS}, got {kind!r}")
+    return 2 if kind == "intensity" else ring_contrast.CHANNELS
+
+
+def cell_stats(
+    sum_intensity: Float[_In, "nx ny"], count: Int[_In, "nx ny"], sum_z: Float[_In, "nx ny"]
+) -> Float[Array, "nx ny 3"]:
+    """Per-cell statistics every BEV network input is computed from: channel 0 the mean
+    intensity clipped to [0, 1], channel 1 the point count, channel 2 the mean height (m);
+    all 0 in empty cells. Training samples store exactly this (``irujax.sim.training``), so
+    the network's input is computed by the same ``network_input`` in training and mapping."""
+    s = jnp.asarray(sum_intensity, jnp.float32)
+    n = jnp.asarray(count).astype(jnp.int32)
+    if s.shape != n.shape or s.ndim != 2:
+        raise ValueError(f"sum_intensity {s.shape} and count {n.shape} must be equal (nx, ny)")
+    mean = jnp.clip(_safe_mean(s, n), 0.0, 1.0)
+    z = _safe_mean(jnp.asarray(sum_z, jnp.float32), n)
+    return jnp.stack([mean, n.astype(jnp.float32), z], axis=-1)
+
+
+def network_input(
+    stats: Float[_In, "nx ny 3"], *, kind: str, grid: GridSpec
+) -> Float[Array, "nx ny c"]:
+    """The BEV network input ``kind`` (``BEV_INPUTS``) from ``cell_stats`` output."""
+    from irujax import ring_contrast
+
+    input_channels(kind)  # validates kind
+    st = jnp.asarray(stats, jnp.float32)
+    occupied = st[..., 1] > 0
+    mean = jnp.where(occupied, st[..., 0], 0.0)
+    if kind == "intensity":
+        return jnp.stack([mean, occupied.astype(jnp.float32)], axis=-1)
+    return ring_contrast.ring_contrast_features(mean, occupied, st[..., 2], grid=grid)
+
+
 def lookup_cells(
     cell_map: Int[_In, "nx ny"],
     points: Float[_In, "n 3"],

@@ -189,30 +189,37 @@ class SegNet:
     """
 
     def __init__(self, graphdef: Any, state: Any, input_size: tuple[int, int] = (0, 0),
-                 meta: dict | None = None):
+                 meta: dict | None = None, input_kind: str = "intensity"):
         self.graphdef = graphdef
         self.state = state
         self.input_size = (int(input_size[0]), int(input_size[1]))
         self.meta = dict(meta or {})
+        self.input_kind = str(input_kind)
 
     def tree_flatten(self):
-        return (self.state,), (self.graphdef, self.input_size)
+        return (self.state,), (self.graphdef, self.input_size, self.input_kind)
 
     @classmethod
     def tree_unflatten(cls, aux, children):
-        return cls(aux[0], children[0], aux[1])
+        return cls(aux[0], children[0], aux[1], input_kind=aux[2])
 
 
 def split_network(model: Any, meta: dict) -> SegNet:
     """A Flax NNX module -> ``SegNet`` (``nnx.split``), ready to pass into jitted programs.
 
-    ``meta["input_size"]`` = (width, height) of a camera net's input; BEV nets take the grid.
+    ``meta["input_size"]`` = (width, height) of a camera net's input; BEV nets take the grid,
+    as the input ``meta["bev_input"]`` names (``irujax.bev.BEV_INPUTS``; networks trained
+    before that key existed took ``"intensity"``).
     """
     from flax import nnx
 
     graphdef, state = nnx.split(model)
     size = meta.get("input_size") or (0, 0)
-    return SegNet(graphdef, state, (int(size[0]), int(size[1])), meta)
+    kind = meta.get("bev_input") or "intensity"
+    if meta.get("modality") == "bev" and kind not in bev.BEV_INPUTS:
+        raise ConfigError(f"unknown BEV network input {kind!r}; expected one of "
+                          f"{', '.join(bev.BEV_INPUTS)}", field="meta.bev_input")
+    return SegNet(graphdef, state, (int(size[0]), int(size[1])), meta, input_kind=kind)
 
 
 def _apply(net: SegNet, x: jax.Array) -> jax.Array:
@@ -252,9 +259,10 @@ def _pad_to(x: jax.Array, multiple: int) -> jax.Array:
 
 
 def segment_bev(
-    net: SegNet, image: Float[Array, "nx ny 2"], *, min_confidence: float
+    net: SegNet, image: Float[Array, "nx ny c"], *, min_confidence: float
 ) -> Int[Array, "nx ny"]:
-    """BEV class per cell from the intensity image (padded to a multiple of 32 for the net)."""
+    """BEV class per cell from the network's input image (``irujax.bev.network_input`` of the
+    net's ``input_kind``; padded to a multiple of 32 for the net)."""
     nx, ny = image.shape[:2]
     logits = _apply(net, _pad_to(image[None], 32))[0, :nx, :ny]
     return jnp.maximum(_classes_and_confidence(logits, min_confidence), 0)
@@ -478,7 +486,8 @@ def lidar_stage(
     state: bev.BevState, bev_net: SegNet, *, cfg: PipelineConfig
 ) -> Int[Array, "nx ny"]:
     """The LiDAR branch: the BEV net's class per occupied cell (0 = none)."""
-    image = bev.bev_image(state.sum_intensity, state.count)
+    stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
+    image = bev.network_input(stats, kind=bev_net.input_kind, grid=cfg.grid)
     cls = segment_bev(bev_net, image, min_confidence=cfg.lidar.min_confidence)
     return jnp.where(state.count > 0, cls, 0)
 

@@ -15,14 +15,20 @@ Camera (image in [0, 1], per sample):
 - JPEG-like artefacts (p = 0.4): 8x8 block DCT of YCbCr, quantised with the JPEG Annex K
   tables scaled to quality U(20, 90) (libjpeg's scaling), inverse DCT.
 
-BEV (intensity, occupancy; ``[i, j] = [x, y]`` cells):
+BEV (``irujax.bev.cell_stats``: mean intensity, count, mean height; ``[i, j] = [x, y]``
+cells), before the network input is computed from it:
 - mirror y (p = 0.5; the sensor stays at y = 0, so the view stays physical); yaw +-3 deg about
   the sensor origin and a shift of +-1 m (nearest-cell resampling; cells from outside the grid
   are empty with the ignore label);
-- intensity gain U(0.8, 1.25) and gamma exp(U(log 0.8, log 1.25)) on occupied cells, noise
-  sigma U(0, 0.03), clipped to [0, 1];
-- cell dropout: each occupied cell emptied with p = U(0, 0.3) (fewer frames, occlusion).
+- another sensor's intensity response on occupied cells: ``I -> a I^g (r / 30 m)^beta`` with
+  gain ``a = exp(U(log 0.5, log 2))``, gamma ``g = exp(U(log 0.5, log 2))``, falloff
+  ``beta = U(-0.7, 0.7)`` (``r`` the cell's range); with p = 0.3 saturation at s = U(0.2, 0.8)
+  (``min(I, s) / s``: paint that clips); multiplicative noise ``exp(sigma N)``, sigma
+  U(0, 0.2), and additive noise sigma U(0, 0.02); clipped to [0, 1];
+- height noise sigma U(0, 0.02) m;
+- cell dropout: each occupied cell emptied with p = U(0, 0.5) (fewer frames, occlusion).
 """
+
 
 import math
 
@@ -33,6 +39,17 @@ from jaxtyping import Array, Float, Int, Key, UInt8
 
 from irujax.types import GridSpec
 from train.losses import IGNORE
+
+# BEV sensor-response ranges (module docstring)
+BEV_LOG_GAIN = (math.log(0.5), math.log(2.0))
+BEV_LOG_GAMMA = (math.log(0.5), math.log(2.0))
+BEV_FALLOFF = (-0.7, 0.7)
+BEV_SATURATION = (0.2, 0.8)
+BEV_SATURATION_P = 0.3
+BEV_LOG_NOISE = 0.2
+BEV_NOISE = 0.02
+BEV_Z_NOISE = 0.02
+BEV_DROPOUT = 0.5
 
 # JPEG Annex K quantisation tables (luminance, chrominance)
 _Q_LUMA = np.array([
@@ -164,12 +181,12 @@ def augment_camera(key: Key[Array, ""], image: UInt8[Array, "h w 3"], label: Int
     return jnp.clip(x, 0.0, 1.0), label
 
 
-def augment_bev(key: Key[Array, ""], bev: Float[Array, "nx ny 2"], label: Int[Array, "nx ny"],
-                *, grid: GridSpec) -> tuple[Float[Array, "nx ny 2"], Int[Array, "nx ny"]]:
-    """One augmented BEV sample (see the module docstring)."""
-    ks = jax.random.split(key, 10)
+def augment_bev(key: Key[Array, ""], stats: Float[Array, "nx ny 3"], label: Int[Array, "nx ny"],
+                *, grid: GridSpec) -> tuple[Float[Array, "nx ny 3"], Int[Array, "nx ny"]]:
+    """One augmented BEV sample of ``irujax.bev.cell_stats`` (see the module docstring)."""
+    ks = jax.random.split(key, 17)
     u = lambda i, lo, hi: jax.random.uniform(ks[i], (), jnp.float32, lo, hi)  # noqa: E731
-    nx, ny, _ = bev.shape
+    nx, ny, _ = stats.shape
     # cell centres in metres; dst = R src + t (mirror y first); invert per output cell
     xi = grid.x_min + (jnp.arange(nx, dtype=jnp.float32) + 0.5) * grid.cell
     yj = grid.y_min + (jnp.arange(ny, dtype=jnp.float32) + 0.5) * grid.cell
@@ -183,12 +200,21 @@ def augment_bev(key: Key[Array, ""], bev: Float[Array, "nx ny 2"], label: Int[Ar
     src_i = (sx - grid.x_min) / grid.cell - 0.5
     src_j = (sy - grid.y_min) / grid.cell - 0.5
     label = _sample_nearest(label, src_i, src_j, IGNORE)
-    moved = _sample_nearest(bev, src_i, src_j, 0.0)
-    inten, occ = moved[..., 0], moved[..., 1]
-    # radiometry on occupied cells, then dropout
-    occupied = occ > 0
-    inten = (inten * u(4, 0.8, 1.25)) ** jnp.exp(u(5, math.log(0.8), math.log(1.25)))
-    inten = inten + u(6, 0.0, 0.03) * jax.random.normal(ks[7], inten.shape, jnp.float32)
-    keep = occupied & (jax.random.uniform(ks[8], inten.shape) >= u(9, 0.0, 0.3))
-    inten = jnp.where(keep, jnp.clip(inten, 0.0, 1.0), 0.0)
-    return jnp.stack([inten, keep.astype(jnp.float32)], axis=-1), label
+    moved = _sample_nearest(stats, src_i, src_j, 0.0)
+    inten, count, z = moved[..., 0], moved[..., 1], moved[..., 2]
+    occupied = count > 0
+    # the sensor's response: a monotone curve a * I^g, a falloff (r / 30 m)^beta, saturation
+    gain = jnp.exp(u(4, *BEV_LOG_GAIN))
+    gamma = jnp.exp(u(5, *BEV_LOG_GAMMA))
+    rng = jnp.maximum(jnp.hypot(X, Y), 1.0) / 30.0
+    inten = gain * jnp.power(jnp.maximum(inten, 1e-6), gamma) * rng ** u(6, *BEV_FALLOFF)
+    sat = u(7, *BEV_SATURATION)
+    inten = jnp.where(jax.random.bernoulli(ks[8], BEV_SATURATION_P), jnp.minimum(inten, sat) / sat,
+                      inten)
+    inten = inten * jnp.exp(u(9, 0.0, BEV_LOG_NOISE) * jax.random.normal(ks[10], inten.shape))
+    inten = inten + u(11, 0.0, BEV_NOISE) * jax.random.normal(ks[12], inten.shape)
+    z = z + u(13, 0.0, BEV_Z_NOISE) * jax.random.normal(ks[14], z.shape)
+    # cell dropout: fewer frames, occlusion
+    keep = occupied & (jax.random.uniform(ks[15], inten.shape) >= u(16, 0.0, BEV_DROPOUT))
+    out = jnp.stack([jnp.clip(inten, 0.0, 1.0), count, z], axis=-1)
+    return jnp.where(keep[..., None], out, 0.0), label

@@ -10,6 +10,7 @@ import dataclasses
 import inspect
 import typing
 
+from irujax.bev import BEV_INPUTS, input_channels
 from irujax.models import ARCHITECTURES
 from irujax.types import GridSpec
 
@@ -111,7 +112,11 @@ class SegNetConfig:
     """
 
     model: str = "pidnet"  # unet | pidnet | vit_adapter
-    modality: str = "camera"  # camera (RGB, 3 channels) | bev (bev_image, 2 channels)
+    modality: str = "camera"  # camera (RGB, 3 channels) | bev (BEV grid, see bev_input)
+    # BEV network input (irujax.bev.BEV_INPUTS): "ring_contrast" (contrast against each range
+    # ring's asphalt, rank, occupancy, height; 4 channels) or "intensity" (mean intensity and
+    # occupancy, 2 channels: the input of networks trained before ring_contrast)
+    bev_input: str = "ring_contrast"
     unet: UNetSize = UNetSize()
     pidnet: PIDNetSize = PIDNetSize()
     vit_adapter: ViTAdapterSize = ViTAdapterSize()
@@ -139,6 +144,9 @@ class SegNetConfig:
                              f"got {self.model!r}")
         if self.modality not in ("camera", "bev"):
             raise ValueError(f"modality: expected camera or bev, got {self.modality!r}")
+        if self.bev_input not in BEV_INPUTS:
+            raise ValueError(f"bev_input: expected one of {', '.join(BEV_INPUTS)}, "
+                             f"got {self.bev_input!r}")
         for name in ("steps", "batch_size", "eval_every", "checkpoint_every", "keep_checkpoints",
                      "log_every"):
             if getattr(self, name) < 1:
@@ -153,7 +161,7 @@ class SegNetConfig:
 
     @property
     def in_channels(self) -> int:
-        return 3 if self.modality == "camera" else 2
+        return 3 if self.modality == "camera" else input_channels(self.bev_input)
 
     @property
     def sizes(self) -> dict:

@@ -3,7 +3,7 @@
 Sources (``DataConfig.source``):
 - ``"sim"``: ``irujax.sim.training.camera_samples(shard, count, size)`` (camera frames and
   their label images at ``size`` = (width, height)) and ``bev_samples(shard, count, grid,
-  frames)`` (``irujax.bev.bev_image`` of ``frames`` accumulated LiDAR frames and the label
+  frames)`` (``irujax.bev.cell_stats`` of ``frames`` accumulated LiDAR frames and the label
   raster on ``grid``), one call per shard; the simulator draws every scene from
   ``irujax.sim.suite.training_seed``. Scene seeds of the 7 benchmark intersections are refused
   (checked for every scene a shard uses, not assumed).
@@ -13,8 +13,9 @@ Sources (``DataConfig.source``):
 Every shard is cached as ``<cache>/<modality>-<source>-<digest>.npz``; the digest covers the
 shard, count, size / grid / frames and a fingerprint of the generator's source code (all of
 ``irujax/sim/*.py``), so a changed simulator never serves stale samples. Arrays: camera
-inputs (N, H, W, 3) uint8; BEV inputs (N, nx, ny, 2) float16 (intensity and occupancy;
-float16 keeps 3 decimals of [0, 1] and halves the memory); labels (N, H, W) uint8 class ids
+inputs (N, H, W, 3) uint8; BEV inputs (N, nx, ny, 3) float16, the per-cell statistics of
+``irujax.bev.cell_stats`` (mean intensity, point count clipped to 2048, mean height; the
+trainer computes the network's input from them after augmentation); labels (N, H, W) uint8 class ids
 (255 = ignored). With ``data.bev_ignore_empty`` the BEV labels of cells without a LiDAR return
 are set to 255 as the split loads (``observed_labels``; the cache keeps every label).
 
@@ -42,6 +43,7 @@ from train.losses import IGNORE
 log = logging.getLogger(__name__)
 
 SPLITS = ("train", "val")
+_MAX_STORED_COUNT = 2048  # BEV point counts are stored clipped here (float16 is exact below)
 
 
 class SampleArrays(NamedTuple):
@@ -107,8 +109,10 @@ def synthetic_camera_samples(seed: int, count: int, size: tuple[int, int]
 
 def synthetic_bev_samples(seed: int, count: int, grid: GridSpec, frames: int
                           ) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` (bev float32 (nx, ny, 2), label uint8 (nx, ny)) pairs: paint bright, asphalt
-    dark, occupancy falling with x like a roadside LiDAR's (more ``frames``, denser)."""
+    """``count`` (cell stats float32 (nx, ny, 3), label uint8 (nx, ny)) pairs in the layout of
+    ``irujax.bev.cell_stats`` (mean intensity, point count, mean height): paint bright,
+    asphalt dark, occupancy falling with x like a roadside LiDAR's (more ``frames``,
+    denser), a flat ground 1.7 m below the sensor."""
     rng = np.random.default_rng([seed, 11])
     bevs, labs = [], []
     for _ in range(count):
@@ -117,7 +121,9 @@ def synthetic_bev_samples(seed: int, count: int, grid: GridSpec, frames: int
         occ = rng.uniform(size=(grid.nx, grid.ny)) < p
         inten = np.where(lab > 0, 0.7, 0.15) + rng.normal(0.0, 0.05, lab.shape)
         inten = np.where(occ, np.clip(inten, 0.0, 1.0), 0.0)
-        bevs.append(np.stack([inten, occ], -1).astype(np.float32))
+        count = occ * rng.integers(1, frames + 1, lab.shape)
+        z = np.where(occ, -1.7 + rng.normal(0.0, 0.01, lab.shape), 0.0)
+        bevs.append(np.stack([inten, count, z], -1).astype(np.float32))
         labs.append(lab)
     return np.stack(bevs), np.stack(labs)
 
@@ -213,7 +219,7 @@ def _check(inputs: np.ndarray, labels: np.ndarray, cfg, shard: int) -> tuple[np.
     d = cfg.data
     hw = ((d.image_height, d.image_width) if cfg.modality == "camera"
           else (d.grid.nx, d.grid.ny))
-    c = 3 if cfg.modality == "camera" else 2
+    c = 3  # RGB, or irujax.bev.cell_stats (mean intensity, count, mean height)
     if inputs.shape[1:] != (*hw, c) or labels.shape[1:] != hw or len(inputs) != len(labels):
         raise RuntimeError(f"shard {shard}: generator returned inputs {inputs.shape} and labels "
                            f"{labels.shape}; expected (n, {hw[0]}, {hw[1]}, {c}) and "
@@ -227,7 +233,9 @@ def _check(inputs: np.ndarray, labels: np.ndarray, cfg, shard: int) -> tuple[np.
         if inputs.dtype != np.uint8:
             raise RuntimeError(f"shard {shard}: camera images must be uint8, got {inputs.dtype}")
         return inputs, labels.astype(np.uint8)
-    return np.asarray(inputs, np.float32).astype(np.float16), labels.astype(np.uint8)
+    stats = np.asarray(inputs, np.float32).copy()
+    stats[..., 1] = np.minimum(stats[..., 1], _MAX_STORED_COUNT)  # float16 counts exactly
+    return stats.astype(np.float16), labels.astype(np.uint8)
 
 
 def _shard_key(cfg, shard: int, count: int, code: str) -> str:
@@ -239,7 +247,7 @@ def _shard_key(cfg, shard: int, count: int, code: str) -> str:
                     supersample=d.camera_supersample)
     else:
         desc.update(grid=dataclasses.asdict(d.grid), frames=d.frames_of(shard),
-                    views=d.bev_views_per_scene)
+                    views=d.bev_views_per_scene, stored="cell_stats")
     digest = hashlib.sha1(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:16]
     return f"{cfg.modality}-{d.source}-{digest}"
 
@@ -349,8 +357,9 @@ def load_split(cfg, split: str, cache_dir: str | Path, *,
 
 
 def observed_labels(inputs: np.ndarray, labels: np.ndarray) -> np.ndarray:
-    """BEV labels with every cell that holds no LiDAR return (occupancy channel 0) ignored:
-    the mapping pipeline takes the BEV network's class only where there are returns."""
+    """BEV labels with every cell that holds no LiDAR return (``cell_stats`` count, channel 1,
+    zero) ignored: the mapping pipeline takes the BEV network's class only where there are
+    returns."""
     return np.where(np.asarray(inputs)[..., 1] > 0, labels, IGNORE).astype(np.uint8)
 
 

@@ -37,8 +37,8 @@ from flax import nnx
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from irujax import bev, models
 from irujax import config as cfglib
-from irujax import models
 from irujax.atomic import write_json, write_text
 from irujax.errors import ConfigError, OutputExistsError
 from irujax.models import normalize_camera
@@ -103,12 +103,13 @@ def prepare_batch(cfg: SegNetConfig, inputs, labels, key, *, train: bool):
         else:
             x01 = inputs.astype(jnp.float32) * (1.0 / 255.0)
         return normalize_camera(x01), labels
-    x = inputs.astype(jnp.float32)
+    stats = inputs.astype(jnp.float32)  # irujax.bev.cell_stats per sample
     if train and cfg.data.augment:
         keys = jax.random.split(key, inputs.shape[0])
-        x, labels = jax.vmap(functools.partial(augment.augment_bev, grid=cfg.data.grid))(
-            keys, x, labels)
-    return x, labels
+        stats, labels = jax.vmap(functools.partial(augment.augment_bev, grid=cfg.data.grid))(
+            keys, stats, labels)
+    to_input = functools.partial(bev.network_input, kind=cfg.bev_input, grid=cfg.data.grid)
+    return jax.vmap(to_input)(stats), labels
 
 
 @dataclasses.dataclass
@@ -481,7 +482,8 @@ def export_meta(cfg: SegNetConfig, *, step: int, wall_time_s: float, val: dict, 
         "grid": dataclasses.asdict(cfg.data.grid) if cfg.modality == "bev" else None,
         "stored_dtype": cfg.export_dtype,
         "preprocess": ("irujax.models.preprocess_camera" if cfg.modality == "camera"
-                       else "irujax.bev.bev_image"),
+                       else "irujax.bev.network_input"),
+        "bev_input": cfg.bev_input if cfg.modality == "bev" else None,
         "training": {
             "command": command,
             "seed": cfg.seed,
@@ -518,7 +520,10 @@ def model_card(meta: dict[str, Any]) -> str:
                f"`irujax.models.preprocess_camera`")
     else:
         g = meta["grid"]
-        inp = (f"`irujax.bev.bev_image` on a {g['nx']} x {g['ny']} grid of {g['cell']} m cells "
+        kind = meta.get("bev_input") or "intensity"
+        what = ("`irujax.bev.bev_image`" if kind == "intensity" else
+                f"`irujax.bev.network_input` ({kind!r}: `irujax.ring_contrast`)")
+        inp = (f"{what} on a {g['nx']} x {g['ny']} grid of {g['cell']} m cells "
                f"(x from {g['x_min']} m, y from {g['y_min']} m)")
     if d["source"] == "sim":
         frames = (f", BEV frames per sample {d['bev_frames']} by shard"

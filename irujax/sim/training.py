@@ -12,10 +12,9 @@ j // views_per_scene)``: calls with different seeds never share scenes (``count`
 - ``bev_samples``: ``frames`` consecutive LiDAR frames of a scene whose beam table follows,
   at random per scene, the paper's Table 5 density or the far sparser density measured on a
   real DAIR-V2X-C scan (``irujax.sim.lidar.DENSITY_PROFILES``), so that a BEV network sees
-  both; the *ground* returns are
-  gridded with ``irujax.bev.scatter_sum`` and turned into the BEV network input by
-  ``irujax.bev.bev_image`` (channel 0 mean intensity in [0, 1], 0 where empty; channel 1
-  occupancy); the label raster is the ground-truth paint of the three map classes, per cell
+  both; the ground returns (found by the pipeline's own RANSAC) are gridded into
+  ``irujax.bev.cell_stats`` (mean intensity, point count, mean height per cell), from which
+  the trainer computes the network's input; the label raster is the ground-truth paint of the three map classes, per cell
   the class covering at least half of the cell's area (the surface's box filter over the cell).
 
 Augmentations beyond the simulator's own randomisation (exposure, colour, blur, noise, JPEG
@@ -129,6 +128,38 @@ def _evaluate(xy, jac, tables):
     return _EVAL(xy, jac, tables)
 
 
+def lidar_cell_stats(renderer, frames: "range | list[int]", grid: GridSpec) -> np.ndarray:
+    """``irujax.bev.cell_stats`` of the ground returns of ``frames`` of a scene, the ground
+    found as the mapping pipeline finds it (``irujax.ground`` RANSAC with its default
+    parameters, per frame), so a network is trained on the input it will map with.
+
+    Returns:
+      (nx, ny, 3) float32: mean intensity, point count, mean height (see ``cell_stats``).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from irujax import bev, ground
+
+    global _GROUND
+    if "_GROUND" not in globals():
+        _GROUND = jax.jit(ground.fit_ground_plane_batch, static_argnames=("params",))
+    state = bev.init(grid, 1)
+    bucket = 16384
+    for f in frames:
+        pts, inten, _, _, _, _ = renderer.lidar_frame(f)
+        n = len(pts)
+        cap = max(bucket, -(-n // bucket) * bucket)
+        p = np.zeros((1, cap, 3), np.float32)
+        i = np.zeros((1, cap), np.float32)
+        v = np.zeros((1, cap), bool)
+        p[0, :n], i[0, :n], v[0, :n] = pts, inten, True
+        _, is_ground = _GROUND(jnp.asarray(p), jnp.asarray(v), params=ground.GroundParams())
+        state = bev.update(state, p, i, is_ground, np.full((1, cap), -1, np.int32), grid=grid,
+                           backend="jnp")
+    return np.asarray(bev.cell_stats(state.sum_intensity, state.count, state.sum_z))
+
+
 def bev_samples(
     seed: int,
     count: int,
@@ -147,18 +178,18 @@ def bev_samples(
       views_per_scene: samples per scene (consecutive windows of ``frames`` frames).
 
     Returns:
-      ``(bev (count, nx, ny, 2) float32, labels (count, nx, ny) uint8)``.
+      ``(stats (count, nx, ny, 3) float32, labels (count, nx, ny) uint8)``: per cell the
+      mean intensity, point count and mean height of the ground returns
+      (``lidar_cell_stats``; every BEV network input is computed from these by
+      ``irujax.bev.network_input``) and the label raster.
     """
-    import jax.numpy as jnp
-
-    from irujax import bev
     from irujax.sim.render import Renderer
     from irujax.sim.scene import SceneParams, make_scene
 
     _check(count)
     if frames < 1 or views_per_scene < 1:
         raise ValueError("frames and views_per_scene must be >= 1")
-    out = np.zeros((count, grid.nx, grid.ny, 2), np.float32)
+    out = np.zeros((count, grid.nx, grid.ny, 3), np.float32)
     labels = np.zeros((count, grid.nx, grid.ny), np.uint8)
     renderer = label = None
     for j in range(count):
@@ -170,12 +201,6 @@ def bev_samples(
                                params=SceneParams(lidar_profile=profile))
             renderer = Renderer(scene)
             label = bev_label_raster(scene, grid)
-        s = jnp.zeros(grid.shape, jnp.float32)
-        n = jnp.zeros(grid.shape, jnp.int32)
-        for f in range(v * frames, (v + 1) * frames):
-            pts, inten, _, ground, _, _ = renderer.lidar_frame(f)
-            ds, dn = bev.scatter_sum(pts, inten, ground, grid=grid)
-            s, n = s + ds, n + dn
-        out[j] = np.asarray(bev.bev_image(s, n))
+        out[j] = lidar_cell_stats(renderer, range(v * frames, (v + 1) * frames), grid)
         labels[j] = label
     return out, labels

@@ -102,7 +102,10 @@ def test_shipped_defaults_load_if_present():
             continue
         model, meta = models.load_default(branch)
         assert meta["modality"] == branch
-        assert meta["in_channels"] == (3 if branch == "camera" else 2)
+        from irujax import bev
+
+        kind = meta.get("bev_input") or "intensity"
+        assert meta["in_channels"] == (3 if branch == "camera" else bev.input_channels(kind))
 
 
 def test_preprocess_camera_matches_numpy(rng):

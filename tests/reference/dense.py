@@ -292,3 +292,63 @@ def pair_distance_margin(points, valid, eps):
         return np.inf
     d = np.linalg.norm(p[hi[:, 0]] - p[hi[:, 1]], axis=1)
     return float(np.min(np.abs(d - eps)))
+
+
+# --------------------------------------------------------------------------------------------
+# Ring-contrast BEV input
+# --------------------------------------------------------------------------------------------
+
+
+def ring_contrast_features(mean_intensity, occupied, mean_z, x_centres, y_centres, *,
+                           ring_width, bins, floor, min_cells, spread, contrast_range,
+                           contrast_scale, height_scale, trims):
+    """float64 loops over rings: ``irujax.ring_contrast``'s definition, stated plainly."""
+    mean = np.asarray(mean_intensity, np.float64)
+    occ = np.asarray(occupied, bool)
+    z = np.asarray(mean_z, np.float64)
+    X, Y = np.meshgrid(np.asarray(x_centres, np.float64), np.asarray(y_centres, np.float64),
+                       indexing="ij")
+    ring = np.floor(np.hypot(X, Y) / ring_width).astype(int)
+    num_rings = ring.max() + 1
+    log_min = np.log(floor)
+    width = -log_min / bins
+    L = np.log(np.clip(mean, floor, 1.0))
+    b = np.clip(np.floor((L - log_min) / width), 0, bins - 1).astype(int)
+    hist = np.zeros((num_rings, bins))
+    for r in range(num_rings):
+        m = occ & (ring == r)
+        hist[r] = np.bincount(b[m], minlength=bins)
+    level = np.zeros(num_rings)
+    chosen = np.zeros_like(hist)
+    for r in range(num_rings):
+        for k in spread:
+            h = hist[max(0, r - k): r + k + 1].sum(axis=0)
+            if h.sum() >= min_cells:
+                break
+        chosen[r] = h
+        total = h.sum()
+        cdf = np.cumsum(h)
+        mbin = int(np.argmax(cdf >= total / 2)) if total > 0 else 0
+        below = cdf[mbin - 1] if mbin > 0 else 0.0
+        frac = np.clip((total / 2 - below) / max(h[mbin], 1e-9), 0, 1)
+        level[r] = log_min + (mbin + frac) * width
+    out = np.zeros(mean.shape + (4,))
+    # trimmed least-squares plane z = a x + b y + c over occupied cells
+    z0 = z[occ].mean() if occ.any() else 0.0
+
+    def fit(keep):
+        A = np.c_[X[keep], Y[keep], np.ones(keep.sum())]
+        coef = np.linalg.lstsq(A, z[keep] - z0, rcond=None)[0]
+        return (z - z0) - (coef[0] * X + coef[1] * Y + coef[2])
+
+    res = fit(occ)
+    for t in trims:
+        res = fit(occ & (np.abs(res) <= t))
+    for i, j in zip(*np.nonzero(occ)):
+        r, bb = ring[i, j], b[i, j]
+        h = chosen[r]
+        total = h.sum()
+        rank = (h[:bb].sum() + 0.5 * h[bb]) / total
+        c = np.clip(L[i, j] - level[r], *contrast_range) / contrast_scale
+        out[i, j] = [c, rank, 1.0, np.clip(res[i, j] / height_scale, -1, 1)]
+    return out

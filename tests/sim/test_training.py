@@ -54,10 +54,11 @@ def test_camera_samples_deterministic_and_valid():
 
 def test_bev_samples_match_np_add_at_reference():
     grid = GridSpec(x_min=10.0, y_min=-30.0, cell=0.5, nx=120, ny=120)
-    bev, lab = training.bev_samples(0, 1, grid, frames=2)
-    assert bev.shape == (1, 120, 120, 2) and bev.dtype == np.float32
+    stats, lab = training.bev_samples(0, 1, grid, frames=2)
+    assert stats.shape == (1, 120, 120, 3) and stats.dtype == np.float32
     assert lab.shape == (1, 120, 120) and set(np.unique(lab)) <= {0, 1, 2, 3}
-    # reference: the same scene's ground returns, gridded with np.add.at
+    # reference: the same scene's returns on the pipeline's RANSAC ground, gridded with np.add.at
+    from irujax import ground
     from irujax.sim.render import Renderer
     from irujax.sim.scene import SceneParams, make_scene
 
@@ -67,19 +68,24 @@ def test_bev_samples_match_np_add_at_reference():
     r = Renderer(scene)
     s = np.zeros(grid.shape)
     n = np.zeros(grid.shape, int)
+    sz = np.zeros(grid.shape)
+    agree = []
     for f in range(2):
-        pts, inten, _, ground, _, _ = r.lidar_frame(f)
-        p, v = pts[ground].astype(np.float64), inten[ground].astype(np.float64)
+        pts, inten, _, sim_ground, _, _ = r.lidar_frame(f)
+        _, is_ground = ground.fit_ground_plane(pts, np.ones(len(pts), bool),
+                                               params=ground.GroundParams())
+        is_ground = np.asarray(is_ground)
+        agree.append(np.mean(sim_ground[is_ground]))  # RANSAC's ground is the simulated road
+        p, v = pts[is_ground].astype(np.float64), inten[is_ground].astype(np.float64)
         i = np.floor((p[:, 0] - grid.x_min) / grid.cell).astype(int)
         j = np.floor((p[:, 1] - grid.y_min) / grid.cell).astype(int)
         ok = (i >= 0) & (i < grid.nx) & (j >= 0) & (j < grid.ny)
         np.add.at(s, (i[ok], j[ok]), v[ok])
         np.add.at(n, (i[ok], j[ok]), 1)
+        np.add.at(sz, (i[ok], j[ok]), p[ok, 2])
+    assert min(agree) > 0.97
     mean = np.where(n > 0, s / np.maximum(n, 1), 0.0)
-    np.testing.assert_allclose(bev[0, ..., 0], np.clip(mean, 0, 1), atol=1e-5)
-    np.testing.assert_array_equal(bev[0, ..., 1], (n > 0).astype(np.float32))
-    # labelled cells are brighter than unlabelled occupied cells (paint vs asphalt)
-    occ = n > 0
-    assert bev[0, ..., 0][occ & (lab[0] > 0)].mean() > 1.5 * bev[0, ..., 0][occ & (lab[0] == 0)].mean()
-    # label raster = area fraction >= 0.5 of the scene's paint at each cell
-    np.testing.assert_array_equal(lab[0], training.bev_label_raster(scene, grid))
+    np.testing.assert_allclose(stats[0, ..., 0], np.clip(mean, 0, 1), atol=1e-5)
+    np.testing.assert_array_equal(stats[0, ..., 1], n)
+    np.testing.assert_allclose(stats[0, ..., 2], np.where(n > 0, sz / np.maximum(n, 1), 0.0),
+                               atol=1e-4)

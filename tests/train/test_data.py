@@ -46,8 +46,8 @@ def test_synthetic_samples_are_deterministic_and_labelled():
     assert set(np.unique(a[1])) <= {0, 1, 2, 3} and len(np.unique(a[1])) >= 3
     g = GridSpec(nx=20, ny=30, cell=1.0)
     bev, lab = data.synthetic_bev_samples(0, 2, g, 5)
-    assert bev.shape == (2, 20, 30, 2) and lab.shape == (2, 20, 30)
-    assert np.all(bev[..., 0][bev[..., 1] == 0] == 0)  # no intensity without points
+    assert bev.shape == (2, 20, 30, 3) and lab.shape == (2, 20, 30)  # irujax.bev.cell_stats
+    assert np.all(bev[bev[..., 1] == 0] == 0)  # no intensity and no height without points
 
 
 def test_split_is_cached_per_scene(tmp_path, monkeypatch):
@@ -200,10 +200,14 @@ def test_bev_augmentation_keeps_points_and_labels_together():
     f = jax.jit(lambda k, b, y: augment.augment_bev(k, b, y, grid=g))
     x, y = (np.asarray(t) for t in f(jax.random.key(0), jnp.asarray(bev[0]),
                                       jnp.asarray(lab[0].astype(np.int32))))
-    assert set(np.unique(x[..., 1])) <= {0.0, 1.0}
-    assert np.all(x[..., 0][x[..., 1] == 0] == 0)  # empty cells have no intensity
-    assert x[..., 1].sum() <= bev[0, ..., 1].sum() + 60  # resampling + dropout add no points
-    assert x.min() >= 0 and x.max() <= 1
+    # channels: mean intensity, count, mean height (irujax.bev.cell_stats)
+    empty = x[..., 1] == 0
+    assert np.all(x[empty] == 0)  # empty cells have no intensity and no height
+    # resampling moves cells and dropout empties some: no new counts appear
+    assert set(np.unique(x[..., 1])) <= set(np.unique(bev[0, ..., 1]))
+    assert (~empty).sum() <= (bev[0, ..., 1] > 0).sum() + 60
+    assert x[..., 0].min() >= 0 and x[..., 0].max() <= 1
+    np.testing.assert_allclose(x[..., 2][~empty], -1.7, atol=0.2)  # heights stay heights
     assert set(np.unique(y)) <= {0, 1, 2, 3, 255}
     again = np.asarray(f(jax.random.key(0), jnp.asarray(bev[0]),
                          jnp.asarray(lab[0].astype(np.int32)))[0])
