@@ -29,6 +29,7 @@ import inspect
 import io
 import json
 import logging
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -252,13 +253,53 @@ def _shard_key(cfg, shard: int, count: int, code: str) -> str:
     return f"{cfg.modality}-{d.source}-{digest}"
 
 
-def _write_shard(cfg, shard: int, count: int, path: Path) -> None:
-    """Generates shard ``shard`` (``count`` samples) and writes it to ``path`` atomically."""
-    gen, _ = _generator(cfg)
-    x, y = _check(*gen(shard, count), cfg, shard)
-    buf = io.BytesIO()
-    np.savez(buf, inputs=x, labels=y)
-    write_bytes(path, buf.getvalue())
+def _write_shard(cfg, shard: int, count: int, path: Path) -> bool:
+    """Generates shard ``shard`` (``count`` samples) and writes it to ``path`` atomically,
+    unless another process has claimed it (returns False then; see ``_claim``)."""
+    if path.is_file():
+        return True
+    claim = _claim(path)
+    if claim is None:
+        return False
+    try:
+        gen, _ = _generator(cfg)
+        x, y = _check(*gen(shard, count), cfg, shard)
+        buf = io.BytesIO()
+        np.savez(buf, inputs=x, labels=y)
+        write_bytes(path, buf.getvalue())
+    finally:
+        claim.unlink(missing_ok=True)
+    return True
+
+
+def _claim(path: Path) -> "Path | None":
+    """Claims the generation of the shard at ``path`` for this process: creates
+    ``<path>.claim`` exclusively (several generators sharing a cache directory, on one host
+    or a shared disk, then never generate the same shard twice). None when another process
+    holds the claim."""
+    import os
+
+    claim = path.with_name(path.name + ".claim")
+    try:
+        fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        return None
+    os.close(fd)
+    return claim
+
+
+def _wait_for(cfg, shard: int, count: int, path: Path, timeout_s: float = 3600.0) -> None:
+    """Waits for a shard another process claimed; generates it here if that claim goes away
+    without the shard appearing (the other process failed or was stopped)."""
+    t0 = time.monotonic()
+    while not path.is_file():
+        if not path.with_name(path.name + ".claim").exists() and _write_shard(cfg, shard,
+                                                                             count, path):
+            return
+        if time.monotonic() - t0 > timeout_s:
+            raise RuntimeError(f"shard {shard}: claimed by another process and not written "
+                               f"within {timeout_s:.0f} s ({path}.claim)")
+        time.sleep(1.0)
 
 
 def _worker_init() -> None:
@@ -279,48 +320,47 @@ def _worker_init() -> None:
 def _generate_missing(cfg, missing: list[tuple[int, Path]], count: int,
                       done: Callable[[], None]) -> None:
     """Writes the shards of ``missing`` ((shard, path) pairs), ``cfg.data.workers`` at once
-    in spawned processes (or here, when one worker or one shard)."""
+    in spawned processes (or here, when one worker or one shard). Shards that another process
+    sharing the cache directory has claimed are waited for instead."""
     workers = min(cfg.data.workers, len(missing))
+    deferred = []
     if workers <= 1:
         for shard, path in missing:
             log.info("generating %s shard %d (%d samples)", cfg.modality, shard, count)
-            _write_shard(cfg, shard, count, path)
-            done()
-        return
-    import concurrent.futures
-    import multiprocessing
-
-    log.info("generating %d %s shards in %d processes", len(missing), cfg.modality, workers)
-    ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds JAX threads
-    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx,
-                                                initializer=_worker_init) as pool:
-        futures = {pool.submit(_write_shard, cfg, shard, count, path): shard
-                   for shard, path in missing}
-        try:
-            for f in concurrent.futures.as_completed(futures):
-                f.result()  # a failed shard raises here, as it would in this process
+            if _write_shard(cfg, shard, count, path):
                 done()
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+            else:
+                deferred.append((shard, path))
+    else:
+        import concurrent.futures
+        import multiprocessing
+
+        log.info("generating %d %s shards in %d processes", len(missing), cfg.modality, workers)
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds JAX threads
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx,
+                                                    initializer=_worker_init) as pool:
+            futures = {pool.submit(_write_shard, cfg, shard, count, path): (shard, path)
+                       for shard, path in missing}
+            try:
+                for f in concurrent.futures.as_completed(futures):
+                    if f.result():  # a failed shard raises here, as it would in this process
+                        done()
+                    else:
+                        deferred.append(futures[f])
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+    for shard, path in deferred:
+        log.info("waiting for %s shard %d (claimed by another process)", cfg.modality, shard)
+        _wait_for(cfg, shard, count, path)
+        done()
 
 
-def load_split(cfg, split: str, cache_dir: str | Path, *,
-               progress: Callable[[int, int], None] | None = None) -> SampleArrays:
-    """All samples of ``split`` ("train" / "val"), generated once per shard and cached.
-
-    Missing shards are generated first (``cfg.data.workers`` processes at once; every shard
-    is a pure function of the config and its index, so the cache is the same however many
-    worker processes wrote it), then all shards are read in order.
-
-    Args:
-      cfg: the ``SegNetConfig``.
-      split: "train" or "val".
-      cache_dir: where shard npz files live.
-      progress: called ``progress(done_shards, total_shards)`` after each shard generated
-        or read.
-    """
+def _prepare(cfg, split: str, cache_dir: str | Path,
+             progress: Callable[[int, int], None] | None):
+    """Generates the missing shards of ``split``; returns their paths, the generated ones and
+    the progress tick for the shards still to be read."""
     if split not in SPLITS:
         raise ValueError(f"split: expected one of {SPLITS}, got {split!r}")
     count = cfg.data.samples_per_shard if split == "train" else cfg.data.val_samples_per_shard
@@ -342,7 +382,34 @@ def load_split(cfg, split: str, cache_dir: str | Path, *,
             for shard, _ in missing:  # refuse a benchmark scene before any work starts
                 shard_scene_seeds(cfg, shard, count)
         _generate_missing(cfg, missing, count, tick)
-    generated = {path for _, path in missing}
+    return paths, {path for _, path in missing}, tick
+
+
+def prepare_split(cfg, split: str, cache_dir: str | Path, *,
+                  progress: Callable[[int, int], None] | None = None) -> list[Path]:
+    """Generates the missing shards of ``split`` into ``cache_dir`` without loading them
+    (``python -m train.segnet --data-only``: samples made ahead of training, by several
+    processes or hosts sharing the directory); returns the shard paths."""
+    paths, _, _ = _prepare(cfg, split, cache_dir, progress)
+    return paths
+
+
+def load_split(cfg, split: str, cache_dir: str | Path, *,
+               progress: Callable[[int, int], None] | None = None) -> SampleArrays:
+    """All samples of ``split`` ("train" / "val"), generated once per shard and cached.
+
+    Missing shards are generated first (``cfg.data.workers`` processes at once; every shard
+    is a pure function of the config and its index, so the cache is the same however many
+    worker processes wrote it), then all shards are read in order.
+
+    Args:
+      cfg: the ``SegNetConfig``.
+      split: "train" or "val".
+      cache_dir: where shard npz files live.
+      progress: called ``progress(done_shards, total_shards)`` after each shard generated
+        or read.
+    """
+    paths, generated, tick = _prepare(cfg, split, cache_dir, progress)
     ins, labs = [], []
     for path in paths:
         with np.load(path) as z:

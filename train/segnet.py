@@ -10,6 +10,8 @@ Examples:
       --set data.image_height=512 --set lr=3e-4 --workdir runs/unet512
   # continue an interrupted run (same result as if it had not stopped)
   python -m train.segnet --workdir runs/camera --resume
+  # make the samples ahead of training (several such processes may share one cache)
+  python -m train.segnet --config train/configs/bev_default.py --workdir runs/bev --data-only
 
 Precedence: the config file's ``get_config()`` (or the defaults), then --model / --modality /
 --steps / --batch-size / --seed, then each --set in order. With --resume and no other
@@ -56,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="finish within this wall time: the step count is lowered to what fits "
                         "(measured after the data is loaded; the schedule follows it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--data-only", action="store_true",
+                   help="generate the missing training and validation samples into the cache "
+                        "and exit (processes sharing a cache directory split the shards)")
     return p
 
 
@@ -138,6 +143,15 @@ def main(argv: list[str] | None = None) -> int:
         def on_data(split, done, total):
             logging.getLogger(PROG).info("%s samples: shard %d/%d", split, done, total)
 
+        if args.data_only:
+            from train import data
+
+            cache = cfg.data.cache_dir or str(Path(args.workdir) / "cache")
+            for split in data.SPLITS:
+                paths = data.prepare_split(cfg, split, cache,
+                                           progress=lambda d, t, s=split: on_data(s, d, t))
+                print(f"{split}: {len(paths)} shards in {cache}")
+            return 0
         command = " ".join([PROG, *(shlex.quote(a) for a in argv)])
         summary = train_and_evaluate(cfg, args.workdir, resume=args.resume,
                                      stop_at=args.stop_at, time_limit_s=args.time_limit,

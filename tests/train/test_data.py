@@ -105,6 +105,55 @@ def test_worker_processes_write_the_same_cache_as_one_process(tmp_path):
         DataConfig(workers=0)
 
 
+def test_claimed_shards_are_waited_for_not_generated_twice(tmp_path, monkeypatch):
+    """Generators sharing a cache split its shards: a shard another process has claimed is
+    not generated here but waited for; a claim that disappears without its shard (the other
+    process failed) is taken over."""
+    import threading
+
+    cfg = _cfg(train_shards=2)
+    reference = data.load_split(cfg, "train", tmp_path / "ref")
+    names = sorted(p.name for p in (tmp_path / "ref").glob("*.npz"))
+    cache = tmp_path / "shared"
+    cache.mkdir()
+    calls = []
+    real = data._generator
+
+    def counting(cfg_):
+        fn, code = real(cfg_)
+        return (lambda shard, n: (calls.append(shard), fn(shard, n))[1]), code
+
+    monkeypatch.setattr(data, "_generator", counting)
+    paths = data.prepare_split(dataclasses.replace(cfg, data=dataclasses.replace(
+        cfg.data, train_shards=1)), "train", tmp_path / "probe")  # shard 0's cache name
+    claimed = cache / paths[0].name
+    claim = cache / (claimed.name + ".claim")
+    claim.touch()  # "another process" is generating shard 0
+
+    def other_process_finishes():
+        claimed.write_bytes(paths[0].read_bytes())
+        claim.unlink()
+
+    calls.clear()
+    timer = threading.Timer(1.5, other_process_finishes)
+    timer.start()
+    got = data.load_split(cfg, "train", cache)
+    timer.join()
+    assert calls == [1]  # shard 0 came from the other process
+    assert sorted(p.name for p in cache.glob("*.npz")) == names
+    assert not list(cache.glob("*.claim"))
+    np.testing.assert_array_equal(got.inputs, reference.inputs)
+    # a stale claim without its shard: taken over once the claim is gone
+    for p in cache.glob("*.npz"):
+        p.unlink()
+    claim.touch()
+    calls.clear()
+    threading.Timer(1.0, claim.unlink).start()
+    data.prepare_split(cfg, "train", cache)
+    assert sorted(calls) == [0, 1]
+    assert sorted(p.name for p in cache.glob("*.npz")) == names
+
+
 def test_validation_shards_are_held_out():
     cfg = _cfg()
     assert not set(data.shards(cfg, "train")) & set(data.shards(cfg, "val"))
