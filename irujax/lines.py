@@ -449,6 +449,12 @@ class JoinLimits:
       tangent_length: arc length over which end tangents are averaged, metres.
       min_directed_length: a piece shorter than this has no reliable direction; its own
         tangent is not tested, only the other piece's (two such pieces are never linked).
+      long_gap: ends farther apart than ``max_gap`` but at most this far are linked when both
+        pieces are directed and *strictly* in line (a dashed divider whose dashes are missed
+        over a queued vehicle or at range): ``long_max_angle_deg`` and ``long_max_lateral``
+        instead of the looser limits. 0 turns this off.
+      long_max_angle_deg: angle limit of such a link, degrees.
+      long_max_lateral: lateral-offset limit of such a link, metres.
     """
 
     max_gap: float = 8.0
@@ -458,6 +464,9 @@ class JoinLimits:
     touch_angle_deg: float = 45.0
     tangent_length: float = 2.0
     min_directed_length: float = 0.6
+    long_gap: float = 0.0
+    long_max_angle_deg: float = 3.0
+    long_max_lateral: float = 0.3
 
 
 def _find(parent: list[int], i: int) -> int:
@@ -477,12 +486,14 @@ def join_collinear(pieces: "list[np.ndarray]", limits: JoinLimits) -> list[list[
     - ``g <= touch_distance``: linked if ``angle(u, -v) <= touch_angle_deg`` and the other
       end lies neither more than ``touch_distance / 2`` beside the end tangent nor more than
       that behind the end;
-    - otherwise ``g <= max_gap``, ``angle(u, c) <= max_angle``, ``angle(-v, c) <= max_angle``
+    - ``g <= max_gap``: ``angle(u, c) <= max_angle``, ``angle(-v, c) <= max_angle``
       (so the tangents turn by at most twice that: a dashed curve of radius R turns by
       ``(dash + gap) / R`` from dash to dash, while each tangent meets the gap at about half
       of it), and the lateral offsets ``|u x c|`` and ``|v x c|`` are at most ``max_lateral``
       (tests of an undirected piece's own tangent are skipped; two undirected pieces are never
-      linked).
+      linked);
+    - ``max_gap < g <= long_gap``: both pieces directed, both angles within
+      ``long_max_angle_deg`` and both lateral offsets within ``long_max_lateral``.
 
     Candidates are accepted greedily in order of increasing gap (ties: lateral offset, then
     piece index), skipping those whose ends are taken or that would close a cycle. The result
@@ -517,7 +528,8 @@ def join_collinear(pieces: "list[np.ndarray]", limits: JoinLimits) -> list[list[
     pos = ends_pos.reshape(2 * m, 2)
     tan = ends_dir.reshape(2 * m, 2)
     piece = np.repeat(np.arange(m), 2)
-    pairs = cKDTree(pos).query_pairs(limits.max_gap, output_type="ndarray")
+    reach = max(limits.max_gap, limits.long_gap)
+    pairs = cKDTree(pos).query_pairs(reach, output_type="ndarray")
     pairs = pairs[piece[pairs[:, 0]] != piece[pairs[:, 1]]]
     ia, ib = pairs[:, 0], pairs[:, 1]
     da, db = directed[piece[ia]], directed[piece[ib]]
@@ -546,7 +558,15 @@ def join_collinear(pieces: "list[np.ndarray]", limits: JoinLimits) -> list[list[
     ch = c / np.maximum(g, 1e-12)[:, None]
     ok_a = ~da | ((np.einsum("ij,ij->i", u, ch) >= cos_max) & (lat_a <= limits.max_lateral))
     ok_b = ~db | ((np.einsum("ij,ij->i", -v, ch) >= cos_max) & (lat_b <= limits.max_lateral))
-    ok_gap = ~touch & (da | db) & ok_a & ok_b
+    ok_gap = ~touch & (da | db) & ok_a & ok_b & (g <= limits.max_gap)
+    if limits.long_gap > limits.max_gap:
+        cos_long = math.cos(math.radians(limits.long_max_angle_deg))
+        ok_long = (
+            (g > limits.max_gap) & both
+            & (np.einsum("ij,ij->i", u, ch) >= cos_long) & (np.einsum("ij,ij->i", -v, ch) >= cos_long)
+            & (lat_a <= limits.long_max_lateral) & (lat_b <= limits.long_max_lateral)
+        )  # fmt: skip
+        ok_gap = ok_gap | ok_long
     lateral = np.where(touch, 0.0, np.maximum(np.where(da, lat_a, 0.0), np.where(db, lat_b, 0.0)))
     sel = ok_touch | ok_gap
     # Greedy order: gap, lateral offset, then the (smaller) end index for determinism.

@@ -30,11 +30,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from irujax import bev, cluster, fusion, ground, outliers, project, vectorize
+from irujax import bev, cluster, fusion, ground, outliers, project, ring_contrast, structure
+from irujax import vectorize
 from irujax.cluster import ClusterParams
 from irujax.ground import GroundParams
 from irujax.outliers import OutlierParams
 from irujax.project import ProjectParams
+from irujax.structure import StructureParams
 from irujax.vectorize import VectorizeParams
 from irujax.config import to_dict
 from irujax.errors import ConfigError
@@ -128,6 +130,7 @@ class PipelineConfig:
       min_labelled_capacity: smallest per-class capacity of the labelled-point program.
       grid: the BEV grid (cells, bounds).
       ground, project, camera, lidar, outliers, cluster, vectorize: stage parameters.
+      structure: the road-structure checks of vectorization (``irujax.structure``).
       ipm_ground_z: height of the ground plane in the sensor frame, metres, assumed when a
         sequence has no point clouds and the camera maps alone by inverse perspective mapping
         (DAIR-V2X's virtual-LiDAR ground is about 1.7 m below the origin).
@@ -149,6 +152,7 @@ class PipelineConfig:
     outliers: OutlierParams = OutlierParams()
     cluster: ClusterParams = ClusterParams()
     vectorize: VectorizeParams = VectorizeParams()
+    structure: StructureParams = StructureParams()
     ipm_ground_z: float = -1.7
     accumulate_backend: str = "auto"
 
@@ -436,6 +440,8 @@ class CellLabels(NamedTuple):
       support: (3, nx, ny) float32 evidence per map class (camera votes + 1 for a LiDAR label).
       centroid: (nx, ny, 3) float32 mean position of the ground points of each cell.
       counts: (3,) int32 number of selected cells per map class.
+      height: (nx, ny) float32 ground height above the fitted plane, metres, 0 where empty
+        (``irujax.ring_contrast.ground_residual``; kerbs for ``irujax.structure``).
     """
 
     bev_image: Float[Array, "nx ny 2"]
@@ -445,6 +451,7 @@ class CellLabels(NamedTuple):
     support: Float[Array, "3 nx ny"]
     centroid: Float[Array, "nx ny 3"]
     counts: Int[Array, " 3"]
+    height: Float[Array, "nx ny"]
 
 
 def camera_cell_classes(votes: Int[Array | np.ndarray, "nx ny c"], params: CameraParams) -> Int[Array, "nx ny"]:
@@ -517,7 +524,8 @@ def fuse_stage(
     support = jnp.where(cam_c, votes, 0.0) + lid_c.astype(jnp.float32)
     centroid, _ = bev.cell_centroids(state, grid=cfg.grid)
     counts = jnp.sum(selected, axis=(1, 2), dtype=jnp.int32)
-    return CellLabels(image, cam, lid, selected, support, centroid, counts)
+    height = ring_contrast.ground_residual(centroid[..., 2], occupied, grid=cfg.grid)
+    return CellLabels(image, cam, lid, selected, support, centroid, counts, height)
 
 
 def finish(
@@ -604,8 +612,15 @@ def labelled_capacity(counts: np.ndarray, cfg: PipelineConfig) -> int:
 # --------------------------------------------------------------------------------------------
 
 
+def observation(labels: CellLabels, grid: GridSpec) -> structure.Observation:
+    """What the LiDAR observed on the grid, on the host (for ``irujax.structure``)."""
+    occupied, height = jax.device_get((labels.bev_image[..., 1] > 0, labels.height))
+    return structure.Observation(grid, np.asarray(occupied), np.asarray(height))
+
+
 def _vectorize_points(
-    lp: LabelledPoints, *, cfg: PipelineConfig, source: str, frames_used: int
+    lp: LabelledPoints, *, cfg: PipelineConfig, source: str, frames_used: int,
+    obs: structure.Observation | None = None,
 ) -> VectorMap:
     pts, val, sup, lab = (np.asarray(a) for a in jax.device_get(tuple(lp)))
     xy, cls, support, clusters = [], [], [], []
@@ -628,6 +643,8 @@ def _vectorize_points(
         source=source,
         frames_used=frames_used,
         frame=FRAME_LIDAR,
+        structure=cfg.structure,
+        observation=obs,
     )
 
 
@@ -722,6 +739,7 @@ def map_chunks(
         timer.mark(labels)
     counts_host = np.asarray(labels.counts)
     capacity = labelled_capacity(counts_host, cfg)
+    obs = None if ipm else observation(labels, cfg.grid)  # IPM: no LiDAR observation
     if cfg.fusion_method == "vectors" and cfg.modality == "fusion":
         maps = []
         for branch in ("camera", "lidar"):
@@ -729,7 +747,8 @@ def map_chunks(
                 lp = denoise_and_cluster_jit(_branch_labels(labels, branch), capacity=capacity, cfg=cfg)
                 timer.mark(lp)
             with timer.stage("vectorize"):
-                maps.append(_vectorize_points(lp, cfg=cfg, source=branch, frames_used=frames))
+                maps.append(_vectorize_points(lp, cfg=cfg, source=branch, frames_used=frames,
+                                              obs=obs))
         with timer.stage("vectorize"):
             vmap = fusion.merge_maps(maps[0], maps[1])
     else:
@@ -738,7 +757,7 @@ def map_chunks(
             timer.mark(lp)
         source = "ipm" if ipm else cfg.modality
         with timer.stage("vectorize"):
-            vmap = _vectorize_points(lp, cfg=cfg, source=source, frames_used=frames)
+            vmap = _vectorize_points(lp, cfg=cfg, source=source, frames_used=frames, obs=obs)
     meta = dict(meta or {})
     meta.update(
         modality=cfg.modality,

@@ -104,7 +104,8 @@ def staged_run(chunks, cfg: pipeline.PipelineConfig, nets: Networks, *, out_dir:
     lp = pipeline.LabelledPoints(pts, keep, support, lab)
     frames = sum(real for _, real in chunks)
     t = time.perf_counter()
-    vmap = pipeline._vectorize_points(lp, cfg=cfg, source=cfg.modality, frames_used=frames)
+    vmap = pipeline._vectorize_points(lp, cfg=cfg, source=cfg.modality, frames_used=frames,
+                                      obs=pipeline.observation(labels, cfg.grid))
     secs["vectorization"] = time.perf_counter() - t
     t = time.perf_counter()
     export.write_geojson(out_dir / "map.geojson", vmap)

@@ -260,6 +260,13 @@ def counter_clockwise(poly: shapely.Polygon) -> shapely.Polygon:
     return shapely.Polygon(coords if poly.exterior.is_ccw else coords[::-1])
 
 
+def polygon_ring(poly: shapely.Polygon, simplify_tolerance: float = 0.0) -> np.ndarray | None:
+    """The open counter-clockwise (P, 2) exterior ring of ``poly`` (holes dropped), simplified
+    by Douglas-Peucker with ``simplify_tolerance`` from its vertex farthest from the centroid;
+    None when nothing of at least 3 vertices and positive area is left."""
+    return _outline(shapely.Polygon(poly.exterior), 0.0, simplify_tolerance)
+
+
 def ring_polygon(ring: ArrayIn) -> shapely.Polygon:
     """The shapely Polygon of an open (P, 2) ring (first vertex not repeated)."""
     r = _as_points(ring)

@@ -76,6 +76,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from irujax import lines, shapes
+from irujax import structure as structure_lib
 from irujax.types import CLASS_NAMES, SOURCES, MapClass, MapElement, VectorMap
 
 ArrayIn = ArrayLike | Sequence[Any] | float | int
@@ -111,6 +112,11 @@ class VectorizeParams:
         with 4 m gaps; about 2 m of slack for dash ends lost at range).
       divider_join_max_lateral: largest lateral offset of a joined dash, metres.
       divider_join_max_angle_deg: largest angle between dash tangents and the gap, degrees.
+      divider_join_long_gap: longest gap bridged between dashes that are strictly in line
+        (``lines.JoinLimits.long_gap``: dashes missed over a queued vehicle or at range),
+        metres; 0 turns it off.
+      divider_join_long_max_angle_deg: angle limit of such a link, degrees.
+      divider_join_long_max_lateral: lateral-offset limit of such a link, metres.
       dash_min_gap: pieces of a chain closer than this are one stroke, metres.
       dash_max_length: strokes up to this long are dashes (2, 4 or 6 m), longer ones solid
         runs; a chain is split where two or more consecutive dashes meet a solid run (the
@@ -158,6 +164,9 @@ class VectorizeParams:
     divider_join_max_gap: float = 8.0
     divider_join_max_lateral: float = 1.0
     divider_join_max_angle_deg: float = 15.0
+    divider_join_long_gap: float = 20.0
+    divider_join_long_max_angle_deg: float = 3.0
+    divider_join_long_max_lateral: float = 0.3
     dash_min_gap: float = 1.0
     dash_max_length: float = 6.5
     parallel_valley_ratio: float = 0.25
@@ -193,6 +202,8 @@ class VectorizeParams:
                 raise ValueError(f"VectorizeParams.{name} must be a finite number > 0, got {v!r}")
         nonneg = (
             "polyline_tolerance", "line_min_elongation", "divider_min_length", "dash_min_gap",
+            "divider_join_long_gap", "divider_join_long_max_angle_deg",
+            "divider_join_long_max_lateral",
             "dash_max_length",
             "parallel_valley_ratio",
             "stop_line_min_length", "crossing_simplify_tolerance", "crossing_min_area",
@@ -219,6 +230,9 @@ class VectorizeParams:
             max_lateral=self.divider_join_max_lateral,
             max_angle_deg=self.divider_join_max_angle_deg,
             touch_distance=self.eps,
+            long_gap=self.divider_join_long_gap,
+            long_max_angle_deg=self.divider_join_long_max_angle_deg,
+            long_max_lateral=self.divider_join_long_max_lateral,
         )
 
 
@@ -588,6 +602,8 @@ def _crossing_elements(
     support: np.ndarray | None,
     params: VectorizeParams,
     dropped: dict[str, int],
+    structure: "structure_lib.StructureParams | None" = None,
+    obs: "structure_lib.Observation | None" = None,
 ) -> list[dict]:
     # Every point takes part, small clusters too (far away a zebra is a lattice of short ring
     # fragments); unclustered points become clusters of their own.
@@ -598,9 +614,16 @@ def _crossing_elements(
         pts, lab, max_distance=params.crossing_group_distance,
         max_angle_deg=params.crossing_group_max_angle_deg,
     )  # fmt: skip
-    out = []
+    check = structure is not None and structure.enabled
+    parts = []  # one per outline: its points (indices), polygon, zebra strength, bar normal
     for g in range(int(groups.max()) + 1 if len(groups) else 0):
         idx = np.flatnonzero(groups == g)
+        strength, normal = None, None
+        if check:
+            ok, strength, normal = structure_lib.crossing_is_zebra(pts[idx], structure, obs)
+            if not ok:
+                dropped["no_zebra_period"] = dropped.get("no_zebra_period", 0) + 1
+                continue
         rings = shapes.crossing_outlines(
             pts[idx],
             alpha_radius=params.alpha_radius,
@@ -614,8 +637,7 @@ def _crossing_elements(
             continue
         for ring in rings:
             poly = shapes.ring_polygon(ring)
-            area = float(poly.area)
-            if area < params.crossing_min_area:
+            if poly.area < params.crossing_min_area:
                 dropped["small_area"] = dropped.get("small_area", 0) + 1
                 continue
             # The crossing's own points: those of the group that its outline covers.
@@ -623,23 +645,75 @@ def _crossing_elements(
             if len(inside) == 0:
                 dropped["no_polygon"] = dropped.get("no_polygon", 0) + 1
                 continue
-            s_mean = None if support is None else float(np.mean(support[inside]))
-            conf = _confidence_polygon(len(inside), s_mean, area, params)
-            attrs = {
-                "num_points": int(len(inside)),
-                "support": float(len(inside) if support is None else support[inside].sum()),
-                "area": area,
-                "fill": float(len(inside) * params.point_spacing**2 / area),
-                "bars": int(len(np.unique(lab[inside]))),
-            }
-            out.append(
-                {
-                    "cls": MapClass.PED_CROSSING,
-                    "points": ring,
-                    "confidence": conf,
-                    "attributes": attrs,
-                }
-            )
+            parts.append({"ring": ring, "polygon": poly, "index": inside, "points": pts[inside],
+                          "strength": strength, "normal": normal})
+    merged = ([[k] for k in range(len(parts))] if not check or len(parts) < 2
+              else structure_lib.merge_crossing_parts(parts, structure))
+    out = []
+    for members in merged:
+        if len(members) == 1:
+            part = parts[members[0]]
+            ring, poly, inside = part["ring"], part["polygon"], part["index"]
+        else:
+            # one zebra cut apart (a queued vehicle): the hull of its parts' outlines
+            poly = shapely.convex_hull(shapely.union_all([parts[k]["polygon"] for k in members]))
+            ring = shapes.polygon_ring(poly, params.crossing_simplify_tolerance)
+            poly = shapes.ring_polygon(ring)
+            inside = np.concatenate([parts[k]["index"] for k in members])
+        area = float(poly.area)
+        s_mean = None if support is None else float(np.mean(support[inside]))
+        conf = _confidence_polygon(len(inside), s_mean, area, params)
+        attrs = {
+            "num_points": int(len(inside)),
+            "support": float(len(inside) if support is None else support[inside].sum()),
+            "area": area,
+            "fill": float(len(inside) * params.point_spacing**2 / area),
+            "bars": int(len(np.unique(lab[inside]))),
+        }
+        raw = {"cls": MapClass.PED_CROSSING, "points": ring, "confidence": conf,
+               "attributes": attrs}
+        if check:
+            best = max(members, key=lambda k: parts[k]["strength"])
+            attrs["zebra_strength"] = round(float(parts[best]["strength"]), 4)
+            attrs["parts"] = len(members)
+            raw["bar_normal"] = parts[best]["normal"]
+        out.append(raw)
+    return out
+
+
+def _structure_pass(raw: list[dict], structure: "structure_lib.StructureParams",
+                    obs: "structure_lib.Observation | None",
+                    dropped_all: dict[str, dict[str, int]]) -> list[dict]:
+    """The divider checks of ``irujax.structure`` on the built elements (road directions,
+    kerbs, extension to the stop line)."""
+    directions = structure_lib.road_directions(raw, structure)
+    stop_lines = [np.asarray(r["points"]) for r in raw if r["cls"] == MapClass.STOP_LINE]
+    dropped = dropped_all[CLASS_NAMES[MapClass.LANE_DIVIDER]]
+    out = []
+    for r in raw:
+        if r["cls"] != MapClass.LANE_DIVIDER:
+            out.append(r)
+            continue
+        v = np.asarray(r["points"])
+        length = lines.polyline_length(v)
+        if length < structure.off_direction_max_length and not structure_lib.runs_along(
+                v, directions, structure):
+            dropped["off_road_direction"] = dropped.get("off_road_direction", 0) + 1
+            continue
+        if obs is not None:
+            step = structure_lib.kerb_step(v, obs, structure)
+            if step is not None and step > structure.kerb_step:
+                dropped["kerb"] = dropped.get("kerb", 0) + 1
+                continue
+        v2, ext = structure_lib.extend_to_stop_lines(v, stop_lines, structure)
+        if ext > 0:
+            if np.linalg.norm(v2[-1]) < np.linalg.norm(v2[0]):
+                v2 = v2[::-1]
+            attrs = dict(r["attributes"])
+            attrs["extended_to_stop_line"] = round(ext, 3)
+            attrs["length"] = float(lines.polyline_length(v2))
+            r = {**r, "points": v2, "attributes": attrs}
+        out.append(r)
     return out
 
 
@@ -653,6 +727,8 @@ def vectorize(
     source: str = "fusion",
     frames_used: int = 0,
     frame: str = "virtual_lidar",
+    structure: "structure_lib.StructureParams | None" = None,
+    observation: "structure_lib.Observation | None" = None,
 ) -> VectorMap:
     """Turns labelled ground points into a vector map (see the module docstring for the steps).
 
@@ -669,6 +745,9 @@ def vectorize(
       source: the elements' ``source`` (one of ``irujax.types.SOURCES``).
       frames_used: frames that went into the points; copied to every element.
       frame: the frame the coordinates are in (``VectorMap.frame``).
+      structure: the road-structure checks (``irujax.structure``); None skips them.
+      observation: what the sensors observed on the grid (zebra fractions, kerb steps);
+        without it the zebra test uses the labelled points alone and kerbs are not tested.
 
     Returns:
       The vector map. ``meta`` holds the input point count and the clusters dropped per reason.
@@ -720,9 +799,11 @@ def vectorize(
         else:
             labels = clusters[sel]
         if cls == MapClass.PED_CROSSING:
-            raw += _crossing_elements(pts, labels, sup, params, dropped)
+            raw += _crossing_elements(pts, labels, sup, params, dropped, structure, observation)
         else:
             raw += _line_elements(pts, labels, sup, cls, params, dropped)
+    if structure is not None and structure.enabled:
+        raw = _structure_pass(raw, structure, observation, dropped_all)
 
     kept = []
     for r in raw:

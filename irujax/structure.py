@@ -1,0 +1,414 @@
+"""Road structure that separates markings from what merely looks like them.
+
+A segmentation network labels what is bright and thin as a divider and what is bright and wide
+as a crossing, wherever it is: kerbs, sidewalk slabs and corner arcs included. Markings obey
+rules that those do not, and the map's own elements establish them. ``irujax.vectorize`` applies
+these checks (``StructureParams``) to the elements it builds, and counts every rejection in
+the map's ``meta["dropped"]``:
+
+- **Zebra periodicity** (crossings): the bars of a zebra repeat every 0.8-1.6 m across the
+  crossing. Along a direction ``n``, the fraction of the observed cells (those with a LiDAR
+  return) that are labelled crossing is a function of ``t = p . n``, binned at
+  ``period_bin``. Of ``zebra_directions`` directions in [0, 180) degrees the one whose profile
+  varies most is the bars' normal (across the bars the profile alternates between full and
+  empty bins; along any other direction the bars smear into each other); the zebra's
+  *strength* is the share of that profile's power (its mean removed) held by a fundamental
+  period in ``zebra_period`` and its first two harmonics (a bar pattern is a square wave). A labelled region at least ``zebra_min_extent`` across whose strength is below
+  ``zebra_min_strength`` is rejected (``no_zebra_period``). The fraction, not the count of
+  labelled cells, is what is tested: a LiDAR's rings make the *observed* cells periodic along
+  the range, and the fraction divides that out. Without observation rasters (points labelled
+  without a grid) the labelled points' own density is used.
+- **One crossing, one polygon**: parts of one zebra cut apart by a queued vehicle are merged
+  when their bars are parallel (within ``crossing_merge_angle_deg``), each part's centre lies
+  within ``crossing_merge_lateral`` of the other's band axis (``band_axis``: the long axis
+  of its points, or its bars' normal for a short part), and they are at most
+  ``crossing_merge_gap`` apart. The merged crossing's polygon is
+  the convex hull of the parts' outlines.
+- **Road directions** (dividers): the directions the roads of the intersection run in are
+  those of the crossings' bars (zebra bars run along the road), the normals of the stop lines
+  and the dividers at least ``direction_min_length`` long. A divider shorter than
+  ``off_direction_max_length`` whose direction is more than ``direction_tolerance_deg`` from
+  every one of them is rejected (``off_road_direction``): the arcs of kerbs at the corners and
+  fragments of text run across the roads. Nothing is rejected when the map establishes no
+  direction.
+- **Kerbs** (dividers): a kerb is a step in the ground, a marking is not. The ground's height
+  (``irujax.ring_contrast.ground_residual``) is sampled ``kerb_probe_offset`` to either side
+  along the divider; where both sides were observed and the median step exceeds ``kerb_step``
+  the divider is rejected (``kerb``).
+- **Dividers meet their stop line**: a lane divider ends at the stop line of its approach. A
+  divider end within ``stop_extend_distance`` of a stop line, heading towards it (its end
+  tangent within ``direction_tolerance_deg`` of the stop line's normal) and reaching it within
+  the stop line's extent, is extended to it (``attributes["extended_to_stop_line"]``, metres).
+
+>>> import numpy as np
+>>> t = np.arange(0.0, 6.0, 0.1)
+>>> bars = np.stack([t[np.mod(t, 1.0) < 0.45], np.zeros(int(np.sum(np.mod(t, 1.0) < 0.45)))], 1)
+>>> pts = np.concatenate([bars + [0.0, y] for y in np.arange(0.0, 3.0, 0.1)])
+>>> strength, normal = zebra_strength(pts, StructureParams())
+>>> bool(strength > 0.3), np.round(np.abs(normal), 3).tolist()
+(True, [1.0, 0.0])
+"""
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+import shapely
+
+from irujax import lines
+from irujax.types import GridSpec, MapClass
+
+
+@dataclasses.dataclass(frozen=True)
+class StructureParams:
+    """Thresholds of the road-structure checks (module docstring).
+
+    Attributes:
+      enabled: False skips every check (the paper's plain vectorization).
+      zebra_period: (shortest, longest) bar period of a zebra, metres.
+      zebra_min_strength: smallest spectral share of a zebra period; crossings below it are
+        rejected.
+      zebra_min_extent: regions narrower than this along their best direction are not tested,
+        metres (too few periods to tell).
+      zebra_directions: directions tried over [0, 180) degrees.
+      period_bin: bin of the periodicity profile, metres.
+      crossing_merge_gap: parts of a crossing at most this far apart are merged, metres.
+      crossing_merge_angle_deg: their bars must be parallel within this, degrees.
+      crossing_merge_lateral: each part's centre within this of the other's band axis, metres.
+      direction_tolerance_deg: a divider within this of a road direction runs along it.
+      direction_min_length: dividers this long establish a road direction themselves, metres.
+      off_direction_max_length: dividers at least this long are never rejected for their
+        direction, metres.
+      kerb_step: a ground step larger than this across a divider makes it a kerb, metres.
+      kerb_probe_offset: how far to either side the ground is sampled, metres.
+      stop_extend_distance: longest extension of a divider to its stop line, metres.
+    """
+
+    enabled: bool = True
+    zebra_period: tuple[float, float] = (0.7, 2.0)
+    zebra_min_strength: float = 0.12
+    zebra_min_extent: float = 3.0
+    zebra_directions: int = 36
+    period_bin: float = 0.1
+    crossing_merge_gap: float = 10.0
+    crossing_merge_angle_deg: float = 10.0
+    crossing_merge_lateral: float = 1.5
+    direction_tolerance_deg: float = 15.0
+    direction_min_length: float = 12.0
+    off_direction_max_length: float = 20.0
+    kerb_step: float = 0.05
+    kerb_probe_offset: float = 0.2
+    stop_extend_distance: float = 6.0
+
+    def __post_init__(self):
+        lo, hi = self.zebra_period
+        if not 0 < lo < hi:
+            raise ValueError(f"structure.zebra_period must be 0 < lo < hi, got {self.zebra_period}")
+        if not 0 <= self.zebra_min_strength <= 1:
+            raise ValueError("structure.zebra_min_strength must be in [0, 1]")
+        if self.zebra_directions < 1:
+            raise ValueError("structure.zebra_directions must be >= 1")
+        for name in ("period_bin", "kerb_probe_offset"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"structure.{name} must be > 0")
+        for name in ("zebra_min_extent", "crossing_merge_gap", "crossing_merge_angle_deg",
+                     "crossing_merge_lateral", "direction_tolerance_deg",
+                     "direction_min_length", "off_direction_max_length", "kerb_step",
+                     "stop_extend_distance"):  # fmt: skip
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"structure.{name} must be a finite number >= 0, got {v!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Observation:
+    """What the sensors observed on the BEV grid, for the checks that need it.
+
+    Attributes:
+      grid: the grid.
+      observed: (nx, ny) bool, cells with at least one ground return.
+      height: (nx, ny) float, ground height above the fitted plane, metres (0 where empty).
+    """
+
+    grid: GridSpec
+    observed: np.ndarray
+    height: np.ndarray
+
+    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flat cell indices of points and whether they are on the grid."""
+        g = self.grid
+        i = np.floor((xy[:, 0] - g.x_min) / g.cell).astype(np.int64)
+        j = np.floor((xy[:, 1] - g.y_min) / g.cell).astype(np.int64)
+        inside = (i >= 0) & (i < g.nx) & (j >= 0) & (j < g.ny)
+        return np.where(inside, i * g.ny + j, 0), inside
+
+    def observed_centres(self, region: shapely.Geometry) -> np.ndarray:
+        """(M, 2) centres of the observed cells inside ``region``."""
+        g = self.grid
+        x0, y0, x1, y1 = region.bounds
+        i0 = max(0, int(math.floor((x0 - g.x_min) / g.cell)))
+        i1 = min(g.nx, int(math.ceil((x1 - g.x_min) / g.cell)) + 1)
+        j0 = max(0, int(math.floor((y0 - g.y_min) / g.cell)))
+        j1 = min(g.ny, int(math.ceil((y1 - g.y_min) / g.cell)) + 1)
+        if i0 >= i1 or j0 >= j1:
+            return np.zeros((0, 2))
+        ii, jj = np.nonzero(self.observed[i0:i1, j0:j1])
+        xy = np.c_[g.x_min + (ii + i0 + 0.5) * g.cell, g.y_min + (jj + j0 + 0.5) * g.cell]
+        return xy[shapely.contains_xy(region, xy[:, 0], xy[:, 1])]
+
+
+# --------------------------------------------------------------------------------------------
+# Crossings
+# --------------------------------------------------------------------------------------------
+
+
+def _unit(theta: np.ndarray) -> np.ndarray:
+    return np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+
+
+def _profile(t: np.ndarray, t0: float, m: int, b: float) -> np.ndarray:
+    return np.bincount(np.floor((t - t0) / b).astype(np.int64), minlength=m)[:m].astype(float)
+
+
+def _spectral_share(prof: np.ndarray, lo: float, hi: float, b: float) -> float:
+    """Largest share of a profile's power (mean removed) that a fundamental period in
+    [lo, hi] and its first ``_HARMONICS - 1`` harmonics hold."""
+    prof = prof - prof.mean()
+    power = np.abs(np.fft.rfft(prof)) ** 2
+    total = power[1:].sum()
+    if total <= 1e-12:
+        return 0.0
+    k = np.arange(len(power))
+    period = np.where(k > 0, len(prof) * b / np.maximum(k, 1), np.inf)
+    best = 0.0
+    for f in np.flatnonzero((period >= lo) & (period <= hi)):
+        h = f * np.arange(1, _HARMONICS + 1)
+        best = max(best, float(power[h[h < len(power)]].sum()))
+    return best / float(total)
+
+
+_HARMONICS = 3
+
+
+def zebra_strength(points: np.ndarray, params: StructureParams,
+                   observed: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+    """The zebra strength of labelled points and the direction it was measured along (the
+    unit normal of the bars).
+
+    The profile along a direction is the labelled points' count per ``period_bin`` or, with
+    ``observed`` (centres of the observed cells of the region), the labelled fraction of the
+    observed cells. The direction is the one of ``zebra_directions`` whose profile varies
+    most (coefficient of variation): across the bars a zebra alternates between full and
+    empty bins, along any other direction the bars smear into each other. The strength is
+    the periodic share (``_spectral_share``) of the profile along it.
+    """
+    p = np.asarray(points, np.float64)
+    lo, hi = params.zebra_period
+    b = params.period_bin
+    best_cv, best = -1.0, (0.0, np.array([1.0, 0.0]))
+    if len(p) < 3:
+        return best[0], best[1]
+    use_obs = observed is not None and len(observed) >= len(p)
+    for n in _unit(np.arange(params.zebra_directions) * (math.pi / params.zebra_directions)):
+        t = p @ n
+        if use_obs:
+            to = observed @ n
+            t0 = min(t.min(), to.min())
+            m = int(math.floor((max(t.max(), to.max()) - t0) / b)) + 1
+            obs = _profile(to, t0, m, b)
+            seen = obs > 0
+            if m < 4 or seen.sum() < 4:
+                continue
+            frac = np.minimum(_profile(t, t0, m, b) / np.maximum(obs, 1.0), 1.0)
+            prof = np.where(seen, frac, frac[seen].mean())
+        else:
+            m = int(math.floor(np.ptp(t) / b)) + 1
+            if m < 4:
+                continue
+            prof = _profile(t, t.min(), m, b)
+        mean = prof.mean()
+        cv = float(prof.std() / mean) if mean > 0 else 0.0
+        if cv > best_cv:
+            best_cv, best = cv, (_spectral_share(prof, lo, hi, b), n)
+    return best[0], best[1]
+
+
+def crossing_is_zebra(points: np.ndarray, params: StructureParams,
+                      obs: Observation | None) -> tuple[bool, float, np.ndarray]:
+    """Whether a crossing's labelled points show a zebra's period (or are too small to tell),
+    its strength and its bars' normal."""
+    p = np.asarray(points, np.float64)
+    observed = None
+    if obs is not None and len(p) >= 3:
+        region = shapely.convex_hull(shapely.multipoints(p))
+        observed = obs.observed_centres(shapely.buffer(region, 0.5 * obs.grid.cell))
+    strength, normal = zebra_strength(p, params, observed)
+    extent = float(np.ptp(p @ normal)) if len(p) else 0.0
+    return (extent < params.zebra_min_extent or strength >= params.zebra_min_strength,
+            strength, normal)
+
+
+def _bar_direction(normal: np.ndarray) -> np.ndarray:
+    return np.array([-normal[1], normal[0]])
+
+
+def band_axis(points: np.ndarray, normal: np.ndarray, min_elongation: float = 1.5) -> np.ndarray:
+    """The direction a crossing part's band runs in: its points' principal axis when they are
+    elongated (a skewed zebra's bars are not perpendicular to its band), else its bars' normal
+    (a few bars of a cut-off part)."""
+    p = np.asarray(points, np.float64)
+    if len(p) >= 3:
+        _, s, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
+        if s[1] > 1e-9 and s[0] / s[1] >= min_elongation:
+            return vt[0]
+    return np.asarray(normal, np.float64)
+
+
+def merge_crossing_parts(parts: list[dict[str, Any]], params: StructureParams) -> list[list[int]]:
+    """Groups crossing parts that are one zebra (module docstring).
+
+    Args:
+      parts: dicts with ``points`` ((N, 2) labelled points), ``normal`` (unit normal of the
+        bars) and ``polygon`` (its outline, a shapely Polygon).
+
+    Returns:
+      Lists of part indices, one per crossing, in order of their first part.
+    """
+    m = len(parts)
+    parent = list(range(m))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    cos_max = math.cos(math.radians(params.crossing_merge_angle_deg))
+    centre = [np.asarray(p["points"], np.float64).mean(axis=0) for p in parts]
+    axis = [band_axis(p["points"], p["normal"]) for p in parts]
+    for i in range(m):
+        for j in range(i + 1, m):
+            ni, nj = parts[i]["normal"], parts[j]["normal"]
+            if abs(float(ni @ nj)) < cos_max:
+                continue
+            if shapely.distance(parts[i]["polygon"], parts[j]["polygon"]) > params.crossing_merge_gap:
+                continue
+            # the other part's centre must lie on each part's band axis
+            d = centre[j] - centre[i]
+            lat_i = abs(float(d @ _bar_direction(axis[i])))
+            lat_j = abs(float(d @ _bar_direction(axis[j])))
+            if max(lat_i, lat_j) > params.crossing_merge_lateral:
+                continue
+            parent[find(i)] = find(j)
+    groups: dict[int, list[int]] = {}
+    for i in range(m):
+        groups.setdefault(find(i), []).append(i)
+    return sorted(groups.values(), key=lambda g: g[0])
+
+
+# --------------------------------------------------------------------------------------------
+# Dividers
+# --------------------------------------------------------------------------------------------
+
+
+def _axis_angle(direction: np.ndarray) -> float:
+    """Undirected angle of a direction, in [0, pi)."""
+    return math.atan2(float(direction[1]), float(direction[0])) % math.pi
+
+
+def _angle_between(a: float, b: float) -> float:
+    d = abs(a - b) % math.pi
+    return min(d, math.pi - d)
+
+
+def road_directions(elements: list[dict[str, Any]], params: StructureParams) -> list[float]:
+    """Undirected road directions (radians in [0, pi)) the map's own elements establish."""
+    out = []
+    for e in elements:
+        cls = e["cls"]
+        if cls == MapClass.PED_CROSSING and "bar_normal" in e:
+            out.append(_axis_angle(_bar_direction(np.asarray(e["bar_normal"]))))
+        elif cls == MapClass.STOP_LINE:
+            v = np.asarray(e["points"])
+            d = v[-1] - v[0]
+            out.append(_axis_angle(np.array([-d[1], d[0]])))
+        elif cls == MapClass.LANE_DIVIDER and lines.polyline_length(e["points"]) >= \
+                params.direction_min_length:
+            v = np.asarray(e["points"])
+            out.append(_axis_angle(v[-1] - v[0]))
+    return out
+
+
+def runs_along(points: np.ndarray, directions: list[float], params: StructureParams) -> bool:
+    """Whether a polyline's chord runs along one of ``directions`` (True when there are none)."""
+    if not directions:
+        return True
+    v = np.asarray(points, np.float64)
+    a = _axis_angle(v[-1] - v[0])
+    tol = math.radians(params.direction_tolerance_deg)
+    return any(_angle_between(a, d) <= tol for d in directions)
+
+
+def kerb_step(points: np.ndarray, obs: Observation, params: StructureParams) -> float | None:
+    """Median ground step across a polyline, metres (None where its sides were not both
+    observed at three or more samples)."""
+    v = np.asarray(points, np.float64)
+    length = lines.polyline_length(v)
+    if length <= 0:
+        return None
+    line = shapely.LineString(v)
+    s = np.arange(0.0, length + 1e-9, obs.grid.cell)
+    centre = shapely.get_coordinates(shapely.line_interpolate_point(line, s))
+    ahead = shapely.get_coordinates(shapely.line_interpolate_point(line, np.minimum(s + 0.2,
+                                                                                     length)))
+    behind = shapely.get_coordinates(shapely.line_interpolate_point(line, np.maximum(s - 0.2, 0)))
+    tangent = ahead - behind
+    norm = np.linalg.norm(tangent, axis=1, keepdims=True)
+    normal = np.c_[-tangent[:, 1], tangent[:, 0]] / np.maximum(norm, 1e-12)
+    h = obs.height.reshape(-1)
+    seen = obs.observed.reshape(-1)
+    steps = []
+    left_c, left_ok = obs.cells(centre + params.kerb_probe_offset * normal)
+    right_c, right_ok = obs.cells(centre - params.kerb_probe_offset * normal)
+    ok = left_ok & right_ok & seen[left_c] & seen[right_c]
+    if ok.sum() < 3:
+        return None
+    steps = h[left_c[ok]] - h[right_c[ok]]
+    return float(abs(np.median(steps)))
+
+
+def extend_to_stop_lines(divider: np.ndarray, stop_lines: list[np.ndarray],
+                         params: StructureParams) -> tuple[np.ndarray, float]:
+    """A divider extended at one end to the stop line it heads for (module docstring), and
+    the extension's length (0 when none)."""
+    v = np.asarray(divider, np.float64)
+    if len(v) < 2 or not stop_lines or params.stop_extend_distance <= 0:
+        return v, 0.0
+    tol = math.cos(math.radians(params.direction_tolerance_deg))
+    best = None
+    for end in (0, 1):
+        tip = v[0] if end == 0 else v[-1]
+        ta, tb = lines.end_tangents(v, tangent_length=2.0)
+        u = ta if end == 0 else tb  # outward
+        for sl in stop_lines:
+            a, b = np.asarray(sl[0], np.float64), np.asarray(sl[-1], np.float64)
+            d = b - a
+            n = np.array([-d[1], d[0]]) / max(float(np.linalg.norm(d)), 1e-12)
+            if abs(float(u @ n)) < tol:
+                continue
+            # ray tip + s u meets the stop line's segment at s in (0, stop_extend_distance]
+            den = float(u[0] * d[1] - u[1] * d[0])
+            if abs(den) < 1e-9:
+                continue
+            w = a - tip
+            s = float(w[0] * d[1] - w[1] * d[0]) / den
+            r = float(w[0] * u[1] - w[1] * u[0]) / den
+            if not (0.0 < s <= params.stop_extend_distance and 0.0 <= r <= 1.0):
+                continue
+            if best is None or s < best[0]:
+                best = (s, end, tip + s * u)
+    if best is None:
+        return v, 0.0
+    s, end, hit = best
+    return (np.vstack([hit, v]) if end == 0 else np.vstack([v, hit])), s
