@@ -8,6 +8,7 @@ map-many`` and the benchmarks all map through ``map_sequence``.
 """
 
 import dataclasses
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -19,9 +20,10 @@ import numpy as np
 from irujax import atomic, pipeline
 from irujax.config import to_dict
 from irujax.errors import ConfigError, IrujaxError
+from irujax.io.pairing import UNPAIRED_IMAGE, UNPAIRED_POINTCLOUD, unpaired_sensor
 from irujax.reader import ReadStats, iter_chunks
 from irujax.timing import StageTimer
-from irujax.types import Sequence, VectorMap
+from irujax.types import FrameRecord, Sequence, VectorMap
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +68,12 @@ def load_networks(cfg: pipeline.PipelineConfig, camera: Any = DEFAULT_MODEL,
 
 @dataclasses.dataclass(frozen=True)
 class SequenceMap:
-    """A mapped sequence with what the host knows about it."""
+    """A mapped sequence with what the host knows about it.
+
+    ``read`` adds up both passes over the frames (those with point clouds, then the
+    image-only ones); ``frames_usable`` / ``frames_selected`` are the sequence's frames the
+    modality can use and, of those, the first ``max_frames`` (``select_records``).
+    """
 
     sequence: Sequence
     result: pipeline.MapResult
@@ -75,10 +82,38 @@ class SequenceMap:
     modality_used: str
     notes: tuple[str, ...]
     seconds_total: float
+    frames_usable: int = 0
+    frames_selected: int = 0
+    images_by_ipm: int = 0
 
     @property
     def vector_map(self) -> VectorMap:
         return self.result.vector_map
+
+
+def usable_records(sequence: Sequence, modality: str) -> tuple[FrameRecord, ...]:
+    """The frames of ``sequence`` that ``modality`` can map, in time order.
+
+    ``lidar``: frames with a point cloud (paired or not); ``camera``: frames with an image
+    (paired ones project onto their LiDAR ground points, image-only ones by inverse
+    perspective mapping; a point cloud without an image gives the camera nothing);
+    ``fusion``: every frame with either sensor.
+    """
+    if modality == "lidar":
+        keep = [r for r in sequence.records if r.pointcloud_path is not None]
+    elif modality == "camera":
+        keep = [r for r in sequence.records if r.image_path is not None]
+    else:
+        keep = [r for r in sequence.records
+                if r.image_path is not None or r.pointcloud_path is not None]
+    return tuple(keep)
+
+
+def select_records(sequence: Sequence, cfg: pipeline.PipelineConfig) -> tuple[FrameRecord, ...]:
+    """What ``map_sequence`` reads: the first ``cfg.max_frames`` (all when None) frames, in
+    time order, of those ``cfg.modality`` can use (``usable_records``)."""
+    usable = usable_records(sequence, cfg.modality)
+    return usable[: cfg.max_frames] if cfg.max_frames else usable
 
 
 def map_sequence(
@@ -89,32 +124,39 @@ def map_sequence(
     on_frames: Callable[[int], None] | None = None,
     workers: int | None = None,
 ) -> SequenceMap:
-    """Maps one sequence (at most ``cfg.max_frames`` frames, the first ones).
+    """Maps one sequence: every frame a branch can use, at most ``cfg.max_frames`` of them.
 
-    When a sensor is missing (no image or no point cloud in every frame read), the
-    modality falls back to the other branch and says so in ``notes``.
+    The frames are ``select_records``'s: paired frames and unpaired point clouds go through
+    the LiDAR path first (ground, data-level fusion of paired images, gridding), then the
+    image-only frames (unpaired images, and frames whose point cloud is unreadable) through
+    inverse perspective mapping onto the median ground plane of those LiDAR frames
+    (``pipeline.ipm_update``; ``cfg.ipm_ground_z`` when there are none). When a sensor is
+    missing (no image or no point cloud in every frame read), the modality falls back to
+    the other branch and says so in ``notes``.
     """
     t0 = time.perf_counter()
-    records = sequence.records[: cfg.max_frames] if cfg.max_frames else sequence.records
+    usable = usable_records(sequence, cfg.modality)
+    records = select_records(sequence, cfg)
     if not records:
-        raise IrujaxError("the sequence has no paired frames", path=sequence.side_root,
+        what = {"lidar": "point cloud", "camera": "image"}.get(cfg.modality)
+        field = {"lidar": "pointcloud_path", "camera": "image_path"}.get(cfg.modality)
+        if what is not None and sequence.records:
+            raise IrujaxError(f"no frame with a {what}: the {cfg.modality} modality has "
+                              "nothing to map", path=sequence.side_root, field=field)  # fmt: skip
+        raise IrujaxError("the sequence has no frames", path=sequence.side_root,
                           field="data_info.json")  # fmt: skip
     has_images = any(r.image_path is not None for r in records)
     has_points = any(r.pointcloud_path is not None for r in records)
     notes: list[str] = []
     modality = cfg.modality
-    if modality == "camera" and not has_images:
-        raise IrujaxError("no camera images: the camera modality has nothing to map",
-                          path=sequence.side_root, field="image_path")  # fmt: skip
     if modality == "fusion" and not has_images:
         modality = "lidar"
         notes.append("no camera images: mapped with the LiDAR branch alone")
-    ipm = False
     if not has_points:
         if modality == "lidar" or not has_images:
             raise IrujaxError("no point clouds: the LiDAR branch has nothing to map",
                               path=sequence.side_root, field="pointcloud_path")  # fmt: skip
-        modality, ipm = "camera", True
+        modality = "camera"
         notes.append("no point clouds: mapped from the camera alone by inverse perspective "
                      f"mapping onto the plane z = {cfg.ipm_ground_z} m (ipm_ground_z)")
     if modality != cfg.modality:
@@ -126,36 +168,40 @@ def map_sequence(
                           field="--camera-model")  # fmt: skip
     if cfg.uses_lidar and bev_net is None:
         raise ConfigError(f"the {cfg.modality} modality needs a BEV network", field="--bev-model")
-    stats = ReadStats()
     size = camera.input_size if camera is not None else None
+    read = functools.partial(iter_chunks, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
+                             image_size=size, workers=workers)  # fmt: skip
+    # 1. frames with a point cloud; a frame whose cloud is unreadable waits for step 2
+    index = {id(r): k for k, r in enumerate(records)}
+    lidar_stats, ipm_stats = ReadStats(), ReadStats()
+    deferred: list[FrameRecord] = []
+    chunks = read([r for r in records if r.pointcloud_path is not None], stats=lidar_stats,
+                  load_images=camera is not None,
+                  defer=deferred.append if camera is not None else None)  # fmt: skip
+
+    def ipm_chunks():
+        # 2. image-only frames, in time order: unpaired images, then the deferred ones
+        todo = [(index[id(r)], r) for r in records if r.pointcloud_path is None]
+        todo += [(index[id(r)], dataclasses.replace(r, pointcloud_path=None)) for r in deferred]
+        return read([r for _, r in sorted(todo, key=lambda kr: kr[0])], stats=ipm_stats)
+
     timer = StageTimer()
-    chunks = iter_chunks(records, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
-                         image_size=size, workers=workers, stats=stats,
-                         load_images=camera is not None)  # fmt: skip
     result = pipeline.map_chunks(
         chunks, cfg=cfg, camera=camera, bev_net=bev_net, timer=timer, on_chunk=on_frames,
         meta={"sequence_id": sequence.sequence_id, "intersection": sequence.intersection},
-        ipm=ipm,
+        ipm_chunks=ipm_chunks if camera is not None else None,
     )  # fmt: skip
+    stats = lidar_stats.add(ipm_stats)
     if stats.frames == 0:
         raise IrujaxError("no frame of the sequence could be read", path=sequence.side_root,
                           field="frames")  # fmt: skip
-    if not ipm and stats.without_points == stats.frames:
-        # every point cloud was unreadable: the camera alone, by inverse perspective mapping
-        if camera is None or stats.without_image == stats.frames:
-            raise IrujaxError("no point cloud and no image of the sequence could be read",
-                              path=sequence.side_root, field="frames")  # fmt: skip
+    ipm = bool(result.modality_note)  # the camera alone, by inverse perspective mapping
+    if ipm:
         cfg = dataclasses.replace(cfg, modality="camera")
-        notes.append("no point cloud could be read: mapped from the camera alone by inverse "
-                     f"perspective mapping onto the plane z = {cfg.ipm_ground_z} m (ipm_ground_z)")
-        ipm, stats, timer = True, ReadStats(), StageTimer()
-        chunks = iter_chunks(records, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
-                             image_size=size, workers=workers, stats=stats)  # fmt: skip
-        result = pipeline.map_chunks(
-            chunks, cfg=cfg, camera=camera, bev_net=None, timer=timer,
-            meta={"sequence_id": sequence.sequence_id, "intersection": sequence.intersection},
-            ipm=True,
-        )  # fmt: skip
+        if has_points:  # every point cloud read was unreadable (or held no ground)
+            notes.append("no point cloud could be read: mapped from the camera alone by inverse "
+                         f"perspective mapping onto the plane z = {cfg.ipm_ground_z} m "
+                         "(ipm_ground_z)")  # fmt: skip
     elif camera is not None and stats.without_image == stats.frames:
         if bev_net is None:  # the camera modality: nothing else to map with
             raise IrujaxError("no camera image could be read: the camera modality has nothing "
@@ -170,6 +216,10 @@ def map_sequence(
                        meta={**dict(vm.meta), "source": "lidar", "modality": "lidar",
                              "config": to_dict(cfg)})  # fmt: skip
         result = dataclasses.replace(result, vector_map=vm)
+    elif ipm_stats.frames:
+        plane = result.vector_map.meta["ipm"]["plane_from"]
+        notes.append(f"{ipm_stats.frames} image(s) without a point cloud mapped by inverse "
+                     f"perspective mapping onto the {plane} (camera votes only)")
     if stats.skipped:
         notes.append(f"{len(stats.skipped)} frame(s) or sensor files skipped as unreadable")
     if stats.repaired:
@@ -182,6 +232,9 @@ def map_sequence(
         modality_used="camera (inverse perspective mapping)" if ipm else cfg.modality,
         notes=tuple(notes),
         seconds_total=time.perf_counter() - t0,
+        frames_usable=len(usable),
+        frames_selected=len(records),
+        images_by_ipm=ipm_stats.frames,
     )
 
 
@@ -218,6 +271,54 @@ def ground_truth(smap: SequenceMap) -> VectorMap | None:
                            ground_z=ground_height(smap.result))  # fmt: skip
 
 
+def frame_counts(smap: SequenceMap) -> dict[str, Any]:
+    """How a map used the sequence's frames (the summary's ``frames``); the counts add up:
+
+    - ``records = paired + unpaired_pointclouds + unpaired_images`` (the sequence's frames);
+    - ``records = selected + dropped.not_usable_by_modality + dropped.beyond_max_frames``;
+    - ``selected = used + dropped.unreadable`` (frames with nothing readable for the map);
+    - ``used = pointclouds_used + images_by_ipm``, ``images_used = images_on_lidar_ground +
+      images_by_ipm``; ``branches`` gives the frames each branch of the modality took
+      (``lidar``: clouds in the BEV branch; ``camera``: images in the camera branch).
+    """
+    seq, rd = smap.sequence, smap.read
+    kinds = [unpaired_sensor(r) for r in seq.records]
+    cfg = smap.config
+    clouds = rd.frames - rd.without_points
+    on_ground = clouds - rd.without_image if cfg.uses_camera else 0
+    images = on_ground + smap.images_by_ipm
+    unpaired_ids = len(seq.pairing.dropped_image_ids) + len(seq.pairing.dropped_pointcloud_ids)
+    return {
+        "records": len(seq.records),
+        "paired": kinds.count(None),
+        "unpaired_pointclouds": kinds.count(UNPAIRED_POINTCLOUD),
+        "unpaired_images": kinds.count(UNPAIRED_IMAGE),
+        "selected": smap.frames_selected,
+        "used": smap.result.frames_used,
+        "pointclouds_used": clouds,
+        "images_used": images,
+        "images_on_lidar_ground": on_ground,
+        "images_by_ipm": smap.images_by_ipm,
+        "branches": {"lidar": clouds if cfg.uses_lidar else 0,
+                     "camera": images if cfg.uses_camera else 0},
+        "unpaired_pointclouds_used": rd.unpaired_pointclouds,
+        "unpaired_images_used": rd.unpaired_images,
+        "without_image": rd.without_image,
+        "without_points": rd.without_points,
+        "dropped": {
+            "not_usable_by_modality": len(seq.records) - smap.frames_usable,
+            "beyond_max_frames": smap.frames_usable - smap.frames_selected,
+            "unreadable": smap.frames_selected - smap.result.frames_used,
+            # unpaired images / clouds with no record (pairs only, or their file missing)
+            "unpaired_left_out": unpaired_ids - (len(kinds) - kinds.count(None)),
+        },
+        "skipped": list(rd.skipped),
+        "repaired": list(rd.repaired),
+        "unpaired_image_ids": list(seq.pairing.dropped_image_ids),
+        "unpaired_pointcloud_ids": list(seq.pairing.dropped_pointcloud_ids),
+    }
+
+
 def summary(smap: SequenceMap, evaluation: dict | None = None) -> dict:
     """The JSON summary of a mapped sequence: elements, frames, timings, notes, metrics."""
     seq, res = smap.sequence, smap.result
@@ -229,16 +330,8 @@ def summary(smap: SequenceMap, evaluation: dict | None = None) -> dict:
         "modality": smap.modality_used,
         "fusion_method": smap.config.fusion_method,
         "elements": counts,
-        "frames": {
-            "paired": len(seq.records),
-            "used": res.frames_used,
-            "without_image": smap.read.without_image,
-            "without_points": smap.read.without_points,
-            "skipped": list(smap.read.skipped),
-            "repaired": list(smap.read.repaired),
-            "pairing_dropped_images": list(seq.pairing.dropped_image_ids),
-            "pairing_dropped_pointclouds": list(seq.pairing.dropped_pointcloud_ids),
-        },
+        "frames": frame_counts(smap),
+        "ipm": dict(smap.vector_map.meta.get("ipm", {})),
         "labelled_cells": dict(smap.vector_map.meta.get("labelled_cells", {})),
         "seconds": {k: round(v, 4) for k, v in res.seconds.items()},
         "seconds_total": round(smap.seconds_total, 4),
@@ -329,12 +422,15 @@ def write_outputs(
 def format_summary(summ: dict) -> str:
     """A few human-readable lines of a summary (the CLI prints them)."""
     f = summ["frames"]
+    d = f["dropped"]
     lines = [
         f"{summ['intersection'] or '-'} sequence {summ['sequence_id'] or '-'}: "
-        f"{summ['modality']} map from {f['used']} frames "
-        f"({f['without_image']} without image, {f['without_points']} without points, "
-        f"{len(f['skipped'])} skipped, {len(f['pairing_dropped_images'])} images and "
-        f"{len(f['pairing_dropped_pointclouds'])} clouds unpaired)",
+        f"{summ['modality']} map from {f['used']} of {f['records']} frames "
+        f"({f['pointclouds_used']} point clouds, {f['images_on_lidar_ground']} images on "
+        f"LiDAR ground, {f['images_by_ipm']} images by IPM; unpaired used: "
+        f"{f['unpaired_pointclouds_used']} clouds, {f['unpaired_images_used']} images; "
+        f"not used: {d['not_usable_by_modality']} by the modality, {d['beyond_max_frames']} "
+        f"beyond --frames, {d['unreadable']} unreadable)",
         "  elements: " + ", ".join(f"{n} {k}" for k, n in summ["elements"].items()),
         "  seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in summ["seconds"].items())
         + f" (total {summ['seconds_total']:.2f})",

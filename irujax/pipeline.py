@@ -8,7 +8,10 @@ goes through one jitted program, ``chunk_update``::
     cam_cls = lookup(class_map, project(ground))        # data-level fusion
     state = bev.update(state, ground, intensity, cam_cls)   # running sums + votes on the grid
 
-so memory stays bounded however many frames are mapped. After the last chunk, ``finish``
+so memory stays bounded however many frames are mapped. Frames with an image and no point
+cloud (unpaired images, unreadable clouds) follow in chunks of their own through
+``ipm_update``: their class maps are projected onto the ground plane of the LiDAR frames
+(inverse perspective mapping) and add camera votes only. After the last chunk, ``finish``
 segments the BEV intensity image with the BEV net (the LiDAR branch), turns the camera votes
 into a class per cell (the camera branch), takes their union per class (result-level fusion)
 and compacts the labelled cells (their point centroids) into padded per-class point sets;
@@ -372,44 +375,109 @@ def ipm_update(
     state: bev.BevState,
     chunk: Chunk,
     camera: SegNet,
+    plane: Float[Array, " 4"],
+    lidar_frames: Int[Array, ""],
     *,
     cfg: PipelineConfig,
 ) -> tuple[bev.BevState, ChunkOutput]:
-    """Camera-only mapping without LiDAR: inverse perspective mapping onto a known plane.
+    """Image-only frames: inverse perspective mapping (IPM) of their class maps onto a plane.
 
-    Every BEV cell centre, placed on the plane ``z = cfg.ipm_ground_z``, is projected into
-    each frame's class map and votes for the class it lands on, as a ground point there
-    would; it also counts as one point at the cell centre (so the downstream branches,
-    fusion and clustering run unchanged, with the LiDAR intensity gate inactive).
+    Every BEV cell centre ``(x, y)``, lifted onto ``plane`` (``a x + b y + c z + d = 0`` with
+    ``c > 0``: ``z = -(a x + b y + d) / c``), is projected into each frame's class map and
+    votes for the class it lands on, as a ground point there would (frames without an image,
+    cells outside the image or behind the camera and unsure pixels cast no vote).
+
+    ``lidar_frames`` (traced: one program serves both cases) is the number of frames whose
+    ground points are already in ``state``:
+
+    - ``> 0`` (fusion, or the camera modality with paired frames): only camera votes are
+      added, on cells the LiDAR saw (``count > 0``), each weighted by that cell's mean ground
+      points per LiDAR frame, ``w = max(1, round(count / lidar_frames))`` (rounded half up,
+      in integers), so that an image-only frame weighs as much in a cell as an average paired
+      frame, whose ground points vote one each. Counts, intensity and centroids, the LiDAR
+      branch's input, are untouched: adding an image-only frame changes camera votes only.
+    - ``== 0`` (no LiDAR ground at all): every cell a frame sees gets one vote and counts as
+      one point at its centre on the plane, so the downstream branches, fusion and clustering
+      run unchanged (the LiDAR intensity gate is inactive without intensities).
+
+    Args:
+      state: the accumulated grid.
+      chunk: the frames; only ``images``, ``has_image`` and ``P`` are read.
+      camera: the camera network.
+      plane: (4,) float32 ground plane in the sensor frame (``ipm_plane``).
+      lidar_frames: () int32.
+      cfg: the pipeline config (grid, projection, camera confidence).
+
+    Returns:
+      ``(state, out)``; ``out.planes`` is ``plane`` per frame, ``out.camera_votes`` the number
+      of cells each frame saw as a map class (unweighted).
     """
     class_map = camera_stage(chunk, camera, cfg=cfg)
     xs, ys = cfg.grid.cell_centers()
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    cells = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, cfg.ipm_ground_z)], 1)
+    xy_M2 = jnp.asarray(np.stack([gx.ravel(), gy.ravel()], 1), jnp.float32)
+    plane = jnp.asarray(plane, jnp.float32)
+    z_M = -(xy_M2 @ plane[:2] + plane[3]) / plane[2]
+    cells_M3 = jnp.concatenate([xy_M2, z_M[:, None]], axis=1)
     b = class_map.shape[0]
-    pts = jnp.broadcast_to(jnp.asarray(cells, jnp.float32), (b, *cells.shape))
+    pts = jnp.broadcast_to(cells_M3, (b, *cells_M3.shape))
     visible = jnp.broadcast_to(jnp.asarray(chunk.has_image)[:, None], pts.shape[:2])
     cls, _ = project.camera_classes_batch(pts, visible, chunk.P, class_map, params=cfg.project)
-    seen = (cls >= 0).astype(jnp.int32)
+    seen = jnp.sum(cls >= 0, axis=0, dtype=jnp.int32).reshape(cfg.grid.shape)
     votes = jnp.sum(jax.nn.one_hot(cls, NUM_CLASSES, dtype=jnp.int32), axis=0)
-    n = jnp.sum(seen, axis=0).reshape(cfg.grid.shape)
+    n_lidar = jnp.asarray(lidar_frames, jnp.int32)
+    has_lidar = n_lidar > 0
+    mean_points = (2 * state.count + n_lidar) // jnp.maximum(2 * n_lidar, 1)
+    weight = jnp.where(has_lidar, jnp.where(state.count > 0, jnp.maximum(mean_points, 1), 0), 1)
+    votes = votes.reshape(state.votes.shape) * weight[..., None]
+    # without LiDAR, a seen cell also stands for one ground point at its centre on the plane
+    n = jnp.where(has_lidar, 0, seen)
     nf = n.astype(jnp.float32)
     half = jnp.float32(0.5 * cfg.grid.cell)
-    state = bev.BevState(
-        sum_intensity=state.sum_intensity,
+    state = state._replace(
         count=state.count + n,
         sum_dx=state.sum_dx + half * nf,
         sum_dy=state.sum_dy + half * nf,
-        sum_z=state.sum_z + jnp.float32(cfg.ipm_ground_z) * nf,
-        votes=state.votes + votes.reshape(state.votes.shape),
+        sum_z=state.sum_z + z_M.reshape(cfg.grid.shape) * nf,
+        votes=state.votes + votes,
     )
-    plane = jnp.array([0.0, 0.0, 1.0, -cfg.ipm_ground_z], jnp.float32)
     out = ChunkOutput(
         planes=jnp.broadcast_to(plane, (b, 4)),
         ground_points=jnp.zeros(b, jnp.int32),
         camera_votes=jnp.sum(cls > 0, axis=1, dtype=jnp.int32),
     )
     return state, out
+
+
+def ipm_plane(
+    planes: np.ndarray, ground_points: np.ndarray, *, ipm_ground_z: float
+) -> tuple[np.ndarray, int]:
+    """The plane image-only frames are mapped onto: the LiDAR's, else ``z = ipm_ground_z``.
+
+    The component-wise median of the RANSAC planes of the frames that found ground
+    (``ground_points > 0``), renormalised to a unit normal with ``c > 0``; with no such frame,
+    ``(0, 0, 1, -ipm_ground_z)``.
+
+    Args:
+      planes: (F, 4) planes ``a x + b y + c z + d = 0`` of the LiDAR frames.
+      ground_points: (F,) ground points each of those frames found.
+      ipm_ground_z: the configured ground height, metres.
+
+    Returns:
+      ``(plane, frames)``: (4,) float64 and how many frames' planes it is the median of.
+
+    >>> p, n = ipm_plane(np.array([[0, 0, 1, 1.6], [0, 0, 1, 1.8], [0, 0, 1, 0]]),
+    ...                  np.array([10, 12, 0]), ipm_ground_z=-1.7)
+    >>> np.round(p, 6).tolist(), n
+    ([0.0, 0.0, 1.0, 1.7], 2)
+    """
+    planes = np.asarray(planes, np.float64).reshape(-1, 4)
+    ok = np.asarray(ground_points).reshape(-1) > 0
+    if not ok.any():
+        return np.array([0.0, 0.0, 1.0, -float(ipm_ground_z)]), 0
+    p = np.median(planes[ok], axis=0)
+    p = p / np.linalg.norm(p[:3])
+    return (p if p[2] > 0 else -p), int(ok.sum())
 
 
 # --------------------------------------------------------------------------------------------
@@ -663,6 +731,12 @@ class MapResult:
     modality_note: str = ""
 
 
+def _program_config(cfg: PipelineConfig) -> PipelineConfig:
+    """``cfg`` as the jitted programs' static argument: without what only the host reads
+    (``max_frames``), so that maps of 1, 10 or 50 frames share their compiled programs."""
+    return dataclasses.replace(cfg, max_frames=None) if cfg.max_frames is not None else cfg
+
+
 def map_chunks(
     chunks: Iterable[tuple[Chunk, int]],
     *,
@@ -673,24 +747,35 @@ def map_chunks(
     on_chunk: Callable[[int], None] | None = None,
     counts: tuple[int, int] = (0, 0),
     meta: dict | None = None,
-    ipm: bool = False,
+    ipm_chunks: Iterable[tuple[Chunk, int]] | Callable[[], Iterable[tuple[Chunk, int]]]
+    | None = None,
 ) -> MapResult:
-    """Maps a stream of prepared chunks (``(chunk, real_frames_in_it)``).
+    """Maps a stream of prepared chunks (``(chunk, real_frames_in_it)``), then image-only ones.
+
+    1. ``chunks``: frames with point clouds (and their images, when paired), through
+       ``chunk_update``: ground, data-level fusion of the images, gridding. A frame without a
+       point cloud among them adds nothing.
+    2. ``ipm_chunks``: frames with an image and no point cloud (or a callable returning them,
+       called once the first stream is done, so that it may hold frames whose point cloud
+       turned out unreadable), through ``ipm_update`` onto ``ipm_plane`` of the LiDAR frames
+       (or ``z = cfg.ipm_ground_z`` without any). They need the camera branch.
+
+    Accumulation is a sum, so the two streams' order does not matter. When no frame of
+    ``chunks`` had ground points and ``ipm_chunks`` had frames, the map is the camera's alone
+    by inverse perspective mapping: the camera modality, elements ``source="ipm"`` and
+    ``modality_note`` saying so.
 
     ``counts`` = (frames without image, frames without points) among them, for the summary.
-    ``ipm``: the chunks carry no point clouds; the camera maps alone by inverse perspective
-    mapping (``ipm_update``; elements get ``source="ipm"``).
+    ``meta["ipm"]`` of the map says how many frames were mapped by IPM, onto which plane.
     """
-    if ipm and (camera is None or cfg.modality != "camera"):
-        raise ConfigError("inverse perspective mapping needs the camera modality and a camera "
-                          "network", field="--modality")  # fmt: skip
     timer = timer or StageTimer()
     if cfg.uses_camera and camera is None and cfg.modality == "camera":
         raise ConfigError("the camera modality needs a camera network", field="--camera-model")
     if cfg.uses_lidar and bev_net is None and cfg.modality == "lidar":
         raise ConfigError("the lidar modality needs a BEV network", field="--bev-model")
+    full_cfg, cfg = cfg, _program_config(cfg)
     state = bev.init(cfg.grid, NUM_CLASSES)
-    planes, frames = [], 0
+    planes, ground_points, frames = [], [], 0
     it: Iterator = iter(chunks)
     while True:
         with timer.stage("read"):
@@ -699,15 +784,46 @@ def map_chunks(
             except StopIteration:
                 break
         with timer.stage("chunk"):
-            if ipm:
-                state, out = ipm_update_jit(state, chunk, camera, cfg=cfg)
-            else:
-                state, out = chunk_update_jit(state, chunk, camera, cfg=cfg)
+            state, out = chunk_update_jit(state, chunk, camera, cfg=cfg)
             timer.mark(state)
         planes.append(np.asarray(out.planes)[:real])
+        ground_points.append(np.asarray(out.ground_points)[:real])
         frames += real
         if on_chunk is not None:
             on_chunk(real)
+    ground_n = np.concatenate(ground_points) if ground_points else np.zeros(0, np.int32)
+    lidar_frames = int(np.sum(ground_n > 0))
+    plane, plane_frames = ipm_plane(np.concatenate(planes) if planes else np.zeros((0, 4)),
+                                    ground_n, ipm_ground_z=cfg.ipm_ground_z)  # fmt: skip
+    ipm_frames = 0
+    if ipm_chunks is not None:
+        if camera is None or not cfg.uses_camera:
+            raise ConfigError("inverse perspective mapping needs the camera branch and a camera "
+                              "network", field="--modality")  # fmt: skip
+        it = iter(ipm_chunks() if callable(ipm_chunks) else ipm_chunks)
+        plane_dev, lidar_dev = jnp.asarray(plane, jnp.float32), jnp.int32(lidar_frames)
+        while True:
+            with timer.stage("read"):
+                try:
+                    chunk, real = next(it)
+                except StopIteration:
+                    break
+            with timer.stage("ipm"):
+                state, out = ipm_update_jit(state, chunk, camera, plane_dev, lidar_dev, cfg=cfg)
+                timer.mark(state)
+            planes.append(np.asarray(out.planes)[:real])
+            ipm_frames += real
+            frames += real
+            if on_chunk is not None:
+                on_chunk(real)
+    ipm_only = ipm_frames > 0 and lidar_frames == 0
+    note = ""
+    if ipm_only:
+        if cfg.modality != "camera":
+            cfg = dataclasses.replace(cfg, modality="camera")
+            full_cfg = dataclasses.replace(full_cfg, modality="camera")
+        note = ("no LiDAR ground: mapped from the camera alone by inverse perspective mapping "
+                f"onto the plane z = {cfg.ipm_ground_z} m (ipm_ground_z)")
     with timer.stage("branches"):
         labels = finish_jit(state, bev_net, cfg=cfg)
         timer.mark(labels)
@@ -727,7 +843,7 @@ def map_chunks(
         with timer.stage("denoise+cluster"):
             lp = denoise_and_cluster_jit(labels, capacity=capacity, cfg=cfg)
             timer.mark(lp)
-        source = "ipm" if ipm else cfg.modality
+        source = "ipm" if ipm_only else cfg.modality
         with timer.stage("vectorize"):
             vmap = _vectorize_points(lp, cfg=cfg, source=source, frames_used=frames)
     meta = dict(meta or {})
@@ -736,7 +852,15 @@ def map_chunks(
         fusion_method=cfg.fusion_method,
         frames_used=frames,
         labelled_cells={CLASS_NAMES[c]: int(n) for c, n in zip(MAP_CLASSES, counts_host)},
-        config=to_dict(cfg),
+        ipm={
+            "frames": ipm_frames,
+            "plane": [round(float(v), 6) for v in plane],
+            "plane_from": f"median of {plane_frames} LiDAR ground planes" if plane_frames
+            else "ipm_ground_z",
+            "votes": "weighted by LiDAR ground points per frame" if lidar_frames
+            else "one per cell, cells as ground points",
+        },
+        config=to_dict(full_cfg),
     )
     vmap = VectorMap(vmap.elements, frame=FRAME_LIDAR, meta={**dict(vmap.meta), **meta})
     return MapResult(
@@ -748,4 +872,5 @@ def map_chunks(
         frames_without_points=counts[1],
         planes=np.concatenate(planes) if planes else np.zeros((0, 4), np.float32),
         seconds=dict(timer.seconds),
+        modality_note=note,
     )

@@ -8,6 +8,10 @@ capacity with a validity mask, a short last chunk padded to a power-of-two numbe
 size, and the projection matrix of each frame scaled to that size. Frames whose files are
 missing or unreadable are skipped and counted (``ReadStats``); a sensor that is missing in a
 frame (no image, or no point cloud) leaves that frame to the other sensor.
+
+With ``defer``, a frame whose point cloud cannot be read but which has an image is not put in
+a chunk (nor is its image decoded): its record goes to ``defer``, so that the caller can map
+the image with the image-only frames (inverse perspective mapping, ``irujax.mapping``).
 """
 
 import concurrent.futures
@@ -15,13 +19,14 @@ import dataclasses
 import logging
 import os
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 from PIL import Image
 
 from irujax import io
 from irujax.errors import IrujaxError
+from irujax.io.pairing import UNPAIRED_IMAGE, UNPAIRED_POINTCLOUD, unpaired_sensor
 from irujax.pipeline import Chunk
 from irujax.types import Frame, FrameRecord
 
@@ -31,13 +36,34 @@ log = logging.getLogger(__name__)
 @dataclasses.dataclass
 class ReadStats:
     """What reading did: frames read, frames or sensors skipped, oddities repaired (with
-    reasons, one line each: dropped NaN rows, grayscale images, ...)."""
+    reasons, one line each: dropped NaN rows, grayscale images, ...).
+
+    Attributes:
+      frames: frames that went into chunks (with at least one sensor read).
+      without_image: of those, frames without an image (only counted when images are read).
+      without_points: of those, frames without a point cloud.
+      unpaired_pointclouds: of those, records of a point cloud that no image paired with.
+      unpaired_images: of those, records of an image that no point cloud paired with.
+      deferred: frames handed to ``defer`` (point cloud unreadable, image not yet read).
+      skipped: one line per unreadable file.
+      repaired: one line per repair made while reading.
+    """
 
     frames: int = 0
     without_image: int = 0
     without_points: int = 0
+    unpaired_pointclouds: int = 0
+    unpaired_images: int = 0
+    deferred: int = 0
     skipped: list[str] = dataclasses.field(default_factory=list)
     repaired: list[str] = dataclasses.field(default_factory=list)
+
+    def add(self, other: "ReadStats") -> "ReadStats":
+        """The counts of both (lists concatenated); e.g. of two passes over one sequence."""
+        return ReadStats(**{
+            f.name: getattr(self, f.name) + getattr(other, f.name)
+            for f in dataclasses.fields(self)
+        })  # fmt: skip
 
 
 def _bucket(n: int, multiple: int) -> int:
@@ -55,10 +81,12 @@ def frame_slots(frames: int, chunk_size: int) -> int:
 
 
 def _load(
-    record: FrameRecord, size: tuple[int, int] | None, load_images: bool = True
-) -> tuple[Frame | None, list[str], list[str]]:
+    record: FrameRecord, size: tuple[int, int] | None, load_images: bool = True,
+    defer: bool = False,
+) -> tuple[Frame | None, list[str], list[str], bool]:
     """Loads one frame, tolerating a broken sensor: returns what could be read, the problems
-    (unreadable files) and the notes of repairs made while reading."""
+    (unreadable files), the notes of repairs made while reading, and whether the frame is
+    deferred (``defer``: its point cloud could not be read, its image is left unread)."""
     problems: list[str] = []
     notes: list[str] = []
     points = intensity = image = None
@@ -72,6 +100,8 @@ def _load(
                 points = intensity = None
         except IrujaxError as e:
             problems.append(str(e))
+        if points is None and defer and load_images and record.image_path is not None:
+            return None, problems, notes, True
     if record.image_path is not None and load_images:
         try:
             image = io.read_image(record.image_path, expected_size=record.calibration.image_size,
@@ -83,8 +113,9 @@ def _load(
         except IrujaxError as e:
             problems.append(str(e))
     if points is None and (image is None or not load_images):
-        return None, problems, notes
-    return Frame(record=record, points=points, intensity=intensity, image=image), problems, notes
+        return None, problems, notes, False
+    frame = Frame(record=record, points=points, intensity=intensity, image=image)
+    return frame, problems, notes, False
 
 
 def default_workers() -> int:
@@ -102,6 +133,7 @@ def iter_chunks(
     workers: int | None = None,
     stats: ReadStats | None = None,
     load_images: bool = True,
+    defer: Callable[[FrameRecord], None] | None = None,
 ) -> Iterator[tuple[Chunk, int]]:
     """Yields ``(chunk, real_frames)`` over ``records`` in order.
 
@@ -116,6 +148,9 @@ def iter_chunks(
       stats: filled with what was read and skipped.
       load_images: False skips decoding images (the LiDAR modality needs none); chunks then
         carry 1 x 1 placeholder images.
+      defer: called with the record of each frame whose point cloud could not be read but
+        which has an image (only when images are loaded); that frame is not chunked and its
+        image not decoded (its unreadable cloud is in ``stats.skipped`` all the same).
     """
     stats = stats if stats is not None else ReadStats()
     workers = default_workers() if workers is None else workers
@@ -130,14 +165,16 @@ def iter_chunks(
                 rec = next(it)
             except StopIteration:
                 return
-            pending.append(pool.submit(_load, rec, image_size, load_images))
+            pending.append((rec, pool.submit(_load, rec, image_size, load_images,
+                                             defer is not None)))
 
     try:
         fill()
         while pending:
             frames: list[Frame] = []
             while pending and len(frames) < chunk_size:
-                frame, problems, notes = pending.popleft().result()
+                rec, future = pending.popleft()
+                frame, problems, notes, deferred = future.result()
                 fill()
                 for p in problems:
                     log.warning("skipped: %s", p)
@@ -145,17 +182,23 @@ def iter_chunks(
                 for n in notes:
                     log.info("repaired: %s", n)
                     stats.repaired.append(n)
+                if deferred:
+                    stats.deferred += 1
+                    defer(rec)
                 if frame is None:
                     continue
                 frames.append(frame)
             if frames:
+                kinds = [unpaired_sensor(f.record) for f in frames]
                 stats.frames += len(frames)
                 stats.without_image += sum(f.image is None for f in frames) if load_images else 0
                 stats.without_points += sum(f.points is None for f in frames)
+                stats.unpaired_pointclouds += kinds.count(UNPAIRED_POINTCLOUD)
+                stats.unpaired_images += kinds.count(UNPAIRED_IMAGE)
                 yield assemble_chunk(frames, chunk_size=chunk_size, point_bucket=point_bucket,
                                      image_size=image_size if load_images else (1, 1)), len(frames)  # fmt: skip
     finally:
-        for f in pending:
+        for _, f in pending:
             f.cancel()
         pool.shutdown(wait=True, cancel_futures=True)
 

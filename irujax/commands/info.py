@@ -1,10 +1,13 @@
 """Describe a V2X-Seq-SPD / DAIR-V2X infrastructure-side directory and check it.
 
 Lists the layout, sequences and frames, what pairing images with point clouds by timestamp
-kept and dropped (image - LiDAR offsets), calibration sanity (rotation determinants and
-orthonormality, P vs cam_K), point counts and intensity range of a few frames per sequence
-(first, middle, last; --all reads every frame), and the map layers found with their element
-counts. Any problem that stops a reader is reported as one line, exit status 2.
+paired and left unpaired (image - LiDAR offsets; unpaired images and point clouds stay
+one-sensor frames that mapping uses with their own branch), calibration sanity (rotation
+determinants and orthonormality, P vs cam_K), point counts and intensity range of a few
+frames per sequence (first, middle, last; --all reads every frame), and the map layers found
+with their element counts. Any problem that stops a reader is reported as one line, exit
+status 2, and so are timestamps under which no image pairs with a point cloud (mapping then
+goes on with one sensor a frame, and warns).
 
 examples:
   irujax info /data/V2X-Seq-SPD
@@ -54,7 +57,15 @@ def describe(path: str | Path, *, tolerance_ms: float | int = 50.0, sample: int 
     """What ``irujax info`` reports, as a JSON-able dict."""
     import numpy as np
 
+    from irujax.errors import PairingError
     from irujax.io import calibration_checks, index_dataset, read_image, read_v2x_map
+    from irujax.io.pairing import (
+        UNPAIRED_IMAGE,
+        UNPAIRED_POINTCLOUD,
+        closest_offset_us,
+        frame_time_us,
+        unpaired_sensor,
+    )
     from irujax.io.pcd import read_pcd
     from irujax.types import GridSpec
 
@@ -63,16 +74,31 @@ def describe(path: str | Path, *, tolerance_ms: float | int = 50.0, sample: int 
         "root": str(idx.root), "side_root": str(idx.side_root),
         "data_info": str(idx.data_info_path), "layout": idx.layout,
         "num_entries": idx.num_entries, "num_sequences": len(idx.sequences),
-        "num_frames": sum(len(s) for s in idx.sequences), "sequences": [],
+        "num_frames": sum(len(s) for s in idx.sequences),
+        "num_paired_frames": sum(s.pairing.num_pairs for s in idx.sequences), "sequences": [],
         "warnings": list(idx.warnings),
     }
     for seq in idx.sequences:
         rep = seq.pairing
         recs = seq.records
-        timed = bool(rep.offsets_us) or all(r.pointcloud_timestamp_us is not None for r in recs)
+        timed = bool(rep.offsets_us) or all(frame_time_us(r) is not None for r in recs)
+        if timed and rep.num_pairs == 0:  # mapping goes on with one sensor a frame; info stops
+            best = closest_offset_us(
+                [(r.frame_id, r.image_timestamp_us) for r in recs if r.image_timestamp_us],
+                [(r.frame_id, r.pointcloud_timestamp_us) for r in recs
+                 if r.pointcloud_timestamp_us])  # fmt: skip
+            raise PairingError(f"no image of sequence {seq.sequence_id!r} has a point cloud "
+                               f"within {rep.tolerance_us / 1000:g} ms (closest: "
+                               f"{best / 1000:g} ms); check the timestamps or raise "
+                               "--tolerance-ms", path=idx.data_info_path,
+                               field="image_timestamp/pointcloud_timestamp")  # fmt: skip
+        kinds = [unpaired_sensor(r) for r in recs]
         s: dict[str, Any] = {
             "sequence_id": seq.sequence_id, "intersection": seq.intersection,
             "num_frames": len(seq),
+            "num_paired": kinds.count(None),
+            "num_pointcloud_only": kinds.count(UNPAIRED_POINTCLOUD),
+            "num_image_only": kinds.count(UNPAIRED_IMAGE),
             "first_frame": recs[0].frame_id, "last_frame": recs[-1].frame_id,
             "pairing": {
                 "paired_by": "timestamp" if timed else "entry",
@@ -85,10 +111,11 @@ def describe(path: str | Path, *, tolerance_ms: float | int = 50.0, sample: int 
             },
         }
         if timed and len(recs) > 1:
-            t0, t1 = recs[0].pointcloud_timestamp_us, recs[-1].pointcloud_timestamp_us
-            s["duration_s"] = (t1 - t0) / 1e6
-            s["lidar_period_ms"] = _stats([(b.pointcloud_timestamp_us - a.pointcloud_timestamp_us)
-                                           / 1000.0 for a, b in zip(recs, recs[1:])])
+            s["duration_s"] = (frame_time_us(recs[-1]) - frame_time_us(recs[0])) / 1e6
+            lidar_t = [r.pointcloud_timestamp_us for r in recs
+                       if r.pointcloud_timestamp_us is not None]
+            s["lidar_period_ms"] = _stats([(b - a) / 1000.0
+                                           for a, b in zip(lidar_t, lidar_t[1:])])
         cals: list = []
         for r in recs:
             if not any(r.calibration is c for c in cals):
@@ -111,23 +138,26 @@ def describe(path: str | Path, *, tolerance_ms: float | int = 50.0, sample: int 
         read_ids = []
         frame_notes: list[str] = []  # what the readers repaired in the frames read
         for k in picks:
-            r = recs[k]
-            pc = read_pcd(r.pointcloud_path)
-            frame_notes.extend(pc.warnings)
-            image = read_image(r.image_path, expected_size=r.calibration.image_size,
-                               size_source=f"frame {r.frame_id}", notes=frame_notes)
+            r = recs[k]  # an unpaired frame has one of the two files
             read_ids.append(r.frame_id)
-            counts.append(len(pc))
-            if len(pc):
-                lo.append(float(pc.intensity.min()))
-                hi.append(float(pc.intensity.max()))
-            scales.add(pc.intensity_scale)
-            modes.add(pc.data_mode)
-            nan += pc.num_nan_dropped
-            far += pc.num_out_of_range_dropped
-            sizes.add(f"{image.shape[1]}x{image.shape[0]}")
+            if r.pointcloud_path is not None:
+                pc = read_pcd(r.pointcloud_path)
+                frame_notes.extend(pc.warnings)
+                counts.append(len(pc))
+                if len(pc):
+                    lo.append(float(pc.intensity.min()))
+                    hi.append(float(pc.intensity.max()))
+                scales.add(pc.intensity_scale)
+                modes.add(pc.data_mode)
+                nan += pc.num_nan_dropped
+                far += pc.num_out_of_range_dropped
+            if r.image_path is not None:
+                image = read_image(r.image_path, expected_size=r.calibration.image_size,
+                                   size_source=f"frame {r.frame_id}", notes=frame_notes)
+                sizes.add(f"{image.shape[1]}x{image.shape[0]}")
         s["frames_read"] = read_ids
         s["pointclouds"] = {
+            "num_read": len(counts),
             "points": _stats([float(c) for c in counts]),
             "intensity_min": min(lo) if lo else None, "intensity_max": max(hi) if hi else None,
             "intensity_scales": sorted(scales), "data_modes": sorted(modes),
@@ -175,13 +205,18 @@ def format_text(d: dict[str, Any]) -> str:
     lines = [
         f"{d['root']}: {d['layout']}",
         f"  data_info: {d['data_info']} ({d['num_entries']} entries)",
-        f"  {d['num_sequences']} sequence(s), {d['num_frames']} paired frame(s)",
+        f"  {d['num_sequences']} sequence(s), {d['num_frames']} frame(s) "
+        f"({d['num_paired_frames']} paired)",
     ]
     for s in d["sequences"]:
         name = f"sequence {s['sequence_id']}" if s["sequence_id"] else "frames"
         lines.append(f"{name}: intersection {s['intersection'] or '(unknown)'}, "
                      f"{s['num_frames']} frames ({s['first_frame']} .. {s['last_frame']})"
                      + (f", {s['duration_s']:.1f} s" if "duration_s" in s else ""))
+        if s["num_pointcloud_only"] or s["num_image_only"]:
+            lines.append(f"  frames: {s['num_paired']} paired, {s['num_pointcloud_only']} point "
+                         f"cloud only (LiDAR branch), {s['num_image_only']} image only (camera "
+                         "branch by inverse perspective mapping)")
         p = s["pairing"]
         if p["paired_by"] == "entry":
             lines.append(f"  pairing: by data_info entry (no timestamps), {p['num_pairs']} pairs")
@@ -192,9 +227,9 @@ def format_text(d: dict[str, Any]) -> str:
             if "lidar_period_ms" in s:
                 lines.append(f"  lidar period: {_ms(s['lidar_period_ms'])}")
         if p["dropped_image_ids"]:
-            lines.append(f"  dropped images: {_ids(p['dropped_image_ids'])}")
+            lines.append(f"  unpaired images: {_ids(p['dropped_image_ids'])}")
         if p["dropped_pointcloud_ids"]:
-            lines.append(f"  dropped point clouds: {_ids(p['dropped_pointcloud_ids'])}")
+            lines.append(f"  unpaired point clouds: {_ids(p['dropped_pointcloud_ids'])}")
         c = s["calibration"]
         f = c["first"]
         lines.append(f"  calibration: {c['num_distinct']} distinct; "
@@ -214,7 +249,7 @@ def format_text(d: dict[str, Any]) -> str:
         pts = pc["points"]
         if pts is not None:
             lines.append(
-                f"  point clouds ({len(s['frames_read'])} read): "
+                f"  point clouds ({pc['num_read']} read): "
                 f"{int(pts['min'])}..{int(pts['max'])} "
                 f"points (median {int(pts['median'])}), intensity "
                 + ("-" if pc["intensity_min"] is None else

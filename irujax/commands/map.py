@@ -3,7 +3,10 @@
 Reads a V2X-Seq-SPD / DAIR-V2X infrastructure-side directory (or one written by
 ``irujax simulate``), pairs images with point clouds by timestamp, segments the camera images
 and the BEV intensity image with the shipped (or given) networks, fuses them, and writes the
-vector map in every export format with pictures, the resolved config and a summary.
+vector map in every export format with pictures, the resolved config and a summary. Every
+frame a branch can use is mapped: a point cloud without an image within --tolerance-ms feeds
+the LiDAR branch, an image without a point cloud the camera branch, by inverse perspective
+mapping onto the ground plane fitted to the sequence's LiDAR frames; summary.json counts each.
 
 examples:
   irujax map data/V2X-Seq-SPD --out maps/0007 --sequence 0007
@@ -46,7 +49,10 @@ def add_pipeline_arguments(p: argparse.ArgumentParser, *, frames: bool = True) -
                    help="result-level fusion: union of labelled points before clustering "
                         "(default) or union of the two vector maps")  # fmt: skip
     if frames:
-        p.add_argument("--frames", type=int, default=None, help="map at most N frames (the first)")
+        p.add_argument("--frames", type=int, default=None,
+                       help="map at most N frames: the first N, in time order, of those the "
+                            "modality can use (lidar: with a point cloud; camera: with an "
+                            "image; fusion: all)")  # fmt: skip
     p.add_argument("--camera-model", default="default",
                    help="camera checkpoint directory, or 'default' (shipped)")  # fmt: skip
     p.add_argument("--bev-model", default="default",
@@ -65,6 +71,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("data_dir", type=Path, help="dataset root or infrastructure-side folder")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--sequence", default=None, help="map only this sequence id")
+    p.add_argument("--unpaired", choices=("keep", "drop"), default="keep",
+                   help="images and point clouds with no partner within --tolerance-ms: "
+                        "keep them as one-sensor frames (default: a cloud feeds the LiDAR "
+                        "branch, an image the camera branch by inverse perspective "
+                        "mapping) or drop them")  # fmt: skip
     add_pipeline_arguments(p)
     p.add_argument("--origin", default=None, metavar="LAT,LON",
                    help="WGS84 origin of the sensor frame: RFC 7946 GeoJSON and Lanelet2 OSM")  # fmt: skip
@@ -109,12 +120,14 @@ def setup_runtime(device: str | None) -> None:
         runtime.select_device(device)
 
 
-def open_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float):
+def open_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float,
+                   unpaired: str = "keep"):  # fmt: skip
     """(dataset root, the sequences to map) of ``data_dir``."""
     from irujax import io
     from irujax.errors import MissingDataError
 
-    index = io.index_dataset(data_dir, tolerance_ms=tolerance_ms, missing_sensor_files="skip")
+    index = io.index_dataset(data_dir, tolerance_ms=tolerance_ms, missing_sensor_files="skip",
+                             unpaired=unpaired)  # fmt: skip
     seqs = list(index.sequences)
     if sequence is not None:
         seqs = [s for s in seqs if s.sequence_id == sequence]
@@ -183,14 +196,14 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = build_config(args)
     origin = parse_origin(args.origin)
-    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms)
+    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms, args.unpaired)
     check_output_outside_inputs(args.out, [root, args.data_dir], run_inputs(args, seqs))
     with atomic.output_directory(args.out, force=args.force) as tmp:
         setup_runtime(args.device)
         nets = mapping.load_networks(cfg, args.camera_model, args.bev_model)
         for seq in seqs:
             target = tmp if len(seqs) == 1 else tmp / sequence_dirname(seq)
-            n = min(len(seq), cfg.max_frames or len(seq))
+            n = len(mapping.select_records(seq, cfg))
             with tqdm(total=n, unit="frame", desc=sequence_dirname(seq),
                       disable=args.quiet, leave=False) as bar:  # fmt: skip
                 def progress(k: int, bar=bar) -> None:

@@ -3,7 +3,7 @@
 ``open_dataset(path)`` accepts the dataset root (``V2X-Seq-SPD/``,
 ``cooperative-vehicle-infrastructure/``, the folder holding ``single-infrastructure-side/``) or
 the side folder itself, reads its ``data_info.json`` (a JSON list of per-frame objects), checks
-every entry and returns paired ``Sequence``s.
+every entry and returns ``Sequence``s of paired (and unpaired) frames.
 
 Rules:
 
@@ -34,8 +34,19 @@ Rules:
 - Pairing (``irujax.io.pairing``): image <-> point cloud by nearest timestamp within the
   tolerance, one-to-one, per sequence; a record takes the id, point cloud and calibration of
   the entry whose point cloud it uses. Layouts without timestamps (DAIR-V2X-I) pair each
-  entry's own image and point cloud, and say so. A sequence where nothing pairs is a
-  ``PairingError``.
+  entry's own image and point cloud, and say so. A sequence where nothing pairs (a sign of
+  wrong units or clocks) is a warning that names the closest offset; with
+  ``unpaired="drop"`` it is a ``PairingError`` (nothing would be left to map).
+- Unpaired frames (``unpaired="keep"``, the default): a point cloud that no image paired
+  with stays a record of its own (``image_path`` and ``image_timestamp_us`` None; it feeds the
+  LiDAR branch), and so does an image that no point cloud paired with (``pointcloud_path``
+  and ``pointcloud_timestamp_us`` None; the camera maps it by inverse perspective mapping),
+  each with its own entry's id and calibration. ``Sequence.records`` is then every frame,
+  paired or not, in time order: by LiDAR time, an image-only record by its image time (ties:
+  records with a point cloud first, then data_info order); ``irujax.io.pairing.
+  unpaired_sensor`` tells them apart. ``unpaired="drop"`` keeps the pairs only (what irujax
+  did before). An unpaired frame whose file is missing (``missing_sensor_files="skip"``)
+  has nothing left and is left out.
 - Map: ``maps/<intersection_loc>.json`` next to the side folder (``Sequence.map_path``).
 - Errors (one line, naming the file and the field, e.g. ``data_info.json: [12].image_path``):
   missing keys, malformed values, duplicate frame ids, timestamps going backwards, missing
@@ -54,7 +65,13 @@ from irujax.errors import ConfigError, DataFormatError, MissingDataError, Pairin
 from irujax.io._files import read_file_bytes
 from irujax.io.calib import MAX_JSON_BYTES, read_calibration, read_json
 from irujax.io.images import image_size, read_image
-from irujax.io.pairing import closest_offset_us, pair_by_timestamp, tolerance_us_from_ms
+from irujax.io.pairing import (
+    closest_offset_us,
+    frame_time_us,
+    pair_by_timestamp,
+    tolerance_us_from_ms,
+    unpaired,
+)
 from irujax.io.pcd import read_pcd
 from irujax.types import Calibration, Frame, FrameRecord, PairingReport, Sequence
 
@@ -282,13 +299,20 @@ SENSOR_FILES = ("image_path", "pointcloud_path")
 """The per-frame sensor files that ``missing_sensor_files="skip"`` tolerates."""
 
 
+UNPAIRED_POLICIES = ("keep", "drop")
+"""What ``index_dataset(unpaired=...)`` does with frames left unpaired (module docstring)."""
+
+
 class _Reader:
     def __init__(self, path: str | Path, tolerance_ms: float | int,
-                 missing_sensor_files: str = "error"):  # fmt: skip
+                 missing_sensor_files: str = "error", unpaired: str = "keep"):  # fmt: skip
         if missing_sensor_files not in ("error", "skip"):
             raise ValueError(f"missing_sensor_files must be 'error' or 'skip', "
                              f"got {missing_sensor_files!r}")  # fmt: skip
+        if unpaired not in UNPAIRED_POLICIES:
+            raise ValueError(f"unpaired must be one of {UNPAIRED_POLICIES}, got {unpaired!r}")
         self.missing_sensor_files = missing_sensor_files
+        self.unpaired = unpaired
         try:
             self.tolerance_us = tolerance_us_from_ms(tolerance_ms)
         except ValueError as e:
@@ -523,19 +547,26 @@ class _Reader:
             pairs, report = pair_by_timestamp(images, clouds, tolerance_us=self.tolerance_us)
             if not pairs:
                 best = closest_offset_us(images, clouds)
-                raise PairingError(
-                    f"no image of {label} has a point cloud within {self.tolerance_us / 1000:g} ms "
-                    f"(closest: {best / 1000:g} ms); check the timestamps or raise --tolerance-ms",
-                    path=self.info, field="image_timestamp/pointcloud_timestamp")
+                msg = (f"no image of {label} has a point cloud within "
+                       f"{self.tolerance_us / 1000:g} ms (closest: {best / 1000:g} ms); check "
+                       "the timestamps or raise --tolerance-ms")
+                if self.unpaired == "drop":
+                    raise PairingError(msg, path=self.info,
+                                       field="image_timestamp/pointcloud_timestamp")  # fmt: skip
+                warnings.append(f"{self.info}: image_timestamp/pointcloud_timestamp: {msg}; "
+                                "every frame maps with one sensor")
             moved = sum(1 for i, j in pairs if i != j)
             if moved:
                 warnings.append(f"{label}: {moved} image(s) paired with the point cloud of "
                                 "another data_info entry (nearest timestamp)")
             if report.dropped_image_ids or report.dropped_pointcloud_ids:
+                what = (f"{len(report.dropped_image_ids)} image(s) and "
+                        f"{len(report.dropped_pointcloud_ids)} point cloud(s) with no partner "
+                        f"within {self.tolerance_us / 1000:g} ms")
                 warnings.append(
-                    f"{label}: dropped {len(report.dropped_image_ids)} image(s) and "
-                    f"{len(report.dropped_pointcloud_ids)} point cloud(s) with no partner within "
-                    f"{self.tolerance_us / 1000:g} ms")
+                    f"{label}: dropped {what}" if self.unpaired == "drop" else
+                    f"{label}: {what} kept as one-sensor frames (a point cloud feeds the LiDAR "
+                    "branch, an image the camera branch by inverse perspective mapping)")
         elif not any(has_img) and not any(has_pc):
             pairs = [(k, k) for k in range(len(entries))]
             report = PairingReport(tolerance_us=self.tolerance_us, num_images=len(entries),
@@ -549,24 +580,38 @@ class _Reader:
                                    f"(frame {e.frame_id})", path=self.info,
                                    field=f"[{e.index}].{name}")
 
+        # (image entry, point-cloud entry) per record; None for the sensor an unpaired one lacks
+        frames: list[tuple[_Entry | None, _Entry | None]] = [(entries[i], entries[j])
+                                                             for i, j in pairs]
+        if self.unpaired == "keep":
+            frames += [(None, entries[j]) for j in unpaired(len(entries), [j for _, j in pairs])
+                       if "pointcloud_path" not in entries[j].missing]
+            frames += [(entries[i], None) for i in unpaired(len(entries), [i for i, _ in pairs])
+                       if "image_path" not in entries[i].missing]
         records = []
         notes: dict[str, list] = {}  # note -> [count, the paths it names, this sequence's paths]
         differing = 0
-        for i, j in pairs:
-            img_e, pc_e = entries[i], entries[j]
-            cal, cal_notes, named = self.calibration(pc_e)
+        for img_e, pc_e in frames:
+            own = pc_e if pc_e is not None else img_e  # whose id and calibration the frame has
+            cal, cal_notes, named = self.calibration(own)
             for n in cal_notes:
-                notes.setdefault(n, [0, named, self._calib_keys(pc_e)])[0] += 1
-            if i != j and self.calibration(img_e)[0] is not cal:
+                notes.setdefault(n, [0, named, self._calib_keys(own)])[0] += 1
+            if img_e is not None and img_e is not own and self.calibration(img_e)[0] is not cal:
                 differing += 1
             records.append(FrameRecord(
-                frame_id=pc_e.frame_id, sequence_id=key if layout != LAYOUT_DAIR_I else "",
+                frame_id=own.frame_id, sequence_id=key if layout != LAYOUT_DAIR_I else "",
                 intersection=intersection,
-                image_path=None if "image_path" in img_e.missing else img_e.paths["image_path"],
-                pointcloud_path=(None if "pointcloud_path" in pc_e.missing
+                image_path=(None if img_e is None or "image_path" in img_e.missing
+                            else img_e.paths["image_path"]),
+                pointcloud_path=(None if pc_e is None or "pointcloud_path" in pc_e.missing
                                  else pc_e.paths["pointcloud_path"]),
-                image_timestamp_us=img_e.image_timestamp_us,
-                pointcloud_timestamp_us=pc_e.pointcloud_timestamp_us, calibration=cal))
+                image_timestamp_us=None if img_e is None else img_e.image_timestamp_us,
+                pointcloud_timestamp_us=None if pc_e is None else pc_e.pointcloud_timestamp_us,
+                calibration=cal))
+        if len(records) > len(pairs):  # time order: by LiDAR time, image-only ones by theirs
+            order = sorted(range(len(records)), key=lambda k: (
+                frame_time_us(records[k]), records[k].pointcloud_timestamp_us is None, k))
+            records = [records[k] for k in order]
         for n, (c, named, mine) in notes.items():
             for a, b in zip(named, mine):  # name a file of this sequence, not of another one
                 if a is not None and b is not None:
@@ -594,7 +639,8 @@ class _Reader:
 
 
 def index_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0,
-                  missing_sensor_files: str = "error") -> DatasetIndex:  # fmt: skip
+                  missing_sensor_files: str = "error",
+                  unpaired: str = "keep") -> DatasetIndex:  # fmt: skip
     """Reads and checks a dataset's ``data_info.json``; pairs its sequences (module docstring).
 
     ``missing_sensor_files``: ``"error"`` (a referenced image or point cloud that does not
@@ -603,11 +649,14 @@ def index_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0,
     many were missing; what mapping uses so that one deleted file does not stop a run).
     Calibration files are always required.
 
+    ``unpaired``: ``"keep"`` (images and point clouds without a partner within the tolerance
+    stay one-sensor records, in time order among the pairs) or ``"drop"`` (pairs only).
+
     Raises:
       MissingDataError, DataFormatError, CalibrationError, PairingError: one-line errors
         naming the file and the field.
     """
-    r = _Reader(path, tolerance_ms, missing_sensor_files)
+    r = _Reader(path, tolerance_ms, missing_sensor_files, unpaired)
     layout, entries = r.parse_entries()
     groups: dict[str, list[_Entry]] = {}
     for e in entries:
@@ -618,16 +667,19 @@ def index_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0,
 
 
 def open_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0,
-                 missing_sensor_files: str = "error") -> list[Sequence]:  # fmt: skip
-    """The paired sequences of an SPD / DAIR-V2X-C / DAIR-V2X-I infrastructure side.
+                 missing_sensor_files: str = "error",
+                 unpaired: str = "keep") -> list[Sequence]:  # fmt: skip
+    """The sequences of an SPD / DAIR-V2X-C / DAIR-V2X-I infrastructure side.
 
     Args:
       path: the dataset root, the side folder, or its ``data_info.json``.
       tolerance_ms: largest image - LiDAR time difference a pair may have.
       missing_sensor_files: ``"error"`` or ``"skip"`` (see ``index_dataset``).
+      unpaired: ``"keep"`` or ``"drop"`` (see ``index_dataset``).
     """
     return list(index_dataset(path, tolerance_ms=tolerance_ms,
-                              missing_sensor_files=missing_sensor_files).sequences)
+                              missing_sensor_files=missing_sensor_files,
+                              unpaired=unpaired).sequences)
 
 
 def load_frame(record: FrameRecord, *,

@@ -9,15 +9,28 @@ them one-to-one by nearest time within a tolerance (default 50 ms), per sequence
    image), skipping any whose image or scan is already used.
 
 This is deterministic and, for monotone time series, keeps each pair as close as any
-one-to-one matching can make its nearest couple. Images and scans left over are reported as
-dropped. Timestamps are Python ints (microseconds); they never go through JAX, whose default
-int32/float32 would overflow or round 16-digit values.
+one-to-one matching can make its nearest couple. Images and scans left over are *unpaired*
+(the report's ``dropped_*_ids``, named so since they used to be dropped): a sequence keeps
+them as one-sensor frames (``irujax.io.dataset``), since the LiDAR branch needs no image and
+the camera branch can map an image without a scan by inverse perspective mapping. Timestamps
+are Python ints (microseconds); they never go through JAX, whose default int32/float32 would
+overflow or round 16-digit values.
+
+A sequence's records say which sensor a frame has by its timestamps (timed layouts list
+both for every entry): a record of an unpaired scan has no image timestamp, one of an
+unpaired image no LiDAR timestamp (``unpaired_sensor``); a paired record has both, and a
+record of a layout without timestamps (DAIR-V2X-I, paired by entry) has neither.
 """
 
 import bisect
 from collections.abc import Sequence
 
-from irujax.types import PairingReport
+from irujax.types import FrameRecord, PairingReport
+
+UNPAIRED_POINTCLOUD = "pointcloud"
+"""``unpaired_sensor`` of a record holding a point cloud that no image paired with."""
+UNPAIRED_IMAGE = "image"
+"""``unpaired_sensor`` of a record holding an image that no point cloud paired with."""
 
 
 def tolerance_us_from_ms(tolerance_ms: float | int) -> int:
@@ -102,3 +115,37 @@ def closest_offset_us(images: Sequence[tuple[str, int]],
                 d = abs(t - times[kk])
                 best = d if best is None else min(best, d)
     return best
+
+
+def unpaired(num: int, used: set[int] | Sequence[int]) -> list[int]:
+    """The indices in ``range(num)`` not in ``used`` (the sensor's frames left unpaired)."""
+    used = set(used)
+    return [k for k in range(num) if k not in used]
+
+
+def unpaired_sensor(record: FrameRecord) -> str | None:
+    """Which sensor an unpaired record holds: ``UNPAIRED_POINTCLOUD``, ``UNPAIRED_IMAGE``, or
+    None for a paired record (module docstring: told by which timestamp is absent).
+
+    >>> import dataclasses, numpy as np
+    >>> from irujax.types import Calibration, FrameRecord
+    >>> cal = Calibration(K=np.eye(3), image_size=(4, 3), T_cam_lidar=np.eye(4))
+    >>> paired = FrameRecord("000001", "0000", "", None, None, 1_040_000, 1_000_000, cal)
+    >>> scan = dataclasses.replace(paired, image_timestamp_us=None)
+    >>> unpaired_sensor(paired), unpaired_sensor(scan)
+    (None, 'pointcloud')
+    """
+    has_img = record.image_timestamp_us is not None
+    has_pc = record.pointcloud_timestamp_us is not None
+    if has_pc and not has_img:
+        return UNPAIRED_POINTCLOUD
+    if has_img and not has_pc:
+        return UNPAIRED_IMAGE
+    return None
+
+
+def frame_time_us(record: FrameRecord) -> int | None:
+    """The time a record is ordered by: its LiDAR time, else its image time (None untimed)."""
+    if record.pointcloud_timestamp_us is not None:
+        return record.pointcloud_timestamp_us
+    return record.image_timestamp_us

@@ -15,6 +15,7 @@ from irujax.io import (
     load_frame,
     open_dataset,
 )
+from irujax.io.pairing import frame_time_us, unpaired_sensor
 from tests.io.builders import T0, TO_CAMERA, jpeg, make_dair_c, make_dair_i, make_spd, write_json
 
 
@@ -58,6 +59,11 @@ def test_equal_timestamps_are_not_backwards(tmp_path):
     assert seq.pairing.num_pairs == 3 and seq.pairing.offsets_us == (40_000,) * 3
     assert seq.pairing.dropped_image_ids == ("000002",)
     assert seq.pairing.dropped_pointcloud_ids == ("000002",)
+    # both stay, as one-sensor frames: the 200 ms scan, and the image at 140 ms after the
+    # 100 ms pair (sorted by its own time)
+    assert [(r.frame_id, unpaired_sensor(r)) for r in seq.records] == [
+        ("000000", None), ("000001", None), ("000002", "image"), ("000002", "pointcloud"),
+        ("000003", None)]
 
 
 def test_spd_16_digit_timestamps_are_exact_ints(tmp_path):
@@ -78,16 +84,28 @@ def test_image_offsets_are_repaired_by_repairing(tmp_path):
     assert idx.layout == LAYOUT_DAIR_C
     (seq,) = idx.sequences
     assert seq.sequence_id == "122" and seq.intersection == "yizhuang09"
-    assert len(seq) == 3 and seq.pairing.offsets_us == (2300,) * 3
+    assert len(seq) == 5 and seq.pairing.num_pairs == 3
+    assert seq.pairing.offsets_us == (2300,) * 3
     assert seq.pairing.dropped_image_ids == ("019819",)
     assert seq.pairing.dropped_pointcloud_ids == ("019816",)
-    r = seq.records[0]
+    # the first scan has no image within 50 ms, the last image no scan: one-sensor frames
+    first, r, last = seq.records[0], seq.records[1], seq.records[-1]
+    assert (first.frame_id, first.image_path, first.image_timestamp_us) == ("019816", None, None)
+    assert first.pointcloud_path.name == "019816.pcd" and unpaired_sensor(first) == "pointcloud"
     assert r.frame_id == "019817" and r.image_path.name == "019816.jpg"
+    assert (last.frame_id, last.pointcloud_path, last.pointcloud_timestamp_us) == \
+        ("019819", None, None)
+    assert last.image_path.name == "019819.jpg" and unpaired_sensor(last) == "image"
     assert any("another data_info entry" in w for w in seq.warnings)
-    assert any("dropped 1 image(s) and 1 point cloud(s)" in w for w in seq.warnings)
+    assert any("1 image(s) and 1 point cloud(s) with no partner within 50 ms kept" in w
+               for w in seq.warnings)
+    # pairs only, as before
+    (pairs,) = open_dataset(root, unpaired="drop")
+    assert len(pairs) == 3 and all(unpaired_sensor(r) is None for r in pairs.records)
+    assert any("dropped 1 image(s) and 1 point cloud(s)" in w for w in pairs.warnings)
     # a larger tolerance still prefers the nearest scan over the entry's own (102.3 ms) one
     seq = open_dataset(root, tolerance_ms=110.0)[0]
-    assert len(seq) == 3 and seq.pairing.offsets_us == (2300,) * 3
+    assert seq.pairing.num_pairs == 3 and seq.pairing.offsets_us == (2300,) * 3
     # and without the nearer scans, the entries' own pairs are within 110 ms
     seq = open_dataset(make_dair_c(tmp_path / "c2", frames=1, image_offsets_us=(102_300,)),
                        tolerance_ms=110.0)[0]
@@ -162,9 +180,9 @@ def test_splits_num_frames_string_and_outside_frames(tmp_path):
     assert any("1 frame(s) outside every valid split" in w and "000003" in w for w in seq.warnings)
 
 
-def _expect(exc, root, field_suffix, match=None):
+def _expect(exc, root, field_suffix, match=None, **kw):
     with pytest.raises(exc) as e:
-        open_dataset(root)
+        open_dataset(root, **kw)
     msg = str(e.value)
     assert "\n" not in msg
     assert e.value.field is not None and e.value.field.endswith(field_suffix), msg
@@ -223,10 +241,15 @@ def test_errors_files_paths_pairing(tmp_path):
 
     root = make_spd(tmp_path / "c", offset_us=50_000)  # images halfway between 10 Hz scans
     with pytest.raises(PairingError, match=r"within 20 ms \(closest: 50 ms\)"):
-        open_dataset(root, tolerance_ms=20.0)
+        open_dataset(root, tolerance_ms=20.0, unpaired="drop")
+    # kept, nothing pairs: a warning naming the closest offset, and every frame one-sensor
+    seq = open_dataset(root, tolerance_ms=20.0)[0]
+    assert seq.pairing.num_pairs == 0 and len(seq) == 8
+    assert [unpaired_sensor(r) for r in seq.records] == ["pointcloud", "image"] * 4
+    assert any("within 20 ms (closest: 50 ms)" in w for w in seq.warnings)
     assert len(open_dataset(root)[0]) == 4
     root = make_spd(tmp_path / "c2", sequences=(("0000", "a1", 1),), offset_us=70_000)
-    _expect(PairingError, root, "pointcloud_timestamp", "within 50 ms")
+    _expect(PairingError, root, "pointcloud_timestamp", "within 50 ms", unpaired="drop")
     assert len(open_dataset(root, tolerance_ms=80)[0]) == 1
 
     side = make_spd(tmp_path / "d") / "infrastructure-side"
@@ -272,3 +295,60 @@ def test_symlinked_image_folder_inside_root_is_followed(tmp_path):
     (side / "image").unlink()
     with pytest.raises(MissingDataError, match="link it as image/"):
         open_dataset(root)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_unpaired_frames_are_kept_once_each_in_time_order(tmp_path, seed):
+    """Every image and every point cloud of the entries is in exactly one record (a pair or a
+    one-sensor frame), records run in time order, and ``unpaired="drop"`` leaves the pairs."""
+    rng = np.random.default_rng(seed)
+    n = 9
+    offsets = rng.integers(0, 95_000, n)  # some within 50 ms of a scan, some not
+
+    def edit(entries):
+        for e, off in zip(entries, offsets):
+            e["image_timestamp"] = str(int(e["pointcloud_timestamp"]) + int(off))
+        return entries
+
+    root = make_spd(tmp_path / "spd", sequences=(("0000", "a1", n),), edit=edit)
+    side = root / "infrastructure-side"
+    (seq,) = open_dataset(root)
+    recs = seq.records
+    pairs = seq.pairing.num_pairs
+    assert len(recs) == 2 * n - pairs
+    images = [r.image_path for r in recs if r.image_path is not None]
+    clouds = [r.pointcloud_path for r in recs if r.pointcloud_path is not None]
+    assert sorted(images) == sorted(side / "image" / f"{k:06d}.jpg" for k in range(n))
+    assert sorted(clouds) == sorted(side / "velodyne" / f"{k:06d}.pcd" for k in range(n))
+    times = [frame_time_us(r) for r in recs]
+    assert times == sorted(times)
+    kinds = [unpaired_sensor(r) for r in recs]
+    assert kinds.count(None) == pairs
+    assert kinds.count("image") == len(seq.pairing.dropped_image_ids) == n - pairs
+    for r, kind in zip(recs, kinds):
+        if kind is None:
+            dt = r.image_timestamp_us - r.pointcloud_timestamp_us
+            assert abs(dt) <= 50_000
+        elif kind == "image":  # its own entry's id, time and calibration
+            assert r.pointcloud_path is None and r.image_path.stem == r.frame_id
+            assert r.image_timestamp_us == T0 + 100_000 * int(r.frame_id) + offsets[int(r.frame_id)]
+        else:
+            assert r.image_path is None and r.pointcloud_path.stem == r.frame_id
+            assert r.pointcloud_timestamp_us == T0 + 100_000 * int(r.frame_id)
+    (only,) = open_dataset(root, unpaired="drop")
+    assert [(r.frame_id, r.image_path) for r in only.records] == \
+        [(r.frame_id, r.image_path) for r, k in zip(recs, kinds) if k is None]
+
+
+def test_an_unpaired_frame_whose_file_is_missing_is_left_out(tmp_path):
+    def edit(entries):  # the last image 90 ms after its scan: unpaired, and deleted below
+        entries[-1]["image_timestamp"] = str(int(entries[-1]["pointcloud_timestamp"]) + 90_000)
+        return entries
+
+    root = make_spd(tmp_path / "spd", sequences=(("0000", "a1", 3),), edit=edit)
+    (seq,) = open_dataset(root)
+    assert [unpaired_sensor(r) for r in seq.records] == [None, None, "pointcloud", "image"]
+    (root / "infrastructure-side" / "image" / "000002.jpg").unlink()
+    (seq,) = open_dataset(root, missing_sensor_files="skip")
+    assert [unpaired_sensor(r) for r in seq.records] == [None, None, "pointcloud"]
+    assert any("1 image file(s)" in w and "missing" in w for w in seq.warnings)

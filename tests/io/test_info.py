@@ -61,7 +61,7 @@ def test_spd_report(tmp_path, capsys):
     assert d["sequences"][0]["frames_read"] == ["000000", "000002", "000003"]
     assert main(["info", str(root)]) == 0
     text = capsys.readouterr().out
-    assert "V2X-Seq-SPD" in text and "2 sequence(s), 7 paired frame(s)" in text
+    assert "V2X-Seq-SPD" in text and "2 sequence(s), 7 frame(s) (7 paired)" in text
     assert "sequence 0000: intersection yizhuang06, 4 frames" in text
     assert "image - lidar min 40.0 / median 40.0 / max 40.0 ms" in text
     assert "lane_divider 4, stop_line 1, ped_crossing 2" in text
@@ -169,3 +169,21 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys, kind):
     assert len(lines) == 1 and lines[0].startswith("irujax: error: "), err
     assert expect in lines[0], lines[0]
     assert "Traceback" not in err and out == ""
+
+
+def test_unpaired_frames_are_counted_and_read(tmp_path, capsys):
+    """DAIR-V2X-C's +102.3 ms offsets leave the first scan and the last image unpaired: both
+    are frames of their own, counted, and ``--all`` reads the one file each has."""
+    root = make_dair_c(tmp_path / "c")
+    d = info_json(capsys, root, "--all")
+    (s,) = d["sequences"]
+    assert (s["num_frames"], s["num_paired"], s["num_pointcloud_only"], s["num_image_only"]) == \
+        (5, 3, 1, 1)
+    assert (d["num_frames"], d["num_paired_frames"]) == (5, 3)
+    assert s["frames_read"] == ["019816", "019817", "019818", "019819", "019819"]
+    assert s["pointclouds"]["num_read"] == 4  # the image-only frame has no cloud
+    assert s["lidar_period_ms"] == {"min": 100.0, "median": 100.0, "max": 100.0}
+    assert main(["info", str(root)]) == 0
+    text = capsys.readouterr().out
+    assert "frames: 3 paired, 1 point cloud only (LiDAR branch), 1 image only" in text
+    assert "unpaired images: 019819" in text and "unpaired point clouds: 019816" in text
