@@ -855,7 +855,7 @@ def map_chunks(
         timer.mark(labels)
     counts_host = np.asarray(labels.counts)
     capacity = labelled_capacity(counts_host, cfg)
-    obs = None if ipm else observation(labels, cfg.grid)  # IPM: no LiDAR observation
+    obs = None if ipm_only else observation(labels, cfg.grid)  # IPM alone: no LiDAR observed
     if cfg.fusion_method == "vectors" and cfg.modality == "fusion":
         maps = []
         for branch in ("camera", "lidar"):
