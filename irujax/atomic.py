@@ -5,6 +5,16 @@ POSIX within one filesystem). Output directories are built in a hidden temporary
 renamed into place when complete; an existing output is replaced only when ``force`` is set,
 and then only after the new one is complete. An exception or a signal (SIGINT, SIGTERM) while
 building removes the temporary directory and leaves the old output, if any, untouched.
+
+What a command may replace (``irujax`` commands pass ``marker=True``):
+
+- Every output directory they build holds the marker file ``MARKER`` (``.irujax-output``).
+  ``--force`` replaces an existing directory only when it holds that marker, i.e. when irujax
+  wrote it; a non-empty directory without it (a user's folder, an older irujax's output) is
+  refused, ``--force`` or not. An empty directory is simply used.
+- ``check_outside_inputs`` refuses an output that is, contains or (for whole datasets) lies
+  inside what the run reads, before anything is read or written.
+- ``check_writable`` finds an output that cannot be written before the work starts.
 """
 
 import contextlib
@@ -15,7 +25,7 @@ import shutil
 import signal
 import tempfile
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -174,6 +184,109 @@ def _missing_parents(path: Path) -> list[Path]:
     return missing[::-1]
 
 
+MARKER = ".irujax-output"
+"""The file that marks a directory as written by irujax (``output_directory(marker=True)``)."""
+_MARKER_TEXT = ("This directory was written by irujax. 'irujax ... --force' replaces only "
+                "directories that hold this file.\n")
+
+
+def is_irujax_output(path: str | Path) -> bool:
+    """Whether the directory ``path`` holds irujax's output marker (``MARKER``)."""
+    try:
+        return os.path.isfile(os.path.join(path, MARKER))
+    except (OSError, ValueError):
+        return False
+
+
+def _overlap(out: Path, other: Path) -> str | None:
+    """How ``out`` overlaps ``other`` (both resolved): "is", "contains", "is inside" or None."""
+    if out == other:
+        return "is"
+    if out in other.parents:
+        return "contains"
+    if other in out.parents:
+        return "is inside"
+    return None
+
+
+def _resolved(p: str | Path) -> Path:
+    return Path(os.path.realpath(Path(p).expanduser().absolute()))
+
+
+def check_outside_inputs(out: str | Path, *, inputs: Iterable[str | Path] = (),
+                         roots: Iterable[str | Path] = (), field: str = "--out") -> None:
+    """Refuses an output path that would replace or delete what the run reads.
+
+    ``out`` may not be or contain any of ``inputs`` (files or directories the command reads),
+    nor be, contain or lie inside any of ``roots`` (whole datasets or earlier outputs: writing
+    into them mixes results with data). Links are resolved first, so a link to an input is
+    that input. This holds with ``--force`` too: it runs before anything is written.
+
+    Raises:
+      OutputExistsError: naming ``field`` and the input ``out`` overlaps.
+    """
+    o = _resolved(out)
+    for root in roots:
+        where = _overlap(o, _resolved(root))
+        if where:
+            raise OutputExistsError(f"{where} the input {root}; write outputs outside the input "
+                                    "data", path=out, field=field)  # fmt: skip
+    for p in inputs:
+        where = _overlap(o, _resolved(p))
+        if where in ("is", "contains"):
+            raise OutputExistsError(f"{where} an input of the run ({p}); write outputs "
+                                    "elsewhere", path=out, field=field)  # fmt: skip
+
+
+def check_writable(path: str | Path, *, field: str = "--out") -> None:
+    """Checks, before any work, that a file or directory can be created at ``path``.
+
+    The nearest existing ancestor must be a directory in which a file can be created (tried
+    for real with a temporary file that is removed again, so read-only file systems, missing
+    permissions and ancestors that are files are all caught, also for root).
+
+    Raises:
+      IrujaxError: naming ``field`` with the system's reason.
+    """
+    p = Path(path).expanduser().absolute()
+    parent = p.parent
+    while not os.path.lexists(parent) and parent != parent.parent:
+        parent = parent.parent
+    if not os.path.isdir(parent):
+        raise IrujaxError(f"cannot be created: {parent} is not a directory", path=path,
+                          field=field)  # fmt: skip
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".irujax-probe.", dir=parent)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as e:
+        raise IrujaxError(f"cannot be written ({e.strerror or e} in {parent})", path=path,
+                          field=field) from None
+
+
+def _check_replaceable(path: Path, *, force: bool, marker: bool) -> None:
+    """The checks ``output_directory`` makes on an existing ``path`` before anything else."""
+    if not os.path.lexists(path):
+        return
+    if not path.is_dir():
+        raise OutputExistsError("exists and is not a directory; refusing to replace it",
+                                path=path, field="--out")
+    try:
+        empty = not any(path.iterdir())
+    except OSError as e:
+        raise IrujaxError(f"cannot list the existing directory ({e.strerror or e})", path=path,
+                          field="--out") from None
+    if empty:
+        return
+    if marker and not is_irujax_output(path):
+        raise OutputExistsError(
+            f"exists and holds files irujax did not write (no {MARKER} marker); refusing to "
+            "replace it, even with --force: remove it yourself or choose another --out",
+            path=path, field="--out")  # fmt: skip
+    if not force:
+        raise OutputExistsError("exists; pass --force to replace it", path=path, field="--out")
+
+
 def _commit(tmp: Path, path: Path) -> None:
     if os.path.lexists(path):
         old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
@@ -190,7 +303,8 @@ def _commit(tmp: Path, path: Path) -> None:
 
 
 @contextlib.contextmanager
-def output_directory(path: str | Path, *, force: bool = False) -> Iterator[Path]:
+def output_directory(path: str | Path, *, force: bool = False,
+                     marker: bool = False) -> Iterator[Path]:  # fmt: skip
     """Builds an output directory atomically.
 
     Yields a temporary directory next to ``path``; write everything there. On normal exit it
@@ -201,21 +315,22 @@ def output_directory(path: str | Path, *, force: bool = False) -> Iterator[Path]
     ``path`` is followed: the directory it leads to is replaced and the link kept. The
     directory gets the permissions of one made with ``mkdir`` (the umask decides).
 
+    Args:
+      path: the output directory.
+      force: replace an existing, non-empty ``path``.
+      marker: the directory gets the ``MARKER`` file (written first), and an existing
+        non-empty ``path`` is replaced only when it holds one (``force`` or not: without the
+        marker irujax did not write it). What every ``irujax`` command passes.
+
     Raises:
       OutputExistsError: ``path`` exists, is not empty and ``force`` is False, or it is not
-        a directory (a file is never replaced by a directory, even with ``force``); raised
-        before anything is written.
+        a directory (a file is never replaced by a directory, even with ``force``), or
+        ``marker`` is set and it holds no marker; raised before anything is written.
       IrujaxError: the directory cannot be made or moved into place (permissions, ...).
       Interrupted: SIGINT or SIGTERM.
     """
     path = Path(os.path.realpath(Path(path).absolute()))
-    if os.path.lexists(path):
-        if not path.is_dir():
-            raise OutputExistsError("exists and is not a directory; refusing to replace it",
-                                    path=path, field="--out")
-        if not force and any(path.iterdir()):
-            raise OutputExistsError("exists; pass --force to replace it", path=path,
-                                    field="--out")
+    _check_replaceable(path, force=force, marker=marker)
     with interrupt_guard():
         raise_if_interrupted()
         created = _missing_parents(path)
@@ -227,6 +342,8 @@ def output_directory(path: str | Path, *, force: bool = False) -> Iterator[Path]
                     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial",
                                                 dir=path.parent))
                     os.chmod(tmp, 0o777 & ~_umask())
+                    if marker:
+                        (tmp / MARKER).write_text(_MARKER_TEXT, encoding="ascii")
                 except OSError as e:
                     raise IrujaxError(f"cannot create the output directory here "
                                       f"({e.strerror or e})", path=path, field="--out") from None

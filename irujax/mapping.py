@@ -261,6 +261,7 @@ def write_outputs(
     origin_latlon: tuple[float, float] | None = None,
     pictures: bool = True,
     evaluate: bool = True,
+    notes: tuple[str, ...] | list[str] = (),
 ) -> dict:
     """Writes every export, picture, the resolved config and the summary into ``out_dir``.
 
@@ -269,7 +270,7 @@ def write_outputs(
     ``map_v2x.json`` (V2X-Seq map JSON, world frame; when the sequence has a world pose),
     ``map.osm`` (Lanelet2; with ``origin_latlon`` and the ``lanelet2`` extra installed),
     ``bev.png``, ``camera.png``, ``config.json``, ``summary.json`` and, when the sequence has a
-    ground-truth map, ``evaluation.json``.
+    ground-truth map, ``evaluation.json``. ``notes`` are added to the summary's notes.
     """
     from irujax import export, io
 
@@ -321,6 +322,7 @@ def write_outputs(
                 log.warning("camera picture skipped: %s", e)
     atomic.write_json(out_dir / "config.json", to_dict(smap.config))
     summ = summary(smap, evaluation)
+    summ["notes"] += list(notes)
     summ["files"] = written + ["config.json", "summary.json"]
     atomic.write_json(out_dir / "summary.json", summ)
     return summ

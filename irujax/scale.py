@@ -63,6 +63,7 @@ from irujax.errors import (
     MissingDataError,
     OutputExistsError,
 )
+from irujax.io.names import MAX_NAME_CHARS, safe_component
 from irujax.pipeline import PipelineConfig
 from irujax.types import Sequence
 
@@ -227,9 +228,10 @@ def read_inputs(path: str | Path) -> list[DatasetEntry]:
 
 def check_name(name: str, *, where: Path | None = None, field: str = "name") -> str:
     """``name`` if it is a usable output folder name (letters, digits, ``_ . -``)."""
-    if not _SAFE.fullmatch(name) or name in _RESERVED:
+    if not _SAFE.fullmatch(name) or name in _RESERVED or len(name) > MAX_NAME_CHARS:
         raise ConfigError(f"{name!r} is not a usable folder name (letters, digits, '_', '.', "
-                          f"'-'; not {sorted(_RESERVED)})", path=where, field=field)  # fmt: skip
+                          f"'-'; at most {MAX_NAME_CHARS} characters; not "
+                          f"{sorted(_RESERVED)})", path=where, field=field)  # fmt: skip
     return name
 
 
@@ -238,9 +240,9 @@ def task_name(seq: Sequence) -> str:
     characters outside letters, digits, ``_ . -`` replaced by ``_``."""
     from irujax.commands.map import sequence_dirname
 
-    name = re.sub(r"[^A-Za-z0-9_.\-]", "_", sequence_dirname(seq))
+    name = sequence_dirname(seq)  # portable and at most MAX_NAME_CHARS (io.names)
     if not name[0].isalnum() or name in _RESERVED:
-        name = "seq_" + name
+        name = safe_component("seq_" + name)
     return name
 
 
@@ -401,7 +403,7 @@ def map_one(task: SequenceTask, job: MapJob) -> dict:
     try:
         nets = _networks(job.networks, job.cfg)
         _remove_partials(job.out, task.name)
-        with atomic.output_directory(job.out / task.name, force=job.force) as tmp:
+        with atomic.output_directory(job.out / task.name, force=job.force, marker=True) as tmp:
             smap = mapping.map_sequence(task.sequence, job.cfg, nets)
             summ = mapping.write_outputs(tmp, smap, origin_latlon=job.origin_latlon,
                                          pictures=job.pictures)  # fmt: skip
@@ -679,7 +681,7 @@ def _diff_previous(name: str, out: Path, previous: Path, params) -> dict:
         old, new = read_map(old_path), read_map(new_path)
         d = changes.diff_maps(old, new, params=params)
         target = out / CHANGES_DIR / name
-        with atomic.output_directory(target, force=True) as tmp:
+        with atomic.output_directory(target, force=True, marker=True) as tmp:
             changes.write_diff(tmp, old, new, d, old_path=old_path, new_path=new_path,
                                title=name)  # fmt: skip
     except (IrujaxError, ValueError) as e:
@@ -750,7 +752,14 @@ def map_many(
 
         diff_params = DiffParams()
     job = dataclasses.replace(job, out=out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        fresh = not out.exists() or not any(out.iterdir())
+        out.mkdir(parents=True, exist_ok=True)
+        if fresh:  # only a root map-many made is marked as irujax's (not a user's folder)
+            atomic.write_text(out / atomic.MARKER, "written by irujax map-many\n")
+    except OSError as e:
+        raise IrujaxError(f"cannot create the output root ({e.strerror or e})", path=out,
+                          field="--out") from None
 
     records = {t.name: _record(t) for t in tasks}
     failed_early = [dict(f) for f in planned_failures]

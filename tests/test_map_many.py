@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from irujax import io, mapping, pipeline, scale
+from irujax import atomic, io, mapping, pipeline, scale
 from irujax.errors import ConfigError, DataFormatError, IrujaxError, OutputExistsError
 from irujax.types import Calibration, VectorMap
 from tests import pipeline_scene as scene
@@ -107,7 +107,8 @@ def reference(datasets, tmp_path_factory) -> dict[str, Path]:
 
 
 def _files(d: Path) -> list[Path]:
-    return sorted(p.relative_to(d) for p in d.rglob("*") if p.is_file())
+    """The files under ``d`` but irujax's output marker."""
+    return sorted(p.relative_to(d) for p in d.rglob("*") if p.is_file() and p.name != atomic.MARKER)
 
 
 def _without_timings(summary: dict) -> dict:
@@ -115,6 +116,7 @@ def _without_timings(summary: dict) -> dict:
 
 
 def assert_same_outputs(got: Path, want: Path) -> None:
+    assert atomic.is_irujax_output(got)  # map-many marks every folder it writes
     assert _files(got) == _files(want)
     for rel in _files(want):
         a, b = (got / rel).read_bytes(), (want / rel).read_bytes()
@@ -300,8 +302,14 @@ def test_output_root_is_not_taken_over(datasets, tmp_path):
     (tmp_path / "out2" / NAMES[0] / "notes.txt").write_text("x")
     (tmp_path / "out2" / scale.MANIFEST_NAME).write_text("{}")
     recs = _records(scale.map_many(tasks[:1], dataclasses.replace(job, out=tmp_path / "out2")))
-    assert recs[NAMES[0]]["status"] == "failed" and "pass --force" in recs[NAMES[0]]["error"]
+    assert recs[NAMES[0]]["status"] == "failed" and "did not write" in recs[NAMES[0]]["error"]
     assert (tmp_path / "out2" / NAMES[0] / "notes.txt").read_text() == "x"
+    # not even with --force: the folder holds no marker, so irujax did not write it (it
+    # used to be replaced)
+    recs = _records(scale.map_many(tasks[:1], dataclasses.replace(job, out=tmp_path / "out2",
+                                                                   force=True)))
+    assert recs[NAMES[0]]["status"] == "failed" and "did not write" in recs[NAMES[0]]["error"]
+    assert sorted(p.name for p in (tmp_path / "out2" / NAMES[0]).iterdir()) == ["notes.txt"]
 
 
 def test_previous_flags_changed_intersections(datasets, reference, tmp_path):

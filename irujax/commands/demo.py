@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     origin = parse_origin(args.origin)
     say = (lambda *a: None) if args.quiet else print
     t0 = time.perf_counter()
-    with atomic.output_directory(args.out, force=args.force) as tmp:
+    with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
         runtime.enable_compilation_cache()
         b = BENCHMARK[args.scene]
         scene = make_scene(args.scene, frames=args.frames, image_size=size)

@@ -15,6 +15,8 @@ reads in metres of displacement) and the IoU of their 5-px masks.
 
 With --out DIR: DIR/changes.json (every change with its kind, class(es), element ids and
 distance; the parameters) and DIR/changes.png (old and new side by side, changes highlighted).
+DIR is checked before the maps are read: it may not be or hold OLD_MAP, NEW_MAP or the
+--T-world-lidar file, and --force replaces only a directory irujax wrote (.irujax-output).
 
 examples:
   irujax diff maps/2026-06/yizhuang06_0007/map.geojson maps/2026-07/yizhuang06_0007/map.geojson
@@ -24,6 +26,7 @@ examples:
 """
 
 import argparse
+import contextlib
 import logging
 from pathlib import Path
 
@@ -93,7 +96,7 @@ def read_sensor_map(path: Path, *, T_world_lidar=None, origin_latlon=None,
 def run(args: argparse.Namespace) -> int:
     from eval.rasterize import Patch
     from irujax import atomic, changes
-    from irujax.errors import ConfigError, OutputExistsError
+    from irujax.errors import ConfigError
 
     cx, cy, w, h = _floats(args.patch, 4, "--patch")
     try:
@@ -102,24 +105,27 @@ def run(args: argparse.Namespace) -> int:
                                     patch=Patch(cx, cy, w, h), resolution=args.resolution)
     except ValueError as e:
         raise ConfigError(str(e), field="options") from None
-    if args.out is not None and args.out.exists() and not args.force:
-        raise OutputExistsError("exists; pass --force to replace it", path=args.out, field="--out")
-    T = None
-    if args.T_world_lidar is not None:
-        from irujax.io import read_extrinsic
-
-        T = read_extrinsic(args.T_world_lidar).T
     origin = _floats(args.origin_latlon, 2, "--origin-latlon") if args.origin_latlon else None
-    old, new = (read_sensor_map(p, T_world_lidar=T, origin_latlon=origin, center=(cx, cy))
-                for p in (args.old, args.new))  # fmt: skip
-    diff = changes.diff_maps(old, new, params=params)
-    if not args.quiet:
-        print(changes.format_diff(diff))
     if args.out is not None:
-        with atomic.output_directory(args.out, force=args.force) as tmp:
+        inputs = [p for p in (args.old, args.new, args.T_world_lidar) if p is not None]
+        atomic.check_outside_inputs(args.out, inputs=inputs)
+    # the output directory is made (or refused) before the work, not after it
+    with (atomic.output_directory(args.out, force=args.force, marker=True)
+          if args.out is not None else contextlib.nullcontext()) as tmp:  # fmt: skip
+        T = None
+        if args.T_world_lidar is not None:
+            from irujax.io import read_extrinsic
+
+            T = read_extrinsic(args.T_world_lidar).T
+        old, new = (read_sensor_map(p, T_world_lidar=T, origin_latlon=origin, center=(cx, cy))
+                    for p in (args.old, args.new))  # fmt: skip
+        diff = changes.diff_maps(old, new, params=params)
+        if not args.quiet:
+            print(changes.format_diff(diff))
+        if tmp is not None:
             changes.write_diff(tmp, old, new, diff, old_path=args.old.absolute(),
                                new_path=args.new.absolute(), picture=not args.no_picture,
                                title=f"{args.old.name} -> {args.new.name}")  # fmt: skip
-        if not args.quiet:
-            print(f"wrote {args.out}")
+    if args.out is not None and not args.quiet:
+        print(f"wrote {args.out}")
     return 0

@@ -139,7 +139,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--origin-latlon", metavar="LAT,LON", help="origin a Lanelet2 OSM map was written with"
     )
     parser.add_argument(
-        "--out", metavar="FILE", help="write every number and its parameters as JSON"
+        "--out",
+        metavar="FILE",
+        help="write every number and its parameters as JSON (never over PRED, GT or another "
+        "input; checked before the maps are read)",
     )
     parser.add_argument("--force", action="store_true", help="replace an existing --out file")
 
@@ -289,11 +292,32 @@ def _table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _check_out(out: Path, args: argparse.Namespace) -> None:
+    """Refuses an ``--out`` that would overwrite an input, or that cannot be written, before
+    any map is read (``irujax eval PRED GT --out PRED --force`` used to replace PRED)."""
+    import os
+
+    from irujax import atomic
+    from irujax.errors import OutputExistsError
+
+    inputs = [p for p in (args.pred, args.gt, args.T_world_lidar) if p]
+    roots = [args.sequence] if args.sequence else []
+    atomic.check_outside_inputs(out, inputs=inputs, roots=roots)
+    if os.path.lexists(out):
+        if not os.path.isfile(out):
+            raise OutputExistsError("exists and is not a regular file; refusing to replace it",
+                                    path=out, field="--out")  # fmt: skip
+        if not args.force:
+            raise OutputExistsError("exists; pass --force to replace it", path=out,
+                                    field="--out")  # fmt: skip
+    atomic.check_writable(out)
+
+
 def run(args: argparse.Namespace) -> int:
     from eval import metrics
     from eval.rasterize import Patch
     from irujax import atomic
-    from irujax.errors import ConfigError, OutputExistsError
+    from irujax.errors import ConfigError
 
     cx, cy, w, h = _floats(args.patch, 4, "--patch")
     try:
@@ -327,8 +351,8 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise ConfigError(str(e), field="options") from None
     out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not args.force:
-        raise OutputExistsError("exists; pass --force to replace it", path=out, field="--out")
+    if out is not None:
+        _check_out(out, args)
 
     T, pose_source = _pose(args)
     pairs = _read_pairs(args, T, (patch.center_x, patch.center_y))

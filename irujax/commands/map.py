@@ -12,7 +12,10 @@ examples:
   irujax map sim/yizhuang-a --out out/a --origin 39.79,116.49   # lon/lat GeoJSON + Lanelet2
 
 With several sequences in DATA_DIR, each goes to OUT/<intersection>_<sequence>/ unless
---sequence picks one (which then goes to OUT directly).
+--sequence picks one (which then goes to OUT directly); a name that is not a plain portable
+folder name is made one (its summary.json keeps the original). OUT holds the marker file
+.irujax-output; --force replaces only such a directory, never one irujax did not write, and
+never the dataset, a folder holding it or holding any other input of the run.
 """
 
 import argparse
@@ -130,28 +133,14 @@ def check_output_outside_inputs(out: Path, dataset_roots: list[Path], inputs: li
 
     ``out`` may not be, contain or lie inside a dataset root, nor be or contain any input
     file or directory (frames, calibrations, maps, checkpoints, config), links resolved:
-    replacing it would delete the user's data.
+    replacing it would delete the user's data (``irujax.atomic.check_outside_inputs``).
 
     Raises:
       OutputExistsError: naming ``--out`` and the input it overlaps.
     """
-    import os
+    from irujax import atomic
 
-    from irujax.errors import OutputExistsError
-
-    o = Path(os.path.realpath(out))
-    for root in dataset_roots:
-        r = Path(os.path.realpath(root))
-        if o == r or o in r.parents or r in o.parents:
-            where = "is" if o == r else "contains" if o in r.parents else "is inside"
-            raise OutputExistsError(f"{where} the dataset {root}; write maps outside the input "
-                                    "data", path=out, field="--out")  # fmt: skip
-    for p in inputs:
-        q = Path(os.path.realpath(p))
-        if o == q or o in q.parents:
-            where = "is" if o == q else "contains"
-            raise OutputExistsError(f"{where} an input of the run ({p}); write maps elsewhere",
-                                    path=out, field="--out")
+    atomic.check_outside_inputs(out, roots=dataset_roots, inputs=inputs)
 
 
 def run_inputs(args: argparse.Namespace, seqs) -> list[Path]:
@@ -173,7 +162,14 @@ def run_inputs(args: argparse.Namespace, seqs) -> list[Path]:
 
 
 def sequence_dirname(seq) -> str:
-    return "_".join(p for p in (seq.intersection, seq.sequence_id) if p) or "sequence"
+    """``<intersection>_<sequence>``, made a portable folder name (``io.names.safe_component``).
+
+    The names come from the user's data_info.json: ``/var/data/victim`` or ``../../x`` must
+    name a folder inside ``--out``, not a path elsewhere.
+    """
+    from irujax.io.names import safe_component
+
+    return safe_component("_".join(p for p in (seq.intersection, seq.sequence_id) if p))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -183,13 +179,20 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = build_config(args)
     origin = parse_origin(args.origin)
+    atomic.check_writable(args.out)  # before the dataset is read
     root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms)
     check_output_outside_inputs(args.out, [root, args.data_dir], run_inputs(args, seqs))
-    with atomic.output_directory(args.out, force=args.force) as tmp:
+    names = [sequence_dirname(s) for s in seqs]
+    with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
         setup_runtime(args.device)
         nets = mapping.load_networks(cfg, args.camera_model, args.bev_model)
-        for seq in seqs:
-            target = tmp if len(seqs) == 1 else tmp / sequence_dirname(seq)
+        for seq, name in zip(seqs, names):
+            target = tmp if len(seqs) == 1 else tmp / name
+            notes = []
+            raw = "_".join(p for p in (seq.intersection, seq.sequence_id) if p)
+            if len(seqs) > 1 and name != raw:
+                notes.append(f"written to the folder {name!r}: {raw!r} is not a portable folder "
+                             "name (intersection and sequence_id keep the originals)")
             n = min(len(seq), cfg.max_frames or len(seq))
             with tqdm(total=n, unit="frame", desc=sequence_dirname(seq),
                       disable=args.quiet, leave=False) as bar:  # fmt: skip
@@ -199,7 +202,7 @@ def run(args: argparse.Namespace) -> int:
 
                 smap = mapping.map_sequence(seq, cfg, nets, on_frames=progress)
             summ = mapping.write_outputs(target, smap, origin_latlon=origin,
-                                         pictures=not args.no_pictures)  # fmt: skip
+                                         pictures=not args.no_pictures, notes=notes)  # fmt: skip
             if not args.quiet:
                 print(mapping.format_summary(summ))
     if not args.quiet:

@@ -6,6 +6,8 @@ manifest: JSON (a list of paths or of {"path", "sequences" | "sequence", "name"}
 text (one 'PATH [SEQUENCE_ID ...]' per line). Every sequence is mapped exactly as 'irujax map'
 maps it (same flags, same files) into OUT/<intersection>_<sequence>/, atomically.
 
+OUT and every OUT/<name>/ hold the marker file .irujax-output: --force replaces only
+folders irujax wrote. OUT may not be, hold or lie inside an input dataset or --previous.
 OUT/manifest.json records what was done: per sequence its status (done / skipped / failed),
 output folder, element counts, seconds and error, and a 'failures' list. A rerun skips the
 sequences already finished (a complete folder mapped with the same config) and retries the
@@ -120,6 +122,9 @@ def run(args: argparse.Namespace) -> int:
         camera=_model(args.camera_model, "--camera-model", cfg.uses_camera),
         bev=_model(args.bev_model, "--bev-model", cfg.uses_lidar),
     )
+    from irujax import atomic
+
+    atomic.check_writable(args.out)  # before every dataset is read, not after
     entries = scale.read_inputs(args.inputs)
     with tqdm(total=len(entries), unit="dataset", desc="reading", disable=args.quiet,
               leave=False) as bar:  # fmt: skip
@@ -129,8 +134,10 @@ def run(args: argparse.Namespace) -> int:
     from irujax.commands.map import check_output_outside_inputs, run_inputs
 
     inputs = run_inputs(args, [t.sequence for t in tasks])
-    check_output_outside_inputs(args.out, [t.dataset for t in tasks] + [e.path for e in entries],
-                                inputs)  # fmt: skip
+    roots = [t.dataset for t in tasks] + [e.path for e in entries]
+    if args.previous is not None:  # an earlier output is read too: never written into
+        roots.append(args.previous)
+    check_output_outside_inputs(args.out, roots, inputs)
     if args.executor == "local":
         setup_runtime(args.device)
     job = scale.MapJob(out=args.out, cfg=cfg, networks=networks, origin_latlon=origin,

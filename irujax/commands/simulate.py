@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     if args.busy is not None:
         params = dataclasses.replace(params, busy=args.busy)
     t0 = time.perf_counter()
-    with atomic.output_directory(args.out, force=args.force) as tmp:
+    with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
         scene = make_scene(seed, frames=args.frames, image_size=size, params=params, name=name, intersection=loc)
         with tqdm(total=args.frames, desc=f"simulate {scene.name}", unit="frame") as bar:
             summary = simulate_sequence(tmp, scene, report=args.report, on_frame=lambda i: bar.update(1))

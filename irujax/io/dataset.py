@@ -54,6 +54,7 @@ from irujax.errors import ConfigError, DataFormatError, MissingDataError, Pairin
 from irujax.io._files import read_file_bytes
 from irujax.io.calib import MAX_JSON_BYTES, read_calibration, read_json
 from irujax.io.images import image_size, read_image
+from irujax.io.names import component_problem
 from irujax.io.pairing import closest_offset_us, pair_by_timestamp, tolerance_us_from_ms
 from irujax.io.pcd import read_pcd
 from irujax.types import Calibration, Frame, FrameRecord, PairingReport, Sequence
@@ -369,6 +370,10 @@ class _Reader:
                     alt = " or ".join(PATH_KEYS[canon][1:])
                     raise MissingDataError(f"missing{f' (nor {alt})' if alt else ''} (frame {fid})",
                                            path=self.info, field=f"[{i}].{canon}")
+            bad = component_problem(fid)
+            if bad:
+                raise DataFormatError(f"{_show(fid)} {bad}; a frame id must be a plain name "
+                                      "(it names files)", path=self.info, field=f"[{i}].frame_id")
             if fid in first_index:
                 raise DataFormatError(f"duplicate frame id {fid!r} (also entry "
                                       f"[{first_index[fid]}])",
@@ -396,6 +401,13 @@ class _Reader:
             if not isinstance(seq, str | int) or isinstance(seq, bool):
                 raise DataFormatError(f"expected a string, got {_show(seq)}", path=self.info,
                                       field=f"[{i}].sequence_id")
+            key = ("sequence_id" if layout == LAYOUT_SPD
+                   else "batch_id" if layout == LAYOUT_DAIR_C and "batch_id" in e else None)
+            bad = component_problem(str(seq)) if key else None
+            if bad:
+                raise DataFormatError(f"{_show(seq)} {bad}; a sequence id must be a plain name "
+                                      "(it names output folders)", path=self.info,
+                                      field=f"[{i}].{key}")
             entries.append(_Entry(
                 index=i, frame_id=fid, sequence_key=str(seq), intersection=intersection.strip(),
                 paths=paths,

@@ -23,7 +23,7 @@ import jax
 import numpy as np
 import pytest
 
-from irujax import io, mapping, pipeline
+from irujax import atomic, io, mapping, pipeline
 from irujax.cli import main
 from irujax.config import apply_overrides
 from tests.reliability.conftest import GRID_FLAGS, map_args, snapshot
@@ -144,8 +144,8 @@ def test_no_readable_image_maps_with_lidar_alone_and_says_so(map_dataset, tiny_c
         (truncate if k % 2 else garble)(image(root, k))
     # --out is a symbolic link to an earlier output: --force replaces what it leads to
     earlier = tmp_path / "earlier"
-    earlier.mkdir()
-    (earlier / "old.txt").write_text("old")
+    with atomic.output_directory(earlier, marker=True) as tmp:  # an earlier irujax output
+        (tmp / "old.txt").write_text("old")
     link = tmp_path / "out"
     link.symlink_to(earlier, target_is_directory=True)
     rc, stdout, err = cli(map_args(root, link, tiny_checkpoints, "-q", "--force"), capsys)
@@ -249,8 +249,8 @@ def test_data_info_path_outside_the_root_is_refused(map_dataset, tiny_checkpoint
 def test_existing_output_is_not_replaced_without_force(map_dataset, tiny_checkpoints, tmp_path,
                                                        capsys):
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "map.geojson").write_text("the user's earlier map\n")
+    with atomic.output_directory(out, marker=True) as tmp:  # an earlier irujax output
+        (tmp / "map.geojson").write_text("the user's earlier map\n")
     before = snapshot(tmp_path)
     rc, stdout, err = cli(map_args(map_dataset, out, tiny_checkpoints, "-q"), capsys)
     assert_one_line_error(rc, stdout, err, str(out), "--out", "pass --force")

@@ -153,8 +153,8 @@ def test_interrupted_map_leaves_no_trace(phase, sig, existing, long_dataset, tin
 ])
 def test_interrupted_simulate_while_building_the_scene(sig, warm_cache, tmp_path):
     out = tmp_path / "sim"
-    out.mkdir()
-    (out / "mine.txt").write_text("an earlier dataset\n")
+    with atomic.output_directory(out, marker=True) as tmp:  # an earlier irujax output
+        (tmp / "mine.txt").write_text("an earlier dataset\n")
     before = snapshot(tmp_path)
     w = Watched(["simulate", "--out", str(out), "--seed", "5", "--frames", "40",
                  "--image-size", "480x270", "--force"], warm_cache)
