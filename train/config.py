@@ -62,6 +62,10 @@ class DataConfig:
     # BEV: cells without a LiDAR return get the ignore label, so the loss and the validation
     # mIoU count only the cells whose class the pipeline takes from the network
     bev_ignore_empty: bool = False
+    # BEV: train on random square crops of this many cells (0 = the whole grid). The input is
+    # computed on the whole grid first (its range rings need it), then cropped: a CPU can
+    # train on 256 x 256 crops several times faster than on the 600 x 600 grid
+    bev_train_crop: int = 0
     augment: bool = True  # photometric + geometric augmentation of training batches
     cache_dir: str = ""  # sample cache (npz); "" = <workdir>/cache
     workers: int = 1  # processes that generate missing shards at once (1 = in this process)
@@ -74,6 +78,10 @@ class DataConfig:
                      "camera_supersample", "bev_views_per_scene", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"data.{name} must be >= 1")
+        if self.bev_train_crop < 0 or self.bev_train_crop % 16:
+            raise ValueError("data.bev_train_crop: expected 0 or a multiple of 16 cells")
+        if self.bev_train_crop > min(self.grid.nx, self.grid.ny):
+            raise ValueError("data.bev_train_crop: larger than the grid")
         if not self.bev_frames or min(self.bev_frames) < 1:
             raise ValueError("data.bev_frames: expected one or more frame counts >= 1")
         if self.val_first < self.train_shards:

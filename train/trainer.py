@@ -109,7 +109,22 @@ def prepare_batch(cfg: SegNetConfig, inputs, labels, key, *, train: bool):
         stats, labels = jax.vmap(functools.partial(augment.augment_bev, grid=cfg.data.grid))(
             keys, stats, labels)
     to_input = functools.partial(bev.network_input, kind=cfg.bev_input, grid=cfg.data.grid)
-    return jax.vmap(to_input)(stats), labels
+    x = jax.vmap(to_input)(stats)
+    crop = cfg.data.bev_train_crop
+    if train and crop:
+        keys = jax.random.split(jax.random.fold_in(key, 7), inputs.shape[0])
+        x, labels = jax.vmap(functools.partial(_random_crop, size=crop))(keys, x, labels)
+    return x, labels
+
+
+def _random_crop(key, x, labels, *, size: int):
+    """A random ``size`` x ``size`` window of a (nx, ny, c) input and its (nx, ny) labels."""
+    nx, ny = labels.shape
+    ki, kj = jax.random.split(key)
+    i = jax.random.randint(ki, (), 0, nx - size + 1)
+    j = jax.random.randint(kj, (), 0, ny - size + 1)
+    return (jax.lax.dynamic_slice(x, (i, j, 0), (size, size, x.shape[-1])),
+            jax.lax.dynamic_slice(labels, (i, j), (size, size)))
 
 
 @dataclasses.dataclass

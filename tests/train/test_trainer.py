@@ -229,3 +229,27 @@ def test_time_budget_lowers_steps_and_the_schedule_follows(tmp_path):
     fits = tiny_cfg("unet", "bev")
     summary = trainer.train_and_evaluate(fits, tmp_path / "b", command="test", time_budget_s=600.0)
     assert summary["step"] == fits.steps
+
+
+def test_bev_crops_are_windows_of_the_whole_grid_input():
+    """With data.bev_train_crop the training input is a window of the input computed on the
+    whole grid (range rings need the whole grid), with the labels of the same window."""
+    cfg = tiny_cfg("unet", "bev")
+    cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, augment=False,
+                                                            bev_train_crop=16))
+    g = cfg.data.grid
+    stats, labels = data.synthetic_bev_samples(3, 3, g, 5)
+    full, full_y = trainer.prepare_batch(cfg, stats, labels, None, train=False)
+    crop, crop_y = trainer.prepare_batch(cfg, stats, labels, jax.random.key(0), train=True)
+    full, full_y, crop, crop_y = (np.asarray(a) for a in (full, full_y, crop, crop_y))
+    assert crop.shape == (3, 16, 16, full.shape[-1]) and full.shape[1:3] == g.shape
+    offsets = set()
+    for b in range(3):
+        hits = [(i, j) for i in range(g.nx - 15) for j in range(g.ny - 15)
+                if np.array_equal(full[b, i:i + 16, j:j + 16], crop[b])
+                and np.array_equal(full_y[b, i:i + 16, j:j + 16], crop_y[b])]
+        assert hits
+        offsets.add(hits[0])
+    assert len(offsets) > 1  # each sample its own window
+    with pytest.raises(ValueError, match="bev_train_crop"):
+        dataclasses.replace(cfg.data, bev_train_crop=20)
