@@ -37,7 +37,15 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from irujax.types import GridSpec
-from kernels import bev as _kbev
+
+
+def _kbev():
+    """``kernels.bev``, imported on first use: importing irujax needs no Warp (the training
+    code and the jnp backends run without it), the Warp backends do."""
+    from kernels import bev
+
+    return bev
+
 
 BACKENDS = ("warp", "jnp")
 
@@ -127,7 +135,7 @@ def scatter_sum(
         raise ValueError(f"values: expected shape {p.shape[:1]}, got {val.shape}")
     v = _mask(valid, p.shape[:1])
     if backend == "warp":
-        s, n = _kbev.scatter_sum_count(
+        s, n = _kbev().scatter_sum_count(
             p[None],
             val[None],
             v[None],
@@ -268,7 +276,7 @@ def lookup_cells(
         raise ValueError(f"points: expected (N, 3), got {p.shape}; vmap for batches")
     v = _mask(valid, p.shape[:1])
     if backend == "warp":
-        (out,) = _kbev.gather_cells(
+        (out,) = _kbev().gather_cells(
             p[None], v[None], m[None], float(grid.x_min), float(grid.y_min), float(grid.cell)
         )
         return out[0]
@@ -364,7 +372,7 @@ def update(
     p, inten, cls, v = p.reshape(-1, 3), inten.reshape(-1), cls.reshape(-1), v.reshape(-1)
     num_classes = state.votes.shape[-1]
     if backend == "warp":
-        out = _kbev.accumulate_bev(
+        out = _kbev().accumulate_bev(
             p[None],
             inten[None],
             cls[None],

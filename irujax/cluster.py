@@ -33,7 +33,15 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from irujax.outliers import compact
-from kernels import neighbors as _knb
+
+
+def _knb():
+    """``kernels.neighbors``, imported on first use: importing irujax needs no Warp (the training
+    code and the jnp backends run without it), the Warp backends do."""
+    from kernels import neighbors
+
+    return neighbors
+
 
 _In = Array | np.ndarray
 
@@ -66,7 +74,7 @@ def connected_components(
     v = jnp.asarray(valid)
     if n == 0:
         return jnp.zeros((0,), jnp.int32)
-    (root_packed,) = _knb.connected_components(packed, num_valid, float(eps))
+    (root_packed,) = _knb().connected_components(packed, num_valid, float(eps))
     # packed index -> original index: packed row r holds the point whose rank is r
     original = (
         jnp.zeros(n, jnp.int32)

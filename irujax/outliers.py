@@ -51,7 +51,15 @@ import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from irujax.arrays import point_cloud
-from kernels import neighbors as _knb
+
+
+def _knb():
+    """``kernels.neighbors``, imported on first use: importing irujax needs no Warp (the training
+    code and the jnp backends run without it), the Warp backends do."""
+    from kernels import neighbors
+
+    return neighbors
+
 
 BACKENDS = ("warp", "jnp")
 
@@ -146,7 +154,7 @@ def knn_mean_distances(
     if params.backend == "jnp":
         return jnp.where(v, _knn_mean_jnp(p, v, params.nb_neighbors, params.block_size), 0.0)
     packed, pos, num_valid = compact(p, v)
-    mean_packed, _ = _knb.knn_mean_distance(
+    mean_packed, _ = _knb().knn_mean_distance(
         packed, num_valid, int(params.nb_neighbors), float(params.search_radius)
     )
     return jnp.where(v, mean_packed[jnp.clip(pos, 0, n - 1)], 0.0)

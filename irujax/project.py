@@ -38,7 +38,15 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from irujax.arrays import point_cloud
-from kernels import projection as _kproj
+
+
+def _kproj():
+    """``kernels.projection``, imported on first use: importing irujax needs no Warp (the training
+    code and the jnp backends run without it), the Warp backends do."""
+    from kernels import projection
+
+    return projection
+
 
 BACKENDS = ("jnp", "warp")
 
@@ -98,7 +106,7 @@ def project_points(
     if width <= 0 or height <= 0:
         raise ValueError(f"width/height must be positive, got {(width, height)}")
     if params.backend == "warp":
-        uv, vis = _kproj.project_points(
+        uv, vis = _kproj().project_points(
             p[None], v[None], Pm[None], width, height, float(params.near)
         )
         return uv[0], vis[0]
@@ -142,7 +150,7 @@ def lookup_classes(
             f"class_map (H, W), uv (N, 2), visible (N,); got {m.shape} {q.shape} {vis.shape}"
         )
     if backend == "warp":
-        (out,) = _kproj.lookup_classes(q[None], vis[None], m[None])
+        (out,) = _kproj().lookup_classes(q[None], vis[None], m[None])
         return out[0]
     h, w = m.shape
     # visible pixels are in range already; the clip only keeps the gather of hidden ones legal
