@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
             from train import data
 
             cache = cfg.data.cache_dir or str(Path(args.workdir) / "cache")
-            for split in data.SPLITS:
+            for split in ("val", "train"):  # the few validation shards first
                 paths = data.prepare_split(cfg, split, cache,
                                            progress=lambda d, t, s=split: on_data(s, d, t))
                 print(f"{split}: {len(paths)} shards in {cache}")
