@@ -5,15 +5,16 @@ global batch into the run's seed, so a resumed run draws exactly what an uninter
 would, on any number of devices.
 
 Camera (image in [0, 1], per sample):
-- pose jitter: rotation +-3 deg, scale 0.9-1.1, shift +-3 % about the image centre, and a
-  horizontal flip with p = 0.5 (class ids do not depend on handedness); bilinear image,
-  nearest label; pixels that come from outside the frame get the ignore label;
-- exposure x 2^U(-0.7, 0.7), per-channel colour gains U(0.85, 1.15), contrast U(0.75, 1.25)
-  about the image mean, gamma exp(U(log 0.7, log 1.4));
-- Gaussian blur (p = 0.3, sigma U(0.3, 1.5) px, 7-tap separable);
-- sensor noise: Gaussian, sigma U(0, 0.03);
-- JPEG-like artefacts (p = 0.4): 8x8 block DCT of YCbCr, quantised with the JPEG Annex K
-  tables scaled to quality U(20, 90) (libjpeg's scaling), inverse DCT.
+- pose jitter: rotation +-5 deg (a camera's roll), scale 0.8-1.25 (focal lengths beyond the
+  simulator's), shift +-4 % about the image centre, and a horizontal flip with p = 0.5
+  (class ids do not depend on handedness); bilinear image, nearest label; pixels that come
+  from outside the frame get the ignore label;
+- exposure x 2^U(-1, 1), per-channel colour gains U(0.8, 1.2), contrast U(0.6, 1.4) about the
+  image mean, gamma exp(U(log 0.6, log 1.6)), desaturation to grey with p = 0.1;
+- Gaussian blur (p = 0.4, sigma U(0.3, 2.0) px, 7-tap separable);
+- sensor noise: Gaussian, sigma U(0, 0.05);
+- JPEG-like artefacts (p = 0.5): 8x8 block DCT of YCbCr, quantised with the JPEG Annex K
+  tables scaled to quality U(20, 95) (libjpeg's scaling), inverse DCT.
 
 BEV (``irujax.bev.cell_stats``: mean intensity, count, mean height; ``[i, j] = [x, y]``
 cells), before the network input is computed from it:
@@ -154,9 +155,9 @@ def augment_camera(key: Key[Array, ""], image: UInt8[Array, "h w 3"], label: Int
     h, w, _ = image.shape
     x = image.astype(jnp.float32) * (1.0 / 255.0)
     # pose jitter: dst = R s (src - c) + c + t  (flip first); invert per output pixel
-    theta = u(0, -3.0, 3.0) * (math.pi / 180.0)
-    s = u(1, 0.9, 1.1)
-    tr, tc = u(2, -0.03, 0.03) * h, u(3, -0.03, 0.03) * w
+    theta = u(0, -5.0, 5.0) * (math.pi / 180.0)
+    s = jnp.exp(u(1, math.log(0.8), math.log(1.25)))
+    tr, tc = u(2, -0.04, 0.04) * h, u(3, -0.04, 0.04) * w
     flip = jax.random.bernoulli(ks[4])
     cr, cc = (h - 1) / 2.0, (w - 1) / 2.0
     rr, qq = jnp.meshgrid(jnp.arange(h, dtype=jnp.float32), jnp.arange(w, dtype=jnp.float32),
@@ -169,15 +170,17 @@ def augment_camera(key: Key[Array, ""], image: UInt8[Array, "h w 3"], label: Int
     x = _sample_bilinear(x, src_r, src_q)
     label = _sample_nearest(label, src_r, src_q, IGNORE)
     # photometric
-    x = x * jnp.exp2(u(5, -0.7, 0.7))
-    x = x * jax.random.uniform(ks[6], (3,), jnp.float32, 0.85, 1.15)[None, None, :]
+    x = x * jnp.exp2(u(5, -1.0, 1.0))
+    x = x * jax.random.uniform(ks[6], (3,), jnp.float32, 0.8, 1.2)[None, None, :]
     mean = jnp.mean(x)
-    x = jnp.clip((x - mean) * u(7, 0.75, 1.25) + mean, 0.0, 1.0)
-    x = x ** jnp.exp(u(8, math.log(0.7), math.log(1.4)))
-    x = jnp.where(jax.random.bernoulli(ks[9], 0.3), _gaussian_blur(x, u(10, 0.3, 1.5)), x)
-    x = x + u(11, 0.0, 0.03) * jax.random.normal(ks[12], x.shape, jnp.float32)
+    x = jnp.clip((x - mean) * u(7, 0.6, 1.4) + mean, 0.0, 1.0)
+    x = x ** jnp.exp(u(8, math.log(0.6), math.log(1.6)))
+    grey = jnp.mean(x, axis=-1, keepdims=True)
+    x = jnp.where(jax.random.bernoulli(ks[15], 0.1), jnp.broadcast_to(grey, x.shape), x)
+    x = jnp.where(jax.random.bernoulli(ks[9], 0.4), _gaussian_blur(x, u(10, 0.3, 2.0)), x)
+    x = x + u(11, 0.0, 0.05) * jax.random.normal(ks[12], x.shape, jnp.float32)
     x = jnp.clip(x, 0.0, 1.0)
-    x = jnp.where(jax.random.bernoulli(ks[13], 0.4), _jpeg_like(x, u(14, 20.0, 90.0)), x)
+    x = jnp.where(jax.random.bernoulli(ks[13], 0.5), _jpeg_like(x, u(14, 20.0, 95.0)), x)
     return jnp.clip(x, 0.0, 1.0), label
 
 
