@@ -71,14 +71,30 @@ class Patch:
         return (self.center_x - hw, self.center_y - hh, self.center_x + hw, self.center_y + hh)
 
 
+MAX_CANVAS_PIXELS = 25_000_000
+"""Largest canvas (rows x columns) evaluated: 5000 x 5000 px, a 750 m square at 0.15 m/px.
+
+The evaluation holds about 18 bytes per pixel (class rasters, masks, distance transforms), so
+this bounds it near 0.5 GB; a 3 km patch at 0.15 m (4e8 px) took 49 s and 7.3 GB before the
+limit. The size is computed and checked before anything is allocated."""
+
+
 def canvas_shape(patch: Patch, resolution: float) -> tuple[int, int]:
-    """(rows Ch, columns Cw) of the canvas; the patch must be a whole number of pixels.
+    """(rows Ch, columns Cw) of the canvas; the patch must be a whole number of pixels and
+    the canvas at most ``MAX_CANVAS_PIXELS``.
 
     >>> canvas_shape(Patch(), 0.15)
     (400, 400)
     """
-    if not resolution > 0:
-        raise ValueError(f"resolution must be > 0, got {resolution}")
+    if not resolution > 0 or not np.isfinite(resolution):
+        raise ValueError(f"resolution must be a finite number > 0, got {resolution}")
+    rows, cols = patch.height / resolution, patch.width / resolution
+    if not rows * cols <= MAX_CANVAS_PIXELS:  # also catches inf and nan
+        raise ValueError(
+            f"a {patch.width:g} m x {patch.height:g} m patch at {resolution:g} m/px is a "
+            f"{cols:.3g} x {rows:.3g} px canvas, more than the {MAX_CANVAS_PIXELS:,} px "
+            "evaluated (make the patch smaller or the pixels larger)"
+        )
     out = []
     for extent, name in ((patch.height, "height"), (patch.width, "width")):
         n = extent / resolution

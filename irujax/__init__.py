@@ -6,8 +6,20 @@ crossings. The dense per-frame work (projection, mask lookup, gridding, outlier 
 neighbour queries) runs as jitted JAX programs and Warp kernels on CPU or GPU.
 """
 
-from irujax.types import CLASS_NAMES, MapClass
-
 __version__ = "0.1.0"
 
 __all__ = ["CLASS_NAMES", "MapClass", "__version__"]
+
+
+def __getattr__(name: str):
+    """``CLASS_NAMES`` and ``MapClass`` come from ``irujax.types`` on first use.
+
+    ``import irujax`` stays light (no JAX): the ``irujax`` command installs its SIGINT/SIGTERM
+    handling before JAX is imported, so an early Ctrl-C can no longer land in JAX's
+    garbage-collector callback, where Python prints it as "Exception ignored" and drops it.
+    """
+    if name in ("CLASS_NAMES", "MapClass"):
+        from irujax import types
+
+        return getattr(types, name)
+    raise AttributeError(f"module 'irujax' has no attribute {name!r}")

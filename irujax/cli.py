@@ -69,17 +69,22 @@ def _configure_logging(verbose: int, quiet: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the process exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if getattr(args, "_module", None) is None:
-        parser.print_help()
-        return 2
-    _configure_logging(args.verbose, args.quiet)
+    """Entry point; returns the process exit code.
+
+    SIGINT and SIGTERM are handled from the first line on, before any heavy import (JAX is
+    imported by the commands, not by ``import irujax``): an interrupt at any time stops the
+    run with one line and nothing written.
+    """
     from irujax import atomic
 
     with atomic.interrupt_guard():
         try:
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            if getattr(args, "_module", None) is None:
+                parser.print_help()
+                return 2
+            _configure_logging(args.verbose, args.quiet)
             code = int(args._module.run(args) or 0)
             atomic.raise_if_interrupted()  # a signal whose exception was dropped (gc callback)
             return code

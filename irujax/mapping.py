@@ -75,6 +75,7 @@ class SequenceMap:
     modality_used: str
     notes: tuple[str, ...]
     seconds_total: float
+    without_ground: tuple[str, ...] = ()  # frames whose point cloud gave no ground plane
 
     @property
     def vector_map(self) -> VectorMap:
@@ -132,8 +133,10 @@ def map_sequence(
     chunks = iter_chunks(records, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
                          image_size=size, workers=workers, stats=stats,
                          load_images=camera is not None)  # fmt: skip
+    points: list[int] = []  # valid points of each frame read, in order
     result = pipeline.map_chunks(
-        chunks, cfg=cfg, camera=camera, bev_net=bev_net, timer=timer, on_chunk=on_frames,
+        _counting(chunks, points), cfg=cfg, camera=camera, bev_net=bev_net, timer=timer,
+        on_chunk=on_frames,
         meta={"sequence_id": sequence.sequence_id, "intersection": sequence.intersection},
         ipm=ipm,
     )  # fmt: skip
@@ -170,8 +173,26 @@ def map_sequence(
                        meta={**dict(vm.meta), "source": "lidar", "modality": "lidar",
                              "config": to_dict(cfg)})  # fmt: skip
         result = dataclasses.replace(result, vector_map=vm)
-    if stats.skipped:
-        notes.append(f"{len(stats.skipped)} frame(s) or sensor files skipped as unreadable")
+    unreadable = len(stats.skipped)
+    flat = without_ground(result, points, ipm=ipm)
+    no_ground: list[str] = []
+    if flat.any():
+        n = int(flat.sum())
+        if n == sum(p > 0 for p in points):
+            raise IrujaxError(f"no point cloud of the sequence gave a ground plane ({n} read); "
+                              "nothing can be mapped", path=sequence.side_root,
+                              field="frames")  # fmt: skip
+        if stats.frames == len(records):  # every record was read: planes[i] is records[i]'s
+            no_ground = [f"frame {r.frame_id}" for r, f in zip(records, flat) if f]
+        else:
+            no_ground = [f"frame {k + 1} of those read" for k in np.flatnonzero(flat)]
+        which = ", ".join(x.removeprefix("frame ") for x in no_ground[:10])
+        notes.append(f"{n} frame(s) gave no ground plane ({which}{' ...' if n > 10 else ''}; "
+                     "fewer than 3 usable points, or none within ground.max_tilt_deg of level): "
+                     "they add nothing to the map; counted as skipped")
+        stats.skipped.extend(f"{x}: no ground plane found" for x in no_ground)
+    if unreadable:
+        notes.append(f"{unreadable} frame(s) or sensor files skipped as unreadable")
     if stats.repaired:
         notes.append(f"{len(stats.repaired)} repair(s) while reading (see frames.repaired)")
     return SequenceMap(
@@ -182,7 +203,34 @@ def map_sequence(
         modality_used="camera (inverse perspective mapping)" if ipm else cfg.modality,
         notes=tuple(notes),
         seconds_total=time.perf_counter() - t0,
+        without_ground=tuple(no_ground),
     )
+
+
+def _counting(chunks, points: list[int]):
+    """``chunks`` unchanged, recording each real frame's number of valid points."""
+    for chunk, real in chunks:
+        points.extend(int(v) for v in np.count_nonzero(np.asarray(chunk.valid)[:real], axis=1))
+        yield chunk, real
+
+
+NO_PLANE = (0.0, 0.0, 1.0, 0.0)
+"""What ``irujax.ground.fit_ground_plane`` returns when it finds no plane (fewer than 3 valid
+points, or no hypothesis within ``max_tilt_deg`` of level), with no inliers."""
+
+
+def without_ground(result: pipeline.MapResult, points: list[int], *, ipm: bool) -> np.ndarray:
+    """(F,) bool: the frames read that had points but gave no ground plane (``NO_PLANE``).
+
+    ``points``: each frame's valid points, in read order (frames without a cloud get
+    ``NO_PLANE`` too, and are counted as frames without points already). Inverse
+    perspective mapping fits no plane: all False.
+    """
+    planes = np.asarray(result.planes)
+    if ipm or len(planes) == 0 or len(points) != len(planes):
+        return np.zeros(len(planes), bool)
+    flat = np.all(planes == np.asarray(NO_PLANE, planes.dtype), axis=1)
+    return flat & (np.asarray(points) > 0)
 
 
 def ground_height(result: pipeline.MapResult) -> float:
@@ -222,6 +270,7 @@ def summary(smap: SequenceMap, evaluation: dict | None = None) -> dict:
     """The JSON summary of a mapped sequence: elements, frames, timings, notes, metrics."""
     seq, res = smap.sequence, smap.result
     counts = smap.vector_map.counts()
+    no_ground = len(smap.without_ground)
     out: dict[str, Any] = {
         "sequence_id": seq.sequence_id,
         "intersection": seq.intersection,
@@ -231,7 +280,8 @@ def summary(smap: SequenceMap, evaluation: dict | None = None) -> dict:
         "elements": counts,
         "frames": {
             "paired": len(seq.records),
-            "used": res.frames_used,
+            "used": res.frames_used - no_ground,
+            "no_ground_plane": no_ground,
             "without_image": smap.read.without_image,
             "without_points": smap.read.without_points,
             "skipped": list(smap.read.skipped),

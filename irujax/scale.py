@@ -63,6 +63,7 @@ from irujax.errors import (
     MissingDataError,
     OutputExistsError,
 )
+from irujax.io import pcd
 from irujax.io.names import MAX_NAME_CHARS, safe_component
 from irujax.pipeline import PipelineConfig
 from irujax.types import Sequence
@@ -248,8 +249,12 @@ def task_name(seq: Sequence) -> str:
 
 def plan(entries: list[DatasetEntry], *, tolerance_ms: float = 50.0,
          on_dataset: Callable[[DatasetEntry], None] | None = None,
+         ignore_distortion: bool = False,
          ) -> tuple[list[SequenceTask], list[dict]]:  # fmt: skip
     """Opens every dataset and makes one task per sequence.
+
+    A dataset whose calibration has a non-zero ``cam_D`` fails (as in ``irujax map``) unless
+    ``ignore_distortion``.
 
     Returns:
       ``(tasks, failures)``: the tasks in input order; failures are manifest records (status
@@ -266,7 +271,9 @@ def plan(entries: list[DatasetEntry], *, tolerance_ms: float = 50.0,
     for entry in entries:
         label = entry.name or entry.path.name
         try:
-            seqs = io.open_dataset(entry.path, tolerance_ms=tolerance_ms, missing_sensor_files="skip")
+            seqs = io.open_dataset(entry.path, tolerance_ms=tolerance_ms,
+                                   missing_sensor_files="skip",
+                                   distortion="ignore" if ignore_distortion else "error")
             if not seqs:
                 raise MissingDataError("no sequences found", path=entry.path,
                                        field="data_info.json")  # fmt: skip
@@ -343,6 +350,8 @@ class MapJob:
       device: ``"cpu"`` / ``"gpu"`` for the workers of the Ray executor (None: JAX's default).
       compilation_cache: JAX persistent compilation cache directory of Ray workers (None:
         ``irujax.runtime``'s default).
+      max_points: most points one point cloud may declare (``--max-points``; None:
+        ``irujax.io.pcd.MAX_POINTS``), set in every worker while it maps.
     """
 
     out: Path
@@ -353,6 +362,7 @@ class MapJob:
     force: bool = False
     device: str | None = None
     compilation_cache: Path | None = None
+    max_points: int | None = None
 
 
 _WORKER_NETWORKS: dict[Any, mapping.Networks] = {}
@@ -403,7 +413,8 @@ def map_one(task: SequenceTask, job: MapJob) -> dict:
     try:
         nets = _networks(job.networks, job.cfg)
         _remove_partials(job.out, task.name)
-        with atomic.output_directory(job.out / task.name, force=job.force, marker=True) as tmp:
+        with pcd.point_limit(job.max_points), \
+                atomic.output_directory(job.out / task.name, force=job.force, marker=True) as tmp:
             smap = mapping.map_sequence(task.sequence, job.cfg, nets)
             summ = mapping.write_outputs(tmp, smap, origin_latlon=job.origin_latlon,
                                          pictures=job.pictures)  # fmt: skip

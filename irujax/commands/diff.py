@@ -94,11 +94,15 @@ def read_sensor_map(path: Path, *, T_world_lidar=None, origin_latlon=None,
 
 
 def run(args: argparse.Namespace) -> int:
-    from eval.rasterize import Patch
+    from eval.rasterize import Patch, canvas_shape
     from irujax import atomic, changes
     from irujax.errors import ConfigError
 
     cx, cy, w, h = _floats(args.patch, 4, "--patch")
+    try:
+        canvas_shape(Patch(cx, cy, w, h), args.resolution)  # whole pixels, a bounded canvas
+    except ValueError as e:
+        raise ConfigError(str(e), field="--patch") from None
     try:
         params = changes.DiffParams(threshold_m=args.threshold_m,
                                     match_radius_m=args.match_radius_m,
@@ -122,6 +126,9 @@ def run(args: argparse.Namespace) -> int:
         diff = changes.diff_maps(old, new, params=params)
         if not args.quiet:
             print(changes.format_diff(diff))
+            for m in (old, new):  # what the readers skipped or found odd, one line each
+                for n in m.meta.get("warnings", ()):
+                    print(f"note: {n}")
         if tmp is not None:
             changes.write_diff(tmp, old, new, diff, old_path=args.old.absolute(),
                                new_path=args.new.absolute(), picture=not args.no_picture,

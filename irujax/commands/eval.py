@@ -315,13 +315,14 @@ def _check_out(out: Path, args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from eval import metrics
-    from eval.rasterize import Patch
+    from eval.rasterize import Patch, canvas_shape
     from irujax import atomic
     from irujax.errors import ConfigError
 
     cx, cy, w, h = _floats(args.patch, 4, "--patch")
     try:
         patch = Patch(cx, cy, w, h)
+        canvas_shape(patch, args.resolution)  # whole pixels, and a bounded canvas
     except ValueError as e:
         raise ConfigError(str(e), field="--patch") from None
     if args.mode == "hdmapnet_compat" and (args.one_way_cd or args.iou_threshold is not None):
@@ -358,16 +359,21 @@ def run(args: argparse.Namespace) -> int:
     pairs = _read_pairs(args, T, (patch.center_x, patch.center_y))
     log.info("evaluating %d sample(s)", len(pairs))
     result = metrics.evaluate([p for _, p, _ in pairs], [g for _, _, g in pairs], params=params)
+    notes = list(dict.fromkeys(w for _, p, g in pairs for m in (p, g)
+                               for w in m.meta.get("warnings", ())))  # fmt: skip
     result = {
         "inputs": {
             "pred": str(args.pred),
             "gt": str(args.gt),
             "T_world_lidar": pose_source,
             "samples": [tok for tok, _, _ in pairs],
+            "notes": notes,
         },
         **result,
     }
     print(_table(result))
+    for n in notes:  # what the readers skipped or found odd, one line each
+        print(f"note: {n}")
     if out is not None:
         atomic.write_json(out, result)
         print(f"wrote {out}")

@@ -31,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default 3: first, middle, last)")
     parser.add_argument("--tolerance-ms", type=float, default=50.0, metavar="MS",
                         help="image <-> point cloud pairing tolerance (default 50 ms)")
+    parser.add_argument("--max-points", type=int, default=None, metavar="N",
+                        help="most points one point cloud may declare (default 4,194,304)")
 
 
 def _stats(values: list[float]) -> dict[str, float] | None:
@@ -248,9 +250,14 @@ def format_text(d: dict[str, Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     from irujax.errors import ConfigError
 
+    from irujax.io import pcd
+
     if args.sample < 0:
         raise ConfigError(f"must be >= 0, got {args.sample}", field="--sample")
-    d = describe(args.data_dir, tolerance_ms=args.tolerance_ms, sample=args.sample,
-                 read_all=args.all)
+    if args.max_points is not None and args.max_points < 1:
+        raise ConfigError(f"must be >= 1, got {args.max_points}", field="--max-points")
+    with pcd.point_limit(args.max_points):
+        d = describe(args.data_dir, tolerance_ms=args.tolerance_ms, sample=args.sample,
+                     read_all=args.all)
     print(json.dumps(d, indent=2) if args.json else format_text(d))
     return 0

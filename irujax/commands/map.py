@@ -19,12 +19,20 @@ never the dataset, a folder holding it or holding any other input of the run.
 """
 
 import argparse
+import contextlib
 import logging
 from pathlib import Path
 
 from irujax.errors import ConfigError
 
 log = logging.getLogger(__name__)
+
+DEFAULT_MAX_POINTS = 4 * 1024 * 1024
+"""``irujax.io.pcd.MAX_POINTS``, for ``--help`` without importing the readers."""
+MIN_CELL_M = 0.01
+"""Finer BEV cells cannot map anything (the LiDAR's ranging noise is about 2 cm)."""
+MAX_GRID_CELLS = 4096 * 4096
+"""Most BEV cells (``grid.nx * grid.ny``); the default grid has 600 x 600."""
 
 
 def parse_origin(text: str | None) -> tuple[float, float] | None:
@@ -62,6 +70,14 @@ def add_pipeline_arguments(p: argparse.ArgumentParser, *, frames: bool = True) -
                    help="JAX device (default: JAX's default)")  # fmt: skip
     p.add_argument("--tolerance-ms", type=float, default=50.0,
                    help="image/point-cloud pairing tolerance (default 50 ms)")  # fmt: skip
+    p.add_argument("--ignore-distortion", action="store_true",
+                   help="map although cam_D is non-zero, taking the images as already "
+                        "undistorted (default: refuse; irujax projects with cam_K "
+                        "alone)")  # fmt: skip
+    p.add_argument("--max-points", type=int, default=None, metavar="N",
+                   help=f"most points one point cloud may declare (default "
+                        f"{DEFAULT_MAX_POINTS:,}); a larger one is skipped as "
+                        "unreadable")  # fmt: skip
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -75,9 +91,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing output directory")
 
 
+@contextlib.contextmanager
+def _user_code(path: Path, what: str):
+    """Runs a user's config file: whatever it raises is a one-line ``ConfigError`` naming the
+    file, the line and the exception (``SystemExit`` included), not a traceback."""
+    import traceback
+
+    try:
+        yield
+    except (Exception, SystemExit) as e:
+        line = getattr(e, "lineno", None) if isinstance(e, SyntaxError) else None
+        if line is None:
+            here = [f.lineno for f in traceback.extract_tb(e.__traceback__)
+                    if Path(f.filename).resolve() == path.resolve()]  # fmt: skip
+            line = here[-1] if here else None
+        where = f" at line {line}" if line else ""
+        reason = (str(e).strip().splitlines() or [""])[0][:200]
+        raise ConfigError(f"{what} raised {type(e).__name__}{where}"
+                          f"{': ' + reason if reason else ''}", path=path,
+                          field="--config") from None
+
+
 def build_config(args: argparse.Namespace):
     """The resolved ``PipelineConfig`` from ``--config``, the flags and ``--set``."""
     import dataclasses
+    import importlib.machinery
     import importlib.util
 
     from irujax.config import apply_overrides
@@ -87,12 +125,15 @@ def build_config(args: argparse.Namespace):
     if args.config is not None:
         if not args.config.is_file():
             raise ConfigError("no such config file", path=args.config, field="--config")
-        spec = importlib.util.spec_from_file_location("irujax_user_config", args.config)
+        loader = importlib.machinery.SourceFileLoader("irujax_user_config", str(args.config))
+        spec = importlib.util.spec_from_loader("irujax_user_config", loader)
         module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        if not hasattr(module, "get_config"):
+        with _user_code(args.config, "loading it"):
+            loader.exec_module(module)
+        if not callable(getattr(module, "get_config", None)):
             raise ConfigError("defines no get_config()", path=args.config, field="--config")
-        cfg = module.get_config()
+        with _user_code(args.config, "get_config()"):
+            cfg = module.get_config()
         if not isinstance(cfg, PipelineConfig):
             raise ConfigError("get_config() must return a PipelineConfig", path=args.config,
                               field="--config")  # fmt: skip
@@ -101,7 +142,40 @@ def build_config(args: argparse.Namespace):
                                   max_frames=getattr(args, "frames", None))  # fmt: skip
     except ValueError as e:
         raise ConfigError(str(e), field="--frames") from None
-    return apply_overrides(cfg, args.set)
+    cfg = apply_overrides(cfg, args.set)
+    check_grid(cfg.grid)
+    if getattr(args, "max_points", None) is not None and args.max_points < 1:
+        raise ConfigError(f"must be >= 1, got {args.max_points}", field="--max-points")
+    return cfg
+
+
+def check_grid(grid) -> None:
+    """Refuses a BEV grid that makes the map empty by construction or cannot be held.
+
+    ``--set grid.cell=1e-9`` gave a 0.6 µm grid that no point falls into, mapped in silence.
+    Refused: cells finer than ``MIN_CELL_M``; more than ``MAX_GRID_CELLS`` cells; a grid that
+    lies wholly beyond ``irujax.io.pcd.MAX_RANGE_M`` (1 km) of the sensor, where the reader
+    keeps no point.
+
+    Raises:
+      ConfigError: naming the grid field.
+    """
+    import math
+
+    if grid.cell < MIN_CELL_M:
+        raise ConfigError(f"{grid.cell:g} m cells make a {grid.nx * grid.cell:.3g} m x "
+                          f"{grid.ny * grid.cell:.3g} m grid that no map fits in; use cells of "
+                          f"at least {MIN_CELL_M} m (the default is 0.1 m)", field="grid.cell")
+    if grid.nx * grid.ny > MAX_GRID_CELLS:
+        raise ConfigError(f"{grid.nx} x {grid.ny} cells, more than the {MAX_GRID_CELLS:,} a BEV "
+                          "grid may have (make it coarser or smaller)", field="grid.nx/grid.ny")
+    x_max, y_max = grid.x_min + grid.nx * grid.cell, grid.y_min + grid.ny * grid.cell
+    dx = max(grid.x_min, -x_max, 0.0)  # distance from the sensor origin to the rectangle
+    dy = max(grid.y_min, -y_max, 0.0)
+    if math.hypot(dx, dy) > 1000.0:
+        raise ConfigError(f"the grid x {grid.x_min:g}..{x_max:g} m, y {grid.y_min:g}..{y_max:g} "
+                          "m lies wholly beyond 1000 m of the sensor, where no point is kept",
+                          field="grid.x_min/grid.y_min")
 
 
 def setup_runtime(device: str | None) -> None:
@@ -112,12 +186,15 @@ def setup_runtime(device: str | None) -> None:
         runtime.select_device(device)
 
 
-def open_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float):
-    """(dataset root, the sequences to map) of ``data_dir``."""
+def open_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float, *,
+                   ignore_distortion: bool = False):  # fmt: skip
+    """(dataset root, the sequences to map) of ``data_dir``; a non-zero ``cam_D`` is refused
+    unless ``ignore_distortion`` (then each calibration gets a note)."""
     from irujax import io
     from irujax.errors import MissingDataError
 
-    index = io.index_dataset(data_dir, tolerance_ms=tolerance_ms, missing_sensor_files="skip")
+    index = io.index_dataset(data_dir, tolerance_ms=tolerance_ms, missing_sensor_files="skip",
+                             distortion="ignore" if ignore_distortion else "error")
     seqs = list(index.sequences)
     if sequence is not None:
         seqs = [s for s in seqs if s.sequence_id == sequence]
@@ -176,14 +253,17 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from irujax import atomic, mapping
+    from irujax.io import pcd
 
     cfg = build_config(args)
     origin = parse_origin(args.origin)
     atomic.check_writable(args.out)  # before the dataset is read
-    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms)
+    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms,
+                                ignore_distortion=args.ignore_distortion)
     check_output_outside_inputs(args.out, [root, args.data_dir], run_inputs(args, seqs))
     names = [sequence_dirname(s) for s in seqs]
-    with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
+    with pcd.point_limit(args.max_points), \
+            atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
         setup_runtime(args.device)
         nets = mapping.load_networks(cfg, args.camera_model, args.bev_model)
         for seq, name in zip(seqs, names):
@@ -201,6 +281,9 @@ def run(args: argparse.Namespace) -> int:
                     bar.update(k)
 
                 smap = mapping.map_sequence(seq, cfg, nets, on_frames=progress)
+            if not smap.vector_map.elements:
+                notes.append("the map has no elements: nothing was recognised on the grid "
+                             f"({cfg.grid.nx} x {cfg.grid.ny} cells of {cfg.grid.cell:g} m)")
             summ = mapping.write_outputs(target, smap, origin_latlon=origin,
                                          pictures=not args.no_pictures, notes=notes)  # fmt: skip
             if not args.quiet:

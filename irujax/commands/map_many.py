@@ -129,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=len(entries), unit="dataset", desc="reading", disable=args.quiet,
               leave=False) as bar:  # fmt: skip
         tasks, failures = scale.plan(entries, tolerance_ms=args.tolerance_ms,
-                                     on_dataset=lambda _: bar.update(1))  # fmt: skip
+                                     on_dataset=lambda _: bar.update(1),
+                                     ignore_distortion=args.ignore_distortion)  # fmt: skip
     # the output root may not be, hold or lie inside any input (a --force would delete it)
     from irujax.commands.map import check_output_outside_inputs, run_inputs
 
@@ -141,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
     if args.executor == "local":
         setup_runtime(args.device)
     job = scale.MapJob(out=args.out, cfg=cfg, networks=networks, origin_latlon=origin,
-                       pictures=not args.no_pictures, force=args.force, device=args.device)
+                       pictures=not args.no_pictures, force=args.force, device=args.device,
+                       max_points=args.max_points)
     with tqdm(total=len(tasks) + len(failures), unit="seq", desc="mapping",
               disable=args.quiet) as bar:  # fmt: skip
 

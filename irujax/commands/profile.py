@@ -53,17 +53,20 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from irujax import atomic, mapping, profiling
+    from irujax.io import pcd
 
     counts = _counts(args.frame_counts)
     if args.repeats < 1:
         raise ConfigError("must be >= 1", field="--repeats")
     cfg = build_config(args)
     atomic.check_writable(args.out)  # before the dataset is read
-    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms)
+    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms,
+                                ignore_distortion=args.ignore_distortion)
     seq = seqs[0]
     check_output_outside_inputs(args.out, [root, args.data_dir], run_inputs(args, [seq]))
     cfg = dataclasses.replace(cfg, max_frames=None)
-    with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
+    with pcd.point_limit(args.max_points), \
+            atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
         setup_runtime(args.device)
         nets = mapping.load_networks(cfg, args.camera_model, args.bev_model)
         say = None if args.quiet else (lambda m: print(f"profiling {m} ...", flush=True))

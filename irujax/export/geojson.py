@@ -39,8 +39,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from irujax import atomic, geometry
-from irujax.errors import DataFormatError, MissingDataError
+from irujax.errors import DataFormatError
 from irujax.export import _frames
+from irujax.io._files import read_file_bytes
+from irujax.io.calib import MAX_JSON_BYTES
+from irujax.io.map_checks import check_element
 from irujax.types import (
     CLASS_NAMES,
     FRAME_LIDAR,
@@ -239,13 +242,18 @@ def _positions(path: Path, field: str, value: Any, min_len: int) -> np.ndarray:
         dims.add(len(v))
     if len(dims) != 1:
         raise DataFormatError("positions mix 2-D and 3-D", path=path, field=field)
-    a = np.asarray(value, dtype=np.float64)
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except OverflowError:  # an integer beyond float's range
+        raise DataFormatError("coordinate too large for a float", path=path, field=field) from None
     if not np.all(np.isfinite(a)):
         raise DataFormatError("non-finite coordinate", path=path, field=field)
     return a
 
 
-def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> list[MapElement]:
+def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None,
+                          notes: list[str]) -> list[MapElement]:  # fmt: skip
+    """The elements of feature ``i``; notes about skipped or odd ones go to ``notes``."""
     where = f"features[{i}]"
     if not isinstance(feat, dict) or feat.get("type") != "Feature":
         raise DataFormatError('expected a "Feature" object', path=path, field=where)
@@ -263,7 +271,7 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> li
             )
         if cls == MapClass.BACKGROUND:
             raise ValueError("background is not a map class")
-    except (ValueError, TypeError) as e:
+    except (ValueError, TypeError, OverflowError) as e:
         raise DataFormatError(str(e), path=path, field=f"{where}.properties.class") from None
     geom = feat.get("geometry")
     if not isinstance(geom, dict):
@@ -310,10 +318,15 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> li
             en = _frames.lonlat_to_en(pts[:, :2], *geo["origin"])
             u = None
             if up is not None:
-                u = np.asarray(up, dtype=np.float64)
-                if u.shape != (len(pts) + (1 if polygon_geom else 0),):
+                try:
+                    u = np.asarray(up, dtype=np.float64)
+                except (ValueError, TypeError, OverflowError):
+                    u = np.zeros(0)
+                if u.shape != (len(pts) + (1 if polygon_geom else 0),) or not np.all(
+                    np.isfinite(u)
+                ):
                     raise DataFormatError(
-                        "length differs from the geometry's",
+                        "expected one finite number per position of the geometry",
                         path=path,
                         field=f"{where}.properties.irujax:up_m",
                     )
@@ -341,6 +354,12 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> li
                 path=path,
                 field=f"{where}.properties.source",
             )
+        keep, note = check_element(cls, pts, f"{path}: {where}" + (f"[{k}]" if len(parts) > 1
+                                                                    else ""))
+        if note:
+            notes.append(note)
+        if not keep:
+            continue
         try:
             out.append(
                 MapElement(
@@ -353,7 +372,7 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None) -> li
                     attributes=attrs,
                 )
             )
-        except (ValueError, TypeError) as e:
+        except (ValueError, TypeError, OverflowError) as e:
             raise DataFormatError(str(e), path=path, field=f"{where}.properties") from None
     return out
 
@@ -380,25 +399,35 @@ def geojson_to_map(
     geo = None
     out_frame = frame
     if frame == FRAME_WGS84 and "irujax:origin_latlon" in obj:
+        o = obj["irujax:origin_latlon"]
         try:
-            origin = _frames.check_origin(obj["irujax:origin_latlon"])
-        except ValueError as e:
+            if not (isinstance(o, list) and len(o) == 2
+                    and all(isinstance(v, int | float) and not isinstance(v, bool) for v in o)):
+                raise ValueError(f"expected [lat, lon] in degrees, got {json.dumps(o)[:40]}")
+            origin = _frames.check_origin([float(v) for v in o])
+        except (ValueError, OverflowError) as e:
             raise DataFormatError(str(e), path=path, field="irujax:origin_latlon") from None
-        R = np.asarray(
-            obj.get("irujax:rotation_enu_from_source", np.eye(3).tolist()), dtype=np.float64
-        )
+        try:
+            R = np.asarray(
+                obj.get("irujax:rotation_enu_from_source", np.eye(3).tolist()), dtype=np.float64
+            )
+        except (ValueError, TypeError, OverflowError):
+            R = np.zeros(0)
         if R.shape != (3, 3) or not np.all(np.isfinite(R)):
             raise DataFormatError(
                 "expected a 3x3 rotation", path=path, field="irujax:rotation_enu_from_source"
             )
         geo = {"origin": origin, "R": R}
         out_frame = str(obj.get("irujax:source_frame", FRAME_LIDAR))
-    elements = []
+    elements: list[MapElement] = []
+    notes: list[str] = []
     for i, feat in enumerate(feats):
-        elements += _element_from_feature(path, i, feat, geo)
+        elements += _element_from_feature(path, i, feat, geo, notes)
     meta = obj.get("irujax:meta", {})
     if not isinstance(meta, dict):
         raise DataFormatError("expected an object", path=path, field="irujax:meta")
+    if notes:
+        meta = {**meta, "warnings": tuple(notes)}
     vmap = VectorMap(tuple(elements), frame=out_frame, meta=meta)
     if T_world_lidar is not None and vmap.frame == FRAME_WORLD:
         vmap = world_to_lidar(vmap, T_world_lidar)
@@ -425,20 +454,31 @@ def world_to_lidar(vmap: VectorMap, T_world_lidar: ArrayIn) -> VectorMap:
 
 
 def read_json_file(path: str | Path) -> Any:
-    """Parses a JSON file; a missing file or bad JSON is a one-line ``IrujaxError``."""
+    """Parses a JSON map file; every failure is a one-line ``IrujaxError``.
+
+    Only regular files of at most ``MAX_JSON_BYTES`` are read (``irujax.io._files``); text
+    that is not UTF-8, bad JSON, nesting too deep for the parser and integers with more
+    digits than Python converts are ``DataFormatError``s.
+    """
     path = Path(path)
+    raw = read_file_bytes(path, field=None, what="map file", max_bytes=MAX_JSON_BYTES)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MissingDataError("no such file", path=path) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataFormatError(f"cannot read: {e}", path=path) from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise DataFormatError(f"cannot read: not UTF-8 text ({e.reason} at byte {e.start})",
+                              path=path) from None  # fmt: skip
+    if text.startswith("\ufeff"):  # a byte-order mark
+        text = text[1:]
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
         raise DataFormatError(
             f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", path=path
         ) from None
+    except ValueError as e:  # an integer with more digits than int() converts
+        raise DataFormatError(f"invalid JSON: {str(e).split(':')[0]}", path=path) from None
+    except RecursionError:
+        raise DataFormatError("invalid JSON: nested too deeply to parse", path=path) from None
 
 
 def read_geojson(path: str | Path, *, T_world_lidar: ArrayIn | None = None) -> VectorMap:

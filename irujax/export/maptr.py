@@ -23,6 +23,7 @@
 """
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,7 @@ from numpy.typing import ArrayLike
 from irujax import atomic
 from irujax.errors import DataFormatError
 from irujax.export.geojson import _jsonable, read_json_file
+from irujax.io.map_checks import check_element
 from irujax.types import (
     CLASS_NAMES,
     MAP_CLASSES,
@@ -155,9 +157,14 @@ def write_maptr_json(
 
 
 def _number(path: Path, field: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-        raise DataFormatError(f"expected a finite number, got {v!r}", path=path, field=field)
-    return float(v)
+    try:
+        f = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+    except OverflowError:  # an integer beyond float's range
+        f = math.nan
+    if not math.isfinite(f):
+        text = repr(v) if len(repr(v)) <= 40 else repr(v)[:37] + "..."
+        raise DataFormatError(f"expected a finite number, got {text}", path=path, field=field)
+    return f
 
 
 def maptr_to_maps(obj: Any, path: str | Path) -> dict[str, VectorMap]:
@@ -180,6 +187,7 @@ def maptr_to_maps(obj: Any, path: str | Path) -> dict[str, VectorMap]:
     center = np.array([_number(path, f"meta.irujax:patch_center[{i}]", v) for i, v in enumerate(c)])
     out = {}
     for token, vectors in results.items():
+        notes: list[str] = []
         where = f"results.{token}"
         if not isinstance(vectors, list):
             raise DataFormatError("expected a list of vectors", path=path, field=where)
@@ -218,7 +226,8 @@ def maptr_to_maps(obj: Any, path: str | Path) -> dict[str, VectorMap]:
                         _number(path, f"{f}.pts[{k}][1]", p[1]),
                     ]
                 )
-            xy = np.asarray(xy) + center
+            with np.errstate(over="ignore"):  # beyond float's range: check_element skips it
+                xy = np.asarray(xy) + center
             if cls == MapClass.PED_CROSSING and len(xy) > 1 and np.array_equal(xy[0], xy[-1]):
                 xy = xy[:-1]
             if cls == MapClass.PED_CROSSING and len(np.unique(xy, axis=0)) < 3:
@@ -249,6 +258,11 @@ def maptr_to_maps(obj: Any, path: str | Path) -> dict[str, VectorMap]:
                 raise DataFormatError(
                     "expected an int >= 0", path=path, field=f"{f}.irujax:frames_used"
                 )
+            keep, note = check_element(cls, xy, f"{path}: {f}")
+            if note:
+                notes.append(note)
+            if not keep:
+                continue
             elements.append(
                 MapElement(
                     cls=cls,
@@ -260,7 +274,10 @@ def maptr_to_maps(obj: Any, path: str | Path) -> dict[str, VectorMap]:
                     attributes=attrs,
                 )
             )
-        out[str(token)] = VectorMap(tuple(elements), frame=frame, meta={"sample_token": str(token)})
+        meta_out: dict[str, Any] = {"sample_token": str(token)}
+        if notes:
+            meta_out["warnings"] = tuple(notes)
+        out[str(token)] = VectorMap(tuple(elements), frame=frame, meta=meta_out)
     return out
 
 

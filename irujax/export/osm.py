@@ -35,8 +35,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from irujax import atomic
-from irujax.errors import DataFormatError, IrujaxError, MissingDataError
+from irujax.errors import DataFormatError, IrujaxError
 from irujax.export import _frames
+from irujax.io._files import check_regular_file
+from irujax.io.map_checks import check_element
 from irujax.types import CLASS_NAMES, FRAME_LIDAR, MapClass, MapElement, VectorMap
 
 ArrayIn = ArrayLike | Sequence[Any] | float | int
@@ -163,38 +165,65 @@ def read_lanelet2_osm(
     crossings. Points come back in the map frame they were written from (the inverse of
     ``write_lanelet2_osm`` with the same origin and transform), 3-D (z from ``ele``).
 
+    The file is first checked to be well-formed XML whose root is ``<osm>`` (stdlib
+    ``xml.etree.ElementTree.iterparse``, element by element, so memory stays bounded);
+    Lanelet2's own parser, which raises a bare ``RuntimeError`` on a truncated file, only sees
+    files that pass. Every element then goes through ``irujax.io.map_checks.check_element``
+    (far coordinates skipped, self-intersecting crossings kept; notes in
+    ``meta["warnings"]``).
+
     Raises:
       IrujaxError: lanelet2 is not installed.
       MissingDataError: no such file.
-      DataFormatError: Lanelet2 reports errors while loading.
+      DataFormatError: not valid OSM XML, Lanelet2 reports errors while loading, or an
+        ``irujax:`` tag holds an unusable value.
     """
-    ll = _lanelet2()
     path = Path(path)
-    if not path.is_file():
-        raise MissingDataError("no such file", path=path)
+    check_osm_xml(path)
+    ll = _lanelet2()
     proj = _projector(ll, origin_latlon)
-    lmap, errors = ll.io.loadRobust(str(path), proj)
+    try:
+        lmap, errors = ll.io.loadRobust(str(path), proj)
+    except RuntimeError as e:  # lanelet2 raises this for files its parser cannot read
+        raise DataFormatError(f"Lanelet2 cannot load it ({_first_line(e)})", path=path,
+                              field="osm") from None  # fmt: skip
     if errors:
         raise DataFormatError(
             f"Lanelet2 reports {len(errors)} error(s), first: {errors[0]}", path=path, field="osm"
         )
     R = _frames.rotation_en(T_world_lidar)
     frames = set()
+    notes: list[str] = []
 
     def xyz(prim) -> np.ndarray:
-        enu = np.array([[p.x, p.y, p.z] for p in prim], dtype=np.float64)
+        enu = np.array([[p.x, p.y, p.z] for p in prim], dtype=np.float64).reshape(-1, 3)
         return _frames.from_enu(enu[:, :2], enu[:, 2], R)
 
-    def common(attrs) -> dict:
+    def common(attrs, where: str) -> dict:
         get = {k: v for k, v in attrs.items()}
         frames.add(get.get("irujax:frame", FRAME_LIDAR))
-        out = {
-            "confidence": float(get.get("irujax:confidence", "1.0")),
-            "source": get.get("irujax:source", "ground_truth"),
-            "frames_used": int(get.get("irujax:frames_used", "0")),
-            "element_id": get.get("irujax:element_id", ""),
-        }
+        try:
+            out = {
+                "confidence": float(get.get("irujax:confidence", "1.0")),
+                "source": get.get("irujax:source", "ground_truth"),
+                "frames_used": int(get.get("irujax:frames_used", "0")),
+                "element_id": get.get("irujax:element_id", ""),
+            }
+        except (ValueError, OverflowError) as e:
+            raise DataFormatError(f"unusable irujax tag ({_first_line(e)})", path=path,
+                                  field=where) from None  # fmt: skip
         return out
+
+    def add(cls: MapClass, pts: np.ndarray, where: str, **kw) -> None:
+        keep, note = check_element(cls, pts, f"{path}: {where}")
+        if note:
+            notes.append(note)
+        if not keep:
+            return
+        try:
+            elements.append(MapElement(cls=cls, points=pts, **kw))
+        except ValueError as e:
+            raise DataFormatError(str(e), path=path, field=where) from None
 
     elements = []
     bound_ids = set()
@@ -210,12 +239,8 @@ def read_lanelet2_osm(
         if len(pts) > 1 and np.allclose(pts[0], pts[-1], atol=1e-9, rtol=0):
             pts = pts[:-1]
         pts = pts[::-1]  # back to counter-clockwise
-        try:
-            elements.append(
-                MapElement(cls=MapClass.PED_CROSSING, points=pts, **common(area.attributes))
-            )
-        except ValueError as e:
-            raise DataFormatError(str(e), path=path, field=f"area {area.id}") from None
+        where = f"area {area.id}"
+        add(MapClass.PED_CROSSING, pts, where, **common(area.attributes, where))
     for ls in lmap.lineStringLayer:
         if ls.id in bound_ids:
             continue
@@ -228,14 +253,64 @@ def read_lanelet2_osm(
             cls, extra = MapClass.STOP_LINE, {}
         else:
             continue
-        try:
-            elements.append(MapElement(cls=cls, points=xyz(ls), attributes=extra, **common(attrs)))
-        except ValueError as e:
-            raise DataFormatError(str(e), path=path, field=f"linestring {ls.id}") from None
+        where = f"linestring {ls.id}"
+        add(cls, xyz(ls), where, attributes=extra, **common(attrs, where))
     elements.sort(key=lambda e: (int(e.cls), e.element_id))
     if len(frames) > 1:
         raise DataFormatError(
             f"primitives name different frames {sorted(frames)}", path=path, field="irujax:frame"
         )
     frame = frames.pop() if frames else FRAME_LIDAR
-    return VectorMap(tuple(elements), frame=frame, meta={"source_file": str(path)})
+    meta: dict[str, Any] = {"source_file": str(path)}
+    if notes:
+        meta["warnings"] = tuple(notes)
+    return VectorMap(tuple(elements), frame=frame, meta=meta)
+
+
+def _first_line(e: BaseException) -> str:
+    lines = str(e).strip().splitlines()
+    return lines[0][:200] if lines else type(e).__name__
+
+
+MAX_OSM_BYTES = 1024 * 1024 * 1024
+"""Larger OSM files are refused unread (the merged V2X-Seq TFD map is about 88 MB as JSON)."""
+
+
+def check_osm_xml(path: str | Path) -> None:
+    """Checks that ``path`` is a well-formed XML document whose root element is ``<osm>``.
+
+    Parsed with the standard library's expat (``iterparse``; entity expansion is bounded by
+    expat's amplification limits) one element at a time, each cleared once read.
+
+    Raises:
+      MissingDataError: no such file.
+      DataFormatError: not a regular file, too large, not XML, truncated XML, or XML whose
+        root is not ``<osm>`` (``not valid OSM XML``).
+    """
+    import xml.etree.ElementTree as ET
+
+    path = Path(path)
+    check_regular_file(path, field="osm", what="OSM file", max_bytes=MAX_OSM_BYTES)
+    root, depth = None, 0
+    try:
+        for event, elem in ET.iterparse(path, events=("start", "end")):
+            if event == "start":
+                depth += 1
+                if root is None:
+                    root = elem
+                    if elem.tag != "osm":
+                        raise DataFormatError(f"not valid OSM XML: the root element is "
+                                              f"<{str(elem.tag)[:40]}>, not <osm>", path=path,
+                                              field="osm")  # fmt: skip
+            else:
+                depth -= 1
+                if depth == 1:  # a child of the root is complete: drop it
+                    root.clear()
+    except ET.ParseError as e:
+        raise DataFormatError(f"not valid OSM XML ({_first_line(e)})", path=path,
+                              field="osm") from None  # fmt: skip
+    except OSError as e:
+        raise DataFormatError(f"cannot read the OSM file ({e.strerror or e})", path=path,
+                              field="osm") from None  # fmt: skip
+    if root is None:
+        raise DataFormatError("not valid OSM XML (no element)", path=path, field="osm")

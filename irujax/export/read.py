@@ -9,6 +9,7 @@ from numpy.typing import ArrayLike
 from irujax.errors import DataFormatError, MissingDataError
 from irujax.export.geojson import geojson_to_map, read_json_file
 from irujax.export.maptr import maptr_to_maps
+from irujax.io._files import check_regular_file
 from irujax.types import VectorMap
 
 ArrayIn = ArrayLike | Sequence[Any] | float | int
@@ -25,9 +26,10 @@ def sniff_format(path: str | Path) -> str:
       DataFormatError: none of these (the message lists what was found).
     """
     path = Path(path)
+    check_regular_file(path, field=None, what="map file")
     try:
         with open(path, "rb") as f:
-            head = f.read(512).lstrip()
+            head = f.read(4096).removeprefix(b"\xef\xbb\xbf").lstrip()
     except FileNotFoundError:
         raise MissingDataError("no such file", path=path) from None
     except OSError as e:
@@ -37,6 +39,12 @@ def sniff_format(path: str | Path) -> str:
             return "lanelet2_osm"
         raise DataFormatError(
             "XML but not OSM; expected a GeoJSON, MapTR, V2X-Seq or Lanelet2 map", path=path
+        )
+    if path.suffix.lower() == ".osm":  # named OSM but not XML: say so, not "invalid JSON"
+        raise DataFormatError(
+            f"not valid OSM XML: it does not start with '<' (first bytes {head[:16]!r})",
+            path=path,
+            field="osm",
         )
     return _kind(read_json_file(path), path)
 

@@ -11,10 +11,13 @@ Every reader in ``irujax.io`` reads its input through ``read_file_bytes``:
   ``DataFormatError`` with the system's reason.
 """
 
+import contextlib
 import errno
 import os
 import stat
+from collections.abc import Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 from irujax.errors import DataFormatError, MissingDataError
 
@@ -54,6 +57,28 @@ def check_regular_file(path: Path, *, field: str | None, what: str,
         raise DataFormatError(f"{st.st_size} bytes is more than any {what} should hold "
                               f"(limit {max_bytes // MiB} MiB)", path=path, field=field)
     return int(st.st_size)
+
+
+@contextlib.contextmanager
+def open_regular_file(path: str | Path, *, field: str | None, what: str,
+                      max_bytes: int | None = None) -> Iterator[tuple[BinaryIO, int]]:
+    """``(file, size)`` of the regular file ``path``, opened for reading in binary mode, for
+    readers that read only part of a file (a header, then as much data as it announces).
+
+    Raises:
+      MissingDataError, DataFormatError: as ``check_regular_file`` (and a failing ``open``).
+    """
+    path = Path(path)
+    size = check_regular_file(path, field=field, what=what, max_bytes=max_bytes)
+    try:
+        f = open(path, "rb")  # noqa: SIM115 - closed below
+    except FileNotFoundError:  # removed between stat and open
+        raise MissingDataError(f"{what} not found", path=path, field=field) from None
+    except OSError as e:
+        raise DataFormatError(f"cannot read the {what} ({_reason(e)})", path=path,
+                              field=field) from None
+    with f:
+        yield f, size
 
 
 def read_file_bytes(path: str | Path, *, field: str | None, what: str,

@@ -65,6 +65,34 @@ MAX_WORLD_TILT_DEG = 60.0
 """Largest angle between the virtual-LiDAR z axis and world up in ``virtuallidar_to_world``."""
 MAX_JSON_BYTES = 1024 * MiB
 """Larger JSON files are refused unread (a whole-side ``data_info.json`` is a few MB)."""
+DISTORTION_TOLERANCE_PX = 0.5
+"""``cam_D`` that moves no pixel of the image by more than this is negligible."""
+DISTORTION_POLICIES = ("error", "ignore")
+
+
+def distortion_shift_px(K: np.ndarray, distortion: np.ndarray,
+                        image_size: tuple[int, int]) -> float:  # fmt: skip
+    """How far, in pixels, OpenCV's distortion model moves points of the image.
+
+    ``cam_D`` is read as OpenCV's (k1, k2, p1, p2, k3), the model DAIR-V2X and TUMTraf
+    calibrations use. For a 17 x 17 grid of observed pixels spanning the image (corners
+    included), ``cv2.undistortPoints`` (iterated to 1e-12) gives the ideal pinhole position;
+    the result is the largest distance between the two, i.e. how far a projection with
+    ``K`` alone lands from where the point is seen. 0 for zero distortion.
+    """
+    import cv2
+
+    D = np.asarray(distortion, dtype=np.float64).reshape(-1)
+    if not np.any(D):
+        return 0.0
+    w, h = image_size
+    grid = np.stack(np.meshgrid(np.linspace(0.0, w - 1.0, 17), np.linspace(0.0, h - 1.0, 17)),
+                    axis=-1).reshape(-1, 1, 2)  # fmt: skip
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    K = np.asarray(K, dtype=np.float64)
+    ideal = cv2.undistortPoints(grid, K, D, None, None, K, criteria)
+    shift = np.linalg.norm((ideal - grid).reshape(-1, 2), axis=1)
+    return float(np.max(shift)) if np.all(np.isfinite(shift)) else math.inf
 
 
 def read_json(path: str | Path, *, field: str | None = None) -> Any:
@@ -299,8 +327,16 @@ def read_calibration(
     *,
     image_size: tuple[int, int] | list[int] | None = None,
     notes: list[str] | None = None,
+    distortion: str = "ignore",
 ) -> Calibration:
     """Reads the calibration files of one frame into a ``Calibration``.
+
+    irujax projects with the pinhole ``K [R|t]`` alone, as the official DAIR tools do, so a
+    non-zero ``cam_D`` that moves pixels by more than ``DISTORTION_TOLERANCE_PX``
+    (``distortion_shift_px``) is never passed over silently: ``distortion="error"`` (what
+    ``irujax map`` asks for unless ``--ignore-distortion``) refuses it, ``"ignore"`` keeps it
+    in ``Calibration.distortion`` and adds a note saying by how much projections are off if
+    the images are not already undistorted.
 
     Args:
       intrinsic_path: ``calib/camera_intrinsic/{id}.json``.
@@ -309,11 +345,15 @@ def read_calibration(
       image_size: (width, height) to use when the intrinsics have no ``width``/``height``
         (e.g. taken from the image header); ignored otherwise.
       notes: receives warning lines (non-orthonormal rotations, P vs cam_K, ...).
+      distortion: ``"error"`` or ``"ignore"`` (above).
 
     Raises:
       MissingDataError: a file or a required key is missing.
-      CalibrationError: unusable values (NaN, zero focal length, reflected/singular rotation).
+      CalibrationError: unusable values (NaN, zero focal length, reflected/singular rotation),
+        or non-zero distortion with ``distortion="error"``.
     """
+    if distortion not in DISTORTION_POLICIES:
+        raise ValueError(f"distortion must be one of {DISTORTION_POLICIES}, got {distortion!r}")
     intr = read_intrinsics(intrinsic_path, notes=notes)
     size = intr.image_size
     if size is None:
@@ -323,6 +363,7 @@ def read_calibration(
         size = (int(image_size[0]), int(image_size[1]))
         _note(notes, f"{intrinsic_path}: width/height: missing; taken from the image "
               f"({size[0]}x{size[1]})")
+    _check_distortion(intrinsic_path, intr, size, distortion, notes)
     cam = read_extrinsic(lidar_to_camera_path, field="calib_virtuallidar_to_camera_path",
                          notes=notes)
     world = None
@@ -338,6 +379,28 @@ def read_calibration(
                 "parallel to the ground", path=lidar_to_world_path, field="rotation")
     return Calibration(K=intr.K, image_size=size, T_cam_lidar=cam.T, distortion=intr.distortion,
                        T_world_lidar=world, P=intr.P)
+
+
+def _check_distortion(path: str | Path, intr: Intrinsics, size: tuple[int, int], policy: str,
+                      notes: list[str] | None) -> None:  # fmt: skip
+    shift = distortion_shift_px(intr.K, intr.distortion, size)
+    if shift == 0.0:
+        return
+    coeffs = ", ".join(f"{v:g}" for v in intr.distortion)
+    if shift <= DISTORTION_TOLERANCE_PX:
+        _note(notes, f"{path}: cam_D: distortion [{coeffs}] moves pixels by at most {shift:.2f} "
+              "px; negligible, ignored")
+        return
+    what = (f"non-zero distortion [{coeffs}] (OpenCV's k1, k2, p1, p2, k3) moves image points by "
+            f"up to {shift:.1f} px")
+    if policy == "error":
+        raise CalibrationError(f"{what}; irujax projects with the pinhole cam_K alone (as the "
+                               "official DAIR tools do). If the images are already undistorted, "
+                               "pass --ignore-distortion; otherwise undistort them "
+                               "(cv2.undistort) and write cam_D as zeros", path=path,
+                               field="cam_D")  # fmt: skip
+    _note(notes, f"{path}: cam_D: {what}; ignored: projecting with the pinhole cam_K alone, "
+          "which is right only if the images are already undistorted")
 
 
 def calibration_checks(calibration: Calibration) -> dict[str, Any]:

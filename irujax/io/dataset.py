@@ -50,6 +50,8 @@ import re
 from pathlib import Path, PurePosixPath
 from typing import Any, Literal
 
+import numpy as np
+
 from irujax.errors import ConfigError, DataFormatError, MissingDataError, PairingError
 from irujax.io._files import read_file_bytes
 from irujax.io.calib import MAX_JSON_BYTES, read_calibration, read_json
@@ -202,6 +204,16 @@ def _show(v: Any) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
+def _same(a: Calibration, b: Calibration) -> bool:
+    """Whether two calibrations hold the same values (bit for bit)."""
+    def eq(x, y) -> bool:
+        return (x is None) == (y is None) and (x is None or np.array_equal(x, y))
+
+    return (tuple(a.image_size) == tuple(b.image_size) and eq(a.K, b.K)
+            and eq(a.T_cam_lidar, b.T_cam_lidar) and eq(a.distortion, b.distortion)
+            and eq(a.T_world_lidar, b.T_world_lidar) and eq(a.P, b.P))  # fmt: skip
+
+
 def _id_key(fid: str) -> tuple[int, str]:
     return (int(fid), fid) if _digits(fid) else (-1, fid)
 
@@ -285,11 +297,12 @@ SENSOR_FILES = ("image_path", "pointcloud_path")
 
 class _Reader:
     def __init__(self, path: str | Path, tolerance_ms: float | int,
-                 missing_sensor_files: str = "error"):  # fmt: skip
+                 missing_sensor_files: str = "error", distortion: str = "ignore"):  # fmt: skip
         if missing_sensor_files not in ("error", "skip"):
             raise ValueError(f"missing_sensor_files must be 'error' or 'skip', "
                              f"got {missing_sensor_files!r}")  # fmt: skip
         self.missing_sensor_files = missing_sensor_files
+        self.distortion = distortion
         try:
             self.tolerance_us = tolerance_us_from_ms(tolerance_ms)
         except ValueError as e:
@@ -463,12 +476,15 @@ class _Reader:
         if content not in self._content_cache:
             notes: list[str] = []
             try:
-                cal = read_calibration(*keys, notes=notes)
+                cal = read_calibration(*keys, notes=notes, distortion=self.distortion)
             except MissingDataError as err:
                 if err.field not in ("width", "height"):
                     raise
                 cal = read_calibration(*keys, image_size=image_size(e.paths["image_path"]),
-                                       notes=notes)
+                                       notes=notes, distortion=self.distortion)
+            # other bytes, same values (numbers as strings, another layout): one calibration
+            # (the file's own notes stay its own)
+            cal = next((v[0] for v in self._content_cache.values() if _same(v[0], cal)), cal)
             self._content_cache[content] = (cal, tuple(notes), keys)
         self._calib_cache[keys] = self._content_cache[content]
         return self._calib_cache[keys]
@@ -529,7 +545,14 @@ class _Reader:
 
         has_img = [e.image_timestamp_us is not None for e in entries]
         has_pc = [e.pointcloud_timestamp_us is not None for e in entries]
-        if all(has_img) and all(has_pc):
+        same = [name for name, key in (("image", "image_timestamp_us"),
+                                       ("point cloud", "pointcloud_timestamp_us"))
+                if len(entries) > 1 and len({getattr(e, key) for e in entries}) == 1
+                and getattr(entries[0], key) is not None]  # fmt: skip
+        if same:  # nearest-timestamp pairing cannot tell such frames apart
+            warnings.append(f"{label}: all {len(entries)} {' and '.join(same)} timestamps are "
+                            "equal; each entry's image and point cloud paired by frame instead")
+        if all(has_img) and all(has_pc) and not same:
             images = [(e.frame_id, e.image_timestamp_us) for e in entries]
             clouds = [(e.frame_id, e.pointcloud_timestamp_us) for e in entries]
             pairs, report = pair_by_timestamp(images, clouds, tolerance_us=self.tolerance_us)
@@ -548,12 +571,13 @@ class _Reader:
                     f"{label}: dropped {len(report.dropped_image_ids)} image(s) and "
                     f"{len(report.dropped_pointcloud_ids)} point cloud(s) with no partner within "
                     f"{self.tolerance_us / 1000:g} ms")
-        elif not any(has_img) and not any(has_pc):
+        elif same or (not any(has_img) and not any(has_pc)):
             pairs = [(k, k) for k in range(len(entries))]
             report = PairingReport(tolerance_us=self.tolerance_us, num_images=len(entries),
                                    num_pointclouds=len(entries), num_pairs=len(entries))
-            warnings.append(f"{label}: no timestamps; each entry's image and point cloud "
-                            "paired by frame")
+            if not same:
+                warnings.append(f"{label}: no timestamps; each entry's image and point cloud "
+                                "paired by frame")
         else:
             e = next(e for e, a, b in zip(entries, has_img, has_pc) if not (a and b))
             name = "image_timestamp" if e.image_timestamp_us is None else "pointcloud_timestamp"
@@ -606,20 +630,22 @@ class _Reader:
 
 
 def index_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0,
-                  missing_sensor_files: str = "error") -> DatasetIndex:  # fmt: skip
+                  missing_sensor_files: str = "error",
+                  distortion: str = "ignore") -> DatasetIndex:  # fmt: skip
     """Reads and checks a dataset's ``data_info.json``; pairs its sequences (module docstring).
 
     ``missing_sensor_files``: ``"error"`` (a referenced image or point cloud that does not
     exist is a ``MissingDataError``, what ``irujax info`` reports) or ``"skip"`` (such a frame
     keeps its other sensor, its record's path is None, and the sequence's warnings say how
     many were missing; what mapping uses so that one deleted file does not stop a run).
-    Calibration files are always required.
+    Calibration files are always required. ``distortion``: what a non-zero ``cam_D`` gets,
+    ``"ignore"`` (a note) or ``"error"`` (``irujax.io.calib.read_calibration``).
 
     Raises:
       MissingDataError, DataFormatError, CalibrationError, PairingError: one-line errors
         naming the file and the field.
     """
-    r = _Reader(path, tolerance_ms, missing_sensor_files)
+    r = _Reader(path, tolerance_ms, missing_sensor_files, distortion)
     layout, entries = r.parse_entries()
     groups: dict[str, list[_Entry]] = {}
     for e in entries:
@@ -630,16 +656,19 @@ def index_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0,
 
 
 def open_dataset(path: str | Path, *, tolerance_ms: float | int = 50.0,
-                 missing_sensor_files: str = "error") -> list[Sequence]:  # fmt: skip
+                 missing_sensor_files: str = "error",
+                 distortion: str = "ignore") -> list[Sequence]:  # fmt: skip
     """The paired sequences of an SPD / DAIR-V2X-C / DAIR-V2X-I infrastructure side.
 
     Args:
       path: the dataset root, the side folder, or its ``data_info.json``.
       tolerance_ms: largest image - LiDAR time difference a pair may have.
       missing_sensor_files: ``"error"`` or ``"skip"`` (see ``index_dataset``).
+      distortion: ``"ignore"`` or ``"error"`` (see ``index_dataset``).
     """
     return list(index_dataset(path, tolerance_ms=tolerance_ms,
-                              missing_sensor_files=missing_sensor_files).sequences)
+                              missing_sensor_files=missing_sensor_files,
+                              distortion=distortion).sequences)
 
 
 def load_frame(record: FrameRecord, *,

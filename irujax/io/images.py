@@ -3,7 +3,9 @@
 - The format is taken from the file's magic bytes, not its name: a PNG under a ``.jpg`` name
   (as in a real roadside sample of a sibling dataset) reads fine, with a note.
 - Grayscale, palette, alpha and 16-bit images are converted to 8-bit RGB, with a note.
-- EXIF orientation is *not* applied: calibrations are for the sensor's pixel grid.
+- EXIF orientation is *not* applied: calibrations are for the sensor's pixel grid. An image
+  whose EXIF Orientation tag asks for a rotation or a flip gets a note saying it is used as
+  stored (never silently).
 - Truncated or corrupt data (Pillow raises on it, ``LOAD_TRUNCATED_IMAGES`` stays off) is a
   one-line ``DataFormatError``; a size that disagrees with the calibration is an error naming
   the image file and the ``width``/``height`` field, raised from the header before any pixel
@@ -13,11 +15,13 @@
   (``struct.error``, ``IndexError``, ``EOFError``, ...) is a ``DataFormatError``; Python
   warnings Pillow emits while decoding become notes, never lines on stderr; images of more than
   ``MAX_IMAGE_PIXELS`` pixels (10x a 1920x1080 frame's worth, by their header) are refused
-  before decoding.
+  before decoding with "image too large" (also those beyond Pillow's own decompression-bomb
+  limit, which Pillow refuses while opening).
 """
 
 import io
 import logging
+import re
 import warnings
 from pathlib import Path
 
@@ -72,6 +76,13 @@ def _open(path: Path, notes: list[str] | None = None) -> Image.Image:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             im = Image.open(path)
+    except Image.DecompressionBombError as e:  # Pillow's own limit, checked while opening
+        fmt = _magic_format(path)
+        pixels = re.search(r"\((\d+) pixels\)", str(e))
+        size = f"{int(pixels.group(1)):,} pixels" if pixels else "more pixels than Pillow opens"
+        raise DataFormatError(f"image too large: the header announces {size}, more than the "
+                              f"{MAX_IMAGE_PIXELS:,} any camera frame here has", path=path,
+                              field=f"{fmt} data") from None  # fmt: skip
     except Image.UnidentifiedImageError:
         with open(path, "rb") as f:
             head = f.read(8)
@@ -86,9 +97,9 @@ def _open(path: Path, notes: list[str] | None = None) -> Image.Image:
     width, height = im.size
     if width * height > MAX_IMAGE_PIXELS:
         im.close()
-        raise DataFormatError(f"header announces {width}x{height} pixels, more than the "
-                              f"{MAX_IMAGE_PIXELS} any camera frame here has", path=path,
-                              field=f"{im.format or 'image'} data")
+        raise DataFormatError(f"image too large: the header announces {width}x{height} "
+                              f"pixels, more than the {MAX_IMAGE_PIXELS:,} any camera frame here "
+                              "has", path=path, field=f"{im.format or 'image'} data")
     return im
 
 
@@ -132,6 +143,7 @@ def read_image(
                 warnings.simplefilter("always")
                 im.load()
                 rgb = _to_rgb(im, path, notes)
+                orientation = _exif_orientation(im)
         except IrujaxError:
             raise
         except Exception as e:  # noqa: BLE001 - any decoder failure on hostile bytes
@@ -140,10 +152,30 @@ def read_image(
         for w in caught:
             if not issubclass(w.category, Image.DecompressionBombWarning):
                 _note(notes, f"{path}: {fmt} data: {_reason(w.message)}")
+        if orientation not in (None, 1):
+            _note(notes, f"{path}: EXIF orientation {orientation} "
+                  f"({_ORIENTATIONS.get(orientation, 'unknown')}) not applied: the calibration "
+                  "is for the sensor's pixel grid, so the image is used as stored")
         expected_fmt = _EXT_FORMATS.get(path.suffix.lower())
         if expected_fmt is not None and expected_fmt != fmt:
             _note(notes, f"{path}: {fmt} data under a {path.suffix} name; read as {fmt}")
     return rgb
+
+
+_ORIENTATIONS = {2: "mirrored", 3: "rotated 180°", 4: "flipped vertically",
+                 5: "mirrored and rotated 90° clockwise", 6: "rotated 90° clockwise",
+                 7: "mirrored and rotated 90° counter-clockwise",
+                 8: "rotated 90° counter-clockwise"}
+_EXIF_ORIENTATION = 0x0112
+
+
+def _exif_orientation(im: Image.Image) -> int | None:
+    """The EXIF Orientation tag (1-8), or None when the image has none (or unreadable EXIF)."""
+    try:
+        value = im.getexif().get(_EXIF_ORIENTATION)
+    except Exception:  # noqa: BLE001 - hostile EXIF bytes: no usable orientation
+        return None
+    return value if isinstance(value, int) else None
 
 
 def _to_rgb(im: Image.Image, path: Path, notes: list[str] | None) -> np.ndarray:

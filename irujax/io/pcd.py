@@ -19,12 +19,21 @@ Reading (``read_pcd``):
   (uninitialised floats, ``1e30`` fill values, millimetres written as metres), not a return.
   ``max_range_m=None`` keeps every finite point (a cloud in world or map coordinates); even
   then, float64 coordinates beyond float32's range, which cannot be returned, are dropped and
-  counted. Both counts are reported in ``PointCloud.warnings``. A cloud that declares points
-  but keeps none is an error; a cloud that declares zero points reads as empty, with a warning.
+  counted. Rows exactly at (0, 0, 0), the "no return" value of organised scans (no return can
+  lie at the sensor itself), are dropped and counted too (``num_origin_dropped``; not with
+  ``max_range_m=None``). Every count is reported in ``PointCloud.warnings``. A cloud that
+  declares points but keeps none (all NaN, all far, all at the origin) is an error, so that
+  mapping skips and counts the frame; a cloud that declares zero points reads as empty, with a
+  warning.
 - Resource limits: the file is read only when it is a regular file of at most
-  ``MAX_FILE_BYTES``; no buffer is allocated from header numbers before the data are known to
-  hold them (binary: the byte count; binary_compressed: the LZF block can expand at most
-  ``_LZF_MAX_RATIO`` times; ascii: the line count); a point has at most
+  ``MAX_FILE_BYTES``, and only in part: first at most 64 KiB for the header, then exactly the
+  data the header announces once the file size is known to hold it (plus at most
+  ``_padding_limit`` bytes of padding; ascii data at most ``MAX_ASCII_BYTES``), so a valid
+  cloud padded to 2 GiB or 2 GiB of zeros fail without being read. No buffer is allocated from
+  header numbers before the data are known to hold them (binary: the byte count;
+  binary_compressed: the LZF block can expand at most ``_LZF_MAX_RATIO`` times; ascii: the
+  line count); one file may declare at most ``MAX_POINTS`` points (``max_points``; the
+  ``--max-points`` flag of the commands that read clouds); a point has at most
   ``MAX_VALUES_PER_POINT`` values (sum of COUNT). A header claiming 10^12 points is an error,
   not a 16 TB allocation.
 - ``_`` fields (PCL's padding) may repeat and are skipped.
@@ -48,11 +57,12 @@ shrink the data, which would change the DATA mode behind the caller's back), and
 prints floats with ``%.9g`` so that float32 values survive exactly (``pypcd4`` uses ``%.10f``).
 """
 
+import contextlib
 import dataclasses
 import io
 import logging
 import struct
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from types import MappingProxyType
 from typing import Literal
@@ -64,7 +74,7 @@ from numpy.typing import ArrayLike
 
 from irujax import atomic
 from irujax.errors import DataFormatError
-from irujax.io._files import MiB, read_file_bytes
+from irujax.io._files import MiB, open_regular_file
 
 log = logging.getLogger(__name__)
 
@@ -91,10 +101,37 @@ MAX_RANGE_M = 1000.0
 """Points farther than this from the sensor origin (metres) are dropped and reported."""
 MAX_FILE_BYTES = 2048 * MiB
 """Larger files are refused unread (a real roadside scan is about 1 MB)."""
+MAX_POINTS = 4 * 1024 * 1024
+"""Most points one frame may declare (a DAIR-V2X roadside scan holds about 1e5; a 128-beam
+organised scan 262,144). Read at call time, as Pillow reads ``Image.MAX_IMAGE_PIXELS``, so
+that ``irujax ... --max-points N`` (``point_limit``) reaches the reader threads of a run."""
+MAX_ASCII_BYTES = 64 * MiB
+"""Largest ascii data block (about 1.5 million x y z intensity lines); parsing text takes
+several times its size in memory, so larger clouds must be binary."""
 MAX_VALUES_PER_POINT = 1024
 """Largest sum of COUNT over the fields (descriptor clouds such as SHOT-352 stay below it)."""
 _LZF_MAX_RATIO = 90
 """LZF expands at most ~88x (a 3-byte back reference copies 264 bytes); more is corruption."""
+
+
+@contextlib.contextmanager
+def point_limit(max_points: int | None) -> Iterator[None]:
+    """Sets ``MAX_POINTS`` (every thread's default) while the block runs; None keeps it.
+
+    Raises:
+      ValueError: ``max_points`` < 1.
+    """
+    global MAX_POINTS
+    if max_points is None:
+        yield
+        return
+    if isinstance(max_points, bool) or not isinstance(max_points, int) or max_points < 1:
+        raise ValueError(f"max_points must be an integer >= 1, got {max_points!r}")
+    old, MAX_POINTS = MAX_POINTS, max_points
+    try:
+        yield
+    finally:
+        MAX_POINTS = old
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -107,6 +144,7 @@ class PointCloud:
       num_nan_dropped: rows removed because x, y, z or intensity was NaN or infinite.
       num_out_of_range_dropped: rows removed because the point lies farther than
         ``MAX_RANGE_M`` from the sensor origin.
+      num_origin_dropped: rows removed because the point is exactly (0, 0, 0).
       fields: the file's FIELDS, in order.
       data_mode: the file's DATA mode (``ascii``, ``binary`` or ``binary_compressed``).
       width: WIDTH of the file (points per row of an organized cloud).
@@ -128,6 +166,7 @@ class PointCloud:
     extra: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     num_out_of_range_dropped: int = 0
+    num_origin_dropped: int = 0
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -169,13 +208,20 @@ def _ints(path: Path, key: str, values: list[str], *, positive: bool) -> tuple[i
     return tuple(out)
 
 
-def _parse_header(path: Path, raw: bytes) -> _Header:
-    """Parses and checks the header; returns it with the offset of the data."""
+def _parse_header(path: Path, raw: bytes, *, complete: bool = True) -> _Header:
+    """Parses and checks the header; returns it with the offset of the data.
+
+    ``raw``: the file's first bytes (``complete``: the whole file); a header line must end
+    within them.
+    """
     entries: dict[str, list[str]] = {}
     pos = 0
     data_seen = False
     while pos < len(raw) and pos < _MAX_HEADER_BYTES:
         end = raw.find(b"\n", pos)
+        if end < 0 and not complete:
+            raise _bad(path, "header", f"not a PCD file (no end of line within the first "
+                       f"{len(raw)} bytes)")
         end = len(raw) if end < 0 else end
         line_bytes = raw[pos:end]
         pos = end + 1
@@ -256,6 +302,68 @@ def _parse_header(path: Path, raw: bytes) -> _Header:
     if "intensity" in fields and count[fields.index("intensity")] != 1:
         raise _bad(path, "COUNT", "field 'intensity' must have COUNT 1")
     return _Header(fields, size, types, count, width, height, points, data, viewpoint, pos)
+
+
+def _padding_limit(data_bytes: int) -> int:
+    """Most bytes of padding accepted after the data: PCL's writers leave a few KB of zeros
+    behind a binary_compressed block (at most the uncompressed size they reserved)."""
+    return max(64 * 1024, data_bytes)
+
+
+def _read_body(path: Path, f, header: _Header, body_size: int, max_points: int) -> bytes:
+    """Reads the data after the header, having checked first, against the file size, that it
+    can hold what the header says and not much more; never more than that is read, so memory
+    is bounded by what a valid file of ``max_points`` points needs (a file padded to 2 GiB,
+    or 2 GiB of zeros, fails here in milliseconds).
+
+    The messages are those of ``_check_body``, which then checks the bytes themselves.
+    """
+    row = header.row_bytes()
+    expected = header.points * row
+    if header.data == "binary":
+        if body_size < expected:
+            raise _bad(path, "DATA", f"binary data truncated: {body_size} bytes for "
+                       f"POINTS {header.points} x {row} bytes per point = {expected}")
+        if body_size - expected > _padding_limit(expected):
+            raise _bad(path, "POINTS", f"{body_size - expected} bytes of data after the "
+                       f"{header.points} points the header announces (POINTS, WIDTH or SIZE is "
+                       "wrong)")
+    elif header.data == "binary_compressed" and header.points:
+        if body_size < 8:
+            raise _bad(path, "DATA", "binary_compressed data truncated (no size words)")
+        compressed, uncompressed = struct.unpack("<II", f.read(8))
+        f.seek(-8, io.SEEK_CUR)
+        if uncompressed != expected:
+            raise _bad(path, "POINTS", f"compressed block holds {uncompressed} bytes but POINTS "
+                       f"{header.points} x {row} bytes per point = {expected} "
+                       "(POINTS, WIDTH or SIZE is wrong)")
+        if body_size - 8 < compressed:
+            raise _bad(path, "DATA", f"binary_compressed data truncated: {body_size - 8} of "
+                       f"{compressed} compressed bytes present")
+        if uncompressed > _LZF_MAX_RATIO * compressed or \
+                compressed > uncompressed + uncompressed // 16 + 64:  # fmt: skip
+            raise _bad(path, "DATA", f"corrupt binary_compressed block: {compressed} LZF bytes "
+                       f"cannot expand to the {uncompressed} the size word announces")
+        if body_size - 8 - compressed > _padding_limit(expected):
+            raise _bad(path, "DATA", f"{body_size - 8 - compressed} unexpected bytes after the "
+                       "compressed block")
+    elif header.data == "ascii":
+        if body_size > MAX_ASCII_BYTES:
+            raise _bad(path, "DATA", f"{body_size} bytes of ascii data, more than the "
+                       f"{MAX_ASCII_BYTES // MiB} MiB read as text (store large clouds as binary)")
+        # printed by any writer, a value takes at most about 32 bytes
+        most = header.points * (sum(header.count) * 64 + 2) + _padding_limit(0)
+        if body_size > most:
+            raise _bad(path, "POINTS", f"{body_size} bytes of ascii data for POINTS "
+                       f"{header.points} (at most about {most} expected)")
+    if header.points > max_points:  # data that can hold them, but too many for one frame
+        raise _bad(path, "POINTS", f"{header.points} points in one frame, more than the limit of "
+                   f"{max_points} (a roadside scan holds about 1e5; raise it with --max-points)")
+    data = f.read(body_size)
+    if len(data) != body_size:  # the file changed while it was read
+        raise _bad(path, "DATA", f"data truncated while reading ({len(data)} of {body_size} "
+                   "bytes)")
+    return data
 
 
 def _check_body(path: Path, header: _Header, body: bytes) -> bytes:
@@ -379,6 +487,7 @@ def read_pcd(
     *,
     missing_intensity: Literal["error", "zeros"] = "error",
     max_range_m: float | int | None = MAX_RANGE_M,
+    max_points: int | None = None,
 ) -> PointCloud:
     """Reads a PCD file (any DATA mode, any extra fields) as float32 points + [0, 1] intensity.
 
@@ -388,6 +497,8 @@ def read_pcd(
         (default) raises; ``"zeros"`` returns zero intensity and a warning.
       max_range_m: points farther than this from the origin (metres) are dropped and
         reported; None keeps every point that float32 can hold.
+      max_points: most points one file may declare (None: the module's ``MAX_POINTS`` at
+        the time of the call, which ``point_limit`` sets for a whole command).
 
     Raises:
       MissingDataError: the file does not exist.
@@ -397,11 +508,20 @@ def read_pcd(
     """
     if max_range_m is not None and not float(max_range_m) > 0:
         raise ValueError(f"max_range_m must be > 0 or None, got {max_range_m}")
+    max_points = MAX_POINTS if max_points is None else int(max_points)
     path = Path(path)
-    raw = read_file_bytes(path, field="pointcloud_path", what="point cloud file",
-                          max_bytes=MAX_FILE_BYTES)
-    header = _parse_header(path, raw)
-    body = _check_body(path, header, raw[header.body_offset:])
+    with open_regular_file(path, field="pointcloud_path", what="point cloud file",
+                           max_bytes=MAX_FILE_BYTES) as (f, size):  # fmt: skip
+        try:
+            head = f.read(_MAX_HEADER_BYTES)
+            header = _parse_header(path, head, complete=len(head) == size)
+            f.seek(header.body_offset)
+            raw_body = _read_body(path, f, header, max(0, size - header.body_offset), max_points)
+        except OSError as e:
+            raise _bad(path, "pointcloud_path", f"cannot read the point cloud file "
+                       f"({e.strerror or e})") from None
+    body = _check_body(path, header, raw_body)
+    del raw_body
     data, columns = _decode(path, header, body)
     warnings: list[str] = []
 
@@ -438,9 +558,13 @@ def read_pcd(
             bound = f"{float(max_range_m):g} m from the sensor"
             capped = np.minimum(absxyz, max(1e6, 2.0 * float(max_range_m)))
             near = np.sum(capped * capped, axis=1) <= float(max_range_m) ** 2
-        far = finite & ~near
+        # (0, 0, 0): what organised scans hold for "no return"; no LiDAR return lies there
+        at_origin = finite & near & np.all(xyz == 0.0, axis=1) & (max_range_m is not None)
+        num_origin = int(np.count_nonzero(at_origin))
+        near &= ~at_origin
+        far = finite & ~near & ~at_origin
         num_far = int(np.count_nonzero(far))
-        if header.points and num_dropped + num_far == header.points:
+        if header.points and num_dropped + num_far + num_origin == header.points:
             causes = []
             if np.any(~xyz_finite):
                 causes.append(f"{int(np.count_nonzero(~xyz_finite))} with non-finite x/y/z")
@@ -449,7 +573,9 @@ def read_pcd(
                               "non-finite intensity")
             if num_far:
                 causes.append(f"{num_far} beyond {bound}")
-            only_intensity = np.all(xyz_finite) and not num_far
+            if num_origin:
+                causes.append(f"{num_origin} at the sensor origin (0, 0, 0)")
+            only_intensity = np.all(xyz_finite) and not num_far and not num_origin
             raise _bad(path, "intensity" if only_intensity else "x/y/z",
                        f"no usable point: all {header.points} points dropped ({', '.join(causes)})")
         if num_dropped:
@@ -459,6 +585,10 @@ def read_pcd(
             big = float(np.max(absxyz[far]))
             warnings.append(f"{path}: {num_far} of {header.points} points lie beyond {bound} "
                             f"(|coordinate| up to {big:.3g} m); dropped")
+        if num_origin:
+            warnings.append(f"{path}: {num_origin} of {header.points} points lie at the sensor "
+                            "origin (0, 0, 0), where no return can be (the no-return value of "
+                            "organised scans); dropped")
         if header.points == 0:
             warnings.append(f"{path}: POINTS: the cloud holds no points")
         finite = finite & near
@@ -487,6 +617,7 @@ def read_pcd(
         intensity=intensity,
         num_nan_dropped=num_dropped,
         num_out_of_range_dropped=num_far,
+        num_origin_dropped=num_origin,
         fields=header.fields,
         data_mode=header.data,
         width=header.width,

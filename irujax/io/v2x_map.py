@@ -21,10 +21,12 @@ Polylines with fewer than 2 points and polygons with fewer than 3 are skipped wi
 
 Points are parsed by stripping the parentheses and splitting on the comma (not by the fixed
 character slices of the TFD tools); ``[x, y]`` number pairs are accepted too. A malformed point
-is a ``DataFormatError`` naming the element id and key, e.g. ``LANE.123.left_boundary[4]``;
-so is a coordinate beyond ``MAX_MAP_COORD_M`` (1e8 m, more than twice the Earth's
-circumference: every projected map frame, TFD's ~4.7e6 m northings included, stays far below
-it), which would otherwise overflow the transform to the sensor frame.
+is a ``DataFormatError`` naming the element id and key, e.g. ``LANE.123.left_boundary[4]``.
+Every element then goes through ``irujax.io.map_checks.check_element``: one with a coordinate
+beyond ``MAX_MAP_COORD_M`` (1e8 m, more than twice the Earth's circumference: every projected
+map frame, TFD's ~4.7e6 m northings included, stays far below it; kept, it would overflow the
+transform to the sensor frame) is skipped with a warning naming it, and a crossing polygon
+that is not simple (self-intersecting) is kept with a warning.
 A known layer (``LANE`` ...) or an element that is not a JSON object is an error; another
 top-level key whose value is not an object (e.g. a ``"version"`` string) is skipped with a
 warning.
@@ -66,6 +68,7 @@ from numpy.typing import ArrayLike
 from irujax import atomic, geometry
 from irujax.errors import DataFormatError
 from irujax.io.calib import read_json
+from irujax.io.map_checks import MAX_MAP_COORD_M, check_element
 from irujax.types import FRAME_LIDAR, FRAME_WORLD, MapClass, MapElement, VectorMap
 
 log = logging.getLogger(__name__)
@@ -73,14 +76,16 @@ log = logging.getLogger(__name__)
 LAYERS = ("LANE", "STOPLINE", "CROSSWALK", "JUNCTION")
 TFD_MINUS_SPD = (415837.234278, 4730400.970672)
 """TFD map frame minus SPD world frame (user-measured, FORMATS.md §5.3)."""
-MAX_MAP_COORD_M = 1e8
-"""Largest |coordinate| of a map point, metres."""
 
 
 def parse_point(
-    value: Any, *, path: str | Path | None = None, field: str = ""
+    value: Any, *, path: str | Path | None = None, field: str = "",
+    max_abs: float | None = MAX_MAP_COORD_M,
 ) -> tuple[float, float]:
     """Parses one map point ``"(x, y)"`` (or ``[x, y]``) into two finite floats.
+
+    ``max_abs``: a larger |coordinate| is an error (None: any finite value; ``read_v2x_map``
+    then skips the whole element with a warning instead).
 
     >>> parse_point("(2650.120000, 1740.330000)")
     (2650.12, 1740.33)
@@ -106,8 +111,8 @@ def parse_point(
     if xy is None or not all(math.isfinite(v) for v in xy):
         raise DataFormatError(f"expected a point \"(x, y)\", got {_show(value)}",
                               path=path, field=field or None)
-    if max(abs(xy[0]), abs(xy[1])) > MAX_MAP_COORD_M:
-        raise DataFormatError(f"coordinate beyond ±{MAX_MAP_COORD_M:g} m in {_show(value)}",
+    if max_abs is not None and max(abs(xy[0]), abs(xy[1])) > max_abs:
+        raise DataFormatError(f"coordinate beyond ±{max_abs:g} m in {_show(value)}",
                               path=path, field=field or None)
     return (xy[0], xy[1])
 
@@ -124,7 +129,8 @@ def _polyline(path: Path, field: str, value: Any) -> np.ndarray:
     if not isinstance(value, list):
         raise DataFormatError(f"expected a list of \"(x, y)\" points, got {type(value).__name__}",
                               path=path, field=field)
-    pts = [parse_point(v, path=path, field=f"{field}[{i}]") for i, v in enumerate(value)]
+    pts = [parse_point(v, path=path, field=f"{field}[{i}]", max_abs=None)
+           for i, v in enumerate(value)]
     return np.array(pts, dtype=np.float64).reshape(-1, 2)
 
 
@@ -203,12 +209,20 @@ def read_v2x_map(
                              "lane_ids": [str(lane_id)], "boundary": key})
 
     elements: list[MapElement] = []
+
+    def add(cls: MapClass, pts: np.ndarray, field: str, **kw) -> None:
+        keep, note = check_element(cls, pts, f"{path}: {field}")
+        if note:
+            warnings.append(note)
+        if keep:
+            elements.append(MapElement(cls, pts, **kw))
+
     for d in dividers:
         attrs = {"lane_ids": tuple(d["lane_ids"])}
         if d["boundary"]:
             attrs["boundary"] = d["boundary"]
-        elements.append(MapElement(MapClass.LANE_DIVIDER, d["points"], element_id=d["id"],
-                                   attributes=attrs))
+        field = f"LANE.{d['lane_ids'][0]}" + (f".{d['boundary']}" if d["boundary"] else "")
+        add(MapClass.LANE_DIVIDER, d["points"], field, element_id=d["id"], attributes=attrs)
     for sid, sl in doc.get("STOPLINE", {}).items():
         if "centerline" not in sl:
             warnings.append(f"{path}: STOPLINE.{sid}: no centerline; skipped")
@@ -217,7 +231,7 @@ def read_v2x_map(
         if len(pts) < 2:
             warnings.append(f"{path}: STOPLINE.{sid}.centerline: {len(pts)} point(s); skipped")
             continue
-        elements.append(MapElement(MapClass.STOP_LINE, pts, element_id=str(sid)))
+        add(MapClass.STOP_LINE, pts, f"STOPLINE.{sid}.centerline", element_id=str(sid))
     for cid, cw in doc.get("CROSSWALK", {}).items():
         if "polygon" not in cw:
             warnings.append(f"{path}: CROSSWALK.{cid}: no polygon; skipped")
@@ -228,7 +242,7 @@ def read_v2x_map(
         if len(pts) < 3:
             warnings.append(f"{path}: CROSSWALK.{cid}.polygon: {len(pts)} vertices; skipped")
             continue
-        elements.append(MapElement(MapClass.PED_CROSSING, pts, element_id=str(cid)))
+        add(MapClass.PED_CROSSING, pts, f"CROSSWALK.{cid}.polygon", element_id=str(cid))
 
     if elements:
         big = max(float(np.max(np.abs(e.points))) for e in elements)

@@ -79,6 +79,8 @@ class Case:
         (``repaired``).
       build: damages a copy of ``base_dataset`` in place, given its root.
       regression: the failure this case caught in ``irujax/io`` before the fix, if any.
+      says: for an ``error``, a text its message must hold (beyond the file and field).
+      issue: the issue whose bad-input tour found the case (20: the second pass).
     """
 
     id: str
@@ -88,6 +90,8 @@ class Case:
     field: str
     build: Callable[[Path], None]
     regression: str = ""
+    says: str = ""
+    issue: int = 0
 
 
 # -- helpers ---------------------------------------------------------------------------------
@@ -268,14 +272,27 @@ def _entry(i: int, key: str, value) -> Callable[[list], None]:
 
 
 def _image_bytes(width: int = 64, height: int = 48, *, fmt: str = "JPEG",
-                 mode: str = "RGB") -> bytes:
+                 mode: str = "RGB", exif_orientation: int | None = None) -> bytes:
     a = np.random.default_rng(3).integers(0, 256, size=(height, width, 3), dtype=np.uint8)
     im = Image.fromarray(a)
     if mode != "RGB":
         im = im.convert(mode)
     buf = io.BytesIO()
-    im.save(buf, format=fmt)
+    if exif_orientation is None:
+        im.save(buf, format=fmt)
+    else:
+        exif = Image.Exif()
+        exif[0x0112] = exif_orientation
+        im.save(buf, format=fmt, exif=exif)
     return buf.getvalue()
+
+
+def _jpeg_claiming(width: int, height: int) -> bytes:
+    """A small valid JPEG whose SOF0 header says ``width`` x ``height``."""
+    jpg = bytearray(_image_bytes())
+    sof = jpg.index(b"\xff\xc0")
+    jpg[sof + 5:sof + 9] = struct.pack(">HH", height, width)
+    return bytes(jpg)
 
 
 def _symlink(rel: str, target: str | Path) -> Callable[[Path], None]:
@@ -331,6 +348,7 @@ def _raw(rel: str, text: str) -> Callable[[Path], None]:
 # -- the table ---------------------------------------------------------------------------------
 
 E, R, OK = "error", "repaired", "ok"
+MiB = 1024 * 1024
 
 CASES: tuple[Case, ...] = (
     # PCD: each DATA mode truncated and garbled
@@ -551,9 +569,11 @@ CASES: tuple[Case, ...] = (
     Case("map-point-400-digit-integer", E, "map", MAP, "STOPLINE.sl_1.centerline[0]",
          _raw(MAP, f'{{"STOPLINE": {{"sl_1": {{"centerline": [[{_BIG_INT}, 0], [1, 1]]}}}}}}'),
          "OverflowError traceback"),
-    Case("map-point-1e300", E, "map", MAP, "CROSSWALK.cw_1.polygon[2]",
+    Case("map-point-1e300", R, "map", MAP,
+         "CROSSWALK.cw_1.polygon: a coordinate of 1e+300 m (beyond ±1e+08 m); element skipped",
          _map(_map_set(("CROSSWALK", "cw_1", "polygon", 2), "(1e300, 2089.0)")),
-         "accepted (a few times larger overflows the sensor-frame transform)"),
+         "accepted (a few times larger overflows the sensor-frame transform); an error since, "
+         "now skipped with a note like every far coordinate (issue 20)"),
     Case("map-element-id-control-chars", E, "map", MAP, "CROSSWALK.cw\\x1b[2J\\n1.polygon[0]",
          _map(lambda d: d["CROSSWALK"].__setitem__("cw\x1b[2J\n1", {"polygon": ["(1; 2)"]})),
          "a newline and a terminal escape from a JSON key printed raw (found by fuzzing)"),
@@ -577,6 +597,56 @@ CASES: tuple[Case, ...] = (
          _map(_map_set(("LANE", "l2", "right_boundary"), "(3410.0, 2087.0) (3440.0, 2087.0)"))),
     Case("map-top-level-list", E, "map", MAP, "map", _json(MAP, [MAP_DOC]), _NO_FIELD),
     Case("map-not-json", E, "map", MAP, "map", _raw(MAP, '{"LANE": {"l1": ')),
+    # -- issue 20, the second pass ------------------------------------------------------------
+    Case("pcd-all-at-origin", E, "pcd", PCD, "x/y/z", _pcd(_rows_set("xyz", slice(0, None), 0.0)),
+         "a cloud of (0, 0, 0) points read as a frame (no ground plane, nothing mapped, no word)",
+         says="21 at the sensor origin (0, 0, 0)", issue=20),
+    Case("pcd-some-at-origin", R, "pcd", PCD, "3 of 21 points lie at the sensor origin",
+         _pcd(_rows_set("xyz", slice(4, 7), 0.0)),
+         "no-return (0, 0, 0) rows were kept as points at the sensor", issue=20),
+    Case("pcd-binary-padded-2-mib", E, "pcd", PCD, "POINTS", _pcd(_binary() + b"\0" * 2 * MiB),
+         "read whole (padded to 2 GiB: 57 s and 6.5 GB in irujax info), then accepted",
+         says="bytes of data after the 21 points", issue=20),
+    Case("pcd-compressed-padded-2-mib", E, "pcd", PCD, "DATA",
+         _pcd(_compressed() + b"\0" * 2 * MiB), "read whole, then accepted",
+         says="unexpected bytes after the compressed block", issue=20),
+    Case("pcd-file-of-zeros", E, "pcd", PCD, "header", _pcd(b"\0" * 2 * MiB),
+         "read whole before its error (2 GiB of zeros: 32 s and 6.5 GB)", issue=20),
+    Case("calib-distortion", R, "calibration", INTRINSIC, "moves image points by up to",
+         _json_edit(INTRINSIC, _set("cam_D", [0.3, 0.0, 0.0, 0.0, 0.0])),
+         "cam_D read and ignored without a word (irujax map refuses it now)", issue=20),
+    Case("calib-cam-K-numeric-strings", OK, "calibration", INTRINSIC, "",
+         _json_edit(INTRINSIC, lambda d: d.__setitem__("cam_K", [str(v) for v in d["cam_K"]])),
+         "read, then reported as '2 different calibrations among its frames'", issue=20),
+    Case("image-exif-rotated", R, "image", IMAGE, "EXIF orientation 6 (rotated 90° clockwise) "
+         "not applied", lambda root: _put(root, IMAGE, _image_bytes(exif_orientation=6)),
+         "the orientation tag was ignored without a word", issue=20),
+    Case("image-header-19200x10800", E, "image", IMAGE, "JPEG data",
+         lambda root: _put(root, IMAGE, _jpeg_claiming(19200, 10800)),
+         "called 'truncated or corrupt JPEG data'", says="image too large", issue=20),
+    Case("info-frame-id-dotdot", E, "dataset", INFO, "[1].frame_id",
+         _info(_entry(1, "frame_id", "../000001")), "accepted as a frame id",
+         says="plain name", issue=20),
+    Case("info-sequence-id-absolute", E, "dataset", INFO, "[1].sequence_id",
+         _info(_entry(1, "sequence_id", "/var/data/victim")),
+         "irujax map wrote that sequence's map to /var/data/victim, outside --out",
+         says="plain name", issue=20),
+    Case("info-sequence-id-dotdot", E, "dataset", INFO, "[1].sequence_id",
+         _info(_entry(1, "sequence_id", "../../x")),
+         "irujax map created a folder two levels above --out", says="plain name", issue=20),
+    Case("info-timestamps-all-equal", R, "dataset", INFO, "timestamps are equal",
+         _info(lambda e: [x.update(pointcloud_timestamp=e[0]["pointcloud_timestamp"],
+                                   image_timestamp=e[0]["pointcloud_timestamp"]) for x in e]),
+         "paired by 'nearest' timestamp in silence", issue=20),
+    Case("map-point-1e9", R, "map", MAP,
+         "STOPLINE.sl_1.centerline: a coordinate of 1e+09 m (beyond ±1e+08 m); element skipped",
+         _map(_map_set(("STOPLINE", "sl_1", "centerline", 1), "(1e9, 2087.0)")),
+         "an error for V2X-Seq maps, and silently kept in GeoJSON and MapTR maps", issue=20),
+    Case("map-crosswalk-bow-tie", R, "map", MAP, "CROSSWALK.cw_1.polygon: polygon is not simple",
+         _map(_map_set(("CROSSWALK", "cw_1", "polygon"),
+                       ["(3445.0, 2078.0)", "(3449.0, 2089.0)", "(3449.0, 2078.0)",
+                        "(3445.0, 2089.0)"])),
+         "a self-intersecting crossing was read without a word", issue=20),
 )
 
 CASES_BY_ID = {c.id: c for c in CASES}

@@ -110,6 +110,7 @@ def test_cli_info(case, template, tmp_path, capsys):
         assert len(lines) == 1 and err.endswith("\n"), err
         prefix = f"irujax: error: {root}/{case.target}: {case.field}: "
         assert lines[0].startswith(prefix), (lines[0], prefix)
+        assert case.says in lines[0], (case.says, lines[0])
         return
     assert rc == 0, err
     assert err == ""
@@ -129,6 +130,7 @@ def test_reader(case, template, tmp_path):
             reader_warnings(case, root)
         text = str(e.value)
         assert text.startswith(f"{root}/{case.target}: {case.field}: "), text
+        assert case.says in text, (case.says, text)
         assert one_line(e.value.field) == case.field
         assert len(text.splitlines()) == 1 and "\n" not in text
     else:

@@ -309,3 +309,73 @@ def test_cli_exit_status_names_the_signal(tmp_path, monkeypatch):
         monkeypatch.setattr(map_command, "run", lambda args, sig=sig: _send_to_self(sig) or 0)
         assert cli.main(["map", str(tmp_path), "--out", str(tmp_path / "o"), "-q"]) == 128 + sig
     assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
+
+
+# -- the first second: before the command starts (issue 20) ----------------------------------
+
+
+def test_import_irujax_does_not_import_jax():
+    """``import irujax`` imported JAX (through ``irujax.types``), so JAX's gc callback existed
+    before ``irujax.cli.main`` installed its signal handling: a Ctrl-C in the first 1-2 s
+    could land there, be printed as "Exception ignored in _xla_gc_callback" and be dropped,
+    and the run went on and wrote its output."""
+    import subprocess
+
+    code = ("import sys, irujax, irujax.cli, irujax.atomic, irujax.errors; "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & "
+            "{'jax', 'jaxlib', 'numpy', 'warp', 'flax'}))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
+    from irujax import MapClass  # the lazy re-export still works
+
+    assert MapClass.LANE_DIVIDER.name == "LANE_DIVIDER"
+
+
+def test_main_handles_signals_before_anything_else(monkeypatch):
+    """``main`` installed its handlers only after building the parser and configuring
+    logging (and ``python -m irujax`` had imported JAX before that)."""
+    from irujax import cli
+
+    seen = []
+    real = cli.build_parser
+
+    def spy():
+        seen.append((signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)))
+        return real()
+
+    monkeypatch.setattr(cli, "build_parser", spy)
+    assert cli.main(["--quiet"]) == 2  # no command: the help, exit 2
+    assert seen == [(atomic._handler, atomic._handler)]
+
+
+def _handles_sigterm(pid: int) -> bool:
+    """Whether the process has a handler for SIGTERM (``SigCgt`` in /proc): Python installs
+    none by itself, so this says irujax's handling is in place."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("SigCgt:"):
+                    return bool(int(line.split()[1], 16) & (1 << (signal.SIGTERM - 1)))
+    except OSError:
+        pass
+    return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs /proc")
+def test_interrupt_as_soon_as_handled_stops_the_run(long_dataset, tiny_checkpoints, warm_cache,
+                                                    tmp_path):
+    """SIGINT the moment irujax handles signals (about 0.1 s in, while the command imports
+    JAX): exit 130, one line, nothing written."""
+    out = tmp_path / "new" / "out"
+    before = snapshot(tmp_path)
+    w = Watched(map_args(long_dataset, out, tiny_checkpoints), warm_cache)
+    t0 = time.monotonic()
+    while not _handles_sigterm(w.proc.pid):
+        assert w.proc.poll() is None, w.stderr[-500:]
+        assert time.monotonic() - t0 < 60
+        time.sleep(0.001)
+    w.proc.send_signal(signal.SIGINT)
+    rc = w.finish()
+    _assert_clean_interrupt(rc, w, signal.SIGINT)
+    assert snapshot(tmp_path) == before
