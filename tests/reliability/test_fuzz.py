@@ -1,20 +1,28 @@
-"""Property-based fuzzing of the PCD, calibration, map and data_info readers.
+"""Property-based fuzzing of every reader: PCD, calibration, data_info, image, V2X-Seq map
+JSON, GeoJSON, MapTR JSON and Lanelet2 OSM, and of the whole ``irujax info`` command.
 
 The one property: whatever the bytes, the only exception a reader lets out is an
 ``IrujaxError`` whose message is one line; when it returns, what it returns is sane (finite
 float32 points within range, intensity in [0, 1], usable calibration matrices, finite map
-vertices). Inputs are mutations of valid files (truncations, byte flips, insertions,
-deletions, header numbers replaced by random or absurd integers) and random JSON structures,
-plain and shaped like the real documents. ``derandomize=True`` and bounded ``max_examples``
-keep CI fast and deterministic; ``deadline=None`` because the CI CPU is shared, with a generous
-per-example wall-clock bound instead to catch pathological slowness.
+vertices within ``MAX_MAP_COORD_M``). Inputs are mutations of valid files (truncations, byte
+flips, insertions, deletions, header numbers replaced by random or absurd integers) and random
+JSON or XML structures, plain and shaped like the real documents. Every reader call is bounded
+in memory (``tracemalloc`` peak) and, generously, in wall-clock time, so that a hang or a
+header-sized allocation fails the example.
+
+Each property runs twice (``_fuzz``): ``test_<name>`` with ``examples // QUICK_DIVISOR``
+examples in the default run, and ``test_<name>_long`` (``-m slow``) with ``examples *
+LONG_FACTOR``. ``derandomize=True`` and no example database keep both deterministic;
+``deadline=None`` because the CI CPU is shared.
 """
 
+import functools
 import json
 import math
 import re
 import shutil
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -22,8 +30,10 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from irujax import geometry
+from irujax import export, geometry
 from irujax.errors import IrujaxError
+from irujax.export.geojson import geojson_dict
+from irujax.export.maptr import maptr_dict
 from irujax.io import (
     index_dataset,
     read_calibration,
@@ -33,22 +43,46 @@ from irujax.io import (
     read_pcd,
     read_v2x_map,
 )
+from irujax.io.map_checks import MAX_MAP_COORD_M
 from irujax.io.pcd import MAX_RANGE_M
+from irujax.types import FRAME_LIDAR, MapClass, MapElement, VectorMap
 from tests.io.builders import INTRINSIC, TO_CAMERA, TO_WORLD, cloud, pcd_bytes
 from tests.reliability.corpus import MAP_DOC, SIDE, base_dataset
 
-# examples per property (see RELIABILITY.md for the totals)
+# examples per property: the default run has examples // QUICK_DIVISOR, -m slow
+# examples * LONG_FACTOR (see RELIABILITY.md for the totals)
 PCD_EXAMPLES = 1000
 JSON_EXAMPLES = 250
 MAP_EXAMPLES = 250
 INFO_EXAMPLES = 120
 IMAGE_EXAMPLES = 200
 CLI_EXAMPLES = 100
-SLOW_S = 5.0  # no example may take this long (a hang or a huge allocation shows up here)
+QUICK_DIVISOR = 5
+LONG_FACTOR = 2
+SLOW_S = 5.0  # no example may take this long (a hang shows up here, not as a timing check)
+PEAK_BYTES = 64 * 1024 * 1024  # nor allocate more than this beyond its input (tracemalloc)
 
 FUZZ = dict(derandomize=True, deadline=None, database=None,
             suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                    HealthCheck.function_scoped_fixture])
+
+
+def _fuzz(examples: int, **strategies):
+    """The decorated property as two tests: ``test_x`` (``examples // QUICK_DIVISOR``
+    examples, the default run) and ``test_x_long`` (``examples * LONG_FACTOR``, ``-m slow``),
+    each a fresh ``@given`` of the same function."""
+    def deco(fn):
+        def long(*args, **kwargs):
+            return fn(*args, **kwargs)
+
+        long = functools.wraps(fn)(long)
+        long.__name__ = long.__qualname__ = fn.__name__ + "_long"
+        quick = settings(max_examples=max(10, examples // QUICK_DIVISOR), **FUZZ)(
+            given(**strategies)(fn))
+        globals()[long.__name__] = pytest.mark.slow(
+            settings(max_examples=examples * LONG_FACTOR, **FUZZ)(given(**strategies)(long)))
+        return quick
+    return deco
 
 # -- strategies ------------------------------------------------------------------------------
 
@@ -195,8 +229,12 @@ def _dump(obj) -> str:
 
 
 def _only_irujax_errors(fn, *args, **kwargs):
-    """Calls ``fn``; returns its result, or None when it raised a one-line ``IrujaxError``."""
+    """Calls ``fn``; returns its result, or None when it raised a one-line ``IrujaxError``.
+
+    The call may not take ``SLOW_S`` or allocate more than ``PEAK_BYTES`` (``tracemalloc``,
+    which also sees NumPy's buffers)."""
     t0 = time.perf_counter()
+    tracemalloc.start()
     try:
         out = fn(*args, **kwargs)
         event(f"{fn.__name__}: read")
@@ -207,6 +245,9 @@ def _only_irujax_errors(fn, *args, **kwargs):
         event(f"{fn.__name__}: {type(e).__name__}")
         return None
     finally:
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        assert peak < PEAK_BYTES, f"{peak} bytes allocated"
         assert time.perf_counter() - t0 < SLOW_S, "took too long"
 
 
@@ -218,8 +259,7 @@ def scratch(tmp_path_factory) -> Path:
 # -- PCD -------------------------------------------------------------------------------------
 
 
-@settings(max_examples=PCD_EXAMPLES, **FUZZ)
-@given(data=mutated_pcd())
+@_fuzz(PCD_EXAMPLES, data=mutated_pcd())
 def test_pcd_mutations(scratch, data):
     p = scratch / "m.pcd"
     p.write_bytes(data)
@@ -232,11 +272,14 @@ def test_pcd_mutations(scratch, data):
     assert np.all(np.isfinite(pc.points)) and np.all(np.isfinite(pc.intensity))
     assert np.all(np.sum(pc.points.astype(np.float64) ** 2, axis=1) <= MAX_RANGE_M ** 2)
     assert np.all((pc.intensity >= 0) & (pc.intensity <= 1))
-    assert n + pc.num_nan_dropped + pc.num_out_of_range_dropped == pc.width * pc.height
+    assert n + pc.num_nan_dropped + pc.num_out_of_range_dropped + pc.num_origin_dropped == \
+        pc.width * pc.height
     for v in pc.extra.values():
         assert len(v) == n
     assert (pc.num_nan_dropped > 0) == any("non-finite" in w for w in pc.warnings)
     assert (pc.num_out_of_range_dropped > 0) == any("beyond" in w for w in pc.warnings)
+    assert (pc.num_origin_dropped > 0) == any("sensor origin" in w for w in pc.warnings)
+    assert not np.any(np.all(pc.points == 0, axis=1))
 
 
 @st.composite
@@ -249,8 +292,7 @@ def random_body_pcd(draw) -> bytes:
     return seed[:h] + body
 
 
-@settings(max_examples=PCD_EXAMPLES // 4, **FUZZ)
-@given(data=random_body_pcd())
+@_fuzz(PCD_EXAMPLES // 4, data=random_body_pcd())
 def test_pcd_random_data_bytes(scratch, data):
     test_pcd_mutations.hypothesis.inner_test(scratch, data)
 
@@ -271,8 +313,7 @@ def _check_extrinsic(ext) -> None:
     assert all(math.isfinite(v) for v in ext.relative_error)
 
 
-@settings(max_examples=JSON_EXAMPLES, **FUZZ)
-@given(doc=st.one_of(json_values, shaped_like(INTRINSIC, _INTRINSIC_VALUES)),
+@_fuzz(JSON_EXAMPLES, doc=st.one_of(json_values, shaped_like(INTRINSIC, _INTRINSIC_VALUES)),
        text_edit=st.booleans(), data=st.data())
 def test_intrinsics(scratch, doc, text_edit, data):
     text = _dump(doc)
@@ -285,8 +326,8 @@ def test_intrinsics(scratch, doc, text_edit, data):
         _check_intrinsics(intr)
 
 
-@settings(max_examples=JSON_EXAMPLES, **FUZZ)
-@given(doc=st.one_of(json_values, shaped_like(TO_CAMERA, _EXTRINSIC_VALUES),
+@_fuzz(JSON_EXAMPLES,
+       doc=st.one_of(json_values, shaped_like(TO_CAMERA, _EXTRINSIC_VALUES),
                      shaped_like(TO_WORLD, _EXTRINSIC_VALUES),
                      shaped_like({"transform": TO_CAMERA}, {"transform": json_values})),
        text_edit=st.booleans(), data=st.data())
@@ -334,8 +375,7 @@ _T_WORLD = geometry.make_transform(np.array(TO_WORLD["rotation"]),
                                    np.array(TO_WORLD["translation"]).reshape(3))
 
 
-@settings(max_examples=MAP_EXAMPLES, **FUZZ)
-@given(doc=map_docs, text_edit=st.booleans(), data=st.data())
+@_fuzz(MAP_EXAMPLES, doc=map_docs, text_edit=st.booleans(), data=st.data())
 def test_map(scratch, doc, text_edit, data):
     text = _dump(doc)
     if text_edit:
@@ -350,6 +390,184 @@ def test_map(scratch, doc, text_edit, data):
         for e in (*world.elements, *local.elements):
             assert np.all(np.isfinite(e.points))
             assert len(e.points) >= (3 if e.is_polygon else 2)
+        _check_map(world)
+
+
+def _check_map(vmap) -> None:
+    for e in vmap.elements:
+        assert np.all(np.isfinite(e.points)), e.element_id
+        assert np.max(np.abs(e.points)) <= MAX_MAP_COORD_M
+        assert len(e.points) >= (3 if e.is_polygon else 2)
+    assert all(isinstance(n, str) and "\n" not in n for n in vmap.meta.get("warnings", ()))
+
+
+# -- GeoJSON, MapTR and Lanelet2 OSM maps (irujax.export) --------------------------------------
+
+_ELEMENTS = (
+    MapElement(MapClass.LANE_DIVIDER, np.array([[20.0, -3.0], [50.0, -3.0], [60.0, -2.5]]),
+               element_id="d1", attributes={"style": "dashed"}),
+    MapElement(MapClass.STOP_LINE, np.array([[52.0, -6.0], [52.0, 0.0]]), element_id="s1"),
+    MapElement(MapClass.PED_CROSSING, np.array([[30.0, 0.0], [34.0, 0.0], [34.0, 5.0],
+                                                [30.0, 5.0]]), element_id="c1"),
+)
+_VMAP = VectorMap(_ELEMENTS, frame=FRAME_LIDAR)
+_ORIGIN = (39.79, 116.49)
+GEOJSON_SEEDS = [geojson_dict(_VMAP), geojson_dict(_VMAP, origin_latlon=_ORIGIN)]
+MAPTR_SEED = maptr_dict(_VMAP, sample_token="t0", patch_center=(40.0, 0.0))
+
+_coordinate = st.one_of(st.floats(-1e3, 1e3), st.floats(allow_nan=True, allow_infinity=True),
+                        st.integers(-10**400, 10**400), st.sampled_from([1e9, -1e12, 1e300]),
+                        _scalars)
+_position = st.one_of(st.lists(_coordinate, min_size=2, max_size=3), _scalars, json_values)
+_positions = st.one_of(st.lists(_position, max_size=6), st.lists(st.lists(_position, max_size=5),
+                                                                 max_size=3), json_values)
+
+
+@st.composite
+def mutated_geojson(draw) -> object:
+    if draw(st.integers(0, 9)) == 0:
+        return draw(json_values)
+    doc = json.loads(json.dumps(draw(st.sampled_from(GEOJSON_SEEDS))))
+    feats = doc["features"]
+    for _ in range(draw(st.integers(1, 4))):
+        f = feats[draw(st.integers(0, len(feats) - 1))] if feats else {}
+        f = f if isinstance(f, dict) else {}  # a feature an earlier edit made garbage
+        op = draw(st.sampled_from(["coords", "geometry", "prop", "feature", "top", "drop"]))
+        if op == "coords" and isinstance(f.get("geometry"), dict):
+            f["geometry"]["coordinates"] = draw(_positions)
+        elif op == "geometry" and f:
+            f["geometry"] = draw(st.one_of(json_values, st.fixed_dictionaries({
+                "type": st.sampled_from(["LineString", "MultiLineString", "Polygon",
+                                         "MultiPolygon", "Point", "x"]),
+                "coordinates": _positions})))
+        elif op == "prop" and f:
+            props = f.setdefault("properties", {})
+            if isinstance(props, dict):
+                props[draw(st.sampled_from(["class", "class_id", "confidence", "frames_used",
+                                            "source", "irujax:up_m", "attributes", "style"]))] = \
+                    draw(st.one_of(_scalars, json_values, st.sampled_from(
+                        ["stop_line", "ped_crossing", "lane_divider", "background", 1, 3])))
+        elif op == "feature" and feats:
+            feats[draw(st.integers(0, len(feats) - 1))] = draw(json_values)
+        elif op == "top":
+            doc[draw(st.sampled_from(["type", "features", "irujax:frame", "irujax:meta",
+                                      "irujax:origin_latlon", "irujax:rotation_enu_from_source",
+                                      "irujax:source_frame"]))] = draw(json_values)
+        elif feats:
+            del feats[draw(st.integers(0, len(feats) - 1))]
+    return doc
+
+
+@_fuzz(MAP_EXAMPLES, doc=mutated_geojson(), text_edit=st.booleans(), data=st.data())
+def test_geojson(scratch, doc, text_edit, data):
+    text = _dump(doc)
+    if text_edit:
+        text = data.draw(_text_mutation(text))
+    p = scratch / "map.geojson"
+    p.write_text(text, encoding="utf-8", errors="surrogatepass")
+    for kw in ({}, {"T_world_lidar": _T_WORLD}):
+        vmap = _only_irujax_errors(export.read_map, p, **kw)
+        if vmap is not None:
+            _check_map(vmap)
+
+
+@st.composite
+def mutated_maptr(draw) -> object:
+    if draw(st.integers(0, 9)) == 0:
+        return draw(json_values)
+    doc = json.loads(json.dumps(MAPTR_SEED))
+    vectors = doc["results"]["t0"]
+    for _ in range(draw(st.integers(1, 4))):
+        op = draw(st.sampled_from(["pts", "key", "vector", "meta", "results"]))
+        v = vectors[draw(st.integers(0, len(vectors) - 1))] if vectors else None
+        if op == "pts" and isinstance(v, dict):
+            v["pts"] = draw(_positions)
+        elif op == "key" and isinstance(v, dict):
+            v[draw(st.sampled_from(["type", "pts_num", "confidence_level", "irujax:source",
+                                    "irujax:attributes", "irujax:frames_used",
+                                    "irujax:element_id"]))] = draw(st.one_of(
+                                        _scalars, json_values, st.integers(-2, 4)))
+        elif op == "vector" and vectors:
+            vectors[draw(st.integers(0, len(vectors) - 1))] = draw(json_values)
+        elif op == "meta":
+            doc["meta"][draw(st.sampled_from(["irujax:frame", "irujax:patch_center"]))] = \
+                draw(st.one_of(json_values, st.lists(_coordinate, max_size=3)))
+        else:
+            doc["results"][draw(st.text(max_size=4))] = draw(json_values)
+    return doc
+
+
+@_fuzz(MAP_EXAMPLES, doc=mutated_maptr(), text_edit=st.booleans(), data=st.data())
+def test_maptr(scratch, doc, text_edit, data):
+    text = _dump(doc)
+    if text_edit:
+        text = data.draw(_text_mutation(text))
+    p = scratch / "map_maptr.json"
+    p.write_text(text, encoding="utf-8", errors="surrogatepass")
+    maps = _only_irujax_errors(export.read_maptr_json, p)
+    for vmap in (maps or {}).values():
+        _check_map(vmap)
+
+
+def _osm_seed() -> str:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        return export.write_lanelet2_osm(Path(d) / "m.osm", _VMAP,
+                                         origin_latlon=_ORIGIN).read_text()
+
+
+_OSM_VALUES = st.one_of(st.sampled_from(["nan", "inf", "-1", "", "abc", "1e400", "91", "1e12",
+                                         "0", "180.5", "999999999999999999999", "-0"]),
+                        st.floats().map(repr), st.text(max_size=6))
+
+
+@st.composite
+def mutated_osm(draw, seed: str) -> str:
+    text = seed
+    for _ in range(draw(st.integers(1, 4))):
+        op = draw(st.sampled_from(["value", "value", "cut", "line", "dup", "tag", "text"]))
+        lines = text.split("\n")
+        if op == "value":  # an attribute value (lat, lon, ele, id, ref, k, v, ...) replaced
+            spans = [m.span(1) for m in re.finditer(r'="([^"]*)"', text)]
+            if spans:
+                a, b = draw(st.sampled_from(spans))
+                text = text[:a] + draw(_OSM_VALUES).replace('"', "'") + text[b:]
+        elif op == "cut":
+            text = text[:draw(st.integers(0, len(text)))]
+        elif op == "line" and lines:
+            del lines[draw(st.integers(0, len(lines) - 1))]
+            text = "\n".join(lines)
+        elif op == "dup" and lines:
+            i = draw(st.integers(0, len(lines) - 1))
+            lines.insert(i, lines[i])
+            text = "\n".join(lines)
+        elif op == "tag" and len(lines) > 3:
+            i = draw(st.integers(2, len(lines) - 2))
+            k = draw(st.sampled_from(["irujax:confidence", "irujax:frames_used", "type",
+                                      "subtype", "irujax:frame", "ele"]))
+            lines.insert(i, f'    <tag k="{k}" v="{draw(_OSM_VALUES).replace(chr(34), "")}" />')
+            text = "\n".join(lines)
+        else:
+            i = draw(st.integers(0, len(text)))
+            text = text[:i] + draw(st.text(max_size=8)) + text[i:]
+    return text
+
+
+@pytest.fixture(scope="module")
+def osm_seed() -> str:
+    pytest.importorskip("lanelet2")
+    return _osm_seed()
+
+
+@_fuzz(MAP_EXAMPLES, data=st.data())
+def test_lanelet2_osm(scratch, osm_seed, data):
+    text = data.draw(mutated_osm(osm_seed))
+    p = scratch / "map.osm"
+    p.write_text(text, encoding="utf-8", errors="surrogatepass")
+    vmap = _only_irujax_errors(export.read_map, p, origin_latlon=_ORIGIN)
+    if vmap is not None:
+        _check_map(vmap)
 
 
 # -- data_info.json --------------------------------------------------------------------------
@@ -397,8 +615,7 @@ def info_root(tmp_path_factory) -> tuple[Path, list]:
     return root, json.loads(info.read_text())
 
 
-@settings(max_examples=INFO_EXAMPLES, **FUZZ)
-@given(data=st.data())
+@_fuzz(INFO_EXAMPLES, data=st.data())
 def test_data_info(info_root, data):
     root, entries = info_root
     doc = data.draw(mutated_info(entries))
@@ -456,8 +673,7 @@ def mutated_image(draw) -> bytes:
     return bytes(data)
 
 
-@settings(max_examples=IMAGE_EXAMPLES, **FUZZ)
-@given(data=mutated_image(), check_size=st.integers(0, 3))
+@_fuzz(IMAGE_EXAMPLES, data=mutated_image(), check_size=st.integers(0, 3))
 def test_image_mutations(scratch, data, check_size):
     p = scratch / "m.jpg"
     p.write_bytes(data)
@@ -498,8 +714,7 @@ def _listing(top: Path) -> list[tuple[str, int]]:
     return sorted((str(p.relative_to(top)), p.stat().st_size) for p in top.rglob("*"))
 
 
-@settings(max_examples=CLI_EXAMPLES, **FUZZ)
-@given(data=st.data())
+@_fuzz(CLI_EXAMPLES, data=st.data())
 def test_info_command(cli_root, data):
     """``irujax info`` over a dataset with a few of frame 000001's files fuzzed: exit 0 with a
     JSON report and a silent stderr, or exit 2 with one error line; never anything else."""

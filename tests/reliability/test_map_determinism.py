@@ -25,7 +25,8 @@ from tests.reliability.conftest import GRID_FLAGS, map_args, run_cli, snapshot
 
 TIMING_KEYS = ("seconds", "seconds_total")
 EXPORTS = ("map.geojson", "map_maptr.json", "map_v2x.json", "map.osm", "config.json",
-           "evaluation.json", "bev.png", "camera.png", "summary.json")
+           "evaluation.json", "bev.png", "camera.png", "summary.json",
+           ".irujax-output")  # the marker that lets a later --force replace this output
 
 
 def _without_timings(summary: dict) -> dict:
