@@ -10,6 +10,7 @@ import dataclasses
 import inspect
 import typing
 
+from irujax.bev import BEV_INPUTS, input_channels
 from irujax.models import ARCHITECTURES
 from irujax.types import GridSpec
 
@@ -61,6 +62,10 @@ class DataConfig:
     # BEV: cells without a LiDAR return get the ignore label, so the loss and the validation
     # mIoU count only the cells whose class the pipeline takes from the network
     bev_ignore_empty: bool = False
+    # BEV: train on random square crops of this many cells (0 = the whole grid). The input is
+    # computed on the whole grid first (its range rings need it), then cropped: a CPU can
+    # train on 256 x 256 crops several times faster than on the 600 x 600 grid
+    bev_train_crop: int = 0
     augment: bool = True  # photometric + geometric augmentation of training batches
     cache_dir: str = ""  # sample cache (npz); "" = <workdir>/cache
     workers: int = 1  # processes that generate missing shards at once (1 = in this process)
@@ -73,6 +78,10 @@ class DataConfig:
                      "camera_supersample", "bev_views_per_scene", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"data.{name} must be >= 1")
+        if self.bev_train_crop < 0 or self.bev_train_crop % 16:
+            raise ValueError("data.bev_train_crop: expected 0 or a multiple of 16 cells")
+        if self.bev_train_crop > min(self.grid.nx, self.grid.ny):
+            raise ValueError("data.bev_train_crop: larger than the grid")
         if not self.bev_frames or min(self.bev_frames) < 1:
             raise ValueError("data.bev_frames: expected one or more frame counts >= 1")
         if self.val_first < self.train_shards:
@@ -111,7 +120,11 @@ class SegNetConfig:
     """
 
     model: str = "pidnet"  # unet | pidnet | vit_adapter
-    modality: str = "camera"  # camera (RGB, 3 channels) | bev (bev_image, 2 channels)
+    modality: str = "camera"  # camera (RGB, 3 channels) | bev (BEV grid, see bev_input)
+    # BEV network input (irujax.bev.BEV_INPUTS): "ring_contrast" (contrast against each range
+    # ring's asphalt, rank, occupancy, height; 4 channels) or "intensity" (mean intensity and
+    # occupancy, 2 channels: the input of networks trained before ring_contrast)
+    bev_input: str = "ring_contrast"
     unet: UNetSize = UNetSize()
     pidnet: PIDNetSize = PIDNetSize()
     vit_adapter: ViTAdapterSize = ViTAdapterSize()
@@ -139,6 +152,9 @@ class SegNetConfig:
                              f"got {self.model!r}")
         if self.modality not in ("camera", "bev"):
             raise ValueError(f"modality: expected camera or bev, got {self.modality!r}")
+        if self.bev_input not in BEV_INPUTS:
+            raise ValueError(f"bev_input: expected one of {', '.join(BEV_INPUTS)}, "
+                             f"got {self.bev_input!r}")
         for name in ("steps", "batch_size", "eval_every", "checkpoint_every", "keep_checkpoints",
                      "log_every"):
             if getattr(self, name) < 1:
@@ -153,7 +169,7 @@ class SegNetConfig:
 
     @property
     def in_channels(self) -> int:
-        return 3 if self.modality == "camera" else 2
+        return 3 if self.modality == "camera" else input_channels(self.bev_input)
 
     @property
     def sizes(self) -> dict:

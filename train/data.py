@@ -3,7 +3,7 @@
 Sources (``DataConfig.source``):
 - ``"sim"``: ``irujax.sim.training.camera_samples(shard, count, size)`` (camera frames and
   their label images at ``size`` = (width, height)) and ``bev_samples(shard, count, grid,
-  frames)`` (``irujax.bev.bev_image`` of ``frames`` accumulated LiDAR frames and the label
+  frames)`` (``irujax.bev.cell_stats`` of ``frames`` accumulated LiDAR frames and the label
   raster on ``grid``), one call per shard; the simulator draws every scene from
   ``irujax.sim.suite.training_seed``. Scene seeds of the 7 benchmark intersections are refused
   (checked for every scene a shard uses, not assumed).
@@ -13,8 +13,9 @@ Sources (``DataConfig.source``):
 Every shard is cached as ``<cache>/<modality>-<source>-<digest>.npz``; the digest covers the
 shard, count, size / grid / frames and a fingerprint of the generator's source code (all of
 ``irujax/sim/*.py``), so a changed simulator never serves stale samples. Arrays: camera
-inputs (N, H, W, 3) uint8; BEV inputs (N, nx, ny, 2) float16 (intensity and occupancy;
-float16 keeps 3 decimals of [0, 1] and halves the memory); labels (N, H, W) uint8 class ids
+inputs (N, H, W, 3) uint8; BEV inputs (N, nx, ny, 3) float16, the per-cell statistics of
+``irujax.bev.cell_stats`` (mean intensity, point count clipped to 2048, mean height; the
+trainer computes the network's input from them after augmentation); labels (N, H, W) uint8 class ids
 (255 = ignored). With ``data.bev_ignore_empty`` the BEV labels of cells without a LiDAR return
 are set to 255 as the split loads (``observed_labels``; the cache keeps every label).
 
@@ -28,6 +29,7 @@ import inspect
 import io
 import json
 import logging
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -42,6 +44,7 @@ from train.losses import IGNORE
 log = logging.getLogger(__name__)
 
 SPLITS = ("train", "val")
+_MAX_STORED_COUNT = 2048  # BEV point counts are stored clipped here (float16 is exact below)
 
 
 class SampleArrays(NamedTuple):
@@ -107,8 +110,10 @@ def synthetic_camera_samples(seed: int, count: int, size: tuple[int, int]
 
 def synthetic_bev_samples(seed: int, count: int, grid: GridSpec, frames: int
                           ) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` (bev float32 (nx, ny, 2), label uint8 (nx, ny)) pairs: paint bright, asphalt
-    dark, occupancy falling with x like a roadside LiDAR's (more ``frames``, denser)."""
+    """``count`` (cell stats float32 (nx, ny, 3), label uint8 (nx, ny)) pairs in the layout of
+    ``irujax.bev.cell_stats`` (mean intensity, point count, mean height): paint bright,
+    asphalt dark, occupancy falling with x like a roadside LiDAR's (more ``frames``,
+    denser), a flat ground 1.7 m below the sensor."""
     rng = np.random.default_rng([seed, 11])
     bevs, labs = [], []
     for _ in range(count):
@@ -117,7 +122,9 @@ def synthetic_bev_samples(seed: int, count: int, grid: GridSpec, frames: int
         occ = rng.uniform(size=(grid.nx, grid.ny)) < p
         inten = np.where(lab > 0, 0.7, 0.15) + rng.normal(0.0, 0.05, lab.shape)
         inten = np.where(occ, np.clip(inten, 0.0, 1.0), 0.0)
-        bevs.append(np.stack([inten, occ], -1).astype(np.float32))
+        count = occ * rng.integers(1, frames + 1, lab.shape)
+        z = np.where(occ, -1.7 + rng.normal(0.0, 0.01, lab.shape), 0.0)
+        bevs.append(np.stack([inten, count, z], -1).astype(np.float32))
         labs.append(lab)
     return np.stack(bevs), np.stack(labs)
 
@@ -213,7 +220,7 @@ def _check(inputs: np.ndarray, labels: np.ndarray, cfg, shard: int) -> tuple[np.
     d = cfg.data
     hw = ((d.image_height, d.image_width) if cfg.modality == "camera"
           else (d.grid.nx, d.grid.ny))
-    c = 3 if cfg.modality == "camera" else 2
+    c = 3  # RGB, or irujax.bev.cell_stats (mean intensity, count, mean height)
     if inputs.shape[1:] != (*hw, c) or labels.shape[1:] != hw or len(inputs) != len(labels):
         raise RuntimeError(f"shard {shard}: generator returned inputs {inputs.shape} and labels "
                            f"{labels.shape}; expected (n, {hw[0]}, {hw[1]}, {c}) and "
@@ -227,7 +234,9 @@ def _check(inputs: np.ndarray, labels: np.ndarray, cfg, shard: int) -> tuple[np.
         if inputs.dtype != np.uint8:
             raise RuntimeError(f"shard {shard}: camera images must be uint8, got {inputs.dtype}")
         return inputs, labels.astype(np.uint8)
-    return np.asarray(inputs, np.float32).astype(np.float16), labels.astype(np.uint8)
+    stats = np.asarray(inputs, np.float32).copy()
+    stats[..., 1] = np.minimum(stats[..., 1], _MAX_STORED_COUNT)  # float16 counts exactly
+    return stats.astype(np.float16), labels.astype(np.uint8)
 
 
 def _shard_key(cfg, shard: int, count: int, code: str) -> str:
@@ -239,18 +248,58 @@ def _shard_key(cfg, shard: int, count: int, code: str) -> str:
                     supersample=d.camera_supersample)
     else:
         desc.update(grid=dataclasses.asdict(d.grid), frames=d.frames_of(shard),
-                    views=d.bev_views_per_scene)
+                    views=d.bev_views_per_scene, stored="cell_stats")
     digest = hashlib.sha1(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:16]
     return f"{cfg.modality}-{d.source}-{digest}"
 
 
-def _write_shard(cfg, shard: int, count: int, path: Path) -> None:
-    """Generates shard ``shard`` (``count`` samples) and writes it to ``path`` atomically."""
-    gen, _ = _generator(cfg)
-    x, y = _check(*gen(shard, count), cfg, shard)
-    buf = io.BytesIO()
-    np.savez(buf, inputs=x, labels=y)
-    write_bytes(path, buf.getvalue())
+def _write_shard(cfg, shard: int, count: int, path: Path) -> bool:
+    """Generates shard ``shard`` (``count`` samples) and writes it to ``path`` atomically,
+    unless another process has claimed it (returns False then; see ``_claim``)."""
+    if path.is_file():
+        return True
+    claim = _claim(path)
+    if claim is None:
+        return False
+    try:
+        gen, _ = _generator(cfg)
+        x, y = _check(*gen(shard, count), cfg, shard)
+        buf = io.BytesIO()
+        np.savez(buf, inputs=x, labels=y)
+        write_bytes(path, buf.getvalue())
+    finally:
+        claim.unlink(missing_ok=True)
+    return True
+
+
+def _claim(path: Path) -> "Path | None":
+    """Claims the generation of the shard at ``path`` for this process: creates
+    ``<path>.claim`` exclusively (several generators sharing a cache directory, on one host
+    or a shared disk, then never generate the same shard twice). None when another process
+    holds the claim."""
+    import os
+
+    claim = path.with_name(path.name + ".claim")
+    try:
+        fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        return None
+    os.close(fd)
+    return claim
+
+
+def _wait_for(cfg, shard: int, count: int, path: Path, timeout_s: float = 3600.0) -> None:
+    """Waits for a shard another process claimed; generates it here if that claim goes away
+    without the shard appearing (the other process failed or was stopped)."""
+    t0 = time.monotonic()
+    while not path.is_file():
+        if not path.with_name(path.name + ".claim").exists() and _write_shard(cfg, shard,
+                                                                             count, path):
+            return
+        if time.monotonic() - t0 > timeout_s:
+            raise RuntimeError(f"shard {shard}: claimed by another process and not written "
+                               f"within {timeout_s:.0f} s ({path}.claim)")
+        time.sleep(1.0)
 
 
 def _worker_init() -> None:
@@ -271,48 +320,47 @@ def _worker_init() -> None:
 def _generate_missing(cfg, missing: list[tuple[int, Path]], count: int,
                       done: Callable[[], None]) -> None:
     """Writes the shards of ``missing`` ((shard, path) pairs), ``cfg.data.workers`` at once
-    in spawned processes (or here, when one worker or one shard)."""
+    in spawned processes (or here, when one worker or one shard). Shards that another process
+    sharing the cache directory has claimed are waited for instead."""
     workers = min(cfg.data.workers, len(missing))
+    deferred = []
     if workers <= 1:
         for shard, path in missing:
             log.info("generating %s shard %d (%d samples)", cfg.modality, shard, count)
-            _write_shard(cfg, shard, count, path)
-            done()
-        return
-    import concurrent.futures
-    import multiprocessing
-
-    log.info("generating %d %s shards in %d processes", len(missing), cfg.modality, workers)
-    ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds JAX threads
-    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx,
-                                                initializer=_worker_init) as pool:
-        futures = {pool.submit(_write_shard, cfg, shard, count, path): shard
-                   for shard, path in missing}
-        try:
-            for f in concurrent.futures.as_completed(futures):
-                f.result()  # a failed shard raises here, as it would in this process
+            if _write_shard(cfg, shard, count, path):
                 done()
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+            else:
+                deferred.append((shard, path))
+    else:
+        import concurrent.futures
+        import multiprocessing
+
+        log.info("generating %d %s shards in %d processes", len(missing), cfg.modality, workers)
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds JAX threads
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx,
+                                                    initializer=_worker_init) as pool:
+            futures = {pool.submit(_write_shard, cfg, shard, count, path): (shard, path)
+                       for shard, path in missing}
+            try:
+                for f in concurrent.futures.as_completed(futures):
+                    if f.result():  # a failed shard raises here, as it would in this process
+                        done()
+                    else:
+                        deferred.append(futures[f])
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+    for shard, path in deferred:
+        log.info("waiting for %s shard %d (claimed by another process)", cfg.modality, shard)
+        _wait_for(cfg, shard, count, path)
+        done()
 
 
-def load_split(cfg, split: str, cache_dir: str | Path, *,
-               progress: Callable[[int, int], None] | None = None) -> SampleArrays:
-    """All samples of ``split`` ("train" / "val"), generated once per shard and cached.
-
-    Missing shards are generated first (``cfg.data.workers`` processes at once; every shard
-    is a pure function of the config and its index, so the cache is the same however many
-    worker processes wrote it), then all shards are read in order.
-
-    Args:
-      cfg: the ``SegNetConfig``.
-      split: "train" or "val".
-      cache_dir: where shard npz files live.
-      progress: called ``progress(done_shards, total_shards)`` after each shard generated
-        or read.
-    """
+def _prepare(cfg, split: str, cache_dir: str | Path,
+             progress: Callable[[int, int], None] | None):
+    """Generates the missing shards of ``split``; returns their paths, the generated ones and
+    the progress tick for the shards still to be read."""
     if split not in SPLITS:
         raise ValueError(f"split: expected one of {SPLITS}, got {split!r}")
     count = cfg.data.samples_per_shard if split == "train" else cfg.data.val_samples_per_shard
@@ -334,7 +382,34 @@ def load_split(cfg, split: str, cache_dir: str | Path, *,
             for shard, _ in missing:  # refuse a benchmark scene before any work starts
                 shard_scene_seeds(cfg, shard, count)
         _generate_missing(cfg, missing, count, tick)
-    generated = {path for _, path in missing}
+    return paths, {path for _, path in missing}, tick
+
+
+def prepare_split(cfg, split: str, cache_dir: str | Path, *,
+                  progress: Callable[[int, int], None] | None = None) -> list[Path]:
+    """Generates the missing shards of ``split`` into ``cache_dir`` without loading them
+    (``python -m train.segnet --data-only``: samples made ahead of training, by several
+    processes or hosts sharing the directory); returns the shard paths."""
+    paths, _, _ = _prepare(cfg, split, cache_dir, progress)
+    return paths
+
+
+def load_split(cfg, split: str, cache_dir: str | Path, *,
+               progress: Callable[[int, int], None] | None = None) -> SampleArrays:
+    """All samples of ``split`` ("train" / "val"), generated once per shard and cached.
+
+    Missing shards are generated first (``cfg.data.workers`` processes at once; every shard
+    is a pure function of the config and its index, so the cache is the same however many
+    worker processes wrote it), then all shards are read in order.
+
+    Args:
+      cfg: the ``SegNetConfig``.
+      split: "train" or "val".
+      cache_dir: where shard npz files live.
+      progress: called ``progress(done_shards, total_shards)`` after each shard generated
+        or read.
+    """
+    paths, generated, tick = _prepare(cfg, split, cache_dir, progress)
     ins, labs = [], []
     for path in paths:
         with np.load(path) as z:
@@ -349,8 +424,9 @@ def load_split(cfg, split: str, cache_dir: str | Path, *,
 
 
 def observed_labels(inputs: np.ndarray, labels: np.ndarray) -> np.ndarray:
-    """BEV labels with every cell that holds no LiDAR return (occupancy channel 0) ignored:
-    the mapping pipeline takes the BEV network's class only where there are returns."""
+    """BEV labels with every cell that holds no LiDAR return (``cell_stats`` count, channel 1,
+    zero) ignored: the mapping pipeline takes the BEV network's class only where there are
+    returns."""
     return np.where(np.asarray(inputs)[..., 1] > 0, labels, IGNORE).astype(np.uint8)
 
 

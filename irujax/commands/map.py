@@ -3,7 +3,10 @@
 Reads a V2X-Seq-SPD / DAIR-V2X infrastructure-side directory (or one written by
 ``irujax simulate``), pairs images with point clouds by timestamp, segments the camera images
 and the BEV intensity image with the shipped (or given) networks, fuses them, and writes the
-vector map in every export format with pictures, the resolved config and a summary.
+vector map in every export format with pictures, the resolved config and a summary. Every
+frame a branch can use is mapped: a point cloud without an image within --tolerance-ms feeds
+the LiDAR branch, an image without a point cloud the camera branch, by inverse perspective
+mapping onto the ground plane fitted to the sequence's LiDAR frames; summary.json counts each.
 
 examples:
   irujax map data/V2X-Seq-SPD --out maps/0007 --sequence 0007
@@ -57,7 +60,10 @@ def add_pipeline_arguments(p: argparse.ArgumentParser, *, frames: bool = True) -
                    help="result-level fusion: union of labelled points before clustering "
                         "(default) or union of the two vector maps")  # fmt: skip
     if frames:
-        p.add_argument("--frames", type=int, default=None, help="map at most N frames (the first)")
+        p.add_argument("--frames", type=int, default=None,
+                       help="map at most N frames: the first N, in time order, of those the "
+                            "modality can use (lidar: with a point cloud; camera: with an "
+                            "image; fusion: all)")  # fmt: skip
     p.add_argument("--camera-model", default="default",
                    help="camera checkpoint directory, or 'default' (shipped)")  # fmt: skip
     p.add_argument("--bev-model", default="default",
@@ -84,6 +90,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("data_dir", type=Path, help="dataset root or infrastructure-side folder")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--sequence", default=None, help="map only this sequence id")
+    p.add_argument("--unpaired", choices=("keep", "drop"), default="keep",
+                   help="images and point clouds with no partner within --tolerance-ms: "
+                        "keep them as one-sensor frames (default: a cloud feeds the LiDAR "
+                        "branch, an image the camera branch by inverse perspective "
+                        "mapping) or drop them")  # fmt: skip
     add_pipeline_arguments(p)
     p.add_argument("--origin", default=None, metavar="LAT,LON",
                    help="WGS84 origin of the sensor frame: RFC 7946 GeoJSON and Lanelet2 OSM")  # fmt: skip
@@ -186,15 +197,16 @@ def setup_runtime(device: str | None) -> None:
         runtime.select_device(device)
 
 
-def open_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float, *,
-                   ignore_distortion: bool = False):  # fmt: skip
+def open_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float,
+                   unpaired: str = "keep", *, ignore_distortion: bool = False):  # fmt: skip
     """(dataset root, the sequences to map) of ``data_dir``; a non-zero ``cam_D`` is refused
     unless ``ignore_distortion`` (then each calibration gets a note)."""
     from irujax import io
     from irujax.errors import MissingDataError
 
     index = io.index_dataset(data_dir, tolerance_ms=tolerance_ms, missing_sensor_files="skip",
-                             distortion="ignore" if ignore_distortion else "error")
+                             unpaired=unpaired,
+                             distortion="ignore" if ignore_distortion else "error")  # fmt: skip
     seqs = list(index.sequences)
     if sequence is not None:
         seqs = [s for s in seqs if s.sequence_id == sequence]
@@ -258,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = build_config(args)
     origin = parse_origin(args.origin)
     atomic.check_writable(args.out)  # before the dataset is read
-    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms,
+    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms, args.unpaired,
                                 ignore_distortion=args.ignore_distortion)
     check_output_outside_inputs(args.out, [root, args.data_dir], run_inputs(args, seqs))
     names = [sequence_dirname(s) for s in seqs]
@@ -273,7 +285,7 @@ def run(args: argparse.Namespace) -> int:
             if len(seqs) > 1 and name != raw:
                 notes.append(f"written to the folder {name!r}: {raw!r} is not a portable folder "
                              "name (intersection and sequence_id keep the originals)")
-            n = min(len(seq), cfg.max_frames or len(seq))
+            n = len(mapping.select_records(seq, cfg))
             with tqdm(total=n, unit="frame", desc=sequence_dirname(seq),
                       disable=args.quiet, leave=False) as bar:  # fmt: skip
                 def progress(k: int, bar=bar) -> None:
@@ -281,9 +293,6 @@ def run(args: argparse.Namespace) -> int:
                     bar.update(k)
 
                 smap = mapping.map_sequence(seq, cfg, nets, on_frames=progress)
-            if not smap.vector_map.elements:
-                notes.append("the map has no elements: nothing was recognised on the grid "
-                             f"({cfg.grid.nx} x {cfg.grid.ny} cells of {cfg.grid.cell:g} m)")
             summ = mapping.write_outputs(target, smap, origin_latlon=origin,
                                          pictures=not args.no_pictures, notes=notes)  # fmt: skip
             if not args.quiet:

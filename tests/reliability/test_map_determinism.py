@@ -19,14 +19,13 @@ import jax
 import numpy as np
 import pytest
 
-from irujax import io, mapping, pipeline
+from irujax import atomic, io, mapping, pipeline
 from irujax.config import apply_overrides
 from tests.reliability.conftest import GRID_FLAGS, map_args, run_cli, snapshot
 
 TIMING_KEYS = ("seconds", "seconds_total")
 EXPORTS = ("map.geojson", "map_maptr.json", "map_v2x.json", "map.osm", "config.json",
-           "evaluation.json", "bev.png", "camera.png", "summary.json",
-           ".irujax-output")  # the marker that lets a later --force replace this output
+           "evaluation.json", "bev.png", "camera.png", "summary.json")
 
 
 def _without_timings(summary: dict) -> dict:
@@ -41,7 +40,7 @@ def test_two_processes_cold_and_warm_cache_write_identical_bytes(
     r = run_cli(map_args(long_dataset, b, tiny_checkpoints), cli_cache)
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in a.iterdir())
-    assert names == sorted(EXPORTS)
+    assert names == sorted((*EXPORTS, atomic.MARKER))
     assert sorted(p.name for p in b.iterdir()) == names
     sa, sb = snapshot(a), snapshot(b)
     differ = sorted(k for k in sa if sa[k][1:] != sb[k][1:])

@@ -157,8 +157,13 @@ def test_frames_at_the_origin_or_without_ground_are_skipped_and_said(map_dataset
     assert rc == 0, err
     s = json.loads((out / "summary.json").read_text())
     f = s["frames"]
-    # frame 1 goes on without its cloud (as with any unreadable cloud), frame 2 is skipped
-    assert (f["paired"], f["used"], f["without_points"], f["no_ground_plane"]) == (4, 3, 1, 1)
+    # frame 1's image goes on by inverse perspective mapping (as with any unreadable cloud);
+    # frame 2 is dropped; the counts still add up
+    d = f["dropped"]
+    assert (f["selected"], f["used"], d["unreadable"], d["no_ground_plane"]) == (4, 3, 0, 1)
+    assert (f["pointclouds_used"], f["images_by_ipm"], f["images_on_lidar_ground"]) == (2, 1, 2)
+    assert f["used"] == f["pointclouds_used"] + f["images_by_ipm"]
+    assert f["images_used"] == f["images_on_lidar_ground"] + f["images_by_ipm"]
     assert any("000001.pcd" in x and "(0, 0, 0)" in x for x in f["skipped"]), f["skipped"]
     assert "frame 000002: no ground plane found" in f["skipped"]
     assert any(n.startswith("1 frame(s) gave no ground plane (000002; ") for n in s["notes"])

@@ -46,8 +46,8 @@ def test_synthetic_samples_are_deterministic_and_labelled():
     assert set(np.unique(a[1])) <= {0, 1, 2, 3} and len(np.unique(a[1])) >= 3
     g = GridSpec(nx=20, ny=30, cell=1.0)
     bev, lab = data.synthetic_bev_samples(0, 2, g, 5)
-    assert bev.shape == (2, 20, 30, 2) and lab.shape == (2, 20, 30)
-    assert np.all(bev[..., 0][bev[..., 1] == 0] == 0)  # no intensity without points
+    assert bev.shape == (2, 20, 30, 3) and lab.shape == (2, 20, 30)  # irujax.bev.cell_stats
+    assert np.all(bev[bev[..., 1] == 0] == 0)  # no intensity and no height without points
 
 
 def test_split_is_cached_per_scene(tmp_path, monkeypatch):
@@ -103,6 +103,55 @@ def test_worker_processes_write_the_same_cache_as_one_process(tmp_path):
     np.testing.assert_array_equal(serial.labels, parallel.labels)
     with pytest.raises(ValueError, match="workers"):
         DataConfig(workers=0)
+
+
+def test_claimed_shards_are_waited_for_not_generated_twice(tmp_path, monkeypatch):
+    """Generators sharing a cache split its shards: a shard another process has claimed is
+    not generated here but waited for; a claim that disappears without its shard (the other
+    process failed) is taken over."""
+    import threading
+
+    cfg = _cfg(train_shards=2)
+    reference = data.load_split(cfg, "train", tmp_path / "ref")
+    names = sorted(p.name for p in (tmp_path / "ref").glob("*.npz"))
+    cache = tmp_path / "shared"
+    cache.mkdir()
+    calls = []
+    real = data._generator
+
+    def counting(cfg_):
+        fn, code = real(cfg_)
+        return (lambda shard, n: (calls.append(shard), fn(shard, n))[1]), code
+
+    monkeypatch.setattr(data, "_generator", counting)
+    paths = data.prepare_split(dataclasses.replace(cfg, data=dataclasses.replace(
+        cfg.data, train_shards=1)), "train", tmp_path / "probe")  # shard 0's cache name
+    claimed = cache / paths[0].name
+    claim = cache / (claimed.name + ".claim")
+    claim.touch()  # "another process" is generating shard 0
+
+    def other_process_finishes():
+        claimed.write_bytes(paths[0].read_bytes())
+        claim.unlink()
+
+    calls.clear()
+    timer = threading.Timer(1.5, other_process_finishes)
+    timer.start()
+    got = data.load_split(cfg, "train", cache)
+    timer.join()
+    assert calls == [1]  # shard 0 came from the other process
+    assert sorted(p.name for p in cache.glob("*.npz")) == names
+    assert not list(cache.glob("*.claim"))
+    np.testing.assert_array_equal(got.inputs, reference.inputs)
+    # a stale claim without its shard: taken over once the claim is gone
+    for p in cache.glob("*.npz"):
+        p.unlink()
+    claim.touch()
+    calls.clear()
+    threading.Timer(1.0, claim.unlink).start()
+    data.prepare_split(cfg, "train", cache)
+    assert sorted(calls) == [0, 1]
+    assert sorted(p.name for p in cache.glob("*.npz")) == names
 
 
 def test_validation_shards_are_held_out():
@@ -200,10 +249,14 @@ def test_bev_augmentation_keeps_points_and_labels_together():
     f = jax.jit(lambda k, b, y: augment.augment_bev(k, b, y, grid=g))
     x, y = (np.asarray(t) for t in f(jax.random.key(0), jnp.asarray(bev[0]),
                                       jnp.asarray(lab[0].astype(np.int32))))
-    assert set(np.unique(x[..., 1])) <= {0.0, 1.0}
-    assert np.all(x[..., 0][x[..., 1] == 0] == 0)  # empty cells have no intensity
-    assert x[..., 1].sum() <= bev[0, ..., 1].sum() + 60  # resampling + dropout add no points
-    assert x.min() >= 0 and x.max() <= 1
+    # channels: mean intensity, count, mean height (irujax.bev.cell_stats)
+    empty = x[..., 1] == 0
+    assert np.all(x[empty] == 0)  # empty cells have no intensity and no height
+    # resampling moves cells and dropout empties some: no new counts appear
+    assert set(np.unique(x[..., 1])) <= set(np.unique(bev[0, ..., 1]))
+    assert (~empty).sum() <= (bev[0, ..., 1] > 0).sum() + 60
+    assert x[..., 0].min() >= 0 and x[..., 0].max() <= 1
+    np.testing.assert_allclose(x[..., 2][~empty], -1.7, atol=0.2)  # heights stay heights
     assert set(np.unique(y)) <= {0, 1, 2, 3, 255}
     again = np.asarray(f(jax.random.key(0), jnp.asarray(bev[0]),
                          jnp.asarray(lab[0].astype(np.int32)))[0])
