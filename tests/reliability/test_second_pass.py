@@ -402,3 +402,10 @@ def test_config_file_docstring_example(tmp_path):
     args = Namespace(config=cfg_file, modality="lidar", fusion="points", frames=None, set=[],
                      max_points=None)
     assert build_config(args).chunk_size == 3
+
+
+def test_help_states_the_reader_limit():
+    """``--max-points``'s help quotes the limit without importing the readers; keep them equal."""
+    from irujax.commands.map import DEFAULT_MAX_POINTS
+
+    assert DEFAULT_MAX_POINTS == pcd.MAX_POINTS
