@@ -85,6 +85,8 @@ class SequenceMap:
     frames_usable: int = 0
     frames_selected: int = 0
     images_by_ipm: int = 0
+    without_ground: tuple[str, ...] = ()  # frames whose point cloud gave no ground plane
+    without_ground_images: int = 0  # how many of those had an image
 
     @property
     def vector_map(self) -> VectorMap:
@@ -175,9 +177,10 @@ def map_sequence(
     index = {id(r): k for k, r in enumerate(records)}
     lidar_stats, ipm_stats = ReadStats(), ReadStats()
     deferred: list[FrameRecord] = []
-    chunks = read([r for r in records if r.pointcloud_path is not None], stats=lidar_stats,
-                  load_images=camera is not None,
+    lidar_records = [r for r in records if r.pointcloud_path is not None]
+    chunks = read(lidar_records, stats=lidar_stats, load_images=camera is not None,
                   defer=deferred.append if camera is not None else None)  # fmt: skip
+    seen: list[tuple[int, bool]] = []  # (valid points, has image) of each LiDAR frame read
 
     def ipm_chunks():
         # 2. image-only frames, in time order: unpaired images, then the deferred ones
@@ -187,7 +190,8 @@ def map_sequence(
 
     timer = StageTimer()
     result = pipeline.map_chunks(
-        chunks, cfg=cfg, camera=camera, bev_net=bev_net, timer=timer, on_chunk=on_frames,
+        _seen(chunks, seen), cfg=cfg, camera=camera, bev_net=bev_net, timer=timer,
+        on_chunk=on_frames,
         meta={"sequence_id": sequence.sequence_id, "intersection": sequence.intersection},
         ipm_chunks=ipm_chunks if camera is not None else None,
     )  # fmt: skip
@@ -220,8 +224,32 @@ def map_sequence(
         plane = result.vector_map.meta["ipm"]["plane_from"]
         notes.append(f"{ipm_stats.frames} image(s) without a point cloud mapped by inverse "
                      f"perspective mapping onto the {plane} (camera votes only)")
-    if stats.skipped:
-        notes.append(f"{len(stats.skipped)} frame(s) or sensor files skipped as unreadable")
+    if not result.vector_map.elements:  # irujax map, map-many and profile alike
+        g = cfg.grid
+        notes.append(f"the map has no elements: nothing was recognised on the grid ({g.nx} x "
+                     f"{g.ny} cells of {g.cell:g} m)")
+    unreadable = len(stats.skipped)
+    flat = without_ground(result, seen)
+    no_ground: list[str] = []
+    if flat.any():
+        n = int(flat.sum())
+        if n == len(seen) and not ipm_stats.frames:
+            raise IrujaxError(f"no point cloud of the sequence gave a ground plane ({n} read); "
+                              "nothing can be mapped", path=sequence.side_root,
+                              field="frames")  # fmt: skip
+        gone = {id(r) for r in deferred}
+        read_ids = [r.frame_id for r in lidar_records if id(r) not in gone]
+        if len(read_ids) == len(seen):  # planes[i] is the i-th LiDAR record read
+            no_ground = [f"frame {i}" for i, f in zip(read_ids, flat) if f]
+        else:
+            no_ground = [f"frame {k + 1} of those read" for k in np.flatnonzero(flat)]
+        which = ", ".join(x.removeprefix("frame ") for x in no_ground[:10])
+        notes.append(f"{n} frame(s) gave no ground plane ({which}{' ...' if n > 10 else ''}; "
+                     "fewer than 3 usable points, or none within ground.max_tilt_deg of level): "
+                     "they add nothing to the map; counted as skipped")
+        stats.skipped.extend(f"{x}: no ground plane found" for x in no_ground)
+    if unreadable:
+        notes.append(f"{unreadable} frame(s) or sensor files skipped as unreadable")
     if stats.repaired:
         notes.append(f"{len(stats.repaired)} repair(s) while reading (see frames.repaired)")
     return SequenceMap(
@@ -235,7 +263,34 @@ def map_sequence(
         frames_usable=len(usable),
         frames_selected=len(records),
         images_by_ipm=ipm_stats.frames,
+        without_ground=tuple(no_ground),
+        without_ground_images=int(sum(img for (_, img), f in zip(seen, flat) if f)),
     )
+
+
+def _seen(chunks, seen: list[tuple[int, bool]]):
+    """``chunks`` unchanged, recording each real frame's valid points and whether it has an
+    image."""
+    for chunk, real in chunks:
+        valid = np.count_nonzero(np.asarray(chunk.valid)[:real], axis=1)
+        seen.extend(zip((int(v) for v in valid), (bool(h) for h in
+                                                  np.asarray(chunk.has_image)[:real])))
+        yield chunk, real
+
+
+NO_PLANE = (0.0, 0.0, 1.0, 0.0)
+"""What ``irujax.ground.fit_ground_plane`` returns when it finds no plane (fewer than 3 valid
+points, or no hypothesis within ``max_tilt_deg`` of level), with no inliers."""
+
+
+def without_ground(result: pipeline.MapResult, seen: list[tuple[int, bool]]) -> np.ndarray:
+    """(L,) bool over the LiDAR frames read (``seen``, in order; they come first in
+    ``result.planes``): those with points whose ground fit returned ``NO_PLANE``."""
+    planes = np.asarray(result.planes)[: len(seen)]
+    if len(planes) != len(seen):
+        return np.zeros(len(seen), bool)
+    flat = np.all(planes == np.asarray(NO_PLANE, planes.dtype), axis=1)
+    return flat & (np.asarray([p for p, _ in seen], int) > 0)
 
 
 def ground_height(result: pipeline.MapResult) -> float:
@@ -276,7 +331,8 @@ def frame_counts(smap: SequenceMap) -> dict[str, Any]:
 
     - ``records = paired + unpaired_pointclouds + unpaired_images`` (the sequence's frames);
     - ``records = selected + dropped.not_usable_by_modality + dropped.beyond_max_frames``;
-    - ``selected = used + dropped.unreadable`` (frames with nothing readable for the map);
+    - ``selected = used + dropped.unreadable + dropped.no_ground_plane`` (frames with nothing
+      readable for the map, and frames read whose point cloud gave no ground plane);
     - ``used = pointclouds_used + images_by_ipm``, ``images_used = images_on_lidar_ground +
       images_by_ipm``; ``branches`` gives the frames each branch of the modality took
       (``lidar``: clouds in the BEV branch; ``camera``: images in the camera branch).
@@ -284,8 +340,10 @@ def frame_counts(smap: SequenceMap) -> dict[str, Any]:
     seq, rd = smap.sequence, smap.read
     kinds = [unpaired_sensor(r) for r in seq.records]
     cfg = smap.config
-    clouds = rd.frames - rd.without_points
-    on_ground = clouds - rd.without_image if cfg.uses_camera else 0
+    no_ground = len(smap.without_ground)  # read, but nothing to map: counted as dropped
+    clouds = rd.frames - rd.without_points - no_ground
+    on_ground = (clouds - (rd.without_image - (no_ground - smap.without_ground_images))
+                 if cfg.uses_camera else 0)  # fmt: skip
     images = on_ground + smap.images_by_ipm
     unpaired_ids = len(seq.pairing.dropped_image_ids) + len(seq.pairing.dropped_pointcloud_ids)
     return {
@@ -294,7 +352,7 @@ def frame_counts(smap: SequenceMap) -> dict[str, Any]:
         "unpaired_pointclouds": kinds.count(UNPAIRED_POINTCLOUD),
         "unpaired_images": kinds.count(UNPAIRED_IMAGE),
         "selected": smap.frames_selected,
-        "used": smap.result.frames_used,
+        "used": smap.result.frames_used - no_ground,
         "pointclouds_used": clouds,
         "images_used": images,
         "images_on_lidar_ground": on_ground,
@@ -309,6 +367,7 @@ def frame_counts(smap: SequenceMap) -> dict[str, Any]:
             "not_usable_by_modality": len(seq.records) - smap.frames_usable,
             "beyond_max_frames": smap.frames_usable - smap.frames_selected,
             "unreadable": smap.frames_selected - smap.result.frames_used,
+            "no_ground_plane": no_ground,
             # unpaired images / clouds with no record (pairs only, or their file missing)
             "unpaired_left_out": unpaired_ids - (len(kinds) - kinds.count(None)),
         },

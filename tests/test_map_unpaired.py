@@ -53,7 +53,7 @@ def _check_counts_add_up(f: dict) -> None:
     d = f["dropped"]
     assert f["records"] == f["paired"] + f["unpaired_pointclouds"] + f["unpaired_images"]
     assert f["records"] == f["selected"] + d["not_usable_by_modality"] + d["beyond_max_frames"]
-    assert f["selected"] == f["used"] + d["unreadable"]
+    assert f["selected"] == f["used"] + d["unreadable"] + d["no_ground_plane"]
     assert f["used"] == f["pointclouds_used"] + f["images_by_ipm"]
     assert f["images_used"] == f["images_on_lidar_ground"] + f["images_by_ipm"]
     assert f["unpaired_pointclouds_used"] <= f["pointclouds_used"]
