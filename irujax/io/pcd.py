@@ -42,7 +42,9 @@ Reading (``read_pcd``):
 Writing (``write_pcd`` / ``encode_pcd``): the header of the real infrastructure scans
 (``# .PCD v0.7`` comment, ``VERSION 0.7``, ``FIELDS x y z intensity``, ``SIZE 4 4 4 4``,
 ``TYPE F F F F``, ``COUNT 1 1 1 1``, ``VIEWPOINT 0 0 0 1 0 0 0``), float32 data, intensity in
-[0, 1]; ``DATA binary_compressed`` by default. ``pypcd4`` builds the record array; the LZF
+[0, 1]; ``DATA binary_compressed`` by default. ``intensity_format`` may store the intensity
+as float32 0-255 or as uint8 instead (``SIZE 4 4 4 1``, ``TYPE F F F U``), as other sensors
+do; the reader's scale rule maps both back. ``pypcd4`` builds the record array; the LZF
 block is always written compressed (``pypcd4`` falls back to plain binary when LZF cannot
 shrink the data, which would change the DATA mode behind the caller's back), and ``ascii``
 prints floats with ``%.9g`` so that float32 values survive exactly (``pypcd4`` uses ``%.10f``).
@@ -69,6 +71,8 @@ from irujax.io._files import MiB, read_file_bytes
 log = logging.getLogger(__name__)
 
 DATA_MODES = ("ascii", "binary", "binary_compressed")
+INTENSITY_FORMATS = ("float", "float255", "uint8")
+"""How ``encode_pcd`` may store intensity (float32 [0, 1], float32 [0, 255], uint8)."""
 
 _PCD_TYPES = {
     ("F", 4): np.float32,
@@ -502,10 +506,20 @@ def encode_pcd(
     intensity: ArrayLike,
     *,
     data: Literal["ascii", "binary", "binary_compressed"] = "binary_compressed",
+    intensity_format: Literal["float", "float255", "uint8"] = "float",
 ) -> bytes:
-    """The bytes of a PCD file holding float32 ``x y z intensity`` (see ``write_pcd``)."""
+    """The bytes of a PCD file holding float32 ``x y z`` and ``intensity`` (see ``write_pcd``).
+
+    ``intensity_format`` is how the [0, 1] intensity is stored: ``"float"`` float32 as given
+    (the real infrastructure scans), ``"float255"`` float32 times 255, ``"uint8"``
+    ``round(255 I)`` as an unsigned byte (``TYPE U``, ``SIZE 1``). ``read_pcd`` maps all
+    three back to [0, 1] (k/255 exactly for 8-bit steps).
+    """
     if data not in DATA_MODES:
         raise ValueError(f"data must be one of {DATA_MODES}, got {data!r}")
+    if intensity_format not in INTENSITY_FORMATS:
+        raise ValueError(f"intensity_format must be one of {INTENSITY_FORMATS}, "
+                         f"got {intensity_format!r}")
     pts = np.asarray(points)
     inten = np.asarray(intensity)
     if pts.ndim != 2 or pts.shape[1] != 3:
@@ -519,17 +533,22 @@ def encode_pcd(
     if inten.size and not (np.all(np.isfinite(inten)) and inten.min() >= 0 and inten.max() <= 1):
         raise ValueError("intensity: expected finite values in [0, 1]")
     n = int(pts.shape[0])
+    stored, size, kind = inten, 4, "F"
+    if intensity_format == "float255":
+        stored = (inten * np.float32(255.0)).astype(np.float32)
+    elif intensity_format == "uint8":
+        stored, size, kind = np.round(inten.astype(np.float64) * 255.0).astype(np.uint8), 1, "U"
     cloud = pypcd4.PointCloud.from_points(
-        [pts[:, 0], pts[:, 1], pts[:, 2], inten],
+        [pts[:, 0], pts[:, 1], pts[:, 2], stored],
         ("x", "y", "z", "intensity"),
-        (np.float32,) * 4,
+        (np.float32,) * 3 + (stored.dtype.type,),
     )
     header = (
         "# .PCD v0.7 - Point Cloud Data file format\n"
         "VERSION 0.7\n"
         "FIELDS x y z intensity\n"
-        "SIZE 4 4 4 4\n"
-        "TYPE F F F F\n"
+        f"SIZE 4 4 4 {size}\n"
+        f"TYPE F F F {kind}\n"
         "COUNT 1 1 1 1\n"
         f"WIDTH {n}\n"
         "HEIGHT 1\n"
@@ -550,7 +569,7 @@ def encode_pcd(
         body = struct.pack("<II", len(packed), len(plain)) + packed
     else:
         buf = io.BytesIO()
-        table = np.stack([pts[:, 0], pts[:, 1], pts[:, 2], inten], axis=1).astype(np.float64)
+        table = np.stack([pts[:, 0], pts[:, 1], pts[:, 2], stored], axis=1).astype(np.float64)
         np.savetxt(buf, table, fmt="%.9g", delimiter=" ")
         body = buf.getvalue()
     return header + body
@@ -562,6 +581,7 @@ def write_pcd(
     intensity: ArrayLike,
     *,
     data: Literal["ascii", "binary", "binary_compressed"] = "binary_compressed",
+    intensity_format: Literal["float", "float255", "uint8"] = "float",
 ) -> Path:
     """Writes float32 ``x y z intensity`` as a PCD file, atomically and byte-deterministically.
 
@@ -572,8 +592,11 @@ def write_pcd(
       points: (N, 3) finite coordinates (cast to float32).
       intensity: (N,) reflectivity in [0, 1] (cast to float32).
       data: ``binary_compressed`` (default, as the real scans), ``binary`` or ``ascii``.
+      intensity_format: ``float`` (default), ``float255`` or ``uint8`` (see ``encode_pcd``).
 
     Raises:
-      ValueError: wrong shapes, non-finite points, intensity outside [0, 1], unknown ``data``.
+      ValueError: wrong shapes, non-finite points, intensity outside [0, 1], unknown ``data``
+        or ``intensity_format``.
     """
-    return atomic.write_bytes(path, encode_pcd(points, intensity, data=data))
+    return atomic.write_bytes(path, encode_pcd(points, intensity, data=data,
+                                               intensity_format=intensity_format))

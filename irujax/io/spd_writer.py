@@ -39,7 +39,7 @@ from irujax import atomic
 from irujax.errors import OutputExistsError
 from irujax.io.calib import extrinsic_json, intrinsic_json
 from irujax.io.images import encode_jpeg, jpeg_size
-from irujax.io.pcd import DATA_MODES, encode_pcd
+from irujax.io.pcd import DATA_MODES, INTENSITY_FORMATS, encode_pcd
 from irujax.io.v2x_map import write_v2x_map
 from irujax.types import Calibration, VectorMap
 
@@ -99,6 +99,8 @@ class SpdWriter:
       root: the dataset root (``V2X-Seq-SPD/``); the side folder is ``root/infrastructure-side``.
       jpeg_quality: JPEG quality of images given as arrays.
       pcd_data: PCD DATA mode (``binary_compressed`` as the real scans, ``binary``, ``ascii``).
+      pcd_intensity: how PCDs store intensity (``irujax.io.pcd.encode_pcd``: ``float`` as the
+        real scans, ``float255``, ``uint8``).
 
     Raises:
       OutputExistsError: the side folder already holds files.
@@ -112,9 +114,13 @@ class SpdWriter:
         *,
         jpeg_quality: int = 90,
         pcd_data: Literal["ascii", "binary", "binary_compressed"] = "binary_compressed",
+        pcd_intensity: Literal["float", "float255", "uint8"] = "float",
     ):
         if pcd_data not in DATA_MODES:
             raise ValueError(f"pcd_data must be one of {DATA_MODES}, got {pcd_data!r}")
+        if pcd_intensity not in INTENSITY_FORMATS:
+            raise ValueError(f"pcd_intensity must be one of {INTENSITY_FORMATS}, "
+                             f"got {pcd_intensity!r}")
         if not 1 <= jpeg_quality <= 95:
             raise ValueError(f"jpeg_quality must be in [1, 95], got {jpeg_quality}")
         self.root = Path(root)
@@ -125,6 +131,7 @@ class SpdWriter:
                                     "directory", path=self.side_root, field="root")
         self.jpeg_quality = int(jpeg_quality)
         self.pcd_data = pcd_data
+        self.pcd_intensity = pcd_intensity
         self._entries: dict[str, _Entry] = {}
         self._extras: set[str] = set()
         self._maps: set[str] = set()
@@ -200,7 +207,7 @@ class SpdWriter:
         if size != (width, height):
             raise ValueError(f"image is {size[0]}x{size[1]} but calibration.image_size is "
                              f"{width}x{height}")
-        pcd = encode_pcd(points, intensity, data=self.pcd_data)
+        pcd = encode_pcd(points, intensity, data=self.pcd_data, intensity_format=self.pcd_intensity)
         if jpeg is None:
             jpeg = encode_jpeg(arr, quality=self.jpeg_quality)
 
