@@ -9,6 +9,11 @@ examples:
   irujax simulate --list
   irujax simulate --out data/bench01 --scene cross-wide-4lane --frames 100 --report
   irujax simulate --out /tmp/tiny --seed 7 --frames 5 --image-size 640x360
+  irujax simulate --out /tmp/wide --seed 7 --randomize --frames 5 --image-size 640x360
+
+--randomize draws the scene from the wide domain-randomization distribution the training
+data uses (rig, junction shape, markings, rendering, LiDAR; ranges in docs/simulator.md);
+without it a seed gives the default DAIR-like scene, as the benchmark scenes are.
 """
 
 import argparse
@@ -33,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lidar-jitter", action="store_true",
                         help="per-frame angular jitter of the LiDAR beams (non-repeating pattern)")
     parser.add_argument("--busy", type=float, metavar="X", help="traffic density in [0, 1] (default: random)")
+    parser.add_argument("--randomize", action="store_true",
+                        help="draw the scene from the wide domain-randomization distribution (with "
+                             "--seed; see docs/simulator.md)")
 
 
 def parse_image_size(text: str) -> tuple[int, int]:
@@ -67,6 +75,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"must be in [0, 1], got {args.busy}", field="--busy")
     if args.seed is not None and args.seed < 0:
         raise ConfigError(f"must be >= 0, got {args.seed}", field="--seed")
+    if args.randomize and args.scene is not None:
+        raise ConfigError("benchmark scenes are fixed; use --randomize with --seed",
+                          field="--randomize")
     size = parse_image_size(args.image_size)
 
     import dataclasses
@@ -84,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         b = BENCHMARK[args.scene]
         params, seed, name, loc = b.params, b.seed, b.name, b.intersection
     else:
-        params, seed, name, loc = SceneParams(), args.seed, None, None
+        params, seed, name, loc = SceneParams(randomize=args.randomize), args.seed, None, None
     if args.lidar_jitter:
         params = dataclasses.replace(params, lidar_jitter=True)
     if args.busy is not None:

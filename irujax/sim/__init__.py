@@ -6,10 +6,14 @@
 - ``simulate_sequence(out_dir, scene, frames=...)``: the SPD infrastructure-side layout.
 - ``suite.BENCHMARK`` / ``suite.training_seed``; ``training.camera_samples`` /
   ``training.bev_samples``.
+- ``SceneParams(randomize=True)``: the wide domain-randomization distribution of the training
+  data (ranges in ``domain.WIDE`` and ``docs/simulator.md``); the default distribution, which
+  the benchmark scenes use, is unchanged by it.
 
-Module docstrings hold the physics: ``layout`` (geometry, markings, GT), ``surface`` (paint,
-wear, box-filtered sampling), ``raycast`` (the hit routine), ``lidar`` (beam table, returns),
-``camera`` (image formation), ``traffic``, ``scene``, ``render``, ``sequence`` (on-disk layout).
+Module docstrings hold the physics: ``domain`` (the randomized ranges), ``layout`` (geometry,
+markings, GT), ``surface`` (paint, wear, box-filtered sampling), ``raycast`` (the hit routine),
+``lidar`` (beam table, returns), ``camera`` (image formation), ``traffic``, ``scene``,
+``render``, ``sequence`` (on-disk layout).
 """
 
 from irujax.sim.scene import Scene, SceneParams, make_scene

@@ -16,6 +16,10 @@ JPEG is written by the caller.
 Labels (per pixel, uint8 class ids): the paint of map classes covering at least half of the
 pixel footprint on the ground, where the ground is the first thing the pixel sees; everything
 else (occluders, distractor paint, objects, sky) is background.
+
+Randomized scenes may add street lamps (``lamp_irradiance``, on the static world and the
+movers), a wet road (``wet_ground``: darker, mirroring sky, sun and lamps) and a linear motion
+blur (``motion_blur``), each behind an argument that is None in the default distribution.
 """
 
 from typing import NamedTuple
@@ -210,8 +214,14 @@ def render_static(
     sph_mat: Float[Array, "ns m"],
     tables: surface.SurfaceTables,
     light: Float[Array, "20"],
+    lamps: Float[Array, "k 6"] | None = None,
+    wet: Float[Array, "2"] | None = None,
 ) -> StaticImage:
     """The static part of the image (see the module docstring).
+
+    Randomized scenes may add street lamps (``lamps``: position, RGB intensity; see
+    ``lamp_irradiance``) and a wet road (``wet``: wetness, puddle seed; see ``wet_ground``);
+    None leaves the default image formation untouched.
 
     ``dirs_u`` / ``dirs_v`` are the rays through the pixel corners' offsets (+0.5, 0) and
     (0, +0.5) minus (-0.5, 0) / (0, -0.5) are formed from ``dirs`` itself: the footprint is
@@ -247,6 +257,8 @@ def render_static(
     mat = object_material(hit.kind, hit.index, box_mat, cyl_mat, sph_mat)
     obj_alb = object_albedo(mat, hit.kind, hit.index, p, hit.normal, prims)
     albedo = jnp.where(is_ground[:, None], surf.albedo, obj_alb)
+    if wet is not None:
+        albedo, spec_sky, glint = wet_ground(p, d, hit.normal, is_ground, albedo, wet, light, lamps)
     # shadows of the static world (shadow rays through the same hit routine)
     sun = light[0:3]
     sdir = jnp.broadcast_to(sun, d.shape)
@@ -256,12 +268,98 @@ def render_static(
     sky_fac = 0.5 * (1.0 + hit.normal[:, 2])
     sun_rad = albedo * light[None, 3:6] * (cos_sun * vis)[:, None]
     sky_rad = albedo * light[None, 6:9] * sky_fac[:, None]
+    if lamps is not None:  # street lamps light the static world (no lamp shadows)
+        sky_rad = sky_rad + albedo * lamp_irradiance(p, hit.normal, lamps)
+    if wet is not None:  # mirror reflections on the water film
+        sky_rad = sky_rad + spec_sky
+        sun_rad = sun_rad + glint * (light[None, 3:6] * vis[:, None])
     sky_rad = jnp.where(finite[:, None], sky_rad, sky_radiance(d, light))
     sun_rad = jnp.where(finite[:, None], sun_rad, 0.0)
     label = jnp.where(is_ground, surf.label, 0)
     return StaticImage(t.reshape(T, P), p.reshape(T, P, 3), hit.normal.reshape(T, P, 3),
                        sun_rad.reshape(T, P, 3), sky_rad.reshape(T, P, 3), label.reshape(T, P),
                        is_ground.astype(jnp.float32).reshape(T, P), dirs)
+
+
+def lamp_irradiance(p: Float[Array, "n 3"], normal: Float[Array, "n 3"],
+                    lamps: Float[Array, "k 6"]) -> Float[Array, "n 3"]:
+    """RGB irradiance from street lamps at surface points: ``I_k cos(θ_k) f_k / d_k²``, with
+    ``θ_k`` the incidence angle, ``d_k`` the distance and ``f_k = (cos of the angle from
+    straight below the lamp)^0.5`` (a cut-off luminaire: nothing above its horizon); lamp
+    rows with zero intensity add nothing."""
+
+    def body(acc, lamp):
+        lv = lamp[None, 0:3] - p
+        d2 = jnp.maximum(jnp.sum(lv * lv, -1), 1.0)
+        ld = lv * jax.lax.rsqrt(d2)[:, None]
+        cos_i = jnp.clip(jnp.sum(normal * ld, -1), 0.0, 1.0)
+        down = jnp.clip(ld[:, 2], 0.0, 1.0)  # cos from straight below the lamp (0 above it)
+        e = cos_i * jnp.sqrt(down) / d2
+        return acc + e[:, None] * lamp[None, 3:6], None
+
+    acc, _ = jax.lax.scan(body, jnp.zeros(p.shape, jnp.float32), lamps)
+    return acc
+
+
+def wet_ground(p, d, normal, is_ground, albedo, wet, light, lamps):
+    """A water film on the ground: darker albedo and mirror reflections.
+
+    The film's amount is ``wetness * (0.35 + 0.65 puddle)`` on ground hits, ``puddle`` a 3 m
+    value-noise pattern thresholded into patches; it darkens the albedo by up to half and
+    adds a Fresnel-weighted (Schlick, n = 1.33) reflection of the sky (``sky_radiance`` in the
+    mirrored direction; objects are not reflected), a sun glint (returned separately, to be
+    shadowed with the sun) and lamp glints.
+
+    Returns:
+      ``(albedo, sky_reflection (n, 3), sun_glint_factor (n, 1))``.
+    """
+    x, y = p[:, 0], p[:, 1]
+    puddle = jnp.clip((texture.value_noise(x, y, 3.0, wet[1]) - 0.45) * 4.0, 0.0, 1.0)
+    film = jnp.where(is_ground, wet[0] * (0.35 + 0.65 * puddle), 0.0)
+    albedo = albedo * (1.0 - 0.5 * film)[:, None]
+    dn = jnp.sum(d * normal, -1)
+    refl = d - 2.0 * dn[:, None] * normal
+    cos_i = jnp.clip(-dn, 0.0, 1.0)
+    fresnel = 0.02 + 0.98 * (1.0 - cos_i) ** 5
+    w = (fresnel * film)[:, None]
+    spec = w * sky_radiance(refl, light)
+    glint = w * 40.0 * jnp.exp((jnp.clip(refl @ light[0:3], -1.0, 1.0) - 1.0) / 0.003)[:, None]
+    if lamps is not None:
+        def body(acc, lamp):
+            lv = lamp[None, 0:3] - p
+            d2 = jnp.maximum(jnp.sum(lv * lv, -1), 1.0)
+            ld = lv * jax.lax.rsqrt(d2)[:, None]
+            lobe = jnp.exp((jnp.sum(refl * ld, -1) - 1.0) / 0.004)
+            return acc + (lobe * 20.0 / d2)[:, None] * lamp[None, 3:6], None
+
+        lg, _ = jax.lax.scan(body, jnp.zeros(p.shape, jnp.float32), lamps)
+        spec = spec + w * lg
+    return albedo, spec, glint
+
+
+def motion_blur(img: Float[Array, "h w 3"], offsets: Int[Array, "k 2"], *,
+                pad: int) -> Float[Array, "h w 3"]:
+    """Linear motion blur: the mean of the image shifted by each of ``offsets`` (rows,
+    columns; |offset| <= ``pad``), edges clamped."""
+    H, W = img.shape[:2]
+    padded = jnp.pad(img, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
+
+    def body(acc, o):
+        return acc + jax.lax.dynamic_slice(padded, (pad + o[0], pad + o[1], 0), (H, W, 3)), None
+
+    acc, _ = jax.lax.scan(body, jnp.zeros_like(img), offsets)
+    return acc / offsets.shape[0]
+
+
+MOTION_TAPS = 9
+MOTION_PAD = 8
+
+
+def motion_offsets(length_px: float, angle: float) -> np.ndarray:
+    """(MOTION_TAPS, 2) int32 (row, column) shifts along a ``length_px`` line at ``angle``
+    (radians from the image x axis), centred, at most ``MOTION_PAD``."""
+    t = np.linspace(-0.5, 0.5, MOTION_TAPS) * min(length_px, 2 * MOTION_PAD)
+    return np.stack([np.round(t * np.sin(angle)), np.round(t * np.cos(angle))], -1).astype(np.int32)
 
 
 # ------------------------------------------------------------------------------------------
@@ -406,7 +504,8 @@ class FrameImage(NamedTuple):
     overflow: Int[Array, ""]
 
 
-def _shade_tiles(t_static, point, dirs, sky_rad, sun_rad, label, origin, mp, box_mat, cyl_mat, bins_sel, light):
+def _shade_tiles(t_static, point, dirs, sky_rad, sun_rad, label, origin, mp, box_mat, cyl_mat,
+                 bins_sel, light, lamps=None):
     """Primary + shadow rays against the movers for a set of tiles (arrays (n, P, ...))."""
     sun = light[0:3]
     cand_b, cand_c, shad_b, shad_c = bins_sel
@@ -428,6 +527,8 @@ def _shade_tiles(t_static, point, dirs, sky_rad, sun_rad, label, origin, mp, box
     sky_fac = 0.5 * (1.0 + nrm[:, 2])
     visf = vis.reshape(-1)
     mover_rad = alb * (light[None, 3:6] * (cos_sun * visf)[:, None] + light[None, 6:9] * sky_fac[:, None])
+    if lamps is not None:
+        mover_rad = mover_rad + alb * lamp_irradiance(p_m.reshape(-1, 3), nrm, lamps)
     # glass and paint reflect some sky
     spec = 0.04 * (1.0 - jnp.abs(jnp.sum(nrm * dirs.reshape(-1, 3), -1)))
     mover_rad = mover_rad + spec[:, None] * light[None, 12:15]
@@ -472,6 +573,7 @@ def render_movers(
     cyl_mat: Float[Array, "nc m"],
     bins: MoverBins,
     light: Float[Array, "20"],
+    lamps: Float[Array, "k 6"] | None = None,
     *,
     capacity: int,
 ) -> FrameImage:
@@ -480,7 +582,8 @@ def render_movers(
     Only tiles with candidates are traced: up to ``capacity`` of them (static, bucketed by the
     caller from ``sum(bins.active)``) are gathered, traced and scattered back; the other tiles
     keep the static render. ``capacity`` below the number of active tiles drops the excess (a
-    caller error; ``render_frame`` always passes enough).
+    caller error; ``render_frame`` always passes enough). ``lamps`` (night) also light the
+    movers.
     """
     T, P = static.t.shape
     no_sph = rc.Spheres(jnp.zeros((1, 3)), jnp.ones((1,)), jnp.zeros((1,), bool))
@@ -491,7 +594,7 @@ def render_movers(
     rad_a, lab_a, cov_a = _shade_tiles(
         sel(static.t), sel(static.point), sel(static.dirs), sel(static.sky_rad), sel(static.sun_rad),
         sel(static.label), origin, mp, box_mat, cyl_mat,
-        (sel(bins.cand_b), sel(bins.cand_c), sel(bins.shad_b), sel(bins.shad_c)), light)
+        (sel(bins.cand_b), sel(bins.cand_c), sel(bins.shad_b), sel(bins.shad_c)), light, lamps)
     rad = (static.sky_rad + static.sun_rad).at[idx].set(rad_a, mode="drop")
     label = static.label.at[idx].set(lab_a, mode="drop")
     covered = jnp.zeros((T, P), jnp.float32).at[idx].set(cov_a, mode="drop")
@@ -573,17 +676,23 @@ def develop(
     return jnp.clip(g, 0.0, 1.0)
 
 
-def auto_exposure(static_sun: np.ndarray, static_sky: np.ndarray, is_ground: np.ndarray, ev: float) -> float:
+NIGHT_KEY = 0.5
+"""Night frames meter a stop darker than day frames (randomized night scenes)."""
+
+
+def auto_exposure(static_sun: np.ndarray, static_sky: np.ndarray, is_ground: np.ndarray, ev: float,
+                  floor: float = 1e-4) -> float:
     """Average-metering auto exposure: the log-average luminance of the whole static frame
     (sky included, as a camera meters) maps to 0.15 (a slightly low key, so that bright paint
     and white cars keep detail), times ``2**ev``; the ground's median is kept between 0.05 and
-    0.2 so that the road never turns black or white."""
+    0.2 so that the road never turns black or white. Luminances below ``floor`` count as
+    ``floor`` (a night camera, whose exposure the caller caps, meters down to 1e-9)."""
     rad = static_sun + static_sky
     lum = 0.2126 * rad[..., 0] + 0.7152 * rad[..., 1] + 0.0722 * rad[..., 2]
-    key = float(np.exp(np.mean(np.log(np.maximum(lum, 1e-4)))))
-    exposure = 0.15 / max(key, 1e-4)
+    key = float(np.exp(np.mean(np.log(np.maximum(lum, floor)))))
+    exposure = 0.15 / max(key, floor)
     g = lum[is_ground > 0.5]
     if g.size:
         gm = float(np.median(g))
-        exposure = float(np.clip(exposure, 0.05 / max(gm, 1e-4), 0.2 / max(gm, 1e-4)))
+        exposure = float(np.clip(exposure, 0.05 / max(gm, floor), 0.2 / max(gm, floor)))
     return float(exposure * 2.0**ev)

@@ -17,6 +17,14 @@ The paint is a list of *decals*: convex polygons (<= 4 edges) or annuli with an 
 periodic pattern along one direction (a dashed line is one decal; a zebra crossing is one
 decal), evaluated analytically where a ray hits the ground (``irujax.sim.paint``).
 
+The randomized distribution (``build_layout(sampler=...)``, ranges in
+``irujax.sim.domain.WIDE``) adds Y, offset and 5-arm junctions (``KINDS``), wider lane widths
+(2.8-4.0 m), kerb radii, line widths (0.10-0.25 m), all four dash patterns, white or yellow
+centre lines, zebra bars 0.4-0.6 / 0.4-0.8 m, stop lines 0.2-0.5 m, refuge islands and kerbed
+islands in painted medians, repaint ghosts (removed lines and dashes, moved stop lines and
+bars), more road text, painted or bright kerbs; the ground truth is built from the same
+numbers as the paint, as in the default distribution.
+
 Ground truth (``VectorMap``, sensor frame, 3-D vertices on the ground surface):
 - lane dividers: polylines along the painted line centre; a dashed divider is one polyline from
   the start of its first dash to the end of its last (``style="dashed"``), the solid run before
@@ -32,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from irujax.sim import domain as dom
 from irujax.types import MapClass, MapElement, VectorMap
 
 # ------------------------------------------------------------------------------------------
@@ -158,6 +167,9 @@ class Arm:
     stop_width: float = 0.3
     solid_length: float = 40.0
     has_crossing: bool = True
+    lateral: float = 0.0  # the arm's axis shifted by this along n (offset junctions)
+    refuge: bool = False  # a raised median runs on through the crossing (refuge island)
+    median_island: bool = False  # a kerbed island inside a painted median
 
     @property
     def u(self) -> np.ndarray:
@@ -173,7 +185,7 @@ class Arm:
 
     @property
     def v_left(self) -> float:
-        """Kerb on the entry side."""
+        """Kerb on the entry side (arm-local ``v``, i.e. before the ``lateral`` shift)."""
         return self.half_median + sum(self.entry_widths) + self.bike_width
 
     @property
@@ -201,7 +213,7 @@ class Crossing:
 class Layout:
     """Everything static about one intersection (sensor frame)."""
 
-    kind: str  # "cross" | "T"
+    kind: str  # one of KINDS
     center: np.ndarray  # (2,)
     arms: list[Arm]
     lanes: list[Lane]
@@ -212,17 +224,17 @@ class Layout:
     gt_elements: list[tuple[int, np.ndarray, dict]]  # (class, (P, 2) polyline/ring, attrs)
     objects: StaticObjects
     style: dict
+    lamps: list[np.ndarray] = dataclasses.field(default_factory=list)  # street-lamp heads
+    # (x, y, z above the ground), sensor frame
 
     def to_xy(self, arm: int, s: Any, v: Any) -> np.ndarray:
-        a = self.arms[arm]
-        s = np.asarray(s, float)[..., None]
-        v = np.asarray(v, float)[..., None]
-        return self.center + s * a.u + v * a.n
+        return _arm_xy(self.center, self.arms[arm], s, v)
 
 
 def _arm_xy(center, arm: Arm, s, v) -> np.ndarray:
+    """Sensor-frame point of arm-local ``(s, v)``: ``c + s u + (v + lateral) n``."""
     s = np.asarray(s, float)[..., None]
-    v = np.asarray(v, float)[..., None]
+    v = np.asarray(v, float)[..., None] + arm.lateral
     return center + s * arm.u + v * arm.n
 
 
@@ -244,12 +256,19 @@ def _wrap(a: float) -> float:
 # ------------------------------------------------------------------------------------------
 
 
+KINDS = ("cross", "T", "Y", "offset", "5arm")
+"""Junction shapes: 4-way cross, T, Y fork, offset (staggered) cross, 5 arms."""
+
+
 @dataclasses.dataclass(frozen=True)
 class LayoutParams:
     """What to generate; ``None`` fields are drawn at random from the scene's generator.
 
     Attributes:
-      kind: ``"cross"`` (4 arms) or ``"T"`` (3 arms).
+      kind: one of ``KINDS``: ``"cross"`` (4 arms), ``"T"`` (3 arms), ``"Y"`` (a stem and two
+        branches 25-60° off straight on), ``"offset"`` (a cross whose side roads meet the
+        main road 12-30 m apart), ``"5arm"`` (a cross plus a diagonal arm on the far side).
+        The default distribution draws cross or T; the randomized one all five.
       crossing_angle_deg: angle between the two roads (60-90 degrees).
       through_lanes: through lanes per entry on the main road (1-4).
       center_distance: distance from the pole to the intersection centre along the near arm.
@@ -261,8 +280,8 @@ class LayoutParams:
     center_distance: float | None = None
 
     def __post_init__(self):
-        if self.kind not in (None, "cross", "T"):
-            raise ValueError(f"LayoutParams.kind must be 'cross' or 'T', got {self.kind!r}")
+        if self.kind is not None and self.kind not in KINDS:
+            raise ValueError(f"LayoutParams.kind must be one of {KINDS}, got {self.kind!r}")
         if self.crossing_angle_deg is not None and not 55 <= self.crossing_angle_deg <= 90:
             raise ValueError("LayoutParams.crossing_angle_deg must be in [55, 90]")
         if self.through_lanes is not None and not 1 <= self.through_lanes <= 4:
@@ -297,15 +316,48 @@ def _draw_style(rng) -> dict:
     }
 
 
+def _draw_wide_style(S) -> dict:
+    """The randomized counterpart of ``_draw_style`` (``irujax.sim.domain.WIDE``), with the
+    extra keys the randomized builder reads (centre-line width and colour, probabilities of
+    ghosts and text, kerb materials)."""
+    rng = S.rng
+    white = S.uniform("white_albedo")
+    return {
+        "divider_width": S.uniform("divider_width"),
+        "edge_width": S.uniform("edge_width"),
+        "centre_width": S.uniform("centre_width"),
+        "centre_colour": S.choice("centre_colour"),
+        "dash": tuple(S.choice("dash")),
+        "bar_width": S.uniform("bar_width"),
+        "bar_gap": S.uniform("bar_gap"),
+        "double_gap": S.uniform("double_gap"),
+        "white": (white, white * float(rng.uniform(0.97, 1.0)),
+                  white * float(rng.uniform(0.93, 1.0))),
+        "yellow": (float(rng.uniform(0.5, 0.85)), float(rng.uniform(0.35, 0.6)),
+                   float(rng.uniform(0.03, 0.2))),
+        "paint_rho": S.uniform("paint_rho"),
+        "paint_retro": S.uniform("paint_retro"),
+        "wear": S.uniform("wear"),
+        "lane_width": S.uniform("lane_width"),
+        "turn_lane_width": S.uniform("turn_lane_width"),
+        "sidewalk_width": S.uniform("sidewalk_width"),
+        "kerb_albedo": S.uniform("kerb_albedo"),
+        "kerb_rho": S.uniform("kerb_rho"),
+        "kerb_retro": S.uniform("kerb_retro") if S.chance("kerb_painted") else 0.0,
+        "wide": True,
+    }
+
+
 # ------------------------------------------------------------------------------------------
 # Builder
 # ------------------------------------------------------------------------------------------
 
 
 class _Builder:
-    def __init__(self, rng: np.random.Generator, style: dict):
+    def __init__(self, rng: np.random.Generator, style: dict, sampler=None):
         self.rng = rng
         self.style = style
+        self.sampler = sampler  # a domain.Sampler when randomizing
         self.decals: list[Decal] = []
         self.gt: list[tuple[int, np.ndarray, dict]] = []
 
@@ -374,11 +426,12 @@ class _Builder:
             self.gt.append((label, pts, a))
         return sa, sb
 
-    def multiply(self, verts, factor, rho_factor, soft=0.0):
+    def multiply(self, verts, factor, rho_factor, soft=0.0, pattern=None):
         f = np.broadcast_to(np.asarray(factor, float), (3,))
         self.decals.append(Decal(kind=DECAL_MULTIPLY, shape=SHAPE_POLY, verts=_ccw(verts),
                                  albedo=tuple(float(x) for x in f), rho=float(rho_factor),
-                                 soft=float(soft), seed=float(self.rng.uniform(0, 1000))))
+                                 soft=float(soft), seed=float(self.rng.uniform(0, 1000)),
+                                 pattern=pattern))
 
     def ring(self, c, r_in, r_out, *, kind=DECAL_PAINT, albedo=None, rho=None, retro=None,
              soft=0.0, color="white"):
@@ -466,18 +519,47 @@ def _glyph_block(b: _Builder, center, arm, s, v, direction, color="white"):
                      color=color)
 
 
-def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0, 0.0)) -> Layout:
+def _u(S, rng, name: str) -> float:
+    """A draw of ``name`` from its ``domain.WIDE`` range: recorded through the sampler ``S``
+    when randomizing, else straight from ``rng`` (a shape asked for by ``LayoutParams``)."""
+    if S is not None:
+        return S.uniform(name)
+    spec = dom.WIDE[name]
+    return float(rng.uniform(spec.lo, spec.hi))
+
+
+def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0, 0.0),
+                 sampler: "dom.Sampler | None" = None) -> Layout:
     """Draws an intersection in front of a pole at the sensor origin looking along +x.
 
     The near arm runs under the pole; the pole stands beside it (off the road).
+
+    Args:
+      rng: the layout's generator.
+      params: what is fixed (``None`` fields are drawn).
+      pole_xy: unused (the pole is at the origin).
+      sampler: draw from the randomized distribution (``irujax.sim.domain.WIDE``) through
+        this sampler (it shares ``rng``); None draws the default distribution, exactly as
+        the benchmark scenes were drawn.
     """
     del pole_xy
-    style = _draw_style(rng)
-    kind = params.kind or _choice(rng, ["cross", "T"], p=[0.7, 0.3])
+    S = sampler
+    wide = S is not None
+    style = _draw_wide_style(S) if wide else _draw_style(rng)
+    kind = params.kind or (S.choice("junction") if wide else
+                           _choice(rng, ["cross", "T"], p=[0.7, 0.3]))
     angle = params.crossing_angle_deg
     if angle is None:
-        angle = 90.0 if rng.random() < 0.45 else float(rng.uniform(60.0, 90.0))
-    n_through_main = params.through_lanes or int(_choice(rng, [1, 2, 3, 4], p=[0.1, 0.35, 0.35, 0.2]))
+        if wide:
+            angle = 90.0 if rng.random() < 0.3 else S.uniform("crossing_angle")
+        else:
+            angle = 90.0 if rng.random() < 0.45 else float(rng.uniform(60.0, 90.0))
+    if params.through_lanes:
+        n_through_main = params.through_lanes
+    elif wide:
+        n_through_main = int(S.uniform("through_lanes"))
+    else:
+        n_through_main = int(_choice(rng, [1, 2, 3, 4], p=[0.1, 0.35, 0.35, 0.2]))
     n_through_cross = int(np.clip(n_through_main + rng.integers(-2, 1), 1, 4))
 
     # headings in an intersection frame (near arm at pi), then rotated into the sensor frame
@@ -486,6 +568,35 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
     if kind == "T":
         drop = int(_choice(rng, [1, 2, 3], p=[0.35, 0.3, 0.35]))
         headings_i.pop(drop)
+    elif kind == "Y":
+        # a stem (the near arm) and two branches a and b off straight on, to either side
+        sgn = math.copysign(1.0, skew)
+        # (at least 70° between the branches, or their crossings move out of view)
+        a_deg = _u(S, rng, "y_branch_angle")
+        spec = dom.WIDE["y_branch_angle"]
+        lo = max(spec.lo, 70.0 - a_deg)
+        b_deg = (S.uniform("y_branch_angle", lo=lo) if S is not None
+                 else float(rng.uniform(lo, spec.hi)))
+        a_y, b_y = math.radians(a_deg), math.radians(b_deg)
+        headings_i = {0: math.pi, 2: -sgn * b_y, 1: sgn * a_y}
+    elif kind == "5arm":
+        # a diagonal fifth arm in the wider of the two far-side gaps, near its bisector
+        gaps = {k: abs(_wrap(headings_i[k] - headings_i[2])) for k in (1, 3)}
+        side = max(gaps, key=lambda k: (gaps[k], rng.random()))
+        bis = headings_i[2] + 0.5 * _wrap(headings_i[side] - headings_i[2])
+        headings_i[4] = bis + math.radians(float(rng.uniform(-8.0, 8.0)))
+    if wide:
+        # kerb radius, capped so that no corner's curb return is longer than 25 m (R / tan of
+        # half the corner angle): a tight corner with a wide radius would push its crossings
+        # out of the sensors' view
+        hs = sorted(headings_i.values())
+        gaps = [(b - a) % (2 * math.pi) for a, b in zip(hs, hs[1:] + hs[:1])]
+        corners = [g for g in gaps if g < math.radians(150)]  # not the straight side of a T
+        tight = min(corners) if corners else math.pi / 2
+        style["curb_radius"] = S.uniform("curb_radius", hi=25.0 * math.tan(tight / 2))
+    offset = 0.0
+    if kind == "offset":
+        offset = _u(S, rng, "offset_distance") * (1 if rng.random() < 0.5 else -1)
 
     def arm_spec(idx: int, n_through: int) -> Arm:
         lw, tw = style["lane_width"], style["turn_lane_width"]
@@ -499,6 +610,22 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
         widths = [tw if t in (("left",), ("right",)) else lw for t in turns]
         widths = [w * float(rng.uniform(0.97, 1.03)) for w in widths]
         n_exit = max(1, n_through + int(rng.integers(-1, 1)))
+        if wide:
+            lo, hi = dom.WIDE["lane_width"].lo, dom.WIDE["lane_width"].hi
+            widths = [float(np.clip(w, lo, hi)) for w in widths]
+            median = S.choice("median")
+            mw = {"double": 0.0, "single": 0.0, "none": 0.0}.get(median)
+            if mw is None:
+                mw = S.uniform("painted_median_width" if median == "painted"
+                               else "raised_median_width")
+            exit_widths = [float(np.clip(lw * float(rng.uniform(0.97, 1.03)), lo, hi))
+                           for _ in range(n_exit)]
+            return Arm(index=idx, heading=0.0, length=0.0, entry_widths=widths, entry_turns=turns,
+                       exit_widths=exit_widths, median=median, median_width=mw,
+                       bike_width=float(rng.uniform(1.5, 3.0)) if rng.random() < 0.3 else 0.0,
+                       edge_line=bool(rng.random() < 0.55), cross_width=S.uniform("crossing_width"),
+                       stop_width=S.uniform("stop_width"), solid_length=S.uniform("solid_length"),
+                       has_crossing=bool(rng.random() < 0.92))
         median = _choice(rng, ["double_yellow", "single_yellow", "painted", "raised"],
                          p=[0.5, 0.1, 0.15, 0.25] if n_through > 1 else [0.6, 0.3, 0.05, 0.05])
         mw = {"double_yellow": 0.0, "single_yellow": 0.0}.get(median)
@@ -524,6 +651,19 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
         if a in arms_i and b in arms_i:
             arms_i[b].median, arms_i[b].median_width = arms_i[a].median, arms_i[a].median_width
     arms_i[0].has_crossing = True
+    if wide:
+        for k in sorted(arms_i):
+            a = arms_i[k]
+            a.refuge = a.median == "raised" and S.chance("refuge_island")
+            a.median_island = (a.median == "painted" and a.median_width >= 1.5
+                               and S.chance("median_island"))
+    if offset:
+        # the side roads' axes cross the main road's axis offset/2 either side of the centre:
+        # an axis c + s u + L n meets the main axis t m where t (m . n) = L
+        m = np.array([math.cos(headings_i[2]), math.sin(headings_i[2])])
+        for k, x_k in ((1, 0.5 * offset), (3, -0.5 * offset)):
+            a = arms_i[k]
+            a.lateral = float(x_k * (m @ np.array([-math.sin(a.heading), math.cos(a.heading)])))
 
     # crossings and stop lines (arm-local, so before the pole pose is known)
     _place_crossings([arms_i[k] for k in sorted(arms_i)], np.zeros(2), style, rng)
@@ -532,7 +672,8 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
     # the LiDAR (first ground ring at 13-15 m) see the near stop line, the near crossing and the
     # junction, and a compact junction fills the evaluation patch
     near = arms_i[0]
-    D = params.center_distance or float(near.s_cross0 + rng.uniform(20.0, 32.0))
+    ahead = S.uniform("center_distance_ahead") if wide else float(rng.uniform(20.0, 32.0))
+    D = params.center_distance or float(near.s_cross0 + ahead)
     # mostly on the exit side of the near arm, so the queue at its stop line is across the road
     side = 1.0 if rng.random() < 0.3 else -1.0
     kerb = near.v_left if side > 0 else -near.v_right
@@ -567,18 +708,21 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
         a.entry_turns = fixed
     for a in arms[1:]:
         a.length = float(rng.uniform(75.0, 120.0))
+        if wide:  # wide corners (skew, large kerb radii) push crossings out: keep 50 m beyond
+            a.length = max(a.length, a.s_stop + 50.0)
 
-    b = _Builder(rng, style)
+    b = _Builder(rng, style, S)
     lanes: list[Lane] = []
     crossings: list[Crossing] = []
     for a in arms:
         lanes += _arm_markings(b, center, a, crossings)
     road = _road_polygon(arms, center, style["curb_radius"])
     _distractors(b, center, arms, road)
-    objects = _street_furniture(rng, center, arms, road, style, kind)
+    lamps: list[np.ndarray] = []
+    objects = _street_furniture(rng, center, arms, road, style, kind, lamps=lamps, sampler=S)
     return Layout(kind=kind, center=center, arms=arms, lanes=lanes, crossings=crossings,
                   road_polygon=road, sidewalk_width=style["sidewalk_width"], decals=b.decals,
-                  gt_elements=b.gt, objects=objects, style=style)
+                  gt_elements=b.gt, objects=objects, style=style, lamps=lamps)
 
 
 def turn_target(arms: list[Arm], arm: int, turn: str) -> int | None:
@@ -608,7 +752,8 @@ def _place_crossings(arms: list[Arm], center: np.ndarray, style: dict, rng) -> N
         if dang > math.radians(150):
             continue  # a straight kerb through a T, no corner
         # corner: a's left kerb (v = v_left) with b's right kerb (v = v_right)
-        p = _line_intersection(center + a.v_left * a.n, a.u, center + b.v_right * b.n, b.u)
+        p = _line_intersection(center + (a.v_left + a.lateral) * a.n, a.u,
+                               center + (b.v_right + b.lateral) * b.n, b.u)
         if p is None:
             continue
         tangent = R / math.tan(dang / 2)
@@ -637,24 +782,30 @@ def _arm_markings(b: _Builder, center, a: Arm, crossings: list[Crossing]) -> lis
     hm = a.half_median
 
     # --- centre line / median ---
-    if a.median == "double_yellow":
+    # (the default distribution paints 15 cm yellow centre lines; a randomized style gives
+    # their width and colour)
+    cc = st.get("centre_colour", "yellow")
+    cw = st.get("centre_width", 0.15)
+    ch = cw / 2 if "centre_width" in st else 0.075
+    off = 0.0
+    if a.median in ("double_yellow", "double"):
         g = st["double_gap"]
-        off = g / 2 + 0.075
+        off = g / 2 + ch
         for sgn, name in ((1, "left"), (-1, "right")):
-            b.line(center, a, min(s_entry0, s_exit0), L, sgn * off, 0.15, label=MapClass.LANE_DIVIDER,
-                   color="yellow", attrs={"double": True, "pair_side": name})
-    elif a.median == "single_yellow":
+            b.line(center, a, min(s_entry0, s_exit0), L, sgn * off, cw, label=MapClass.LANE_DIVIDER,
+                   color=cc, attrs={"double": True, "pair_side": name})
+    elif a.median in ("single_yellow", "single"):
         if rng.random() < 0.5:
-            b.line(center, a, min(s_entry0, s_exit0), L, 0.0, 0.15, label=MapClass.LANE_DIVIDER,
-                   color="yellow")
+            b.line(center, a, min(s_entry0, s_exit0), L, 0.0, cw, label=MapClass.LANE_DIVIDER,
+                   color=cc)
         else:
-            b.line(center, a, min(s_entry0, s_exit0), L, 0.0, 0.15, label=MapClass.LANE_DIVIDER,
-                   color="yellow", dashed=(dash, gap, s_entry0 + 0.5, 1))
+            b.line(center, a, min(s_entry0, s_exit0), L, 0.0, cw, label=MapClass.LANE_DIVIDER,
+                   color=cc, dashed=(dash, gap, s_entry0 + 0.5, 1))
     elif a.median == "painted":
         s0 = min(s_entry0, s_exit0)
         for sgn in (1, -1):
-            b.line(center, a, s0, L, sgn * (hm - 0.075), 0.15, label=MapClass.LANE_DIVIDER,
-                   color="yellow")
+            b.line(center, a, s0, L, sgn * (hm - ch), cw, label=MapClass.LANE_DIVIDER,
+                   color=cc)
         # chevron hatch inside the painted median: distractor paint
         spacing = float(rng.uniform(3.0, 6.0))
         for s in np.arange(s0 + 2.0, L - 2.0, spacing):
@@ -662,12 +813,14 @@ def _arm_markings(b: _Builder, center, a: Arm, crossings: list[Crossing]) -> lis
             pts = np.array([_arm_xy(center, a, s, -hm + 0.15), _arm_xy(center, a, s + 0.45 * w, hm - 0.15),
                             _arm_xy(center, a, s + 0.45 * w + 0.3, hm - 0.15),
                             _arm_xy(center, a, s + 0.3, -hm + 0.15)])
-            b.paint_quad(pts, label=0, color="yellow")
+            b.paint_quad(pts, label=0, color=cc)
+    elif a.median == "none":
+        pass  # no centre marking (narrow roads)
     else:  # raised median: optional yellow edge lines next to it
         if rng.random() < 0.5:
             for sgn in (1, -1):
-                b.line(center, a, max(s_entry0, s_exit0) + 1.0, L, sgn * (hm + 0.25), 0.15,
-                       label=MapClass.LANE_DIVIDER, color="yellow")
+                b.line(center, a, max(s_entry0, s_exit0) + 1.0, L, sgn * (hm + 0.25), cw,
+                       label=MapClass.LANE_DIVIDER, color=cc)
 
     # --- entry lanes ---
     v = hm
@@ -713,7 +866,12 @@ def _arm_markings(b: _Builder, center, a: Arm, crossings: list[Crossing]) -> lis
             b.line(center, a, s0, L, v_edge - sgn * 0.25, st["edge_width"],
                    label=MapClass.LANE_DIVIDER, attrs={"edge_line": True})
     # --- stop line ---
-    v0 = hm + (0.25 if a.median in ("double_yellow",) else 0.1 if a.median == "single_yellow" else 0.0)
+    if b.sampler is not None:  # clear of the centre line, whatever its width
+        v0 = hm + ({"double": off + ch, "single": ch}.get(a.median, 0.0) + 0.05
+                   if a.median in ("double", "single") else 0.0)
+    else:
+        v0 = hm + (0.25 if a.median in ("double_yellow",)
+                   else 0.1 if a.median == "single_yellow" else 0.0)
     v1 = v_in_edge
     stop_pts = np.array([_arm_xy(center, a, a.s_stop, v0), _arm_xy(center, a, a.s_stop, v1)])
     sw = a.stop_width
@@ -749,7 +907,8 @@ def _arm_markings(b: _Builder, center, a: Arm, crossings: list[Crossing]) -> lis
     # --- guide arrows in the entry lanes ---
     L_arrow = float(_choice(rng, [3.0, 4.5, 6.0], p=[0.3, 0.5, 0.2]))
     arrow_s = [s_entry0 + float(rng.uniform(3.0, 8.0))]
-    if a.solid_length > 25 and rng.random() < 0.7:
+    min_solid = max(25.0, 22.0 + L_arrow if b.sampler is not None else 0.0)  # room for 2 arrows
+    if a.solid_length > min_solid and rng.random() < 0.7:
         arrow_s.append(s_entry0 + float(rng.uniform(22.0, a.solid_length - L_arrow)))
     for s_a in arrow_s:
         for i, turns in enumerate(a.entry_turns):
@@ -761,10 +920,16 @@ def _arm_markings(b: _Builder, center, a: Arm, crossings: list[Crossing]) -> lis
                 pts = [(s_a + L_arrow - pa, -pb) for pa, pb in piece]
                 verts = np.array([_arm_xy(center, a, ps, vc + pv) for ps, pv in pts])
                 b.paint_quad(verts, label=0)
-    if rng.random() < 0.25:
+    if b.sampler.chance("road_text") if b.sampler is not None else rng.random() < 0.25:
         i = int(rng.integers(0, len(a.entry_turns)))
         vc = edges[i] + a.entry_widths[i] / 2
         _glyph_block(b, center, a, s_entry0 + float(rng.uniform(10, 20)), vc - 0.6, -1.0)
+    if b.sampler is not None and b.sampler.chance("road_text"):
+        # a second block in an exit lane, white or in the centre-line colour
+        i = int(rng.integers(0, len(a.exit_widths)))
+        vc = xedges[i] - a.exit_widths[i] / 2
+        _glyph_block(b, center, a, s_exit0 + float(rng.uniform(8, 25)), vc - 0.6, 1.0,
+                     color="white" if rng.random() < 0.7 else cc)
     return lanes
 
 
@@ -843,7 +1008,7 @@ def _distractors(b: _Builder, center, arms: list[Arm], road) -> None:
         # manhole covers
         for _ in range(int(rng.integers(0, 4))):
             lane_w = a.entry_widths + a.exit_widths
-            s = float(rng.uniform(a.s_cross1 + 2, min(a.length, 80.0)))
+            s = float(rng.uniform(a.s_cross1 + 2, max(min(a.length, 80.0), a.s_cross1 + 2)))
             v = float(rng.uniform(a.v_right + 0.5, a.v_left - 0.5))
             c = _arm_xy(center, a, s, v)
             r = float(rng.uniform(0.32, 0.42))
@@ -853,7 +1018,10 @@ def _distractors(b: _Builder, center, arms: list[Arm], road) -> None:
             b.ring(c, r, r + 0.05, kind=DECAL_REPLACE, albedo=(g * 1.4,) * 3, rho=0.25, retro=0.0)
             del lane_w
         # ghost of a removed line (slightly different shade, not paint)
-        if rng.random() < 0.3:
+        if b.sampler is not None:
+            if b.sampler.chance("ghost_lines"):
+                _repaint_ghosts(b, center, a)
+        elif rng.random() < 0.3:
             v = float(rng.uniform(a.v_right + 1.0, a.v_left - 1.0))
             s0 = a.s_stop + float(rng.uniform(2, 20))
             s1 = s0 + float(rng.uniform(10, 40))
@@ -863,7 +1031,7 @@ def _distractors(b: _Builder, center, arms: list[Arm], road) -> None:
             b.multiply(verts, float(rng.uniform(0.75, 1.25)), float(rng.uniform(0.9, 1.2)), soft=0.05)
         # long cracks (thin dark lines), a few per arm
         for _ in range(int(rng.integers(0, 4))):
-            s = float(rng.uniform(a.s_cross1, min(a.length, 90)))
+            s = float(rng.uniform(a.s_cross1, max(min(a.length, 90), a.s_cross1)))
             v = float(rng.uniform(a.v_right, a.v_left))
             ang = float(rng.uniform(0, math.pi))
             L = float(rng.uniform(1.0, 6.0))
@@ -874,13 +1042,71 @@ def _distractors(b: _Builder, center, arms: list[Arm], road) -> None:
             b.multiply(verts, float(rng.uniform(0.4, 0.7)), 1.0)
 
 
-def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str) -> StaticObjects:
+def _repaint_ghosts(b: _Builder, center, a: Arm) -> None:
+    """Traces of removed or moved markings on one arm (randomized scenes): one to three of a
+    removed solid line, removed dashes, a moved stop line and moved zebra bars, each a
+    multiply decal (a shade darker or lighter in the camera, a little brighter or darker in the
+    LiDAR; never a map class)."""
+    rng = b.rng
+    st = b.style
+
+    def shade():
+        return float(rng.uniform(0.75, 1.3)), float(rng.uniform(0.85, 1.4))
+
+    kinds = rng.permutation(4)[: int(rng.integers(1, 4))]
+    for k in kinds:
+        if k == 0 or k == 1:  # a removed solid line / removed dashes
+            v = float(rng.uniform(a.v_right + 1.0, a.v_left - 1.0))
+            s0 = a.s_stop + float(rng.uniform(2, 20))
+            s1 = s0 + float(rng.uniform(10, 40))
+            w = float(rng.uniform(0.1, 0.25))
+            verts = np.array([_arm_xy(center, a, s0, v - w), _arm_xy(center, a, s1, v - w),
+                              _arm_xy(center, a, s1, v + w), _arm_xy(center, a, s0, v + w)])
+            pattern = None
+            if k == 1:
+                dash, gap = st["dash"]
+                p0 = _arm_xy(center, a, s0, 0.0)
+                pattern = (float(a.u[0]), float(a.u[1]), float(a.u @ p0), dash + gap, dash)
+            f, r = shade()
+            b.multiply(verts, f, r, soft=0.05, pattern=pattern)
+        elif k == 2:  # the stop line's old position
+            s = a.s_stop + a.stop_width + float(rng.uniform(1.0, 6.0))
+            w = float(rng.uniform(0.2, 0.5)) / 2
+            v0, v1 = a.half_median, a.v_left
+            verts = np.array([_arm_xy(center, a, s - w, v0), _arm_xy(center, a, s + w, v0),
+                              _arm_xy(center, a, s + w, v1), _arm_xy(center, a, s - w, v1)])
+            f, r = shade()
+            b.multiply(verts, f, r, soft=0.03)
+        elif a.has_crossing:  # zebra bars of an older, shifted crossing
+            shift = float(rng.uniform(1.5, 5.0))
+            s0, s1 = a.s_cross1 + shift, a.s_cross1 + shift + float(rng.uniform(2.0, 4.0))
+            vr, vl = a.v_right + 0.3, a.v_left - 0.3
+            verts = np.array([_arm_xy(center, a, s0, vr), _arm_xy(center, a, s1, vr),
+                              _arm_xy(center, a, s1, vl), _arm_xy(center, a, s0, vl)])
+            bw, bg = float(rng.uniform(0.4, 0.6)), float(rng.uniform(0.4, 0.8))
+            p0 = _arm_xy(center, a, 0.0, vr)
+            pattern = (float(a.n[0]), float(a.n[1]), float(a.n @ p0), bw + bg, bw)
+            f, r = shade()
+            b.multiply(verts, f, r, soft=0.03, pattern=pattern)
+
+
+def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str, *,
+                      lamps: list | None = None, sampler=None) -> StaticObjects:
     """Kerbs, medians with green belts, trees, street lights, signal poles, cones, buildings."""
     import shapely
 
     obj = StaticObjects()
+    wide = sampler is not None
     concrete = float(rng.uniform(0.3, 0.5))
     kerb_mat = Material(top=(concrete,) * 3, side=(concrete * 0.9,) * 3, rho=0.35)
+    if wide:  # randomized kerbs: any stone tone, bright or dark for the LiDAR, maybe painted
+        ka = style["kerb_albedo"]
+        top = (ka,) * 3
+        if style["kerb_retro"] > 0:  # painted: white or yellow paint
+            top = style["white"] if rng.random() < 0.6 else style["yellow"]
+        kerb_mat = Material(top=tuple(float(t) for t in top),
+                            side=tuple(float(0.9 * t) for t in top),
+                            rho=style["kerb_rho"], retro=style["kerb_retro"])
     kerb_h = float(rng.uniform(0.12, 0.2))
     kerb_w = float(rng.uniform(0.15, 0.3))
     # kerbs along the road boundary (simplified: straight runs become one box)
@@ -913,11 +1139,20 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
         # raised median: kerb + green belt from past the stop line to the arm end
         if a.median == "raised":
             s0 = max(a.s_stop, a.s_cross1) + 1.0
+            if a.refuge and a.has_crossing:  # on through the crossing: a refuge island
+                s0 = a.s_cross0 - float(rng.uniform(0.5, 2.0))
             s1 = a.length
             mid = _arm_xy(center, a, (s0 + s1) / 2, 0.0)
             h = float(rng.uniform(0.25, 1.1))
             obj.boxes.append((np.r_[mid, h / 2], np.array([(s1 - s0) / 2, a.half_median - 0.05, h / 2]),
                               a.heading, hedge if rng.random() < 0.8 else kerb_mat))
+        if a.median_island:  # a kerbed island inside the painted median
+            s0 = a.s_stop + float(rng.uniform(3.0, 10.0))
+            s1 = min(s0 + float(rng.uniform(5.0, 20.0)), a.length)
+            h = float(rng.uniform(0.15, 0.25))
+            mid = _arm_xy(center, a, (s0 + s1) / 2, 0.0)
+            half = np.array([(s1 - s0) / 2, a.half_median - 0.3, h / 2])
+            obj.boxes.append((np.r_[mid, h / 2], half, a.heading, kerb_mat))
         if a.bike_width > 0 and rng.random() < 0.5:
             pass  # bike lanes painted only (no separators)
         # trees along the sidewalk on both sides
@@ -935,8 +1170,8 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
                     obj.cylinders.append((p, (0.0, h), r, trunk))
                     rc_ = float(rng.uniform(1.3, 3.0))
                     obj.spheres.append((np.r_[p + rng.normal(0, 0.2, 2), h + rc_ * 0.7], rc_, canopy))
-        # street lights
-        if rng.random() < 0.7:
+        # street lights (randomized scenes light almost every arm: night scenes need lamps)
+        if rng.random() < (0.9 if wide else 0.7):
             for s in np.arange(a.s_cross1 + float(rng.uniform(5, 15)), a.length, float(rng.uniform(25, 40))):
                 sgn = 1 if rng.random() < 0.5 else -1
                 v_k = a.v_left if sgn > 0 else a.v_right
@@ -946,6 +1181,9 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
                 arm_len = float(rng.uniform(1.5, 3.0))
                 q = p - sgn * a.n * arm_len / 2
                 obj.boxes.append((np.r_[q, h - 0.1], np.array([0.06, arm_len / 2, 0.06]), a.heading, pole_mat))
+                if lamps is not None:  # the lamp head under the end of the arm
+                    head = p - sgn * a.n * arm_len * 0.95
+                    lamps.append(np.array([head[0], head[1], h - 0.25]))
         # signal pole with a mast arm over the entry lanes at the stop line
         if rng.random() < 0.85:
             p = _arm_xy(center, a, a.s_stop + float(rng.uniform(-1.0, 2.0)), a.v_left + 0.8)
@@ -954,6 +1192,8 @@ def _street_furniture(rng, center, arms: list[Arm], road, style: dict, kind: str
             arm_len = float(min(sum(a.entry_widths) + 1.0, rng.uniform(5.0, 11.0)))
             q = p - a.n * arm_len / 2
             obj.boxes.append((np.r_[q, h], np.array([0.1, arm_len / 2, 0.1]), a.heading, pole_mat))
+            if lamps is not None:  # a luminaire on top of the signal pole, over the kerb
+                lamps.append(np.array([p[0], p[1], h + 0.7]))
             dark = Material(top=(0.03, 0.03, 0.03), side=(0.04, 0.04, 0.04), rho=0.1, retro=0.2)
             for k in range(min(3, len(a.entry_widths))):
                 hp = p - a.n * (arm_len * (0.4 + 0.25 * k))

@@ -23,6 +23,12 @@ logistic in the SNR (width 0.2), plus a random drop of 1-3 %.
 
 **Noise.** Range noise ``σ = σ0 + k R`` (1.5-2 cm + 2e-4 R), growing as the SNR falls;
 optional per-frame angular jitter of the beams (0.01-0.03°).
+
+Those are the default (DAIR-like) sensor's numbers. ``draw_wide_lidar`` draws a randomized one
+(``irujax.sim.domain.WIDE``): uniform or horizon-dense tables of 32-300 lines, 25-45° x
+60-180° fields of view, one of four intensity curves (``curve_intensity``) scaled to a drawn
+asphalt level, 8-bit or float intensities stored as [0, 1] floats, 0-255 floats or uint8,
+wider drop-out, noise and threshold ranges, and a wet road's weaker ground returns.
 """
 
 import dataclasses
@@ -51,6 +57,14 @@ class LidarSpec:
       atmosphere: two-way attenuation coefficient κ (1/m).
       divergence_deg: beam divergence (spot size on the ground).
       jitter_deg: per-frame angular jitter sigma (0 = a repeating scan pattern).
+      intensity_curve: ``"default"`` (the mapping above, as the benchmark scenes have it) or
+        one of ``CURVES`` (randomized scenes; ``curve_params`` parametrise it, see
+        ``curve_intensity``).
+      curve_params: (a, b, c) of the curve.
+      quantized: intensities in steps of 1/255 (else float32).
+      intensity_storage: how the PCD stores intensity: ``"float"`` in [0, 1], ``"float255"``
+        in [0, 255] or ``"uint8"`` (``irujax.io.encode_pcd``); readers normalise all three.
+      wetness: a water film on the road (weaker diffuse and retro returns from the ground).
     """
 
     elevations_deg: np.ndarray
@@ -71,6 +85,11 @@ class LidarSpec:
     atmosphere: float = 0.001
     divergence_deg: float = 0.06
     jitter_deg: float = 0.0
+    intensity_curve: str = "default"
+    curve_params: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quantized: bool = True
+    intensity_storage: str = "float"
+    wetness: float = 0.0
 
     @property
     def num_rays(self) -> int:
@@ -219,3 +238,170 @@ def draw_lidar(rng: np.random.Generator, origin: np.ndarray, height: float, *,
         random_drop=float(rng.uniform(0.01, 0.03)), range_sigma0=float(rng.uniform(0.015, 0.02)),
         atmosphere=float(rng.uniform(0.0005, 0.002)), divergence_deg=float(rng.uniform(0.04, 0.09)),
         jitter_deg=float(rng.uniform(0.01, 0.03)) if jitter else 0.0)
+
+
+# ------------------------------------------------------------------------------------------
+# The randomized LiDAR (SceneParams.randomize; ranges in irujax.sim.domain.WIDE)
+# ------------------------------------------------------------------------------------------
+
+CURVES = ("linear", "range_falloff", "log", "knee")
+"""Reflectivity -> intensity curves of randomized LiDARs (see ``curve_intensity``)."""
+
+WET_RHO, WET_RETRO = 0.5, 0.7
+"""A water film of wetness w scales ground returns' diffuse reflectivity by ``1 - WET_RHO w``
+and their retro-reflection by ``1 - WET_RETRO w`` (specular loss; beads under water)."""
+
+
+def wide_param_vector(spec: LidarSpec) -> np.ndarray:
+    """(8,) float32 of a randomized LiDAR's curve for the renderer: curve index, a, b, c,
+    quantized, ground diffuse and retro factors of the wetness, 0."""
+    a, b, c = spec.curve_params
+    w = spec.wetness
+    return np.array([CURVES.index(spec.intensity_curve), a, b, c, float(spec.quantized),
+                     1.0 - WET_RHO * w, 1.0 - WET_RETRO * w, 0.0], np.float32)
+
+
+REF_RHO = 0.12
+"""The reference target of ``lidar_asphalt_level``: a 12 % diffuse patch of ground 30 m out."""
+
+
+def reference_reflectivity(height: float) -> tuple[float, float]:
+    """(calibrated reflectivity r, range R) of the reference target for a sensor ``height``
+    metres above flat ground: ``r = REF_RHO cos α`` at 30 m ground distance."""
+    R = math.hypot(height, 30.0)
+    return REF_RHO * height / R, R
+
+
+def curve_intensity(r, R, curve, a, b, c, xp=np):
+    """Intensity (before noise, clipping and quantisation) of calibrated reflectivity ``r`` at
+    range ``R`` for curve ``CURVES[curve]``:
+
+    - ``linear``: ``a r^b`` (gain a, exponent b; clipped at 1 later: a calibrated,
+      reflectivity-saturated scale);
+    - ``range_falloff``: ``a r (b / R)^c`` (raw intensity, not range compensated: reference
+      range b, exponent c);
+    - ``log``: ``log(1 + a r) / log(1 + a b)`` (low values boosted; 1 at ``r = b``);
+    - ``knee``: ``a r`` up to the knee level b, above it ``b + (1 - b)(1 - exp(-(a r - b) /
+      ((1 - b) c)))`` (diffuse targets linear, retro-reflectors compressed into [b, 1]).
+
+    ``xp`` is ``numpy`` or ``jax.numpy``; ``curve`` is an int (that curve alone is evaluated)
+    or an array (all four are, and selected elementwise).
+    """
+    r = xp.maximum(r, 1e-6)
+
+    def lin():
+        return a * xp.power(r, b)
+
+    def fall():
+        return a * r * xp.power(b / xp.maximum(R, 1e-3), c)
+
+    def lg():
+        return xp.log1p(a * r) / xp.log1p(xp.maximum(a * b, 1e-12))
+
+    def kn():
+        x = a * r
+        over = xp.maximum(x - b, 0.0) / xp.maximum((1.0 - b) * c, 1e-6)
+        return xp.where(x <= b, x, b + (1.0 - b) * (1.0 - xp.exp(-over)))
+
+    fns = (lin, fall, lg, kn)
+    if isinstance(curve, (int, np.integer)):
+        return fns[int(curve)]()
+    return xp.where(curve == 0, lin(),
+                    xp.where(curve == 1, fall(), xp.where(curve == 2, lg(), kn())))
+
+
+def _wide_curve(S, height: float) -> tuple[str, tuple[float, float, float]]:
+    """A randomized intensity curve whose reference target reads ``lidar_asphalt_level``."""
+    name = S.choice("lidar_intensity_curve")
+    level = S.uniform("lidar_asphalt_level")
+    r_ref, R_ref = reference_reflectivity(height)
+    if name == "linear":
+        g = S.uniform("lidar_gamma")
+        return name, (level / r_ref**g, g, 0.0)
+    if name == "range_falloff":
+        p = S.uniform("lidar_range_exponent")
+        return name, (level / r_ref, R_ref, p)
+    if name == "log":
+        # log(1 + a r_ref) / log(1 + a b) = level  ->  b; a is lowered where a dim level would
+        # put the saturation point b beyond 1e13 x the reference (float32 overflow)
+        c = min(S.uniform("lidar_log_knee"), math.expm1(30.0 * level))
+        a = c / r_ref
+        b = math.expm1(math.log1p(c) / level) / a
+        return name, (a, b, 0.0)
+    knee = S.uniform("lidar_knee_level")
+    comp = S.uniform("lidar_knee_compression")
+    gain = level / r_ref
+    return name, (gain, max(knee, min(level * 1.01, 0.95)), comp)
+
+
+def draw_wide_lidar(S, origin: np.ndarray, height: float, *,
+                    jitter: bool | None = None) -> LidarSpec:
+    """A randomized roadside LiDAR (``irujax.sim.domain.WIDE``, group lidar).
+
+    Beam table: horizon-dense (``elevation_table`` to a scaled density profile; the scale is
+    lowered until the table fits its lines) or uniform; vertical field of view 25-45° whose
+    lowest beam meets the ground 8-20 m out; horizontal field of view 60-180°; a few dead
+    lines; the azimuth step raised where lines x columns would exceed
+    ``domain.MAX_LIDAR_RAYS``. Intensity: one of ``CURVES`` scaled so that the reference
+    target reads the drawn level, noise, 8-bit steps or float, and a PCD storage. Detection
+    threshold, drop-out, range noise, attenuation, divergence and jitter from wider ranges.
+
+    Args:
+      S: the sensor group's ``domain.Sampler``.
+      origin: (3,) sensor centre, virtual-LiDAR frame.
+      height: sensor height above the ground, metres.
+      jitter: force per-frame jitter on (True) or draw it (None).
+    """
+    from irujax.sim import domain as dom
+
+    rng = S.rng
+    table = S.choice("lidar_beam_table")
+    vfov = S.uniform("lidar_vertical_fov")
+    d_near = S.uniform("lidar_near_ground")
+    lo = -math.degrees(math.atan2(height, d_near))
+    hi = lo + vfov
+    az_fov = S.uniform("lidar_azimuth_fov")
+    step = S.uniform("lidar_azimuth_step")
+    if table == "uniform":
+        n = int(S.uniform("lidar_lines_uniform"))
+        step = max(step, az_fov / (dom.MAX_LIDAR_RAYS // n - 1))
+        el = np.linspace(lo, hi, n)
+    else:
+        n = int(S.uniform("lidar_lines_dense"))
+        step = max(step, az_fov / (dom.MAX_LIDAR_RAYS // n - 1))
+        profile = S.choice("lidar_density_profile")
+        scale = DEFAULT_SCALE[profile] * S.uniform("lidar_density_scale")
+        while True:
+            try:
+                el = elevation_table(height, num_lines=n, azimuth_step_deg=step, fov_deg=(lo, hi),
+                                     density=lambda d, sc=scale: target_density(d, sc, profile))
+                break
+            except ValueError:
+                scale *= 0.8
+    dead = S.uniform("lidar_dead_lines")
+    k = int(round(dead * len(el)))
+    if k:
+        el = np.delete(el, rng.choice(len(el), size=k, replace=False))
+    tilt = np.radians([S.uniform("lidar_tilt"), S.uniform("lidar_tilt")])
+    cx, sx = math.cos(tilt[0]), math.sin(tilt[0])
+    cy, sy = math.cos(tilt[1]), math.sin(tilt[1])
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    half = 0.5 * az_fov
+    az = np.arange(-half, half + 1e-9, step)
+    curve, params = _wide_curve(S, height)
+    storage = S.choice("lidar_intensity_storage")
+    quantized = True if storage == "uint8" else S.chance("lidar_quantized")
+    jit = S.chance("lidar_jitter") if jitter is None else jitter
+    return LidarSpec(
+        elevations_deg=np.asarray(el, np.float64), azimuths_deg=az,
+        origin=np.asarray(origin, float), R_tilt=Ry @ Rx, fov_deg=float(az_fov),
+        gain=float(params[0]),
+        gamma=float(params[1]) if curve == "linear" else 1.0,
+        intensity_noise=S.uniform("lidar_intensity_noise"), r_min=S.uniform("lidar_r_min"),
+        random_drop=S.uniform("lidar_random_drop"), range_sigma0=S.uniform("lidar_range_sigma0"),
+        range_sigma_k=S.uniform("lidar_range_sigma_k"), atmosphere=S.uniform("lidar_atmosphere"),
+        divergence_deg=S.uniform("lidar_divergence"),
+        jitter_deg=float(rng.uniform(0.01, 0.03)) if jit else 0.0,
+        intensity_curve=curve, curve_params=tuple(float(x) for x in params),
+        quantized=bool(quantized), intensity_storage=storage)

@@ -10,6 +10,13 @@ intersection, y left, z up; the ground is at about z = -1.7 m (randomised ±0.12
 slope and a crown across the main road); the physical LiDAR sits on the pole 5-7.5 m above the
 ground at (0, 0), the camera 0.2-1 m above it, pitched 8-16° down. The map lies mostly in
 x in [15, 65] m, |y| < 30 m.
+
+Those are the default distribution's numbers (the benchmark scenes'). ``SceneParams(randomize=
+True)`` draws each group from the wide ranges of ``irujax.sim.domain.WIDE`` instead, through
+recording samplers on the same per-group streams (``_wide_rig``, ``_wide_lighting``,
+``_wide_style``, ``layout.build_layout(sampler=...)``, ``surface.draw_wide_materials``,
+``lidar.draw_wide_lidar``); the draws are ``Scene.domain``, the render inputs only randomized
+scenes have (night lamps, wetness, motion blur, timestamps) ``Scene.look``.
 """
 
 import dataclasses
@@ -19,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from irujax import geometry
+from irujax.sim import domain as dom
 from irujax.sim import layout as L
 from irujax.sim import lidar as lidar_mod
 from irujax.sim import raycast as rc
@@ -44,6 +52,11 @@ class SceneParams:
       lidar_profile: the beam table's target density: ``"paper"`` (Table 5, scaled to fit the
         point budget) or ``"dair_c"`` (as measured on a real DAIR-V2X-C scan, far sparser).
       lidar_density_scale: scale of that profile (None: the profile's default).
+      randomize: draw the scene from the wide domain-randomization distribution
+        (``irujax.sim.domain.WIDE``: rig, junction shape, markings, rendering, LiDAR) instead
+        of the default DAIR-like one; the drawn values are ``Scene.domain``. The LiDAR fields
+        above (lines, azimuth step, profile, density scale, jitter) are then drawn too;
+        ``layout`` and ``busy`` still fix what they fix. The benchmark scenes keep False.
     """
 
     layout: L.LayoutParams = L.LayoutParams()
@@ -53,6 +66,7 @@ class SceneParams:
     lidar_azimuth_step: float = 0.2
     lidar_profile: str = "paper"
     lidar_density_scale: float | None = None
+    randomize: bool = False
 
     def __post_init__(self):
         if self.busy is not None and not 0.0 <= self.busy <= 1.0:
@@ -78,7 +92,8 @@ class Lighting:
     horizon_rgb: np.ndarray
     haze_distance: float  # metres (visibility / 3)
     cloudiness: float  # 0 clear .. 1 overcast
-    weather: str
+    weather: str  # clear | partly | overcast (| night: randomized scenes)
+    wetness: float = 0.0  # water film on the road (randomized scenes), 0 dry .. 1
 
     def vector(self) -> np.ndarray:
         v = np.zeros(20, np.float32)
@@ -109,6 +124,30 @@ class CameraStyle:
         v[0], v[1:4], v[4], v[5], v[6] = self.ev, self.wb, self.saturation, self.contrast, self.black
         v[7], v[8], v[9], v[10] = self.noise_a, self.noise_b, self.blur_sigma, self.vignette
         return v
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class WideLook:
+    """Render inputs that only randomized scenes have (``SceneParams.randomize``).
+
+    Attributes:
+      lamps: (K, 6) street lamps at night: position (sensor frame) and RGB intensity
+        (irradiance at 1 m in units of clear-sky direct sun); None by day.
+      wetness: water film on the road, 0 (dry) to 1.
+      wet_seed: seed of the puddle pattern.
+      exposure_cap: the camera's longest exposure (night; None: auto exposure as by day).
+      motion_blur_px: linear blur length in 1920-wide pixels (0: none).
+      motion_blur_angle: its direction in the image, radians.
+      timestamp: burned-in timestamp ``(corner, height / image height, colour)`` or None.
+    """
+
+    lamps: np.ndarray | None = None
+    wetness: float = 0.0
+    wet_seed: float = 0.0
+    exposure_cap: float | None = None
+    motion_blur_px: float = 0.0
+    motion_blur_angle: float = 0.0
+    timestamp: tuple | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -156,6 +195,8 @@ class Scene:
     T_world_lidar: np.ndarray
     start_time_us: int
     num_frames: int
+    look: WideLook | None = None  # randomized scenes only
+    domain: dict | None = None  # randomized scenes: every drawn value by name (domain.WIDE)
 
     @property
     def calibration(self) -> Calibration:
@@ -282,17 +323,173 @@ def _draw_camera(rng, image_size, lidar_origin, cam_height_above_lidar) -> Camer
     yaw = math.radians(float(rng.uniform(-3.0, 3.0)))
     pitch = math.radians(float(rng.uniform(8.0, 16.0)))
     roll = math.radians(float(rng.uniform(-1.0, 1.0)))
+    R_lidar_cam = _camera_axes(yaw, pitch, roll)
+    C = np.asarray(lidar_origin, float) + np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3),
+                                                     cam_height_above_lidar])
+    R = R_lidar_cam.T
+    return CameraSpec(K, (int(W), int(H)), geometry.make_transform(R, -R @ C))
+
+
+def _camera_axes(yaw: float, pitch: float, roll: float) -> np.ndarray:
+    """(3, 3) camera axes (right, down, forward as columns) in the sensor frame: the optical
+    axis ``yaw`` left of +x and ``pitch`` below horizontal, rolled by ``roll`` (radians)."""
     fwd = np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch)])
     right = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
     down = np.cross(fwd, right)
     # roll about the optical axis
     cr, sr = math.cos(roll), math.sin(roll)
     right, down = cr * right + sr * down, -sr * right + cr * down
-    R_lidar_cam = np.stack([right, down, fwd], axis=1)
-    C = np.asarray(lidar_origin, float) + np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3),
-                                                     cam_height_above_lidar])
-    R = R_lidar_cam.T
+    return np.stack([right, down, fwd], axis=1)
+
+
+# ------------------------------------------------------------------------------------------
+# The randomized distribution (SceneParams.randomize; ranges in irujax.sim.domain.WIDE)
+# ------------------------------------------------------------------------------------------
+
+E_SUNLIT = 1.5
+"""Auto exposure of a typical sunlit frame (clear sky, mid-grey asphalt): the reference of the
+night camera's longest exposure (``night_exposure_stops`` above it)."""
+
+LAMP_INTENSITY = 0.06
+"""A reference street lamp: irradiance at 1 m straight below it, in units of clear-sky direct
+sun (about 50 lux on the road under a 9 m lamp)."""
+
+
+def _wide_camera(S: dom.Sampler, image_size, center, height: float) -> CameraSpec:
+    """A randomized camera at ``center`` (sensor frame), ``height`` metres above the ground:
+    field of view, pixel aspect, principal point, yaw, pitch (capped so that the top image
+    row still reaches the ground 30 m out), roll."""
+    W, H = image_size
+    fx = 0.5 * W / math.tan(0.5 * math.radians(S.uniform("camera_hfov")))
+    fy = fx * S.uniform("camera_aspect")
+    cx = W / 2 + S.uniform("camera_principal_offset") * W
+    cy = H / 2 + S.uniform("camera_principal_offset") * H
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    # the top row's centre ray is atan(cy / fy) above the optical axis
+    cap = math.degrees(math.atan2(height, 30.0) + math.atan2(cy, fy))
+    pitch = math.radians(S.uniform("camera_pitch", hi=cap))
+    yaw = math.radians(S.uniform("camera_yaw"))
+    roll = math.radians(S.uniform("camera_roll"))
+    R = _camera_axes(yaw, pitch, roll).T
+    C = np.asarray(center, float)
     return CameraSpec(K, (int(W), int(H)), geometry.make_transform(R, -R @ C))
+
+
+def _wide_lighting(S: dom.Sampler) -> Lighting:
+    """Randomized sky: clear / partly cloudy / overcast days as ``_draw_lighting`` (wider sun
+    elevations and haze), or night (no sun, a dim orange sky glow); wet roads."""
+    rng = S.rng
+    weather = S.choice("weather")
+    night = weather == "night"
+    # (at night the sun is off; its direction only sizes the movers' shadow bounding boxes,
+    # so it stays high)
+    elev = math.radians(45.0 if night else S.uniform("sun_elevation"))
+    az = float(rng.uniform(0, 2 * math.pi))
+    sun_dir = np.array([math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az),
+                        math.sin(elev)])
+    e = max(math.sin(elev), 0.0)
+    sun_col = np.array([1.0, 0.9 + 0.08 * e, 0.75 + 0.2 * e])
+    if weather == "clear":
+        sun, sky, cloud = 1.0, float(rng.uniform(0.12, 0.3)), float(rng.uniform(0.0, 0.2))
+        sky_col = np.array([0.8, 0.9, 1.12])
+    elif weather == "partly":
+        sun, sky = float(rng.uniform(0.4, 0.8)), float(rng.uniform(0.25, 0.45))
+        cloud = float(rng.uniform(0.3, 0.7))
+        sky_col = np.array([0.9, 0.95, 1.05])
+    elif weather == "overcast":
+        sun, sky, cloud = 0.0, float(rng.uniform(0.5, 0.9)), 1.0
+        sky_col = np.array([0.97, 1.0, 1.03])
+    else:  # night: urban sky glow of 0.2-2 lux
+        sky = float(np.exp(rng.uniform(math.log(2e-6), math.log(2e-5))))
+        sun, cloud = 0.0, float(rng.uniform(0, 1))
+        sky_col = np.array([1.1, 0.95, 0.8])
+    clear_z = np.array([0.35, 0.55, 1.0]) * 0.7
+    clear_h = np.array([0.85, 0.92, 1.05]) * 1.5
+    if night:
+        zenith, horizon = sky * np.array([0.5, 0.5, 0.55]), sky * np.array([1.4, 1.2, 0.9])
+    else:
+        zenith = sky * (clear_z * (1 - cloud) + np.array([0.9, 0.92, 0.95]) * cloud)
+        horizon = sky * (clear_h * (1 - cloud) + np.array([1.1, 1.1, 1.12]) * cloud)
+    haze = S.uniform("haze_distance")
+    wetness = S.uniform("wetness") if S.chance("wet") else 0.0
+    return Lighting(sun_dir, sun * sun_col, sky * sky_col, zenith * float(rng.uniform(0.8, 1.2)),
+                    horizon * float(rng.uniform(0.85, 1.15)), haze, cloud, weather, wetness=wetness)
+
+
+def _wide_style(S: dom.Sampler, lighting: Lighting,
+                lamps_xyz: np.ndarray) -> tuple[CameraStyle, WideLook]:
+    """Randomized camera image formation and the extras of ``WideLook``: night lamps and
+    exposure, wetness, motion blur, a burned-in timestamp."""
+    rng = S.rng
+    night = lighting.weather == "night"
+    noise_a, noise_b = S.uniform("noise_shot"), S.uniform("noise_read")
+    if night:  # high analogue gain amplifies both noise terms
+        g = S.uniform("night_noise_gain")
+        noise_a, noise_b = noise_a * g, noise_b * g
+    style = CameraStyle(
+        ev=S.uniform("exposure_offset"),
+        wb=np.array([S.uniform("white_balance"), 1.0, S.uniform("white_balance")]),
+        saturation=S.uniform("saturation"), contrast=S.uniform("contrast"),
+        black=S.uniform("black_level"), noise_a=noise_a, noise_b=noise_b,
+        blur_sigma=S.uniform("optics_blur"), vignette=S.uniform("vignetting"),
+        jpeg_quality=int(S.uniform("jpeg_quality")), image_offset_us=int(rng.integers(2000, 20000)))
+    lamps = cap = None
+    if night:
+        power = S.uniform("street_light_power") * LAMP_INTENSITY
+        warm = np.array([1.0, 0.85, 0.6]) if rng.random() < 0.6 else np.array([0.95, 1.0, 1.05])
+        n = len(lamps_xyz)
+        scale = power * rng.uniform(0.8, 1.2, n)[:, None] * warm[None, :]
+        lamps = np.c_[np.asarray(lamps_xyz, float).reshape(n, 3), scale]
+        cap = E_SUNLIT * 2.0 ** S.uniform("night_exposure_stops")
+    blur_px = S.uniform("motion_blur_length") if S.chance("motion_blur") else 0.0
+    stamp = None
+    if S.chance("timestamp"):
+        stamp = (S.choice("timestamp_corner"), S.uniform("timestamp_height"),
+                 S.choice("timestamp_colour"))
+    look = WideLook(lamps=lamps, wetness=lighting.wetness, wet_seed=float(rng.uniform(0, 1000)),
+                    exposure_cap=cap, motion_blur_px=blur_px,
+                    motion_blur_angle=float(rng.uniform(0, math.pi)), timestamp=stamp)
+    return style, look
+
+
+VIEW_NAMES = frozenset({
+    "camera_height", "camera_hfov", "camera_aspect", "camera_principal_offset", "camera_pitch",
+    "camera_yaw", "camera_roll", "weather", "sun_elevation", "haze_distance", "wet", "wetness",
+    "noise_shot", "noise_read", "night_noise_gain", "exposure_offset", "white_balance",
+    "saturation", "contrast", "black_level", "optics_blur", "vignetting", "jpeg_quality",
+    "street_light_power", "night_exposure_stops", "motion_blur", "motion_blur_length",
+    "timestamp", "timestamp_corner", "timestamp_height", "timestamp_colour"})
+"""The names ``_wide_camera``, ``_wide_lighting`` and ``_wide_style`` draw (a new view redraws
+them)."""
+
+
+def _lamp_positions(layout: L.Layout, ground_z) -> np.ndarray:
+    """(K, 3) street-lamp heads of the layout on the ground surface."""
+    if not layout.lamps:
+        return np.zeros((0, 3))
+    xyz = np.asarray(layout.lamps, float)
+    return np.c_[xyz[:, :2], xyz[:, 2] + ground_z(xyz[:, 0], xyz[:, 1])]
+
+
+def _wide_rig(S: dom.Sampler, image_size, z_pole: float, params: SceneParams):
+    """Randomized mounting: camera height, the LiDAR below or beside it, the LiDAR and the
+    camera. Returns ``(lidar, camera)``."""
+    rng = S.rng
+    h_cam = S.uniform("camera_height")
+    if S.choice("lidar_mount") == "below":
+        dz = S.uniform("lidar_below_drop")
+        off = np.array([S.uniform("lidar_below_offset"), S.uniform("lidar_below_offset"), dz])
+    else:
+        dz = S.uniform("lidar_beside_drop")
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        lateral = side * S.uniform("lidar_beside_lateral")
+        off = np.array([float(rng.uniform(-0.2, 0.2)), lateral, dz])
+    h_lidar = h_cam - dz
+    lidar_origin = np.array([0.0, 0.0, z_pole + h_lidar])
+    lidar = lidar_mod.draw_wide_lidar(S, lidar_origin, h_lidar,
+                                      jitter=True if params.lidar_jitter else None)
+    camera = _wide_camera(S, image_size, lidar_origin + off, h_cam)
+    return lidar, camera
 
 
 def make_scene(
@@ -328,9 +525,14 @@ def make_scene(
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
     params = params or SceneParams()
+    wide = params.randomize
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(8)]
     r_layout, r_mat, r_sensor, r_light, r_style, r_traffic, r_world, _ = streams
-    layout = L.build_layout(r_layout, params.layout)
+    # randomized: every group draws through a recording sampler on its own stream
+    groups = (r_layout, r_mat, r_sensor, r_light, r_style)
+    S_layout, S_mat, S_sensor, S_light, S_style = (
+        [dom.Sampler(r) for r in groups] if wide else [None] * 5)
+    layout = L.build_layout(r_layout, params.layout, sampler=S_layout)
 
     # ground: -1.7 m +- 0.12 at the pole, slight slope, crown across the main road
     a0 = layout.arms[0]
@@ -347,22 +549,33 @@ def make_scene(
         z0, sx_, sy_, k, ax, ay, c = coef
         return z0 + sx_ * np.asarray(x) + sy_ * np.asarray(y) + k * (ax * np.asarray(x) + ay * np.asarray(y) - c) ** 2
 
-    materials = surface.draw_base_materials(r_mat, layout.sidewalk_width)
+    if wide:
+        materials = surface.draw_wide_materials(S_mat, layout.sidewalk_width)
+    else:
+        materials = surface.draw_base_materials(r_mat, layout.sidewalk_width)
     tables = surface.build_tables(layout.decals, layout.road_polygon, materials)
     objects = _lift_objects(_clear_view(layout.objects), gz)
     world = static_world(objects)
 
-    h_cam = float(r_sensor.uniform(5.5, 8.0))
-    dz = float(r_sensor.uniform(0.2, 1.0))
-    h_lidar = h_cam - dz
-    lidar_origin = np.array([0.0, 0.0, z_pole + h_lidar])
-    lidar = lidar_mod.draw_lidar(r_sensor, lidar_origin, h_lidar, num_lines=params.lidar_lines,
-                                 azimuth_step_deg=params.lidar_azimuth_step,
-                                 density_scale=params.lidar_density_scale, jitter=params.lidar_jitter,
-                                 profile=params.lidar_profile)
-    camera = _draw_camera(r_sensor, image_size, lidar_origin, dz)
-    lighting = _draw_lighting(r_light)
-    style = _draw_style(r_style)
+    look = drawn = None
+    if wide:
+        lidar, camera = _wide_rig(S_sensor, image_size, z_pole, params)
+        lighting = _wide_lighting(S_light)
+        lidar = dataclasses.replace(lidar, wetness=lighting.wetness)
+        style, look = _wide_style(S_style, lighting, _lamp_positions(layout, gz))
+        drawn = dom.merged(S_layout, S_mat, S_sensor, S_light, S_style)
+    else:
+        h_cam = float(r_sensor.uniform(5.5, 8.0))
+        dz = float(r_sensor.uniform(0.2, 1.0))
+        h_lidar = h_cam - dz
+        lidar_origin = np.array([0.0, 0.0, z_pole + h_lidar])
+        lidar = lidar_mod.draw_lidar(r_sensor, lidar_origin, h_lidar, num_lines=params.lidar_lines,
+                                     azimuth_step_deg=params.lidar_azimuth_step,
+                                     density_scale=params.lidar_density_scale,
+                                     jitter=params.lidar_jitter, profile=params.lidar_profile)
+        camera = _draw_camera(r_sensor, image_size, lidar_origin, dz)
+        lighting = _draw_lighting(r_light)
+        style = _draw_style(r_style)
     plan = traffic_mod.simulate_traffic(r_traffic, layout, frames, busy=params.busy)
     gt = L.layout_vector_map(layout, gz)
     yaw = float(r_world.uniform(0, 2 * math.pi))
@@ -377,14 +590,26 @@ def make_scene(
                  params=params, layout=layout, ground=ground, ground_coef=coef, tables=tables,
                  materials=materials, static=world, camera=camera, lidar=lidar, lighting=lighting,
                  style=style, traffic=plan, gt_map=gt, T_world_lidar=T_world_lidar, start_time_us=start,
-                 num_frames=frames)
+                 num_frames=frames, look=look, domain=drawn)
 
 
 def with_new_view(scene: Scene, rng: np.random.Generator, *, image_size: tuple[int, int] | None = None) -> Scene:
     """The same intersection and traffic seen by a redrawn camera (height, pose, intrinsics),
-    lighting and camera style: cheap extra diversity for training images."""
+    lighting and camera style: cheap extra diversity for training images. A randomized scene
+    redraws them from the randomized distribution (its ``domain`` records the new draws in
+    place of the old camera, lighting and style ones)."""
     size = image_size or scene.camera.image_size
     z_ground = float(scene.ground_z(0.0, 0.0))
+    if scene.params.randomize:
+        S = dom.Sampler(rng)
+        h_cam = S.uniform("camera_height")
+        camera = _wide_camera(S, size, np.array([0.0, 0.0, z_ground + h_cam]), h_cam)
+        lighting = _wide_lighting(S)
+        style, look = _wide_style(S, lighting, _lamp_positions(scene.layout, scene.ground_z))
+        drawn = {k: v for k, v in (scene.domain or {}).items() if k not in VIEW_NAMES}
+        drawn.update(S.drawn)
+        return dataclasses.replace(scene, camera=camera, lighting=lighting, style=style, look=look,
+                                   domain=drawn)
     h_cam = float(rng.uniform(5.5, 8.0))
     origin = np.array([0.0, 0.0, z_ground + h_cam - 0.5])
     camera = _draw_camera(rng, size, origin, 0.5)

@@ -77,7 +77,15 @@ def scene_summary(scene: Scene) -> dict:
                  azimuth_step_deg=round(float(ls.azimuths_deg[1] - ls.azimuths_deg[0]), 6),
                  num_columns=len(ls.azimuths_deg))
     lt = scene.lighting
-    return {
+    extra = {}
+    if scene.domain is not None:  # randomized: every drawn value, and the LiDAR's curve
+        from irujax.sim.domain import jsonable
+
+        extra["domain"] = jsonable(scene.domain)
+        extra["lidar_curve"] = {"curve": ls.intensity_curve, "params": _jsonable(ls.curve_params),
+                                "quantized": ls.quantized, "storage": ls.intensity_storage,
+                                "wetness": ls.wetness}
+    return extra | {
         "generator": "irujax.sim", "name": scene.name, "seed": scene.seed, "intersection": scene.intersection,
         "kind": scene.layout.kind, "frames": scene.num_frames, "params": _jsonable(scene.params),
         "arms": [{"heading_rad": a.heading, "entry_lanes": len(a.entry_widths), "exit_lanes": len(a.exit_widths),
@@ -244,7 +252,8 @@ def simulate_sequence(
     renderer = Renderer(scene)
     rep = _Report() if report else None
     calib = scene.calibration
-    with SpdWriter(root, jpeg_quality=scene.style.jpeg_quality) as writer:
+    with SpdWriter(root, jpeg_quality=scene.style.jpeg_quality,
+                   pcd_intensity=scene.lidar.intensity_storage) as writer:
         for i in range(n):
             fo = renderer.frame(i)
             fid = f"{first_frame_id + i:06d}"

@@ -225,6 +225,8 @@ class BaseMaterials:
     verge_kind: int  # 0 grass, 1 dirt, 2 plaza
     sidewalk_width: float
     seed: float
+    flat: bool = False  # no procedural texture (stones, paver tones and joints, verge patches;
+    # asphalt grain and blotches are off through their amplitudes)
 
     def vector(self) -> np.ndarray:
         v = np.zeros(32, np.float32)
@@ -234,6 +236,7 @@ class BaseMaterials:
         v[9], v[10], v[11] = self.sidewalk_rho, self.tile, self.tile_angle
         v[12:15] = self.verge
         v[15], v[16], v[17], v[18] = self.verge_rho, self.verge_kind, self.sidewalk_width, self.seed
+        v[19] = float(self.flat)
         return v
 
 
@@ -265,6 +268,38 @@ def draw_base_materials(rng: np.random.Generator, sidewalk_width: float) -> Base
         tile=float(rng.choice([0.3, 0.4, 0.5, 0.6])), tile_angle=float(rng.uniform(0, math.pi)),
         verge=tuple(float(v) for v in verge), verge_rho=verge_rho, verge_kind=kind,
         sidewalk_width=float(sidewalk_width), seed=float(rng.uniform(0, 1000)))
+
+
+def draw_wide_materials(S, sidewalk_width: float) -> BaseMaterials:
+    """Randomized scene materials (``irujax.sim.domain.WIDE``, groups rendering and lidar):
+    flat or textured ground, asphalt from fresh to concrete-light, bright or dark sidewalks
+    and verges for the LiDAR."""
+    rng = S.rng
+    flat = S.choice("asphalt_texture") == "flat"
+    a = S.uniform("asphalt_albedo")
+    tint = rng.uniform(0.94, 1.06, 3)
+    s = S.uniform("sidewalk_albedo")
+    stint = rng.uniform(0.9, 1.1, 3) * np.array([1.0, 0.97, 0.92])
+    kind = int(rng.choice(3, p=[0.5, 0.2, 0.3]))
+    if kind == 0:
+        verge = (rng.uniform(0.04, 0.1), rng.uniform(0.1, 0.2), rng.uniform(0.03, 0.07))
+    elif kind == 1:
+        g = rng.uniform(0.12, 0.25)
+        verge = (g * 1.1, g, g * 0.8)
+    else:
+        g = rng.uniform(0.25, 0.45)
+        verge = (g, g * 0.98, g * 0.95)
+    # 905 nm asphalt reflectivity tracks the tone (fresh 0.05-0.10, aged 0.10-0.20), as in
+    # the default draw, over the wider tone range
+    asphalt_rho = float(np.clip(0.07 + 0.8 * (a - 0.05) + rng.normal(0.0, 0.015), 0.05, 0.3))
+    return BaseMaterials(
+        asphalt=tuple(float(a * t) for t in tint), asphalt_rho=asphalt_rho,
+        asphalt_grain=0.0 if flat else float(rng.uniform(0.1, 0.5)),
+        asphalt_blotch=0.0 if flat else float(rng.uniform(0.0, 0.35)),
+        sidewalk=tuple(float(s * t) for t in stint), sidewalk_rho=S.uniform("sidewalk_rho"),
+        tile=float(rng.choice([0.3, 0.4, 0.5, 0.6])), tile_angle=float(rng.uniform(0, math.pi)),
+        verge=tuple(float(v) for v in verge), verge_rho=S.uniform("verge_rho"), verge_kind=kind,
+        sidewalk_width=float(sidewalk_width), seed=float(rng.uniform(0, 1000)), flat=flat)
 
 
 def build_tables(decals: list[L.Decal], road_polygon, materials: BaseMaterials) -> SurfaceTables:
@@ -326,7 +361,8 @@ def _base(x, y, footprint, t: SurfaceTables):
     blotch = texture.fbm(x, y, 9.0, 2, 37.0, footprint) - 0.5
     stones = texture.value_noise(x, y, 0.02, jnp.float32(5.0))
     fine_vis = jnp.clip(2.0 - 2.0 * footprint / 0.01, 0.0, 1.0)
-    stone = jnp.where(stones > 0.93, 0.6, 0.0) * fine_vis
+    k = 1.0 - m[19]  # texture on (1) or flat (0)
+    stone = jnp.where(stones > 0.93, 0.6 * k, 0.0) * fine_vis
     f_asph = 1.0 + m[4] * grain + 0.5 * m[4] * mottle + m[5] * 2.0 * blotch + stone
     gutter = jnp.where(sd < 0, jnp.clip(1.0 + sd / 0.5, 0.0, 1.0), 0.0)
     f_asph = f_asph * (1.0 - 0.35 * gutter)
@@ -339,17 +375,20 @@ def _base(x, y, footprint, t: SurfaceTables):
     joint = ((fu < 0.04) | (fv < 0.04)) & (footprint < 0.3 * m[10])
     tile_tone = texture.hash2(jnp.floor(u).astype(jnp.int32), jnp.floor(v).astype(jnp.int32),
                               jnp.int32(3)) - 0.5
-    f_side = (1.0 + 0.25 * tile_tone + 0.3 * grain) * jnp.where(joint, 0.6, 1.0) * (1.0 + 0.3 * blotch)
+    joint = joint & (m[19] < 0.5)
+    f_side = ((1.0 + 0.25 * k * tile_tone + 0.3 * k * grain) * jnp.where(joint, 0.6, 1.0)
+              * (1.0 + 0.3 * k * blotch))
     # verge: grass / dirt / plaza with coarse patchiness
     patch = texture.fbm(x, y, 3.0, 2, 53.0, footprint) - 0.5
-    f_verge = 1.0 + 0.6 * patch + 0.4 * grain
+    f_verge = 1.0 + 0.6 * k * patch + 0.4 * k * grain
     road = region == REGION_ROAD
     side = region == REGION_SIDEWALK
     chans = []
     for c in range(3):
         chans.append(jnp.clip(jnp.where(road, m[c] * f_asph, jnp.where(side, m[6 + c] * f_side,
                                                                          m[12 + c] * f_verge)), 0.0, 1.0))
-    rho = jnp.where(road, rho_asph, jnp.where(side, m[9] * (1 + 0.2 * tile_tone), m[15] * (1 + 0.3 * patch)))
+    rho = jnp.where(road, rho_asph, jnp.where(side, m[9] * (1 + 0.2 * k * tile_tone),
+                                              m[15] * (1 + 0.3 * k * patch)))
     del seed
     return chans, jnp.clip(rho, 0.01, 1.0), region.astype(jnp.int32)
 

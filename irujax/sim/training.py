@@ -3,16 +3,20 @@
 Every sample comes from a training scene (``irujax.sim.suite.training_seed``), never from a
 benchmark scene. Sample ``j`` of a call with ``seed`` uses scene ``training_seed(seed * 2**20 +
 j // views_per_scene)``: calls with different seeds never share scenes (``count`` < 2**20).
+Training scenes are drawn from the randomized distribution (``training_scene``:
+``SceneParams(randomize=True)``, ranges in ``irujax.sim.domain.WIDE`` and
+``docs/simulator.md``): rigs, junction shapes, markings, looks and LiDARs the default
+(benchmark) distribution never produces.
 
 - ``camera_samples``: rendered directly at ``supersample`` x the requested size, then reduced
   by box averaging (images) and by the majority rule for labels (a pixel gets the map class
   that covers at least half of its sub-pixels, else background). Several views per scene:
   each view redraws the camera (height, pose, intrinsics), lighting and camera style and
-  takes a traffic state 3 s apart, so views differ more than consecutive frames do.
-- ``bev_samples``: ``frames`` consecutive LiDAR frames of a scene whose beam table follows,
-  at random per scene, the paper's Table 5 density or the far sparser density measured on a
-  real DAIR-V2X-C scan (``irujax.sim.lidar.DENSITY_PROFILES``), so that a BEV network sees
-  both; the *ground* returns are
+  takes a traffic state 3 s apart, so views differ more than consecutive frames do (each
+  view redraws them from the randomized distribution).
+- ``bev_samples``: ``frames`` consecutive LiDAR frames of a randomized scene (its LiDAR's
+  beam table, fields of view, intensity curve and scale, drop-outs and noise drawn per
+  scene, ``irujax.sim.lidar.draw_wide_lidar``); the *ground* returns are
   gridded with ``irujax.bev.scatter_sum`` and turned into the BEV network input by
   ``irujax.bev.bev_image`` (channel 0 mean intensity in [0, 1], 0 where empty; channel 1
   occupancy); the label raster is the ground-truth paint of the three map classes, per cell
@@ -27,6 +31,15 @@ import numpy as np
 from irujax.types import GridSpec
 
 _PER_SEED = 2**20
+
+
+def training_scene(scene_seed: int, frames: int, image_size: tuple[int, int] = (64, 36)):
+    """The scene of training samples: ``make_scene(scene_seed, ...)`` from the randomized
+    distribution (``SceneParams(randomize=True)``)."""
+    from irujax.sim.scene import SceneParams, make_scene
+
+    return make_scene(scene_seed, frames=frames, image_size=image_size,
+                      params=SceneParams(randomize=True))
 
 
 def _scene_seed(seed: int, k: int) -> int:
@@ -82,7 +95,7 @@ def camera_samples(
       ``(images (count, h, w, 3) uint8 RGB, labels (count, h, w) uint8 MapClass ids)``.
     """
     from irujax.sim.render import Renderer
-    from irujax.sim.scene import make_scene, with_new_view
+    from irujax.sim.scene import with_new_view
 
     _check(count)
     w, h = int(size[0]), int(size[1])
@@ -96,7 +109,7 @@ def camera_samples(
     for j in range(count):
         k, v = divmod(j, views_per_scene)
         if v == 0:
-            scene = make_scene(_scene_seed(seed, k), frames=step * views_per_scene, image_size=(w * ss, h * ss))
+            scene = training_scene(_scene_seed(seed, k), step * views_per_scene, (w * ss, h * ss))
         view = with_new_view(scene, np.random.default_rng(np.random.SeedSequence([scene.seed, 5, v])))
         img, lab, _, _ = Renderer(view).camera_frame(v * step)
         images[j] = _reduce_image(img, ss)
@@ -153,7 +166,6 @@ def bev_samples(
 
     from irujax import bev
     from irujax.sim.render import Renderer
-    from irujax.sim.scene import SceneParams, make_scene
 
     _check(count)
     if frames < 1 or views_per_scene < 1:
@@ -164,10 +176,7 @@ def bev_samples(
     for j in range(count):
         k, v = divmod(j, views_per_scene)
         if v == 0:
-            sseed = _scene_seed(seed, k)
-            profile = "paper" if np.random.default_rng([sseed, 9]).random() < 0.5 else "dair_c"
-            scene = make_scene(sseed, frames=frames * views_per_scene, image_size=(64, 36),
-                               params=SceneParams(lidar_profile=profile))
+            scene = training_scene(_scene_seed(seed, k), frames * views_per_scene)
             renderer = Renderer(scene)
             label = bev_label_raster(scene, grid)
         s = jnp.zeros(grid.shape, jnp.float32)

@@ -23,6 +23,7 @@ def test_list(capsys):
     (["--out", "OUT", "--seed", "1", "--frames", "0"], "--frames"),
     (["--out", "OUT", "--seed", "-3"], "--seed"),
     (["--out", "OUT", "--seed", "1", "--busy", "2"], "--busy"),
+    (["--out", "OUT", "--scene", "cross-wide-4lane", "--randomize"], "--randomize"),
 ])
 def test_bad_arguments(tmp_path, capsys, argv, field):
     argv = [str(tmp_path / "o") if a == "OUT" else a for a in argv]

@@ -59,11 +59,9 @@ def test_bev_samples_match_np_add_at_reference():
     assert lab.shape == (1, 120, 120) and set(np.unique(lab)) <= {0, 1, 2, 3}
     # reference: the same scene's ground returns, gridded with np.add.at
     from irujax.sim.render import Renderer
-    from irujax.sim.scene import SceneParams, make_scene
 
-    sseed = training._scene_seed(0, 0)
-    profile = "paper" if np.random.default_rng([sseed, 9]).random() < 0.5 else "dair_c"
-    scene = make_scene(sseed, frames=2, image_size=(64, 36), params=SceneParams(lidar_profile=profile))
+    scene = training.training_scene(training._scene_seed(0, 0), 2)
+    assert scene.params.randomize and scene.domain  # training scenes are randomized
     r = Renderer(scene)
     s = np.zeros(grid.shape)
     n = np.zeros(grid.shape, int)
@@ -78,8 +76,14 @@ def test_bev_samples_match_np_add_at_reference():
     mean = np.where(n > 0, s / np.maximum(n, 1), 0.0)
     np.testing.assert_allclose(bev[0, ..., 0], np.clip(mean, 0, 1), atol=1e-5)
     np.testing.assert_array_equal(bev[0, ..., 1], (n > 0).astype(np.float32))
-    # labelled cells are brighter than unlabelled occupied cells (paint vs asphalt)
+    # labelled cells are brighter than unlabelled occupied road cells (paint vs asphalt; this
+    # randomized scene has worn, weakly retro-reflective paint, and bright kerbs and sidewalks)
+    import shapely
+
     occ = n > 0
-    assert bev[0, ..., 0][occ & (lab[0] > 0)].mean() > 1.5 * bev[0, ..., 0][occ & (lab[0] == 0)].mean()
+    X, Y = np.meshgrid(*grid.cell_centers(), indexing="ij")
+    road = shapely.contains_xy(scene.layout.road_polygon.buffer(-0.5), X, Y)
+    paint, asphalt = bev[0, ..., 0][occ & (lab[0] > 0)], bev[0, ..., 0][occ & (lab[0] == 0) & road]
+    assert paint.mean() > 1.1 * asphalt.mean()
     # label raster = area fraction >= 0.5 of the scene's paint at each cell
     np.testing.assert_array_equal(lab[0], training.bev_label_raster(scene, grid))
