@@ -105,7 +105,9 @@ WIDE: dict[str, Spec] = {
                             "optical axis below horizontal, capped so that the top image row "
                             "still reaches the ground 30 m out (an installer aims at the "
                             "junction)"),
-    "camera_yaw": Uniform(-12.0, 12.0, "deg", _R, "optical axis left of the LiDAR's x axis"),
+    "camera_yaw": Uniform(-6.0, 6.0, "deg", _R,
+                          "optical axis left of the LiDAR's x axis (which looks at the junction "
+                          "within ±8°)"),
     "camera_roll": Uniform(-3.0, 3.0, "deg", _R, "roll about the optical axis"),
     "lidar_mount": Choice(("below", "beside"), (0.6, 0.4), _R, "LiDAR position on the pole"),
     "lidar_below_drop": Uniform(0.2, 1.5, "m", _R, "below mount: LiDAR under the camera"),

@@ -8,8 +8,9 @@ Training scenes are drawn from the randomized distribution (``training_scene``:
 ``docs/simulator.md``): rigs, junction shapes, markings, looks and LiDARs the default
 (benchmark) distribution never produces.
 
-- ``camera_samples``: rendered directly at ``supersample`` x the requested size, then reduced
-  by box averaging (images) and by the majority rule for labels (a pixel gets the map class
+- ``camera_samples``: rendered directly at ``supersample`` x the requested size, JPEG-coded
+  at the view's drawn quality (60-95), then reduced by box averaging (images) and by the
+  majority rule for labels (a pixel gets the map class
   that covers at least half of its sub-pixels, else background). Several views per scene:
   each view redraws the camera (height, pose, intrinsics), lighting and camera style and
   takes a traffic state 3 s apart, so views differ more than consecutive frames do (each
@@ -53,6 +54,18 @@ def _scene_seed(seed: int, k: int) -> int:
 def _check(count: int) -> None:
     if not 0 <= count < _PER_SEED:
         raise ValueError(f"count must be in [0, {_PER_SEED}), got {count}")
+
+
+def jpeg_roundtrip(img: np.ndarray, quality: int) -> np.ndarray:
+    """``img`` (H, W, 3) uint8 after JPEG encoding at ``quality`` and decoding (Pillow, the
+    writer's settings: ``irujax.io.images.encode_jpeg``)."""
+    import io
+
+    from PIL import Image
+
+    from irujax.io.images import encode_jpeg
+
+    return np.asarray(Image.open(io.BytesIO(encode_jpeg(img, quality=quality))).convert("RGB"))
 
 
 def _reduce_label(lab: np.ndarray, ss: int) -> np.ndarray:
@@ -112,6 +125,7 @@ def camera_samples(
             scene = training_scene(_scene_seed(seed, k), step * views_per_scene, (w * ss, h * ss))
         view = with_new_view(scene, np.random.default_rng(np.random.SeedSequence([scene.seed, 5, v])))
         img, lab, _, _ = Renderer(view).camera_frame(v * step)
+        img = jpeg_roundtrip(img, view.style.jpeg_quality)  # as the camera writes it
         images[j] = _reduce_image(img, ss)
         labels[j] = _reduce_label(lab, ss)
     return images, labels

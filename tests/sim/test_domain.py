@@ -117,7 +117,7 @@ def test_rig_ranges(rigs):
         h = C[2] + 1.7
         assert 4.0 - EPS <= h <= 9.0 + EPS
         assert 5.0 - 1e-6 <= pitch <= 25.0 + 1e-6
-        assert abs(yaw) <= 12.0 + 1e-6 and abs(roll) <= 3.0 + 1e-6
+        assert abs(yaw) <= 6.0 + 1e-6 and abs(roll) <= 3.0 + 1e-6
         K = camera.K
         hfov = 2 * math.degrees(math.atan(960.0 / K[0, 0]))
         assert 30.0 - 1e-6 <= hfov <= 80.0 + 1e-6
@@ -536,6 +536,18 @@ def test_jpeg_quality_changes_the_file():
     assert lo != hi and len(lo) < len(hi)
     err = [np.abs(np.asarray(Image.open(io.BytesIO(b)), float) - img).mean() for b in (lo, hi)]
     assert err[0] > err[1]
+
+
+def test_camera_samples_see_the_jpeg_of_their_quality():
+    from irujax.sim.training import jpeg_roundtrip
+
+    rng = np.random.default_rng(0)
+    img = np.clip(rng.normal(120, 40, (64, 96, 3)), 0, 255).astype(np.uint8)
+    lo, hi = jpeg_roundtrip(img, 60), jpeg_roundtrip(img, 95)
+    assert lo.shape == img.shape and lo.dtype == np.uint8
+    decoded = np.asarray(Image.open(io.BytesIO(encode_jpeg(img, quality=95))))
+    np.testing.assert_array_equal(hi, decoded)
+    assert np.abs(lo.astype(int) - img).mean() > np.abs(hi.astype(int) - img).mean() > 0
 
 
 def _frame_mean(scene):
