@@ -60,11 +60,9 @@ def test_bev_samples_match_np_add_at_reference():
     # reference: the same scene's returns on the pipeline's RANSAC ground, gridded with np.add.at
     from irujax import ground
     from irujax.sim.render import Renderer
-    from irujax.sim.scene import SceneParams, make_scene
 
-    sseed = training._scene_seed(0, 0)
-    profile = "paper" if np.random.default_rng([sseed, 9]).random() < 0.5 else "dair_c"
-    scene = make_scene(sseed, frames=2, image_size=(64, 36), params=SceneParams(lidar_profile=profile))
+    scene = training.training_scene(training._scene_seed(0, 0), 2)
+    assert scene.params.randomize and scene.domain  # training scenes are randomized
     r = Renderer(scene)
     s = np.zeros(grid.shape)
     n = np.zeros(grid.shape, int)
@@ -89,3 +87,15 @@ def test_bev_samples_match_np_add_at_reference():
     np.testing.assert_array_equal(stats[0, ..., 1], n)
     np.testing.assert_allclose(stats[0, ..., 2], np.where(n > 0, sz / np.maximum(n, 1), 0.0),
                                atol=1e-4)
+    # labelled cells are brighter than unlabelled occupied road cells (paint vs asphalt; this
+    # randomized scene has worn, weakly retro-reflective paint, and bright kerbs and sidewalks)
+    import shapely
+
+    occ = n > 0
+    X, Y = np.meshgrid(*grid.cell_centers(), indexing="ij")
+    road = shapely.contains_xy(scene.layout.road_polygon.buffer(-0.5), X, Y)
+    mean_i = stats[0, ..., 0]
+    paint, asphalt = mean_i[occ & (lab[0] > 0)], mean_i[occ & (lab[0] == 0) & road]
+    assert paint.mean() > 1.1 * asphalt.mean()
+    # label raster = area fraction >= 0.5 of the scene's paint at each cell
+    np.testing.assert_array_equal(lab[0], training.bev_label_raster(scene, grid))
