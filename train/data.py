@@ -315,6 +315,9 @@ def _worker_init() -> None:
                                + " --xla_cpu_multi_thread_eigen=false").strip()
     if "jax" in sys.modules:  # imported with the main module: its platform is read already
         sys.modules["jax"].config.update("jax_platforms", "cpu")
+    from irujax.runtime import enable_compilation_cache
+
+    enable_compilation_cache()  # the simulator's programs compile once for all the workers
 
 
 def _generate_missing(cfg, missing: list[tuple[int, Path]], count: int,
