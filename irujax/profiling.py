@@ -1,7 +1,10 @@
 """Frame count vs time: per-stage timings of the mapping pipeline (the paper's Table 4).
 
 For each frame count F the first F frames of a sequence are mapped several times after a
-warm-up, and the median wall-clock seconds of each stage are reported:
+warm-up, and the median wall-clock seconds of each stage are reported. The frames are those
+of the LiDAR path of ``irujax map`` (``lidar_path_records``: every frame the modality can use
+that has a point cloud, with its image when paired, in time order); image-only frames, which
+``irujax map`` adds by inverse perspective mapping, are not profiled (a warning counts them).
 
 - ``read``: decoding JPEG + PCD into padded chunks on the host (worker threads);
 - ``camera_net``, ``ground``, ``projection+lookup``, ``gridding``: the per-chunk stages, each
@@ -36,10 +39,10 @@ import jax
 import numpy as np
 
 from irujax import bev, pipeline
-from irujax.mapping import Networks, SequenceMap, ground_truth
+from irujax.mapping import Networks, SequenceMap, ground_truth, usable_records
 from irujax.reader import ReadStats, iter_chunks
 from irujax.timing import block
-from irujax.types import NUM_CLASSES, Sequence
+from irujax.types import NUM_CLASSES, FrameRecord, Sequence
 
 log = logging.getLogger(__name__)
 
@@ -129,6 +132,12 @@ class ProfileRow:
     per_class_iou: dict[str, float | None]
 
 
+def lidar_path_records(seq: Sequence, modality: str) -> tuple[FrameRecord, ...]:
+    """The frames profiled: those ``modality`` can use (``mapping.usable_records``) that have
+    a point cloud, in time order."""
+    return tuple(r for r in usable_records(seq, modality) if r.pointcloud_path is not None)
+
+
 def profile_sequence(
     seq: Sequence,
     cfg: pipeline.PipelineConfig,
@@ -140,15 +149,21 @@ def profile_sequence(
     workers: int | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> list[ProfileRow]:
-    """Profiles mapping the first F frames of ``seq`` for each F in ``frame_counts``."""
+    """Profiles mapping the first F frames of ``lidar_path_records`` for each F in
+    ``frame_counts``."""
     from eval import metrics, reference_pipeline
 
+    usable = lidar_path_records(seq, cfg.modality)
+    image_only = len(usable_records(seq, cfg.modality)) - len(usable)
+    if image_only:
+        log.warning("%d image-only frame(s) not profiled (irujax map adds them by inverse "
+                    "perspective mapping)", image_only)
     rows = []
     size = nets.camera.input_size if cfg.uses_camera and nets.camera is not None else None
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for F in frame_counts:
-            records = seq.records[:F]
+            records = usable[:F]
             if len(records) < F:
                 log.warning("sequence has only %d frames; profiling %d", len(records), len(records))
             if progress:

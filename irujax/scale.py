@@ -249,12 +249,14 @@ def task_name(seq: Sequence) -> str:
 
 def plan(entries: list[DatasetEntry], *, tolerance_ms: float = 50.0,
          on_dataset: Callable[[DatasetEntry], None] | None = None,
-         ignore_distortion: bool = False,
+         ignore_distortion: bool = False, unpaired: str = "keep",
          ) -> tuple[list[SequenceTask], list[dict]]:  # fmt: skip
     """Opens every dataset and makes one task per sequence.
 
     A dataset whose calibration has a non-zero ``cam_D`` fails (as in ``irujax map``) unless
-    ``ignore_distortion``.
+    ``ignore_distortion``. ``unpaired``: what becomes of images and point clouds that no
+    partner paired with (``io.index_dataset``: ``"keep"`` them as one-sensor frames, or
+    ``"drop"`` them).
 
     Returns:
       ``(tasks, failures)``: the tasks in input order; failures are manifest records (status
@@ -272,7 +274,7 @@ def plan(entries: list[DatasetEntry], *, tolerance_ms: float = 50.0,
         label = entry.name or entry.path.name
         try:
             seqs = io.open_dataset(entry.path, tolerance_ms=tolerance_ms,
-                                   missing_sensor_files="skip",
+                                   missing_sensor_files="skip", unpaired=unpaired,
                                    distortion="ignore" if ignore_distortion else "error")
             if not seqs:
                 raise MissingDataError("no sequences found", path=entry.path,

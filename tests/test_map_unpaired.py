@@ -193,3 +193,46 @@ def test_cli_summary_counts_each_and_unpaired_drop_keeps_pairs_only(mixed, tmp_p
             keep["unpaired_images_used"]) == (6, 6, 1, 1)  # fmt: skip
     assert (drop["records"], drop["used"], drop["dropped"]["unpaired_left_out"]) == (4, 4, 2)
     assert capsys.readouterr().err == ""
+
+
+def test_profile_times_the_lidar_path_frames_and_counts_the_image_only_ones(mixed, nets, caplog):
+    from irujax import profiling
+
+    (seq,) = io.open_dataset(mixed)
+    cfg = _cfg()  # fusion: the 5 frames with a cloud (frame 2's unpaired cloud among them)
+    profiled = profiling.lidar_path_records(seq, cfg.modality)
+    assert [(r.frame_id, unpaired_sensor(r)) for r in profiled] == [
+        ("000000", None), ("000001", None), ("000002", "pointcloud"), ("000003", None),
+        ("000004", None)]
+    assert profiling.lidar_path_records(seq, "camera") == tuple(
+        r for r in profiled if r.image_path is not None)
+    with caplog.at_level("WARNING", logger="irujax.profiling"):
+        rows = profiling.profile_sequence(seq, cfg, nets, [5, 6], repeats=1, reference=False,
+                                          workers=2)  # fmt: skip
+    assert "1 image-only frame(s) not profiled" in caplog.text
+    assert "sequence has only 5 frames" in caplog.text  # 6 asked for, 5 on the LiDAR path
+    # irujax map of those 5 frames alone is the map the profile evaluates
+    from eval import metrics
+
+    smap = mapping.map_sequence(dataclasses.replace(seq, records=profiled), cfg, nets, workers=2)
+    assert mapping.summary(smap)["frames"]["pointclouds_used"] == 5
+    ev = metrics.evaluate([smap.result.vector_map], [mapping.ground_truth(smap)])
+    assert rows[0].miou == pytest.approx(ev["mean"]["mIoU"], abs=1e-6)
+    assert rows[1].frames == 5
+
+
+@pytest.mark.parametrize("unpaired,frames", [("keep", 6), ("drop", 4)])
+def test_map_many_and_profile_take_the_unpaired_policy_as_map_does(mixed, unpaired, frames):
+    import argparse
+
+    from irujax import scale
+    from irujax.commands import map as map_cmd
+    from irujax.commands import map_many, profile
+
+    (task,), failures = scale.plan([scale.DatasetEntry(mixed)], unpaired=unpaired)
+    assert not failures and len(task.sequence.records) == frames
+    for add in (map_cmd.add_arguments, map_many.add_arguments, profile.add_arguments):
+        p = argparse.ArgumentParser()
+        add(p)
+        args = p.parse_args([str(mixed), "--out", "o", "--unpaired", unpaired])
+        assert args.unpaired == unpaired

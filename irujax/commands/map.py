@@ -76,6 +76,11 @@ def add_pipeline_arguments(p: argparse.ArgumentParser, *, frames: bool = True) -
                    help="JAX device (default: JAX's default)")  # fmt: skip
     p.add_argument("--tolerance-ms", type=float, default=50.0,
                    help="image/point-cloud pairing tolerance (default 50 ms)")  # fmt: skip
+    p.add_argument("--unpaired", choices=("keep", "drop"), default="keep",
+                   help="images and point clouds with no partner within --tolerance-ms: "
+                        "keep them as one-sensor frames (default: a cloud feeds the LiDAR "
+                        "branch, an image the camera branch by inverse perspective "
+                        "mapping) or drop them")  # fmt: skip
     p.add_argument("--ignore-distortion", action="store_true",
                    help="map although cam_D is non-zero, taking the images as already "
                         "undistorted (default: refuse; irujax projects with cam_K "
@@ -90,11 +95,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("data_dir", type=Path, help="dataset root or infrastructure-side folder")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--sequence", default=None, help="map only this sequence id")
-    p.add_argument("--unpaired", choices=("keep", "drop"), default="keep",
-                   help="images and point clouds with no partner within --tolerance-ms: "
-                        "keep them as one-sensor frames (default: a cloud feeds the LiDAR "
-                        "branch, an image the camera branch by inverse perspective "
-                        "mapping) or drop them")  # fmt: skip
     add_pipeline_arguments(p)
     p.add_argument("--origin", default=None, metavar="LAT,LON",
                    help="WGS84 origin of the sensor frame: RFC 7946 GeoJSON and Lanelet2 OSM")  # fmt: skip

@@ -130,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
               leave=False) as bar:  # fmt: skip
         tasks, failures = scale.plan(entries, tolerance_ms=args.tolerance_ms,
                                      on_dataset=lambda _: bar.update(1),
-                                     ignore_distortion=args.ignore_distortion)  # fmt: skip
+                                     ignore_distortion=args.ignore_distortion,
+                                     unpaired=args.unpaired)  # fmt: skip
     # the output root may not be, hold or lie inside any input (a --force would delete it)
     from irujax.commands.map import check_output_outside_inputs, run_inputs
 

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("must be >= 1", field="--repeats")
     cfg = build_config(args)
     atomic.check_writable(args.out)  # before the dataset is read
-    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms,
+    root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms, args.unpaired,
                                 ignore_distortion=args.ignore_distortion)
     seq = seqs[0]
     check_output_outside_inputs(args.out, [root, args.data_dir], run_inputs(args, [seq]))
