@@ -143,6 +143,10 @@ class SegNetConfig:
     log_every: int = 10  # loss fetched to the host (progress bar, metrics.jsonl) every this many
     eval_batch_size: int = 0  # 0 = batch_size
     export_dtype: str = "float16"  # dtype of the exported model's stored weights
+    # fine-tuning: the weights of this exported network (a checkpoint directory, e.g. a run's
+    # model/, or "default" for the shipped network of `modality`) start the run instead of a
+    # random init; it must be this config's architecture, sizes and input. "" = random init
+    init_from: str = ""
     data: DataConfig = DataConfig()
     loss: LossConfig = LossConfig()
 

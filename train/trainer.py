@@ -41,7 +41,7 @@ from irujax import bev, models
 from irujax import config as cfglib
 from irujax.atomic import write_json, write_text
 from irujax.errors import ConfigError, OutputExistsError
-from irujax.models import normalize_camera
+from irujax.models import checkpoint, normalize_camera
 from irujax.types import CLASS_NAMES, NUM_CLASSES
 from train import augment, data, losses
 from train.config import SegNetConfig
@@ -85,6 +85,41 @@ def make_optimizer(cfg: SegNetConfig) -> optax.GradientTransformation:
 def make_model(cfg: SegNetConfig) -> nnx.Module:
     return models.build(cfg.model, in_channels=cfg.in_channels, num_classes=NUM_CLASSES,
                         rngs=nnx.Rngs(cfg.seed), **cfg.sizes)
+
+
+def initial_model(cfg: SegNetConfig) -> nnx.Module:
+    """The network a fresh run starts from: ``make_model``'s random init, or with
+    ``cfg.init_from`` the weights (float32) of that exported network.
+
+    Raises:
+      ConfigError: ``init_from`` is another architecture, size or input than ``cfg``'s.
+      MissingDataError / DataFormatError: it is not a readable checkpoint directory.
+    """
+    model = make_model(cfg)
+    if not cfg.init_from:
+        return model
+    branch = "camera" if cfg.modality == "camera" else "bev"
+    path = (checkpoint.default_path(branch) if cfg.init_from == "default"
+            else Path(cfg.init_from))
+    loaded, meta = models.load(path)
+    want = {"architecture": cfg.model, "modality": branch, "sizes": cfg.sizes}
+    have = {"architecture": meta.get("architecture"), "modality": meta.get("modality"),
+            "sizes": meta.get("sizes")}
+    if branch == "bev":  # networks from before the ring-contrast input have no bev_input
+        want["bev_input"], have["bev_input"] = cfg.bev_input, meta.get("bev_input") or "intensity"
+    for key, value in want.items():
+        if have[key] != value:
+            raise ConfigError(f"{path} is a network with {key} {have[key]!r}; this run needs "
+                              f"{value!r}", field="init_from")
+    state = nnx.to_pure_dict(nnx.state(loaded))
+    shapes = jax.tree.map(lambda a: (a.shape, a.dtype), nnx.to_pure_dict(nnx.state(model)))
+    if jax.tree.map(lambda a: (a.shape, a.dtype), state) != shapes:
+        raise ConfigError(f"{path}: its variables do not fit this run's network",
+                          field="init_from")
+    graphdef, target = nnx.split(model)
+    nnx.replace_by_pure_dict(target, state)
+    log.info("initialised from %s (step %s)", path, meta.get("step", "?"))
+    return nnx.merge(graphdef, target)
 
 
 # --------------------------------------------------------------------------------------------
@@ -348,7 +383,7 @@ def train_and_evaluate(
         start, wall_before = int(meta["step"]), float(meta["wall_time_s"])
         log.info("resumed at step %d", start)
     else:
-        model = make_model(cfg)
+        model = initial_model(cfg)
         opt = nnx.Optimizer(model, tx, wrt=nnx.Param)
         model_def, model_state = nnx.split(model)
         opt_def, opt_state = nnx.split(opt)

@@ -253,3 +253,42 @@ def test_bev_crops_are_windows_of_the_whole_grid_input():
     assert len(offsets) > 1  # each sample its own window
     with pytest.raises(ValueError, match="bev_train_crop"):
         dataclasses.replace(cfg.data, bev_train_crop=20)
+
+
+def test_init_from_starts_a_run_from_an_exported_network(tmp_path):
+    """``init_from``: the fresh run's first state is the exported network's (float32), not a
+    random init; a network of another architecture, size or input is refused naming the
+    field; the run then trains as any other."""
+    from irujax.errors import ConfigError
+
+    first = tiny_cfg("unet", "bev", export_dtype="float16", cache_dir=str(tmp_path / "c"))
+    trainer.train_and_evaluate(first, tmp_path / "a", command="test")
+    exported, _ = models.load(tmp_path / "a" / "model")
+    want = _leaves(nnx.to_pure_dict(nnx.state(exported)))
+    cfg = dataclasses.replace(first, init_from=str(tmp_path / "a" / "model"), seed=1)
+    got = _leaves(nnx.to_pure_dict(nnx.state(trainer.initial_model(cfg))))
+    assert all(np.array_equal(a, b) and a.dtype == np.float32 for a, b in zip(got, want, strict=True))
+    fresh = _leaves(nnx.to_pure_dict(nnx.state(trainer.make_model(cfg))))
+    assert not all(np.array_equal(a, b) for a, b in zip(fresh, want, strict=True))
+    for bad in (dataclasses.replace(cfg, unet=UNetSize(**{**dataclasses.asdict(cfg.unet),
+                                                         "base": cfg.unet.base * 2})),
+                dataclasses.replace(cfg, bev_input="intensity"),
+                dataclasses.replace(cfg, model="pidnet",
+                                    pidnet=tiny_cfg("pidnet", "bev").pidnet)):  # fmt: skip
+        with pytest.raises(ConfigError, match="init_from"):
+            trainer.initial_model(bad)
+    summary = trainer.train_and_evaluate(cfg, tmp_path / "b", command="test")
+    assert summary["finished"] and summary["step"] == 2
+    meta = json.loads((tmp_path / "b" / "model" / "meta.json").read_text())
+    assert meta["training"]["config"]["init_from"] == str(tmp_path / "a" / "model")
+
+
+def test_init_from_default_is_the_shipped_network_of_the_modality():
+    from train import segnet as segnet_cli
+
+    cfg = segnet_cli.load_config_file(REPO_ROOT / "train" / "configs" / "camera_default.py")
+    model = trainer.initial_model(dataclasses.replace(cfg, init_from="default"))
+    shipped, _ = models.load_default("camera")
+    assert all(np.array_equal(a, b) for a, b in zip(
+        _leaves(nnx.to_pure_dict(nnx.state(model))),
+        _leaves(nnx.to_pure_dict(nnx.state(shipped))), strict=True))
