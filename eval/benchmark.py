@@ -265,6 +265,9 @@ def markdown(res: dict) -> str:
         out = [f"# irujax benchmark\n\nCommand: `{res['command']}`  \nDevice: {res['device']}  \n"
                f"Sequences: {', '.join(res['sequences'])} ({res['frames_simulated']} frames each, "
                f"{res['image_size'][0]}x{res['image_size'][1]} images)  \nNetworks: {res['networks']}\n"]  # fmt: skip
+    if "models" in res:
+        out.append(f"Default pair replaced: camera {res['models']['camera']}, BEV "
+                   f"{res['models']['bev']}\n")
     out.append(f"## Table 1: mIoU per modality ({res['table1_frames']} frames)\n")
     out.append("| modality | mIoU | paper mIoU | IoU div / stop / ped | AP div / stop / ped | CD_pred div / stop / ped (m) | frames used (clouds / images on LiDAR ground / images by IPM; unpaired clouds / images) |")
     out.append("|---|---|---|---|---|---|---|")
@@ -280,7 +283,7 @@ def markdown(res: dict) -> str:
     out.append("|---|---|---|---|---|---|")
     for key, r in res["table2"].items():
         m, arch = key.split("/")
-        pp = P["table2"].get(m, {}).get(arch.removesuffix(" (shipped)"))
+        pp = P["table2"].get(m, {}).get(arch.removesuffix(" (shipped)").removesuffix(" (given)"))
         out.append(f"| {m} | {arch} | {_f(r['IoU']['ped_crossing'])} | {_f(r['IoU']['stop_line'])} | "
                    f"{_f(r['IoU']['lane_divider'])} | {' / '.join(_f(v) for v in pp) if pp else '-'} |")  # fmt: skip
     out.append(f"\n## Table 4: fusion mIoU and mapping time vs frames\n")
@@ -347,7 +350,7 @@ def plots(res: dict, out: Path) -> None:
 
 
 def tables(runner, nets, archs, *, table1_frames, table4_frames, pairs_only=None,
-           base=None) -> dict:  # fmt: skip
+           base=None, default_tag: str = "shipped") -> dict:  # fmt: skip
     """Tables 1, 2, 4, 5 and the ablations of one suite.
 
     Args:
@@ -359,6 +362,8 @@ def tables(runner, nets, archs, *, table1_frames, table4_frames, pairs_only=None
       pairs_only: a runner of the same sequences opened with their unpaired frames dropped,
         for the "pairs only" ablations (None: no such ablation).
       base: the config every run starts from (default ``PipelineConfig()``).
+      default_tag: how Table 2 marks the ``"default"`` pair: ``"shipped"``, or ``"given"``
+        when ``--camera-model`` / ``--bev-model`` replaced a shipped network.
     """
     from irujax.pipeline import CameraParams, PipelineConfig
 
@@ -375,7 +380,7 @@ def tables(runner, nets, archs, *, table1_frames, table4_frames, pairs_only=None
     shipped = shipped_names(nets["default"].camera.meta.get("architecture", "default"),
                             nets["default"].bev.meta.get("architecture", "default"))
     for m in ("camera", "lidar", "fusion"):
-        table2[f"{m}/{shipped[m]} (shipped)"] = table1[m]
+        table2[f"{m}/{shipped[m]} ({default_tag})"] = table1[m]
         for arch in archs:
             print(f"table 2: {m} {arch}", flush=True)
             ev, _, results = runner.run(dataclasses.replace(cfg, modality=m), arch)
@@ -449,6 +454,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--image-size", default=None, metavar="WxH")
     ap.add_argument("--checkpoints", type=Path, default=None,
                     help="directory with <arch>_camera / <arch>_bev checkpoints for Table 2")  # fmt: skip
+    ap.add_argument("--camera-model", default="default",
+                    help="camera checkpoint directory mapped as the default pair's camera "
+                         "network (default: the shipped one)")  # fmt: skip
+    ap.add_argument("--bev-model", default="default",
+                    help="BEV checkpoint directory mapped as the default pair's BEV network "
+                         "(default: the shipped one)")  # fmt: skip
     ap.add_argument("--no-simulate", action="store_true",
                     help="use the datasets in --data as they are (e.g. real SPD data)")  # fmt: skip
     ap.add_argument("--force", action="store_true", help="replace an existing --out")
@@ -499,7 +510,10 @@ def main(argv: list[str] | None = None) -> int:
             n_usable = [len(mapping.usable_records(s, "fusion")) for s in seqs]
             n_max = min(n_usable)
             base = PipelineConfig()
-            nets = {"default": mapping.load_networks(base)}
+            nets = {"default": mapping.Networks(
+                mapping.load_network(args.camera_model, "camera"),
+                mapping.load_network(args.bev_model, "bev"))}  # fmt: skip
+            given = (args.camera_model, args.bev_model) != ("default", "default")
             archs = []
             if args.checkpoints is not None:
                 for cam in sorted(args.checkpoints.glob("*_camera")):
@@ -531,8 +545,11 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 res["frames_simulated"] = n_max
                 res["image_size"] = [w, h]
+            if given:
+                res["models"] = {"camera": str(args.camera_model), "bev": str(args.bev_model)}
             res.update(tables(Runner(seqs, nets), nets, archs, table1_frames=f1,
-                              table4_frames=table4_frames, pairs_only=pairs_only))
+                              table4_frames=table4_frames, pairs_only=pairs_only,
+                              default_tag="given" if given else "shipped"))
             res["paper"] = PAPER
             res["seconds_total"] = time.perf_counter() - t0
             atomic.write_json(tmp / "benchmark.json", res)

@@ -223,3 +223,19 @@ def test_independent_suite_end_to_end(tmp_path, capsys):
     assert [r["frames"] for r in res["table4"]] == [1, 3]
     assert (out / "benchmark.md").read_text().startswith("# irujax benchmark: independent suite")
     assert (out / "benchmark.png").is_file()
+
+
+def test_given_networks_are_named_as_given_and_a_missing_one_is_one_line(tmp_path, capsys):
+    res = _res()
+    res["table2"] = {"fusion/pidnet (given)": _row(0.5)}
+    res["models"] = {"camera": "default", "bev": "runs/bev/model"}
+    md = benchmark.markdown(res)
+    assert "Default pair replaced: camera default, BEV runs/bev/model" in md
+    given = next(l for l in md.splitlines() if l.startswith("| fusion | pidnet (given) |"))
+    assert given.endswith("| 0.368 / 0.389 / 0.356 |")  # still beside the paper's row
+    root = _independent_root(tmp_path)
+    out = tmp_path / "out"
+    rc = benchmark.main(["--suite", "independent", "--root", str(root), "--out", str(out),
+                         "--bev-model", str(tmp_path / "nowhere")])  # fmt: skip
+    _one_line_error(capsys, rc, str(tmp_path / "nowhere"), "no such checkpoint directory")
+    assert not out.exists()
