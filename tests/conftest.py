@@ -2,6 +2,8 @@
 
 - JAX's persistent compilation cache and Warp's kernel cache live outside the checkout, so a
   second run (and CI's second process) skips most compiles.
+- The suite runs in two processes (pytest-xdist, whole files per process: module fixtures
+  are built once); ``-n 0`` runs it in this one.
 - Strict dtype promotion and rank promotion errors catch silent float64 and broadcasting bugs.
 - ``device``: every device-parametrised test runs on each JAX device present (CPU in CI; the
   GPU too when run on the lent accelerator).
@@ -22,6 +24,13 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DATA_DIR = Path(__file__).resolve().parent / "data"
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (pyproject's addopts): two test processes at most. Each holds a JAX
+    runtime of 1-2 GB that uses every core for its own work, and most of a test's time is
+    single-threaded compilation, so two overlap well on any machine; ``-n 0`` runs one."""
+    return min(2, os.cpu_count() or 1)
 
 
 def _devices():
