@@ -464,7 +464,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="use the datasets in --data as they are (e.g. real SPD data)")  # fmt: skip
     ap.add_argument("--force", action="store_true", help="replace an existing --out")
     args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s",
+                        force=True)
 
     from irujax import atomic, mapping, runtime
     from irujax.commands.simulate import parse_image_size

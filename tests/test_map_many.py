@@ -394,6 +394,7 @@ def ray_cluster(tmp_path_factory):
             os.environ[scale.CRASH_DIR_ENV] = old
 
 
+@pytest.mark.slow
 def test_ray_equals_map_survives_a_crash_and_resumes(ray_cluster, datasets, reference, tmp_path):
     import jax
 

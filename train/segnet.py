@@ -114,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     error, 130 interrupted)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s",
+                        force=True)
     for noisy in ("jax", "absl", "orbax", "flax", "etils"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
     try:

@@ -125,6 +125,7 @@ def test_reader_threads_and_padding_change_no_byte(sequence_and_nets, tmp_path):
         assert (tmp_path / "ref" / name).read_bytes() == (tmp_path / "pad" / name).read_bytes()
 
 
+@pytest.mark.slow
 def test_chunk_size_changes_only_float32_rounding(sequence_and_nets, tmp_path):
     seq, cfg, nets = sequence_and_nets
     runs = {b: _run(seq, cfg, nets, tmp_path / f"c{b}", chunk_size=b) for b in (1, 5, 16)}

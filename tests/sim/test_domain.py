@@ -555,6 +555,7 @@ def _frame_mean(scene):
     return float(rgb.mean())
 
 
+@pytest.mark.slow
 def test_night_is_darker():
     """The same randomized scene at night (lamps, capped exposure) is darker than by day."""
     base = make_scene(118, frames=1, image_size=(96, 54), params=WIDE)

@@ -153,6 +153,7 @@ _SHARDED = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_data_parallel_step_equals_single_device(tmp_path):
     """On 4 fake CPU devices the sharded step (batch split 4 ways, parameters replicated)
     matches the 1-device step to float tolerance (reductions are summed in another order)."""
@@ -283,6 +284,7 @@ def test_init_from_starts_a_run_from_an_exported_network(tmp_path):
     assert meta["training"]["config"]["init_from"] == str(tmp_path / "a" / "model")
 
 
+@pytest.mark.slow
 def test_init_from_default_is_the_shipped_network_of_the_modality():
     from train import segnet as segnet_cli
 
