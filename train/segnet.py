@@ -57,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget", type=float, metavar="SECONDS",
                    help="finish within this wall time: the step count is lowered to what fits "
                         "(measured after the data is loaded; the schedule follows it)")
+    p.add_argument("--export-now", action="store_true",
+                   help="with --resume: export the latest checkpoint's network as the run's "
+                        "model/ now, without training further (a run ended early)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--data-only", action="store_true",
                    help="generate the missing training and validation samples into the cache "
@@ -157,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
         summary = train_and_evaluate(cfg, args.workdir, resume=args.resume,
                                      stop_at=args.stop_at, time_limit_s=args.time_limit,
                                      time_budget_s=args.time_budget,
-                                     command=command, on_step=on_step, on_data=on_data)
+                                     command=command, on_step=on_step, on_data=on_data,
+                                     export_now=args.export_now)
         if bar is not None:
             bar.close()
     except IrujaxError as e:
@@ -167,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: interrupted (resume with --resume from the last checkpoint)",
               file=sys.stderr)
         return 130
-    if summary["finished"]:
+    if "model_dir" in summary:  # finished, or exported early (--export-now)
         miou = summary["val"]["miou"]
         shown = "n/a" if miou is None else f"{miou:.3f}"
         print(f"done: step {summary['step']}, validation mIoU {shown}, model in "

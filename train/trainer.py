@@ -40,7 +40,7 @@ from jax.sharding import PartitionSpec as P
 from irujax import bev, models
 from irujax import config as cfglib
 from irujax.atomic import write_json, write_text
-from irujax.errors import ConfigError, OutputExistsError
+from irujax.errors import ConfigError, MissingDataError, OutputExistsError
 from irujax.models import checkpoint, normalize_camera
 from irujax.types import CLASS_NAMES, NUM_CLASSES
 from train import augment, data, losses
@@ -311,6 +311,7 @@ def train_and_evaluate(
     on_step: Callable[[int, dict | None], None] | None = None,
     on_data: Callable[[str, int, int], None] | None = None,
     devices: list | None = None,
+    export_now: bool = False,
 ) -> dict[str, Any]:
     """Trains ``cfg`` in ``workdir`` (see the module docstring); returns a summary dict.
 
@@ -331,6 +332,9 @@ def train_and_evaluate(
         floats) come every ``cfg.log_every`` steps and on the last one.
       on_data: called ``on_data(split, scenes_done, scenes_total)`` while samples load.
       devices: devices of the data-parallel mesh (default: all of ``jax.devices()``).
+      export_now: with ``resume``: export the latest checkpoint's network as the run's
+        ``model/`` without training further (a run ended before ``cfg.steps``; its meta and
+        model card give the step and the planned steps).
 
     Returns:
       ``{"finished", "step", "val", "wall_time_s", "model_dir"}`` (``val`` and ``model_dir``
@@ -342,6 +346,9 @@ def train_and_evaluate(
     if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller set up
         enable_compilation_cache()
     workdir = Path(workdir)
+    if export_now and not resume:
+        raise ConfigError("exports the latest checkpoint of a run: give --resume too",
+                          field="--export-now")
     _check_workdir(cfg, workdir, resume)
     workdir.mkdir(parents=True, exist_ok=True)
     write_json(workdir / "config.json", cfglib.to_dict(cfg))
@@ -382,6 +389,9 @@ def train_and_evaluate(
                                                 steps.replicated)
         start, wall_before = int(meta["step"]), float(meta["wall_time_s"])
         log.info("resumed at step %d", start)
+    elif export_now:
+        raise MissingDataError("no checkpoint to export", path=workdir / "checkpoints",
+                               field="--export-now")
     else:
         model = initial_model(cfg)
         opt = nnx.Optimizer(model, tx, wrt=nnx.Param)
@@ -400,6 +410,8 @@ def train_and_evaluate(
                                                     "data_position": step, "seed": cfg.seed})
 
     end = cfg.steps if stop_at is None else min(cfg.steps, stop_at)
+    if export_now:
+        end = start
     step = start
     last_val = None
     for step in range(start + 1, end + 1):
@@ -428,7 +440,7 @@ def train_and_evaluate(
     mngr.close()
     summary: dict[str, Any] = {"finished": step >= cfg.steps, "step": step,
                                "wall_time_s": wall()}
-    if step < cfg.steps:
+    if step < cfg.steps and not export_now:
         log.info("stopped at step %d of %d; continue with --resume", step, cfg.steps)
         return summary
 
@@ -521,6 +533,7 @@ def _truncate_metrics(path: Path, step: int) -> None:
 
 def export_meta(cfg: SegNetConfig, *, step: int, wall_time_s: float, val: dict, devices,
                 command: str | None, n_train: int, data_time_s: float = 0.0) -> dict[str, Any]:
+    early = {"planned_steps": cfg.steps} if step < cfg.steps else {}  # --export-now
     return {
         "architecture": cfg.model,
         "sizes": cfg.sizes,
@@ -538,6 +551,7 @@ def export_meta(cfg: SegNetConfig, *, step: int, wall_time_s: float, val: dict, 
             "command": command,
             "seed": cfg.seed,
             "steps": step,
+            **early,
             "batch_size": cfg.batch_size,
             "train_samples": n_train,
             "device": describe_devices(devices),
@@ -561,6 +575,8 @@ def model_card(meta: dict[str, Any]) -> str:
         return "n/a" if v is None else f"{v:.3f}"
 
     rows = "\n".join(f"| {k} | {fmt(v)} |" for k, v in mt["iou"].items())
+    planned = (f" of {tr['planned_steps']} planned: exported early with --export-now, the "
+               "learning-rate schedule as planned up to there" if tr.get("planned_steps") else "")
     optimiser = (f"AdamW lr {c['lr']} (x{c['lr_decay']} at {c['lr_decay_at']} of training), "
                  f"betas ({c['b1']}, {c['b2']}), weight decay {c['weight_decay']}")
     wall = (f"{tr['wall_time_s']} s in all runs of the command; {tr.get('data_time_s', 0)} s "
@@ -597,7 +613,7 @@ Produced by irujax's own training command; no pretrained weights were used.
 |---|---|
 | command | `{tr['command'] or 'train.trainer.train_and_evaluate'}` |
 | seed | {tr['seed']} |
-| steps | {tr['steps']} (batch {tr['batch_size']}, {tr['train_samples']} training samples) |
+| steps | {tr['steps']}{planned} (batch {tr['batch_size']}, {tr['train_samples']} training samples) |
 | optimiser | {optimiser} |
 | device | {tr['device']} |
 | wall time | {wall} |

@@ -14,6 +14,7 @@ import pytest
 from flax import nnx
 
 from irujax import models
+from irujax.errors import ConfigError, MissingDataError
 from tests.conftest import REPO_ROOT
 from tests.train.conftest import tiny_cfg
 from train import data, segnet, trainer
@@ -188,6 +189,29 @@ def test_cli_refuses_to_overwrite_and_checks_resumed_config(tmp_path, capsys):
     assert "done: step 2" in capsys.readouterr().out
     assert segnet.main([*base[:-2], "--set", "nonsense=1"]) == 2
     assert "unknown config field" in capsys.readouterr().err
+
+
+def test_export_now_exports_the_latest_checkpoint_of_an_unfinished_run(tmp_path, capsys):
+    """--resume --export-now: the network of the latest checkpoint (step 2 of 4), exactly,
+    with the planned steps in its meta and model card; without --resume or a checkpoint it
+    is a one-line error."""
+    cfg = tiny_cfg("unet", "bev", steps=4, export_dtype="float32")
+    run = tmp_path / "run"
+    trainer.train_and_evaluate(cfg, run, stop_at=2)
+    assert not (run / "model").exists()
+    params, _, _ = _checkpoint_params(run, cfg)
+    summary = trainer.train_and_evaluate(cfg, run, resume=True, export_now=True)
+    assert summary["step"] == 2 and not summary["finished"] and "model_dir" in summary
+    loaded, meta = models.load(run / "model")
+    assert all(np.array_equal(a, b) for a, b in zip(
+        _leaves(nnx.to_pure_dict(nnx.state(loaded))), _leaves(params), strict=True))
+    assert (meta["training"]["steps"], meta["training"]["planned_steps"]) == (2, 4)
+    assert "2 of 4 planned: exported early" in (run / "model" / "MODEL_CARD.md").read_text()
+    assert _checkpoint_params(run, cfg)[2]["step"] == 2  # no step was trained
+    with pytest.raises(ConfigError, match="--resume"):
+        trainer.train_and_evaluate(cfg, tmp_path / "other", export_now=True)
+    with pytest.raises(MissingDataError, match="no checkpoint to export"):
+        trainer.train_and_evaluate(cfg, tmp_path / "empty", resume=True, export_now=True)
 
 
 def test_time_budget_too_small_is_a_clear_error(tmp_path):
