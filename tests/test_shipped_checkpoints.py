@@ -74,6 +74,8 @@ def test_default_config_describes_the_shipped_network(branch):
     ours = _flat(cfglib.to_dict(cfg))  # as the trainer writes config.json
     recorded = _flat(json.loads((default_path(branch) / "meta.json").read_text())
                      ["training"]["config"])
+    if branch == "bev":  # a network recorded before bev_input existed took the intensity image
+        recorded.setdefault("bev_input", "intensity")
     assert recorded["model"] == cfg.model
     differ = {k: (ours[k], recorded[k]) for k in ours.keys() & recorded.keys() - _RUN_KEYS
               if ours[k] != recorded[k]}

@@ -1,9 +1,12 @@
 """python -m train.segnet --config train/configs/bev_default.py --workdir runs/bev
 
 The BEV (LiDAR intensity image) network shipped as ``irujax/checkpoints/bev``: U-Net (base 8,
-depth 4, 0.49M parameters) on ``irujax.bev.bev_image`` of the default 600 x 600 grid (0.1 m
-cells), from 10 or 30 accumulated LiDAR frames (alternating by shard), 72 shards x 8 = 576
-maps of distinct training scenes (2 windows per scene). Cells without a LiDAR return are
+depth 4, 0.49M parameters) on ``irujax.bev.bev_image`` (``bev_input="intensity"``: mean
+intensity and occupancy) of the default 600 x 600 grid (0.1 m cells), from 10 or 30
+accumulated LiDAR frames (alternating by shard), 72 shards x 8 = 576 maps of distinct
+training scenes (2 windows per scene). The samples are now drawn from the randomized
+simulator, so rerunning this config gives a network of the same recipe on wider data; the
+scale-invariant input of issue 18 is ``bev_ring_contrast.py``. Cells without a LiDAR return are
 ignored by the loss and the validation mIoU (``data.bev_ignore_empty``): the pipeline takes
 the network's class only where there are returns, and a 30-frame roadside scan returns from
 only about a third of the grid's cells.
@@ -36,6 +39,7 @@ def get_config() -> SegNetConfig:
     return SegNetConfig(
         model="unet",
         modality="bev",
+        bev_input="intensity",  # the shipped network's input (bev_ring_contrast.py: the new one)
         steps=6000,
         batch_size=8,
         lr=1e-3,
