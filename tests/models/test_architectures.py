@@ -39,7 +39,8 @@ def test_unet_with_paper_widths_has_the_usual_parameter_count():
 
 
 @pytest.mark.parametrize("name", NAMES)
-@pytest.mark.parametrize("hw", [(33, 47), (16, 16), (7, 70)])
+@pytest.mark.parametrize("hw", [(33, 47), pytest.param((16, 16), marks=pytest.mark.slow),
+                                (7, 70)])
 def test_logits_at_input_resolution_equal_explicit_padding(tiny_forward, name, hw, rng):
     """Any size works: the logits have the input's size and equal the logits of the input
     zero-padded by hand to the network's multiple, cropped (the internal pad/crop is exact)."""

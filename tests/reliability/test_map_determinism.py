@@ -102,6 +102,7 @@ def _same_elements(a, b, *, atol: float) -> None:
         assert abs(ea.confidence - eb.confidence) <= 1e-6
 
 
+@pytest.mark.slow
 def test_reader_threads_and_padding_change_no_byte(sequence_and_nets, tmp_path):
     seq, cfg, nets = sequence_and_nets
     ref = _run(seq, cfg, nets, tmp_path / "ref", workers=4, chunk_size=4)
