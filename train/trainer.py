@@ -106,7 +106,8 @@ def initial_model(cfg: SegNetConfig) -> nnx.Module:
     have = {"architecture": meta.get("architecture"), "modality": meta.get("modality"),
             "sizes": meta.get("sizes")}
     if branch == "bev":  # networks from before the ring-contrast input have no bev_input
-        want["bev_input"], have["bev_input"] = cfg.bev_input, meta.get("bev_input") or "intensity"
+        want["bev_input"] = cfg.bev_input
+        have["bev_input"] = meta.get("bev_input") or "intensity"
     for key, value in want.items():
         if have[key] != value:
             raise ConfigError(f"{path} is a network with {key} {have[key]!r}; this run needs "
@@ -118,7 +119,8 @@ def initial_model(cfg: SegNetConfig) -> nnx.Module:
                           field="init_from")
     graphdef, target = nnx.split(model)
     nnx.replace_by_pure_dict(target, state)
-    log.info("initialised from %s (step %s)", path, meta.get("step", "?"))
+    log.info("initialised from %s (trained %s steps)", path,
+             meta.get("training", {}).get("steps", "?"))
     return nnx.merge(graphdef, target)
 
 
@@ -577,6 +579,10 @@ def model_card(meta: dict[str, Any]) -> str:
     rows = "\n".join(f"| {k} | {fmt(v)} |" for k, v in mt["iou"].items())
     planned = (f" of {tr['planned_steps']} planned: exported early with --export-now, the "
                "learning-rate schedule as planned up to there" if tr.get("planned_steps") else "")
+    origin = ("Produced by irujax's own training command; no pretrained weights were used."
+              if not c.get("init_from") else
+              f"Fine-tuned by irujax's own training command from `{c['init_from']}` (an irujax "
+              "network: `init_from`); no external pretrained weights were used.")
     optimiser = (f"AdamW lr {c['lr']} (x{c['lr_decay']} at {c['lr_decay_at']} of training), "
                  f"betas ({c['b1']}, {c['b2']}), weight decay {c['weight_decay']}")
     wall = (f"{tr['wall_time_s']} s in all runs of the command; {tr.get('data_time_s', 0)} s "
@@ -607,7 +613,7 @@ def model_card(meta: dict[str, Any]) -> str:
                      f"{d['samples_per_shard']} samples); NOT a usable road model.")
     return f"""# {meta['architecture']} — {meta['modality']} segmentation network (irujax)
 
-Produced by irujax's own training command; no pretrained weights were used.
+{origin}
 
 | | |
 |---|---|

@@ -292,7 +292,8 @@ def test_init_from_starts_a_run_from_an_exported_network(tmp_path):
     want = _leaves(nnx.to_pure_dict(nnx.state(exported)))
     cfg = dataclasses.replace(first, init_from=str(tmp_path / "a" / "model"), seed=1)
     got = _leaves(nnx.to_pure_dict(nnx.state(trainer.initial_model(cfg))))
-    assert all(np.array_equal(a, b) and a.dtype == np.float32 for a, b in zip(got, want, strict=True))
+    assert all(np.array_equal(a, b) and a.dtype == np.float32
+               for a, b in zip(got, want, strict=True))
     fresh = _leaves(nnx.to_pure_dict(nnx.state(trainer.make_model(cfg))))
     assert not all(np.array_equal(a, b) for a, b in zip(fresh, want, strict=True))
     for bad in (dataclasses.replace(cfg, unet=UNetSize(**{**dataclasses.asdict(cfg.unet),
@@ -306,6 +307,9 @@ def test_init_from_starts_a_run_from_an_exported_network(tmp_path):
     assert summary["finished"] and summary["step"] == 2
     meta = json.loads((tmp_path / "b" / "model" / "meta.json").read_text())
     assert meta["training"]["config"]["init_from"] == str(tmp_path / "a" / "model")
+    card = (tmp_path / "b" / "model" / "MODEL_CARD.md").read_text()
+    assert f"Fine-tuned by irujax's own training command from `{tmp_path / 'a' / 'model'}`" in card
+    assert "no pretrained weights" in (tmp_path / "a" / "model" / "MODEL_CARD.md").read_text()
 
 
 @pytest.mark.slow
