@@ -1,4 +1,4 @@
-"""Instance matching and average precision: the adopted rule and HDMapNet's code (METRICS.md §4-5).
+"""Instance matching and average precision: the adopted rule and HDMapNet's code.
 
 Adopted default (``match_by_confidence`` + ``ten_point_ap``):
 
@@ -72,7 +72,7 @@ def ten_point_ap(
     pred_index: np.ndarray,
     num_gt: int,
 ) -> float | None:
-    """Dataset-pooled 10-point interpolated AP (METRICS.md §4.3-4.4).
+    """Dataset-pooled 10-point interpolated AP.
 
     Args:
       confidence: (K,) confidences of every prediction of the class in the dataset.

@@ -1,4 +1,4 @@
-"""Exact float64 nearest-neighbour distances between raster pixel clouds (METRICS.md §1.5, §3).
+"""Exact float64 nearest-neighbour distances between raster pixel clouds.
 
 A mask becomes the point set ``{(row, col) * resolution}`` of its non-zero pixels. Distances
 are computed in pixel units with ``scipy.spatial.cKDTree`` (exact Euclidean distances of integer

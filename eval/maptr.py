@@ -1,4 +1,4 @@
-"""MapTR-style Chamfer AP on vectors (METRICS.md §6), as hustvl/MapTR @ a6872d8 computes it.
+"""MapTR-style Chamfer AP on vectors, as hustvl/MapTR @ a6872d8 computes it.
 
 Per class:
 

@@ -1,6 +1,6 @@
 """HD-map metrics of irujax: semantic IoU, Chamfer distance, instance AP, MapTR AP, distance bands.
 
-Implements ``METRICS.md`` (the adopted default mode and ``hdmapnet_compat``) on
+Implements the evaluation (the adopted default mode and ``hdmapnet_compat``) on
 ``irujax.types.VectorMap`` s in the sensor frame. One call does everything::
 
     from eval import metrics
@@ -17,7 +17,7 @@ Pipeline per sample (host-side NumPy / OpenCV / SciPy; rasterising is not differ
 3. Semantic IoU per class: intersections and unions summed over the dataset, then divided.
 4. Semantic CD per class: exact float64 nearest-pixel distances pooled over the dataset
    (``CD_pred`` pred->GT, the headline; ``CD_label``; ``CD``), with the 5 m cap and the
-   empty-set rules of METRICS.md §3.
+   empty-set rules (an empty side costs the cap).
 5. Instance AP (default): instances rasterised alone; TP iff bidirectional-mean CD < 1.0 m AND
    mask IoU > 0.1; confidence-descending matching to the best eligible unmatched GT; one
    dataset-pooled PR curve per class; 10-point AP (``eval.ap``). ``hdmapnet_compat`` replaces
@@ -65,7 +65,7 @@ MAPTR_THRESHOLDS: tuple[float, ...] = (0.5, 1.0, 1.5)
 """MapTR's Chamfer thresholds."""
 
 CLASS_KEYS: tuple[str, ...] = tuple(CLASS_NAMES[c] for c in METRIC_CLASSES)
-"""Result keys of the evaluated classes, METRICS.md order."""
+"""Result keys of the evaluated classes, in evaluation order."""
 
 
 def _num(v, name: str) -> float:
@@ -343,7 +343,7 @@ def evaluate(
             ok = band_raster >= 0
             band_inter[:, c] += np.bincount(band_raster[both & ok], minlength=num_bands)
             band_union[:, c] += np.bincount(band_raster[either & ok], minlength=num_bands)
-            # semantic CD (METRICS.md §3)
+            # semantic CD
             ca, cb = PixelCloud(np.flatnonzero(a), width), PixelCloud(np.flatnonzero(b), width)
             if len(ca) and not len(cb):
                 s_pg[c] += len(ca) * p.cd_cap

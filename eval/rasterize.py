@@ -1,13 +1,13 @@
 """The evaluation patch, clipping, HDMapNet-exact pixel mapping and OpenCV rasterisation.
 
-METRICS.md §1. Everything here runs on the host (NumPy, shapely, OpenCV): rasterising is not
+Everything here runs on the host (NumPy, shapely, OpenCV): rasterising is not
 differentiable, and ``cv2.polylines`` is what makes the rasters bit-identical to HDMapNet's.
 
 Conventions (the patch frame):
 
 - A ``Patch`` is a W x H metre rectangle centred at ``(center_x, center_y)`` of the sensor
   frame. Maps are shifted by ``-center`` first, so that the patch is
-  ``[-W/2, W/2] x [-H/2, H/2]`` (the frame METRICS.md's formulas are written in).
+  ``[-W/2, W/2] x [-H/2, H/2]`` (the frame the metrics are computed in).
 - The canvas has ``Cw = W / resolution`` columns (x) and ``Ch = H / resolution`` rows (y); both
   must be whole numbers. Row 0 is ``y = -H/2``, so a raster is upside-down against a north-up
   plot.
@@ -31,7 +31,7 @@ from shapely.geometry import LineString, Polygon, box
 from irujax.types import MAP_CLASSES, MapClass, VectorMap
 
 METRIC_CLASSES: tuple[MapClass, ...] = MAP_CLASSES
-"""The evaluated classes in METRICS.md order: metric index ``k`` is ``MAP_CLASSES[k]``."""
+"""The evaluated classes in evaluation order: metric index ``k`` is ``MAP_CLASSES[k]``."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,7 +174,7 @@ def closed_ring(xy: np.ndarray) -> np.ndarray:
 def clip_map(vmap: VectorMap, patch: Patch, *, with_areas: bool = False) -> list[ClippedElement]:
     """Shifts a sensor-frame map to the patch frame and clips every element to the patch.
 
-    Rules (METRICS.md §1.1-1.2): polylines with fewer than 2 vertices and polygons with fewer
+    Rules: polylines with fewer than 2 vertices and polygons with fewer
     than 3 distinct vertices are dropped; a polygon is its exterior ring, closed by repeating
     the first vertex when needed; vertices are not resampled. Elements lying wholly inside the
     closed patch keep their vertices exactly; others are intersected with the patch by shapely
@@ -284,7 +284,7 @@ def rasterize_instances(
 ) -> list[np.ndarray]:
     """Each element rasterised alone: its pixels as sorted flat indices (``row * Cw + col``).
 
-    METRICS.md §1.4: instance masks are drawn one element at a time, so overlapping elements
+    Instance masks are drawn one element at a time, so overlapping elements
     of one class keep all their pixels (HDMapNet's shared id raster would overwrite them).
     """
     scratch = np.zeros(shape, np.uint8)
@@ -323,7 +323,7 @@ def hdmapnet_id_rasters(
 ) -> tuple[np.ndarray, list[float], list[int]]:
     """HDMapNet's ``rasterize_map``: one uint8 id raster per class and the confidence list.
 
-    Elements are drawn class by class (METRICS.md order) in map order, into one uint8 mask per
+    Elements are drawn class by class (evaluation order) in map order, into one uint8 mask per
     class, with ``color = id``; ids start at 1 and run on across classes. Each clipped piece
     takes its own id (HDMapNet iterates a MultiLineString's parts, as with shapely 1.8), while
     the element's confidence is appended to the list only once, after the ``-1`` placeholder

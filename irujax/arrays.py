@@ -1,7 +1,7 @@
 """Input checks shared by the dense stages: arrays in, validated JAX arrays out.
 
 Stages accept NumPy or JAX arrays (``StageArray``) and return JAX arrays. Shapes and dtypes
-are checked in Python at trace time (STYLE.md 3.2), so a wrong input fails with its shape in
+are checked in Python at trace time, so a wrong input fails with its shape in
 the message instead of deep inside XLA.
 """
 

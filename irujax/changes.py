@@ -1,7 +1,7 @@
 """Element-level changes between two vector maps of one intersection (``irujax diff``).
 
 An operator re-maps an intersection and wants to know what was repainted. ``diff_maps(old,
-new)`` matches the elements of the two maps with the instance distance of METRICS.md §4 and
+new)`` matches the elements of the two maps with the instance distance of ``eval.metrics`` and
 reports four kinds of change:
 
 - ``moved``: an old and a new element of the same class were matched, but their
@@ -20,14 +20,14 @@ matter):
    (``eval.rasterize``), as the metrics do. Elements wholly outside the patch take no part;
    ``MapDiff.outside_patch`` lists them.
 2. Distances are the bidirectional mean ``CD = (mean_a d(a, B) + mean_b d(b, A)) / 2`` of the
-   instance pixel clouds drawn with ``distance_thickness`` (default 1 px). METRICS.md §3 shows
-   why not 5 px: the 7-px band's Chamfer reads a 0.57 m offset as 0.23 m, while 1-px lines
+   instance pixel clouds drawn with ``distance_thickness`` (default 1 px), not 5 px: the
+   7-px band's Chamfer reads a 0.57 m offset as 0.23 m, while 1-px lines
    read it as about 0.61 m, so ``threshold_m`` means metres of displacement. The IoU is that
    of the 5-px masks (``overlap_thickness``), as in the paper's TP rule.
 3. Same-class candidates are the pairs with ``CD < match_radius_m`` or ``IoU >
    iou_threshold``: near each other, or overlapping (a fragment of a long line has a large
    bidirectional CD, yet it is that line, reshaped). The IoU only widens the candidates: a
-   threshold above the band's reach (~0.86 m of lateral offset, METRICS.md §4.7) still
+   threshold above the band's reach (~0.86 m of lateral offset) still
    means what it says. The assignment takes as
    many candidate pairs as possible and, among those, the smallest total CD
    (``scipy.optimize.linear_sum_assignment``), so a crowd of similar dashes pairs one to one
@@ -262,7 +262,7 @@ def _assign(cost: np.ndarray, feasible: np.ndarray) -> list[tuple[int, int]]:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Instances:
-    """A map's elements in the patch, rasterised alone as the metrics do (METRICS.md §1.4).
+    """A map's elements in the patch, rasterised alone as the metrics do.
 
     Attributes:
       index: each instance's position in the map's elements (clip order = map order).

@@ -1,4 +1,4 @@
-"""The mapping pipeline: roadside frames -> vector map (DESIGN.md's data flow, in code).
+"""The mapping pipeline: roadside frames -> vector map.
 
 One chunk of B frames (points padded to a bucketed capacity + masks, images at one size)
 goes through one jitted program, ``chunk_update``::
@@ -661,7 +661,7 @@ def denoise_and_cluster(labels: CellLabels, *, capacity: int, cfg: PipelineConfi
     return LabelledPoints(points, keep, support, cluster_stage(points, keep, cfg=cfg))
 
 
-# module-level jitted entries (one per use case; STYLE.md 3.2)
+# module-level jitted entries (one per use case)
 chunk_update_jit = jax.jit(chunk_update, static_argnames=("cfg",))
 ipm_update_jit = jax.jit(ipm_update, static_argnames=("cfg",))
 finish_jit = jax.jit(finish, static_argnames=("cfg",))

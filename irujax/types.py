@@ -34,7 +34,8 @@ from jaxtyping import Array, Bool, Float, Int  # noqa: F401  (re-exported aliase
 
 
 class MapClass(enum.IntEnum):
-    """Semantic classes. 0 is background; the three map classes follow in METRICS.md order."""
+    """Semantic classes. 0 is background; the three map classes follow in the evaluation's
+    order (``eval.metrics``)."""
 
     BACKGROUND = 0
     LANE_DIVIDER = 1
@@ -53,7 +54,7 @@ MAP_CLASSES: tuple[MapClass, ...] = (
     MapClass.STOP_LINE,
     MapClass.PED_CROSSING,
 )
-"""The classes a map holds. METRICS.md numbers them from 0: metric index = class id - 1."""
+"""The classes a map holds. The evaluation numbers them from 0: metric index = class id - 1."""
 
 POLYLINE_CLASSES: tuple[MapClass, ...] = (MapClass.LANE_DIVIDER, MapClass.STOP_LINE)
 POLYGON_CLASSES: tuple[MapClass, ...] = (MapClass.PED_CROSSING,)
@@ -120,7 +121,7 @@ class Calibration:
         fx != fy on DAIR-like cameras (non-square pixels).
       image_size: (width, height) in pixels of the images this calibration belongs to.
       T_cam_lidar: (4, 4) virtual-LiDAR -> camera, exactly as given in the file. Its rotation
-        may be non-orthonormal (FORMATS.md quirk 1); use it as given for 3D -> 2D projection,
+        may be non-orthonormal; use it as given for 3D -> 2D projection,
         which is how the dataset's labels were made.
       T_cam_lidar_rigid: (4, 4) the same with its rotation orthonormalized (polar / SVD), for
         rigid operations (inverses, camera centre, BEV warps).

@@ -8,7 +8,7 @@ so huge or NaN coordinates never overflow an int) and its ``valid`` flag is set.
 Every kernel has the frame (batch) axis inside it: inputs ``(B, N)``, accumulators
 ``(B, nx, ny[, C])`` indexed ``[frame, i, j]``, launch ``(B, N)``. Under ``jax.vmap`` with the
 default ``vmap_method="broadcast_all"`` Warp folds the vmapped axis into this leading axis, so
-each frame's writes stay in its own slice (the vmap trap of STYLE.md 3.3 cannot occur). The
+each frame's writes stay in its own slice (no vmapped write lands in another frame's). The
 accumulators are ``in_out_argnames``: the caller passes zeros (or a running state) and uses the
 returned arrays.
 """

@@ -2,7 +2,7 @@
 
 Used by ``irujax.outliers`` (statistical outlier removal) and ``irujax.cluster`` (Euclidean
 clustering). Both are multi-kernel programs that build an acceleration structure, so they are
-exposed to JAX through ``wp.jax_callable`` (STYLE.md 3.3) with graph capture off
+exposed to JAX through ``wp.jax_callable`` with graph capture off
 (``JaxCallableGraphMode.NONE``: the grid build allocates and the growth loops read a counter back
 to the host) and ``vmap_method="sequential"`` (one cloud per call; a batch is a loop).
 

@@ -1,4 +1,4 @@
-"""Test-wide settings (STYLE.md 3.6).
+"""Test-wide settings.
 
 - JAX's persistent compilation cache and Warp's kernel cache live outside the checkout, so a
   second run (and CI's second process) skips most compiles.

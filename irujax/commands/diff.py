@@ -3,7 +3,7 @@
 OLD_MAP and NEW_MAP may each be any map irujax reads (recognised by content): our GeoJSON,
 MapTR / HDMapNet vector JSON, Lanelet2 OSM (with --origin-latlon) or a V2X-Seq map JSON (with
 --T-world-lidar, to move it into the sensor frame). Both are compared in the sensor frame on
-the patch given by --patch, with the instance distance of the metrics (METRICS.md §4): the
+the patch given by --patch, with the instance distance of the metrics: the
 bidirectional mean Chamfer distance of the elements' pixel clouds (1-px lines, so that it
 reads in metres of displacement) and the IoU of their 5-px masks.
 

@@ -1,4 +1,5 @@
-r"""Evaluate a predicted map against a ground-truth map (METRICS.md; paper "Evaluation Metrics").
+r"""Evaluate a predicted map against a ground-truth map (``eval.metrics``; the paper's
+"Evaluation Metrics").
 
 PRED and GT may each be any map irujax reads (recognised by content): our GeoJSON, MapTR /
 HDMapNet vector JSON, Lanelet2 OSM (with --origin-latlon) or a V2X-Seq map JSON. Both are

@@ -5,7 +5,7 @@ A map in the sensor frame is placed on the globe by two things the caller suppli
 - ``origin_latlon``: WGS84 latitude and longitude, degrees, of the map frame's origin (for a
   sensor-frame map: the LiDAR's position);
 - optionally ``T_world_lidar``: its (orthonormalized) rotation turns sensor axes into the SPD
-  world axes, which are east / north / up (FORMATS.md 5.3). Only the rotation is used; the
+  world axes, which are east / north / up. Only the rotation is used; the
   translation is what ``origin_latlon`` says. Without it, sensor x / y are taken as east /
   north, and the files say so.
 

@@ -9,7 +9,7 @@
      "results": {sample_token: [{"pts": [[x, y], ...], "pts_num": n, "type": t,
                                  "confidence_level": c, "irujax:...": ...}, ...]}}
 
-- **Type numbering** (METRICS.md 1.1, which adds the stop line to HDMapNet's classes):
+- **Type numbering** (HDMapNet's classes plus the stop line):
   ``0 lane_divider, 1 stop_line, 2 ped_crossing``, i.e. ``type = MapClass - 1``. HDMapNet's
   own nuScenes numbering (0 divider, 1 ped_crossing, 2 boundary) does not apply.
 - **Coordinates**: metres in the map's frame (``meta["irujax:frame"]``) minus
@@ -53,7 +53,7 @@ TYPE_NAMES = {str(int(c) - 1): CLASS_NAMES[c] for c in MAP_CLASSES}
 
 
 def maptr_type(cls: MapClass) -> int:
-    """The MapTR / METRICS.md type index of a map class (``MapClass - 1``).
+    """The MapTR / evaluation type index of a map class (``MapClass - 1``).
 
     >>> maptr_type(MapClass.PED_CROSSING)
     2

@@ -1,6 +1,6 @@
 """Reading and writing the on-disk data of V2X-Seq-SPD / DAIR-V2X infrastructure sides.
 
-FORMATS.md describes the formats; every reader is tolerant where the real data varies and
+Every reader is tolerant where the real data varies and
 raises a one-line ``IrujaxError`` (file + field) where it cannot go on.
 """
 

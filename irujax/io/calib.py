@@ -1,4 +1,4 @@
-"""Calibration JSON files of the DAIR-V2X / V2X-Seq infrastructure side (FORMATS.md §2).
+"""Calibration JSON files of the DAIR-V2X / V2X-Seq infrastructure side.
 
 - ``calib/camera_intrinsic/{id}.json``: ``cam_K`` (flat 9 or 3x3), ``cam_D`` (5, optional),
   ``width``/``height``, ``P`` (flat 12 or 3x4, optional).
@@ -25,7 +25,7 @@ Decisions:
   beyond ``MAX_ROTATION_ENTRY`` (2) and translations beyond ``MAX_TRANSLATION_M`` (1e8 m)
   are ``CalibrationError``s: such values are not calibrations, and products of them overflow.
 - ``virtuallidar_to_world``: the virtual-LiDAR frame has its x-y plane parallel to the ground
-  and z up (FORMATS.md §3.2), so a rotation whose (orthonormalized) z axis is more than
+  and z up, so a rotation whose (orthonormalized) z axis is more than
   ``MAX_WORLD_TILT_DEG`` (60°) from world up, or points down, is a ``CalibrationError``.
 - JSON files are read through ``irujax.io._files`` (regular files only, at most
   ``MAX_JSON_BYTES``); a document nested too deeply for the parser or holding an integer with

@@ -1,4 +1,4 @@
-"""Opening V2X-Seq-SPD, DAIR-V2X-C and DAIR-V2X-I infrastructure-side folders (FORMATS.md §1).
+"""Opening V2X-Seq-SPD, DAIR-V2X-C and DAIR-V2X-I infrastructure-side folders.
 
 ``open_dataset(path)`` accepts the dataset root (``V2X-Seq-SPD/``,
 ``cooperative-vehicle-infrastructure/``, the folder holding ``single-infrastructure-side/``) or
@@ -20,7 +20,7 @@ Rules:
   the dataset root. Every path must stay inside the dataset root after normalisation (``..``
   and absolute paths elsewhere are errors): the text of ``data_info.json`` never reaches
   outside the root. Symbolic links *in the file system* are followed, so relinked image
-  folders work (DAIR-V2X-C ships images as a separate archive folder, FORMATS.md §1.2); a
+  folders work (DAIR-V2X-C ships images as a separate archive folder); a
   referenced file that a link leads outside the root is read but reported in the sequence's
   warnings (never silently). Only regular files are read: a link to a device or a FIFO is an
   error, not an endless read.
@@ -86,7 +86,7 @@ LAYOUT_DAIR_I = "DAIR-V2X-I"
 
 SIDE_NAMES = ("infrastructure-side", "single-infrastructure-side")
 
-# canonical name -> accepted data_info keys, canonical first (FORMATS.md §1.5, §8.13)
+# canonical name -> accepted data_info keys, canonical first
 PATH_KEYS: dict[str, tuple[str, ...]] = {
     "image_path": ("image_path", "infrastructure_image_path"),
     "pointcloud_path": ("pointcloud_path", "infrastructure_pointcloud_path"),

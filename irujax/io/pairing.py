@@ -1,7 +1,7 @@
-"""Pairing camera images with LiDAR scans by nearest timestamp (DESIGN.md data flow).
+"""Pairing camera images with LiDAR scans by nearest timestamp.
 
 The camera (25 Hz) and the LiDAR (10 Hz) are not triggered together; a data_info entry lists
-one image and one scan whose times differ by up to ~100 ms (FORMATS.md §7). Pairing re-matches
+one image and one scan whose times differ by up to ~100 ms. Pairing re-matches
 them one-to-one by nearest time within a tolerance (default 50 ms), per sequence:
 
 1. every (image, scan) couple with ``|t_image - t_scan| <= tolerance`` is a candidate;

@@ -15,7 +15,7 @@ Reading (``read_pcd``):
 - Rows with a non-finite x, y, z or intensity are dropped and counted (``num_nan_dropped``).
 - Rows farther than ``max_range_m`` (default ``MAX_RANGE_M`` = 1 km) from the sensor origin
   are dropped and counted (``num_out_of_range_dropped``): the DAIR-V2X roadside LiDAR reaches
-  280 m and real scans end near 290 m (FORMATS.md §3.1, §4), so such a point is garbage
+  280 m and real scans end near 290 m, so such a point is garbage
   (uninitialised floats, ``1e30`` fill values, millimetres written as metres), not a return.
   ``max_range_m=None`` keeps every finite point (a cloud in world or map coordinates); even
   then, float64 coordinates beyond float32's range, which cannot be returned, are dropped and
@@ -37,7 +37,7 @@ Reading (``read_pcd``):
   ``MAX_VALUES_PER_POINT`` values (sum of COUNT). A header claiming 10^12 points is an error,
   not a 16 TB allocation.
 - ``_`` fields (PCL's padding) may repeat and are skipped.
-- Intensity scale (FORMATS.md §3.1): integer types (uint8 on the vehicle side) are divided by
+- Intensity scale: integer types (uint8 on the vehicle side) are divided by
   255 when their maximum is <= 255, else by 65535. Floats with maximum <= 1 are taken as already
   normalized (the real DAIR-V2X-C infrastructure scans store k/255 in [0, 1]); floats with
   maximum <= 255 are divided by 255 (0-255 data such as the sukoncon roadside scan), <= 65535

@@ -1,4 +1,4 @@
-"""``SpdWriter``: writes the V2X-Seq-SPD infrastructure-side layout exactly (FORMATS.md §1.3-1.5).
+"""``SpdWriter``: writes the V2X-Seq-SPD infrastructure-side layout exactly.
 
 ```
 <root>/
@@ -15,7 +15,7 @@
 ```
 
 ``data_info.json`` is a list (sorted by frame id) of dicts with every SPD key in the order of
-FORMATS.md §1.5: paths relative to the side folder, ``image_timestamp`` /
+The layout: paths relative to the side folder, ``image_timestamp`` /
 ``pointcloud_timestamp`` as 16-digit microsecond strings, ``valid_frames_splits`` (runs of
 consecutive frame ids of the sequence), ``num_frames`` an int, ``sequence_id``.
 

@@ -1,6 +1,6 @@
 """V2X-Seq vector-map JSON (SPD ``maps/<intersection_loc>.json``, TFD ``yizhuang_hdmap{N}.json``).
 
-Schema (FORMATS.md §5.1): top-level layers ``LANE``, ``STOPLINE``, ``CROSSWALK``, ``JUNCTION``,
+Schema: top-level layers ``LANE``, ``STOPLINE``, ``CROSSWALK``, ``JUNCTION``,
 each an object ``{element_id: {...}}``; every point is a string ``"(x, y)"``. Missing layers are
 fine (real subsets hold only ``LANE``).
 
@@ -75,7 +75,7 @@ log = logging.getLogger(__name__)
 
 LAYERS = ("LANE", "STOPLINE", "CROSSWALK", "JUNCTION")
 TFD_MINUS_SPD = (415837.234278, 4730400.970672)
-"""TFD map frame minus SPD world frame (user-measured, FORMATS.md §5.3)."""
+"""TFD map frame minus SPD world frame (user-measured)."""
 
 
 def parse_point(

@@ -6,7 +6,7 @@ outward unit vector ``u`` and its left normal ``n``; arm-local coordinates ``(s,
 ``c + s*u + v*n``. Traffic drives on the right (China), so on an arm the entry lanes (towards the
 centre) lie at ``v > 0`` and the exit lanes at ``v < 0``.
 
-Markings follow SIMULATOR.md §4 (GB 51038 / Beijing practice): dashed dividers 2 m / 4 m
+Markings follow GB 51038 / Beijing practice: dashed dividers 2 m / 4 m
 (sometimes 4/6 or 6/9), 10-15 cm wide, turning solid 30-50 m before the stop line; stop lines
 0.2-0.4 m wide, 1-3 m behind the crossing; zebra bars 0.40/0.45 m with 0.6-0.8 m gaps, 3-8 m
 long; double yellow centre lines (15 cm, 10-30 cm apart), painted or raised medians; turn arrows,

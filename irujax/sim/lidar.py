@@ -1,4 +1,4 @@
-"""Roadside LiDAR model: horizon-dense beam table, intensity, drop-outs, noise (SIMULATOR.md §2-3).
+"""Roadside LiDAR model: horizon-dense beam table, intensity, drop-outs, noise.
 
 **Beam table.** A static LiDAR at height ``h`` with elevation spacing ``dθ(d)`` and azimuth
 step ``dφ`` puts ``ρ(d) = h / ((h² + d²) · d · dθ · dφ)`` points per m² on flat ground at

@@ -188,7 +188,7 @@ _lidar_static = jax.jit(lidar_static)
 
 
 def lidar_returns(origin, d, t, kind, normal, rho_d, retro, label, key, p):
-    """Detection, range noise and calibrated intensity of hits (SIMULATOR.md §3.3-3.4)."""
+    """Detection, range noise and calibrated intensity of hits."""
     cos_a = jnp.clip(jnp.abs(jnp.sum(d * normal, -1)), 1e-3, 1.0)
     r = rho_d * cos_a + retro * cos_a**0.3
     finite = jnp.isfinite(t)

@@ -5,7 +5,7 @@ part, so e.g. the traffic does not change when the layout code draws one more nu
 the static device tables once (ground surface, street furniture) and runs the traffic
 simulation for the requested number of frames.
 
-Frames (SIMULATOR.md §1, FORMATS.md §3.2): the virtual-LiDAR frame, x forward into the
+Frames: the virtual-LiDAR frame, x forward into the
 intersection, y left, z up; the ground is at about z = -1.7 m (randomised ±0.12 m, with a slight
 slope and a crown across the main road); the physical LiDAR sits on the pole 5-7.5 m above the
 ground at (0, 0), the camera 0.2-1 m above it, pitched 8-16° down. The map lies mostly in

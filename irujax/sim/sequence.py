@@ -2,7 +2,7 @@
 
 ```
 <out>/
-  infrastructure-side/                     irujax.io.SpdWriter (FORMATS.md §1.3-1.5, exact)
+  infrastructure-side/                     irujax.io.SpdWriter (exact)
     image/{frame_id}.jpg  velodyne/{frame_id}.pcd  calib/...  label/camera|virtuallidar/...
     label/camera_seg/{frame_id}.png        per-pixel class ids (uint8 PNG, MapClass values:
                                            map-class paint only; occluders, distractor paint,

@@ -261,7 +261,7 @@ def draw_base_materials(rng: np.random.Generator, sidewalk_width: float) -> Base
         verge_rho = float(rng.uniform(0.25, 0.4))
     return BaseMaterials(
         asphalt=tuple(float(a * t) for t in tint),
-        # 905 nm: fresh asphalt 0.05-0.10, aged 0.10-0.20 (SIMULATOR.md §3.2), tracking the tone
+        # 905 nm: fresh asphalt 0.05-0.10, aged 0.10-0.20, tracking the tone
         asphalt_rho=float(np.clip(0.07 + 0.8 * (a - 0.05) + rng.normal(0.0, 0.015), 0.07, 0.22)),
         asphalt_grain=float(rng.uniform(0.15, 0.45)), asphalt_blotch=float(rng.uniform(0.05, 0.3)),
         sidewalk=tuple(float(s * t) for t in stint), sidewalk_rho=float(rng.uniform(0.25, 0.4)),

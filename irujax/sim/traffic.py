@@ -20,7 +20,7 @@ import numpy as np
 
 from irujax.sim.layout import PATTERN_GLASS, PATTERN_VEHICLE, Layout, Material, turn_target
 
-# (length, width, height) ranges and cabin layout per class (SIMULATOR.md §5.3)
+# (length, width, height) ranges and cabin layout per class
 VEHICLE_CLASSES = {
     "car": dict(l=(3.9, 4.9), w=(1.7, 1.9), h=(1.4, 1.55), p=0.5, cabin=True),
     "suv": dict(l=(4.5, 5.0), w=(1.8, 2.0), h=(1.65, 1.85), p=0.2, cabin=True),

@@ -84,7 +84,7 @@ def _cloud(mask):
 def reference_evaluate(
     preds, gts, *, center, W, H, res, T, cd_thr=1.0, iou_thr=0.1, one_way=False, cap=5.0
 ):
-    """Default-mode per-class iou, CD_pred, CD_label, CD, AP, num_tp (METRICS.md §2-4)."""
+    """Default-mode per-class iou, CD_pred, CD_label, CD, AP, num_tp."""
     acc = {c: dict(I=0, U=0, spg=0.0, npg=0, sgp=0.0, ngp=0, recs=[], ngt=0) for c in range(3)}
     for s, (pm, gm) in enumerate(zip(preds, gts, strict=True)):
         pi = _instances(pm, center, W, H, res, T)

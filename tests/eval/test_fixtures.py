@@ -1,4 +1,4 @@
-"""The metrics against the oracle fixtures (tests/data/metric_fixtures.json, METRICS.md §10).
+"""The metrics against the oracle fixtures (tests/data/metric_fixtures.json).
 
 - default mode vs ``own_reference_spec.adopted_default`` (and ``one_way_cd_variant``): exact to
   1e-6;

@@ -1,4 +1,4 @@
-"""Metric invariants and a brute-force reference on seeded random datasets (METRICS.md §10)."""
+"""Metric invariants and a brute-force reference on seeded random datasets."""
 
 import dataclasses
 import json

@@ -13,7 +13,7 @@ from tests.export.conftest import assert_same_elements, sample_map
 
 
 def _hdmapnet_style_read(obj, token):
-    """What HDMapNet's evaluator takes from a vector submission (METRICS.md 7).
+    """What HDMapNet's evaluator takes from a vector submission.
 
     A LineString of the first pts_num points per vector, grouped by type, confidence 1 if absent.
     """

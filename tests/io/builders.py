@@ -3,7 +3,7 @@
 - ``pcd_bytes``: a tiny independent PCD writer (struct packing for binary, python-lzf for
   binary_compressed, ``repr`` text for ascii) that can also lie in its header on purpose.
 - ``make_spd`` / ``make_dair_c`` / ``make_dair_i``: dataset folders whose ``data_info.json``
-  and calibration files are literal dicts with the key names of FORMATS.md, JPEGs from Pillow.
+  and calibration files are literal dicts with the key names of the SPD format, JPEGs from Pillow.
 """
 
 import io

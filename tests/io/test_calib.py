@@ -1,4 +1,4 @@
-"""Calibration JSON readers (FORMATS.md §2) on hand-written files."""
+"""Calibration JSON readers on hand-written files."""
 
 import numpy as np
 import pytest

@@ -225,6 +225,16 @@ def _dump(obj) -> str:
     return json.dumps(obj, allow_nan=True)
 
 
+def _write_json_case(path, doc, text_edit: bool, data):
+    """Writes ``doc`` as JSON to ``path``, its text mutated further when ``text_edit``;
+    returns ``path``."""
+    text = _dump(doc)
+    if text_edit:
+        text = data.draw(_text_mutation(text))
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    return path
+
+
 # -- helpers ---------------------------------------------------------------------------------
 
 
@@ -316,11 +326,7 @@ def _check_extrinsic(ext) -> None:
 @_fuzz(JSON_EXAMPLES, doc=st.one_of(json_values, shaped_like(INTRINSIC, _INTRINSIC_VALUES)),
        text_edit=st.booleans(), data=st.data())
 def test_intrinsics(scratch, doc, text_edit, data):
-    text = _dump(doc)
-    if text_edit:
-        text = data.draw(_text_mutation(text))
-    p = scratch / "intrinsic.json"
-    p.write_text(text, encoding="utf-8", errors="surrogatepass")
+    p = _write_json_case(scratch / "intrinsic.json", doc, text_edit, data)
     intr = _only_irujax_errors(read_intrinsics, p, notes=[])
     if intr is not None:
         _check_intrinsics(intr)
@@ -332,11 +338,7 @@ def test_intrinsics(scratch, doc, text_edit, data):
                      shaped_like({"transform": TO_CAMERA}, {"transform": json_values})),
        text_edit=st.booleans(), data=st.data())
 def test_extrinsics_and_calibration(scratch, doc, text_edit, data):
-    text = _dump(doc)
-    if text_edit:
-        text = data.draw(_text_mutation(text))
-    p = scratch / "extrinsic.json"
-    p.write_text(text, encoding="utf-8", errors="surrogatepass")
+    p = _write_json_case(scratch / "extrinsic.json", doc, text_edit, data)
     ext = _only_irujax_errors(read_extrinsic, p, notes=[])
     if ext is not None:
         _check_extrinsic(ext)
@@ -377,11 +379,7 @@ _T_WORLD = geometry.make_transform(np.array(TO_WORLD["rotation"]),
 
 @_fuzz(MAP_EXAMPLES, doc=map_docs, text_edit=st.booleans(), data=st.data())
 def test_map(scratch, doc, text_edit, data):
-    text = _dump(doc)
-    if text_edit:
-        text = data.draw(_text_mutation(text))
-    p = scratch / "map.json"
-    p.write_text(text, encoding="utf-8", errors="surrogatepass")
+    p = _write_json_case(scratch / "map.json", doc, text_edit, data)
     world = _only_irujax_errors(read_v2x_map, p)
     local = _only_irujax_errors(read_v2x_map, p, T_world_lidar=_T_WORLD, ground_z=-1.7)
     assert (world is None) == (local is None)
@@ -460,11 +458,7 @@ def mutated_geojson(draw) -> object:
 
 @_fuzz(MAP_EXAMPLES, doc=mutated_geojson(), text_edit=st.booleans(), data=st.data())
 def test_geojson(scratch, doc, text_edit, data):
-    text = _dump(doc)
-    if text_edit:
-        text = data.draw(_text_mutation(text))
-    p = scratch / "map.geojson"
-    p.write_text(text, encoding="utf-8", errors="surrogatepass")
+    p = _write_json_case(scratch / "map.geojson", doc, text_edit, data)
     for kw in ({}, {"T_world_lidar": _T_WORLD}):
         vmap = _only_irujax_errors(export.read_map, p, **kw)
         if vmap is not None:
@@ -499,11 +493,7 @@ def mutated_maptr(draw) -> object:
 
 @_fuzz(MAP_EXAMPLES, doc=mutated_maptr(), text_edit=st.booleans(), data=st.data())
 def test_maptr(scratch, doc, text_edit, data):
-    text = _dump(doc)
-    if text_edit:
-        text = data.draw(_text_mutation(text))
-    p = scratch / "map_maptr.json"
-    p.write_text(text, encoding="utf-8", errors="surrogatepass")
+    p = _write_json_case(scratch / "map_maptr.json", doc, text_edit, data)
     maps = _only_irujax_errors(export.read_maptr_json, p)
     for vmap in (maps or {}).values():
         _check_map(vmap)

@@ -215,7 +215,7 @@ def test_numeric_string_cam_K_is_the_same_calibration(tmp_path):
 
 
 K_DAIR = np.array([[2183.4, 0.0, 940.6], [0.0, 2329.3, 567.6], [0.0, 0.0, 1.0]])
-D_DAIR = np.array([-0.48, 0.50, -0.001, 0.0003, 0.0])  # FORMATS.md's example cam_D
+D_DAIR = np.array([-0.48, 0.50, -0.001, 0.0003, 0.0])  # a DAIR-V2X-style cam_D
 
 
 @pytest.mark.parametrize("D", [D_DAIR, [0.05, 0, 0, 0, 0], [0, 0, 0.002, -0.001, 0], [1e-9] * 5])

@@ -29,6 +29,7 @@ from irujax.sim import lidar as lm
 from irujax.sim import scene as sc_mod
 from irujax.sim import surface
 from irujax.sim.render import RAY_BUCKET, Renderer, burn_timestamp
+from tests.sim.test_sequence import gt_samples
 from irujax.sim.scene import SceneParams, make_scene, with_new_view
 from irujax.sim.sequence import LABEL_DIR, simulate_sequence
 from irujax.types import MapClass
@@ -689,28 +690,10 @@ def _painted(scene, cls, pts, margin=0.05):
     return keep
 
 
-def _gt_samples(scene, cls, step=0.15):
+def _gt_samples(scene, cls):
     """Painted points along the map elements of ``cls`` (crossings: the centre line of every
-    bar), sensor frame."""
-    out = []
-    for e in scene.gt_map.of_class(cls):
-        p = e.points
-        if cls == MapClass.PED_CROSSING:
-            ev = (p[3] - p[0]) / np.linalg.norm(p[3] - p[0])
-            period = e.attributes["bar_width"] + e.attributes["bar_gap"]
-            for k in range(e.attributes["bars"]):
-                off = (k * period + 0.5 * e.attributes["bar_width"]) * ev
-                a, b = p[0] + off, p[1] + off
-                n = max(2, int(np.linalg.norm(b[:2] - a[:2]) / step))
-                t = np.linspace(0.05, 0.95, n)[:, None]
-                out.append(a + t * (b - a))
-            continue
-        for a, b in zip(p[:-1], p[1:]):
-            t = np.linspace(0, 1, max(2, int(np.linalg.norm(b[:2] - a[:2]) / step)))[:, None]
-            out.append(a + t * (b - a))
-    if not out:
-        return np.zeros((0, 3))
-    q = np.concatenate(out)
+    bar), sensor frame, at any range."""
+    q = gt_samples(scene, cls, r_min=0.0, r_max=np.inf)
     return q[_painted(scene, cls, q)]
 
 

@@ -1,4 +1,4 @@
-"""Intersection layouts: marking dimensions (SIMULATOR.md §4), GT consistency with the paint."""
+"""Intersection layouts: marking dimensions, GT consistency with the paint."""
 
 import math
 

@@ -84,8 +84,8 @@ def test_label_images_hold_only_map_classes(written):
         assert set(np.unique(lab)) <= {0, 1, 2, 3}
 
 
-def _gt_samples(scene, cls, step=0.15, r_max=65.0):
-    """Points along GT lines in the sensor frame, 15 m to ``r_max``."""
+def gt_samples(scene, cls, step=0.15, r_min=15.0, r_max=65.0):
+    """Points along GT lines in the sensor frame, ``r_min`` to ``r_max`` from the pole."""
     out = []
     for e in scene.gt_map.of_class(cls):
         p = e.points
@@ -109,7 +109,7 @@ def _gt_samples(scene, cls, step=0.15, r_max=65.0):
         return np.zeros((0, 3))
     q = np.concatenate(out)
     r = np.hypot(q[:, 0], q[:, 1])
-    return q[(r > 15) & (r < r_max)]
+    return q[(r > r_min) & (r < r_max)]
 
 
 def _project(scene, pts):
@@ -129,7 +129,7 @@ def test_gt_lines_land_on_labelled_and_bright_paint(written):
     img = load_frame(seq.records[0]).image.astype(np.float64).mean(axis=2)
     hits = brighter = total = 0
     for cls in (MapClass.LANE_DIVIDER, MapClass.STOP_LINE, MapClass.PED_CROSSING):
-        pts = _gt_samples(scene, cls, r_max=90.0)
+        pts = gt_samples(scene, cls, r_max=90.0)
         uv, ok = _project(scene, pts)
         # labels mark paint covering half a pixel or more: at 320 px wide a 10-15 cm line is
         # wide enough out to ~40 m of camera depth
@@ -155,7 +155,7 @@ def test_gt_lines_land_on_high_intensity_returns(written):
     f = load_frame(open_dataset(root)[0].records[0])
     from scipy.spatial import cKDTree
 
-    lines = np.concatenate([_gt_samples(scene, c, step=0.05) for c in (MapClass.LANE_DIVIDER, MapClass.STOP_LINE)])
+    lines = np.concatenate([gt_samples(scene, c, step=0.05) for c in (MapClass.LANE_DIVIDER, MapClass.STOP_LINE)])
     tree = cKDTree(lines[:, :2])
     pts = f.points
     r = np.hypot(pts[:, 0], pts[:, 1])

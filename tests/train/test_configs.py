@@ -1,5 +1,5 @@
 """Every train/configs/*.py: get_config() is a valid SegNetConfig and the docstring opens with
-the command that runs it (STYLE.md 3.4)."""
+the command that runs it."""
 
 from pathlib import Path
 
