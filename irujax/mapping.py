@@ -414,11 +414,14 @@ def write_outputs(
     pictures: bool = True,
     evaluate: bool = True,
     notes: tuple[str, ...] | list[str] = (),
+    maptr_classes: str = "maptr",
 ) -> dict:
     """Writes every export, picture, the resolved config and the summary into ``out_dir``.
 
     Files (each states its frame): ``map.geojson`` (sensor frame in local metres, or RFC 7946
-    lon/lat with ``origin_latlon``), ``map_maptr.json`` (MapTR/HDMapNet vector JSON),
+    lon/lat with ``origin_latlon``), ``map_maptr.json`` (a MapTR results file on the grid as
+    ``pc_range``, classes ``maptr_classes``; ``gt_maptr.json``, its MapTR GTs file, when the
+    sequence has a ground-truth map),
     ``map_v2x.json`` (V2X-Seq map JSON, world frame; when the sequence has a world pose),
     ``map.osm`` (Lanelet2; with ``origin_latlon`` and the ``lanelet2`` extra installed),
     ``bev.png``, ``camera.png``, ``config.json``, ``summary.json`` and, when the sequence has a
@@ -434,9 +437,11 @@ def write_outputs(
     export.write_geojson(out_dir / "map.geojson", vmap, origin_latlon=origin_latlon,
                          T_world_lidar=T_world if origin_latlon is not None else None)  # fmt: skip
     written.append("map.geojson")
-    export.write_maptr_json(out_dir / "map_maptr.json", vmap,
-                            sample_token=smap.sequence.sequence_id or "0",
-                            patch_center=smap.config.grid.center)  # fmt: skip
+    grid = smap.config.grid
+    maptr_kw = dict(sample_token=smap.sequence.sequence_id or "0", patch_center=grid.center,
+                    patch_size=(grid.x_max - grid.x_min, grid.y_max - grid.y_min),
+                    classes=maptr_classes)  # fmt: skip
+    export.write_maptr_json(out_dir / "map_maptr.json", vmap, **maptr_kw)
     written.append("map_maptr.json")
     if T_world is not None:
         io.write_v2x_map(out_dir / "map_v2x.json",
@@ -450,6 +455,9 @@ def write_outputs(
         except IrujaxError as e:
             log.warning("Lanelet2 export skipped: %s", e)
     gt = ground_truth(smap) if evaluate else None
+    if gt is not None:
+        export.write_maptr_gts(out_dir / "gt_maptr.json", gt, **maptr_kw)
+        written.append("gt_maptr.json")
     evaluation = None
     if gt is not None:
         from eval import metrics

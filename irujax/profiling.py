@@ -112,7 +112,9 @@ def staged_run(chunks, cfg: pipeline.PipelineConfig, nets: Networks, *, out_dir:
     secs["vectorization"] = time.perf_counter() - t
     t = time.perf_counter()
     export.write_geojson(out_dir / "map.geojson", vmap)
-    export.write_maptr_json(out_dir / "map_maptr.json", vmap, patch_center=cfg.grid.center)
+    g = cfg.grid
+    export.write_maptr_json(out_dir / "map_maptr.json", vmap, patch_center=g.center,
+                            patch_size=(g.x_max - g.x_min, g.y_max - g.y_min))  # fmt: skip
     secs["export"] = time.perf_counter() - t
     return secs, vmap, class_maps, None if lidar is None else np.asarray(lidar)
 

@@ -313,7 +313,8 @@ def test_cli_diff(tmp_path, capsys):
 
     old, new = tmp_path / "old.geojson", tmp_path / "new_maptr.json"
     write_geojson(old, intersection())
-    write_maptr_json(new, edited(), sample_token="0", patch_center=(40.0, 0.0))
+    write_maptr_json(new, edited(), sample_token="0", patch_center=(40.0, 0.0), classes="irujax",
+                     num_points=None)
     assert main(["diff", str(old), str(new), "--out", str(tmp_path / "d")]) == 0
     out = capsys.readouterr().out
     assert out.startswith("1 added, 1 removed, 2 moved, 2 changed_class (8 unchanged)")

@@ -99,6 +99,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--origin", default=None, metavar="LAT,LON",
                    help="WGS84 origin of the sensor frame: RFC 7946 GeoJSON and Lanelet2 OSM")  # fmt: skip
     p.add_argument("--no-pictures", action="store_true", help="skip the PNG pictures")
+    p.add_argument("--maptr-classes", choices=("maptr", "irujax"), default="maptr",
+                   help="classes of map_maptr.json: MapTR's divider/ped_crossing/boundary "
+                   "(stop lines dropped; default) or those plus stop_line as class 3")  # fmt: skip
     p.add_argument("--force", action="store_true", help="replace an existing output directory")
 
 
@@ -294,7 +297,8 @@ def run(args: argparse.Namespace) -> int:
 
                 smap = mapping.map_sequence(seq, cfg, nets, on_frames=progress)
             summ = mapping.write_outputs(target, smap, origin_latlon=origin,
-                                         pictures=not args.no_pictures, notes=notes)  # fmt: skip
+                                         pictures=not args.no_pictures, notes=notes,
+                                         maptr_classes=args.maptr_classes)  # fmt: skip
             if not args.quiet:
                 print(mapping.format_summary(summ))
     if not args.quiet:

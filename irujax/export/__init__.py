@@ -4,7 +4,8 @@ Every file states its coordinate frame. All writes are atomic (``irujax.atomic``
 map JSON lives in ``irujax.io`` (``write_v2x_map`` / ``read_v2x_map``); ``read_map`` reads it too.
 
 - ``write_geojson(path, vmap, *, origin_latlon=None, T_world_lidar=None)`` / ``read_geojson``
-- ``write_maptr_json(path, maps, ...)`` / ``read_maptr_json(path) -> {token: VectorMap}``
+- ``write_maptr_json(path, maps, ...)`` (MapTR results), ``write_maptr_gts`` (MapTR GTs) /
+  ``read_maptr_json(path) -> {token: VectorMap}`` (either, or an HDMapNet submission)
 - ``write_lanelet2_osm(path, vmap, *, origin_latlon, T_world_lidar=None)`` /
   ``read_lanelet2_osm`` (optional extra ``lanelet2``)
 - ``read_map(path, *, T_world_lidar=None)``: any of the above, recognised by content
@@ -13,7 +14,13 @@ map JSON lives in ``irujax.io`` (``write_v2x_map`` / ``read_v2x_map``); ``read_m
 """
 
 from irujax.export.geojson import read_geojson, write_geojson
-from irujax.export.maptr import TYPE_NAMES, read_maptr_json, write_maptr_json
+from irujax.export.maptr import (
+    CLASS_SETS,
+    MAPTR_CLASSES,
+    read_maptr_json,
+    write_maptr_gts,
+    write_maptr_json,
+)
 from irujax.export.osm import read_lanelet2_osm, write_lanelet2_osm
 from irujax.export.read import read_map, sniff_format
 
@@ -29,7 +36,8 @@ def __getattr__(name):
 
 
 __all__ = [
-    "TYPE_NAMES",
+    "CLASS_SETS",
+    "MAPTR_CLASSES",
     "read_geojson",
     "read_lanelet2_osm",
     "read_map",
@@ -37,6 +45,7 @@ __all__ = [
     "sniff_format",
     "write_geojson",
     "write_lanelet2_osm",
+    "write_maptr_gts",
     "write_maptr_json",
     *_PICTURES,
 ]

@@ -53,13 +53,13 @@ def _kind(obj, path: Path) -> str:
     if isinstance(obj, dict):
         if obj.get("type") in ("FeatureCollection", "Feature"):
             return "geojson"
-        if "results" in obj:
+        if "results" in obj or "GTs" in obj:
             return "maptr"
         if any(k in obj for k in V2X_LAYERS):
             return "v2x"
         keys = ", ".join(sorted(map(str, obj))[:6]) or "none"
         raise DataFormatError(
-            f"not a map: expected a GeoJSON FeatureCollection, a MapTR 'results' object or "
+            f"not a map: expected a GeoJSON FeatureCollection, a MapTR 'results' / 'GTs' file or "
             f"V2X-Seq layers {'/'.join(V2X_LAYERS)}; top-level keys: {keys}",
             path=path,
             field="type",

@@ -116,7 +116,7 @@ def test_world_frame_gt_with_sequence_dir(tmp_path, capsys):
 def test_foreign_patch_centred_maptr_submission(tmp_path, capsys):
     """An HDMapNet-style vector submission (patch-centred, no irujax members) vs our GT."""
     f = _fixture("no_stop_lines")
-    types = {"lane_divider": 0, "stop_line": 1, "ped_crossing": 2}
+    types = {"lane_divider": 0, "ped_crossing": 1}  # HDMapNet's numbering (2: boundary)
     sub = {
         "meta": {"vector": True},
         "results": {
@@ -144,8 +144,9 @@ def test_multi_sample_maptr_files_pair_by_token(tmp_path, capsys):
     names = ("identity", "extra_false")
     preds = {n: _maps(n)[0] for n in names}
     gts = {n: _maps(n)[1] for n in names}
-    export.write_maptr_json(tmp_path / "p.json", preds)
-    export.write_maptr_json(tmp_path / "g.json", dict(reversed(list(gts.items()))))
+    lossless = {"classes": "irujax", "num_points": None}
+    export.write_maptr_json(tmp_path / "p.json", preds, **lossless)
+    export.write_maptr_gts(tmp_path / "g.json", dict(reversed(list(gts.items()))), **lossless)
     out = tmp_path / "r.json"
     rc, _, err = _run(
         capsys, tmp_path / "p.json", tmp_path / "g.json", "--mode", "hdmapnet_compat", "--out", out

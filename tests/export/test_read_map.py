@@ -19,7 +19,7 @@ from tests.export.conftest import ORIGIN, T_world_lidar, assert_same_elements
 
 def test_sniffs_by_content_not_name(tmp_path, vmap):
     a = write_geojson(tmp_path / "a.json", vmap)
-    b = write_maptr_json(tmp_path / "b.geojson", vmap)
+    b = write_maptr_json(tmp_path / "b.geojson", vmap, classes="irujax", num_points=None)
     c = write_lanelet2_osm(tmp_path / "c.txt", vmap, origin_latlon=ORIGIN)
     assert [sniff_format(p) for p in (a, b, c)] == ["geojson", "maptr", "lanelet2_osm"]
     assert_same_elements(vmap, read_map(a))

@@ -470,7 +470,7 @@ def mutated_maptr(draw) -> object:
     if draw(st.integers(0, 9)) == 0:
         return draw(json_values)
     doc = json.loads(json.dumps(MAPTR_SEED))
-    vectors = doc["results"]["t0"]
+    vectors = doc["results"][0]["vectors"]
     for _ in range(draw(st.integers(1, 4))):
         op = draw(st.sampled_from(["pts", "key", "vector", "meta", "results"]))
         v = vectors[draw(st.integers(0, len(vectors) - 1))] if vectors else None
@@ -487,7 +487,8 @@ def mutated_maptr(draw) -> object:
             doc["meta"][draw(st.sampled_from(["irujax:frame", "irujax:patch_center"]))] = \
                 draw(st.one_of(json_values, st.lists(_coordinate, max_size=3)))
         else:
-            doc["results"][draw(st.text(max_size=4))] = draw(json_values)
+            doc["results"].append({"sample_token": draw(st.text(max_size=4)),
+                                   "vectors": draw(json_values)})
     return doc
 
 

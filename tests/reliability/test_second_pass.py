@@ -291,7 +291,8 @@ def test_odd_features_get_a_note_naming_them(fmt, tmp_path, capsys):
         export.write_geojson(path, VectorMap(elements + (far,), frame=FRAME_LIDAR))
     elif fmt == "maptr":
         export.write_maptr_json(path, VectorMap(elements + (far,), frame=FRAME_LIDAR),
-                                sample_token="t", patch_center=(0.0, 0.0))
+                                sample_token="t", patch_center=(0.0, 0.0), patch_size=(4e9, 4e9),
+                                num_points=None, classes="irujax")
     else:  # Lanelet2 itself refuses a self-intersecting area: one line, not a traceback
         export.write_lanelet2_osm(path, VectorMap(elements, frame=FRAME_LIDAR),
                                   origin_latlon=(39.79, 116.49))
