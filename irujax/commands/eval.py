@@ -137,8 +137,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "matters for a tilted sensor)",
     )
     parser.add_argument(
-        "--origin-latlon", metavar="LAT,LON", help="origin a Lanelet2 OSM map was written with"
+        "--origin-latlon",
+        metavar="LAT,LON",
+        help="WGS84 origin of the sensor frame: for a lon/lat GeoJSON from another tool, or a "
+        "Lanelet2 OSM map that does not record it (irujax's do)",
     )
+    for which in ("pred", "gt"):
+        parser.add_argument(
+            f"--{which}-frame",
+            choices=("virtual_lidar", "world", "wgs84"),
+            default=None,
+            help=f"what {which.upper()}'s GeoJSON coordinates are, for a file that does not "
+            "say it the irujax way (sensor metres, SPD world metres, or lon/lat)",
+        )
     parser.add_argument(
         "--out",
         metavar="FILE",
@@ -198,6 +209,15 @@ def _to_sensor_frame(vmap, path: str, center: tuple[float, float], has_pose: boo
         return VectorMap(
             vmap.transformed(T, FRAME_LIDAR).elements, frame=FRAME_LIDAR, meta=dict(vmap.meta)
         )
+    if vmap.frame == "wgs84":
+        raise DataFormatError(
+            "the map is taken as WGS84 lon/lat (a GeoJSON naming no frame is RFC 7946); if its "
+            "coordinates are metres say which with --pred-frame/--gt-frame virtual_lidar|world, "
+            "else pass --origin-latlon LAT,LON (the sensor's position; with --T-world-lidar or "
+            "--sequence for its heading) to place it in the sensor frame",
+            path=path,
+            field="frame",
+        )
     if vmap.frame == FRAME_WORLD and not has_pose:
         raise DataFormatError(
             "the map is in the world frame; pass --T-world-lidar FILE or --sequence DIR to move it "
@@ -239,8 +259,8 @@ def _read_pairs(args: argparse.Namespace, T, center):
                 for tok in sorted(gts)
             ]
     out = []
-    for path in (args.pred, args.gt):
-        kw = {"T_world_lidar": T, "origin_latlon": origin}
+    for path, frame in ((args.pred, args.pred_frame), (args.gt, args.gt_frame)):
+        kw = {"T_world_lidar": T, "origin_latlon": origin, "frame": frame}
         if sniff_format(path) == "v2x" and T is not None:
             from irujax.io import read_v2x_map
 
@@ -249,6 +269,44 @@ def _read_pairs(args: argparse.Namespace, T, center):
             vmap = read_map(path, **kw)
         out.append(_to_sensor_frame(vmap, path, center, T is not None))
     return [("", out[0], out[1])]
+
+
+def _extent_notes(pairs, patch, names: tuple[str, str]) -> list[str]:
+    """Notes on maps that miss the patch, or miss each other (different frames?)."""
+    import numpy as np
+
+    def bbox(vmap):
+        pts = [e.xy for e in vmap.elements]
+        if not pts:
+            return None
+        xy = np.concatenate(pts)
+        return (*xy.min(0), *xy.max(0))
+
+    def meets(a, b):
+        return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
+
+    hw, hh = patch.width / 2, patch.height / 2
+    box = (patch.center_x - hw, patch.center_y - hh, patch.center_x + hw, patch.center_y + hh)
+    notes = []
+    for tok, *maps in pairs:
+        boxes = [bbox(m) for m in maps]
+        where = f" (sample {tok})" if tok else ""
+        for name, b in zip(names, boxes, strict=True):
+            if b is not None and not meets(b, box):
+                notes.append(f"{name}{where} lies wholly outside the patch: x {b[0]:.1f}..{b[2]:.1f}"
+                             f", y {b[1]:.1f}..{b[3]:.1f} m against x {box[0]:g}..{box[2]:g}, "
+                             f"y {box[1]:g}..{box[3]:g} (--patch)")  # fmt: skip
+        if None not in boxes and not meets(*boxes):
+            notes.append(f"warning: PRED and GT{where} do not overlap at all (their bounding "
+                         "boxes are disjoint): the scores are near zero because the maps are "
+                         "in different frames? (--T-world-lidar / --sequence, --origin-latlon, "
+                         "--pred-frame / --gt-frame)")  # fmt: skip
+    for tok, *maps in pairs[:1]:
+        for name, m in zip(names, maps, strict=True):
+            for c in m.meta.get("absent_classes", ()):
+                notes.append(f"{name}'s classes have no {c} (a MapTR file with MapTR's classes; "
+                             "write it with --maptr-classes irujax): its scores mean nothing")
+    return notes
 
 
 def _fmt(v, digits: int = 3) -> str:
@@ -362,6 +420,7 @@ def run(args: argparse.Namespace) -> int:
     result = metrics.evaluate([p for _, p, _ in pairs], [g for _, _, g in pairs], params=params)
     notes = list(dict.fromkeys(w for _, p, g in pairs for m in (p, g)
                                for w in m.meta.get("warnings", ())))  # fmt: skip
+    notes += _extent_notes(pairs, patch, ("PRED", "GT"))
     result = {
         "inputs": {
             "pred": str(args.pred),

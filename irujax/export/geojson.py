@@ -377,11 +377,78 @@ def _element_from_feature(path: Path, i: int, feat: Any, geo: dict | None,
     return out
 
 
+FRAMES = (FRAME_LIDAR, FRAME_WORLD, FRAME_WGS84)
+"""The frames a caller may name for a GeoJSON file's coordinates (``frame=``)."""
+
+WGS84_CRS_NAMES = frozenset(
+    {"epsg:4326", "urn:ogc:def:crs:epsg::4326", "urn:ogc:def:crs:ogc:1.3:crs84", "ogc:crs84",
+     "crs84", "wgs84", "wgs 84"}
+)  # fmt: skip
+"""``crs`` names (lower case) that mean WGS84 lon/lat."""
+
+_FRAME_HINT = ("; say what the coordinates are with frame= (irujax eval: --pred-frame / "
+               "--gt-frame virtual_lidar|world|wgs84)")  # fmt: skip
+
+
+def _named_frame(obj: dict, path: Path) -> str | None:
+    """The frame a file without ``irujax:frame`` names through ``crs``, or None if none."""
+    crs = obj.get("crs")
+    if crs is None:
+        return None
+    name = crs.get("properties", {}).get("name") if isinstance(crs, dict) else None
+    if not isinstance(name, str):
+        raise DataFormatError("a 'crs' member without properties.name; irujax cannot tell its "
+                              "frame" + _FRAME_HINT, path=path, field="crs")  # fmt: skip
+    if name.lower() in WGS84_CRS_NAMES:
+        return FRAME_WGS84
+    if name.startswith("urn:irujax:frame:") and name.split(":")[-1] in FRAMES:
+        return name.split(":")[-1]
+    raise DataFormatError(f"the file names its frame {name[:60]!r}, which is not one irujax "
+                          "can place" + _FRAME_HINT, path=path, field="crs")  # fmt: skip
+
+
+def _check_lonlat(feats: list, path: Path) -> None:
+    """Refuses a file taken as WGS84 whose coordinates cannot be lon/lat degrees."""
+    def walk(v):
+        if isinstance(v, list) and v and all(isinstance(c, (int, float)) for c in v[:2]):
+            yield v
+        elif isinstance(v, list):
+            for c in v:
+                yield from walk(c)
+
+    for i, f in enumerate(feats):
+        geom = f.get("geometry") if isinstance(f, dict) else None
+        coords = geom.get("coordinates") if isinstance(geom, dict) else None
+        for pos in walk(coords):
+            try:
+                lon, lat = float(pos[0]), float(pos[1])
+            except (OverflowError, IndexError):
+                continue  # the geometry reader names what is wrong with it
+            if math.isfinite(lon + lat) and not (abs(lon) <= 180.0 and abs(lat) <= 90.0):
+                raise DataFormatError(
+                    f"the file names no frame, so it is RFC 7946 WGS84 lon/lat, but position "
+                    f"[{lon:.6g}, {lat:.6g}] is not (local metres?)" + _FRAME_HINT,
+                    path=path, field=f"features[{i}].geometry.coordinates")  # fmt: skip
+
+
 def geojson_to_map(
-    obj: Any, path: str | Path, *, T_world_lidar: ArrayIn | None = None
+    obj: Any,
+    path: str | Path,
+    *,
+    T_world_lidar: ArrayIn | None = None,
+    frame: str | None = None,
+    origin_latlon: ArrayIn | None = None,
 ) -> VectorMap:
-    """A parsed GeoJSON object -> ``VectorMap`` (``path`` names the file in errors)."""
+    """A parsed GeoJSON object -> ``VectorMap`` (``path`` names the file in errors).
+
+    ``frame`` says what a file's coordinates are (``FRAMES``) when the file does not say it
+    the irujax way; a file whose ``irujax:frame`` says otherwise is refused. ``origin_latlon``
+    (with ``T_world_lidar``'s rotation, else sensor x/y taken as east/north) places a foreign
+    WGS84 file in the sensor frame.
+    """
     path = Path(path)
+    if frame is not None and frame not in FRAMES:
+        raise ValueError(f"frame: expected one of {FRAMES}, got {frame!r}")
     if not isinstance(obj, dict):
         raise DataFormatError("expected a GeoJSON object", path=path, field="type")
     if obj.get("type") == "Feature":
@@ -393,12 +460,20 @@ def geojson_to_map(
     feats = obj.get("features")
     if not isinstance(feats, list):
         raise DataFormatError("expected a list", path=path, field="features")
-    frame = obj.get("irujax:frame", FRAME_WGS84)
-    if not isinstance(frame, str):
+    named = obj.get("irujax:frame")
+    if named is not None and not isinstance(named, str):
         raise DataFormatError("expected a string", path=path, field="irujax:frame")
+    if named is not None and frame is not None and named != frame:
+        raise DataFormatError(f"the file says its frame is {named!r}, not {frame!r}", path=path,
+                              field="irujax:frame")  # fmt: skip
+    if named is None:
+        named = frame if frame is not None else _named_frame(obj, path)
+        if named is None:
+            _check_lonlat(feats, path)
+    file_frame = named or FRAME_WGS84
     geo = None
-    out_frame = frame
-    if frame == FRAME_WGS84 and "irujax:origin_latlon" in obj:
+    out_frame = file_frame
+    if file_frame == FRAME_WGS84 and "irujax:origin_latlon" in obj:
         o = obj["irujax:origin_latlon"]
         try:
             if not (isinstance(o, list) and len(o) == 2
@@ -419,6 +494,13 @@ def geojson_to_map(
             )
         geo = {"origin": origin, "R": R}
         out_frame = str(obj.get("irujax:source_frame", FRAME_LIDAR))
+    elif file_frame == FRAME_WGS84 and origin_latlon is not None:
+        try:
+            origin = _frames.check_origin(origin_latlon)
+        except ValueError as e:
+            raise DataFormatError(str(e), path=path, field="origin_latlon") from None
+        geo = {"origin": origin, "R": _frames.rotation_en(T_world_lidar)}
+        out_frame = FRAME_LIDAR
     elements: list[MapElement] = []
     notes: list[str] = []
     for i, feat in enumerate(feats):
@@ -481,19 +563,29 @@ def read_json_file(path: str | Path) -> Any:
         raise DataFormatError("invalid JSON: nested too deeply to parse", path=path) from None
 
 
-def read_geojson(path: str | Path, *, T_world_lidar: ArrayIn | None = None) -> VectorMap:
+def read_geojson(
+    path: str | Path,
+    *,
+    T_world_lidar: ArrayIn | None = None,
+    frame: str | None = None,
+    origin_latlon: ArrayIn | None = None,
+) -> VectorMap:
     """Reads a GeoJSON map written by ``write_geojson`` (or a foreign RFC 7946 file).
 
     An irujax lon/lat file comes back in its source frame (the sensor frame for maps written
     from it); a local-metres file in the frame it names; a foreign file in ``"wgs84"`` with
-    points in lon/lat degrees. A world-frame map is moved into the sensor frame when
-    ``T_world_lidar`` is given. Polygon rings lose their repeated closing vertex.
+    points in lon/lat degrees, or in the sensor frame with ``origin_latlon``. A file that
+    names its frame some other way (a ``crs`` member irujax cannot place, or local metres
+    under no name at all) is refused unless ``frame`` says what it is (``geojson_to_map``). A
+    world-frame map is moved into the sensor frame when ``T_world_lidar`` is given. Polygon
+    rings lose their repeated closing vertex.
 
     Raises:
       MissingDataError: no such file.
       DataFormatError: bad JSON or a malformed member (named in the message).
     """
-    return geojson_to_map(read_json_file(path), path, T_world_lidar=T_world_lidar)
+    return geojson_to_map(read_json_file(path), path, T_world_lidar=T_world_lidar, frame=frame,
+                          origin_latlon=origin_latlon)  # fmt: skip
 
 
 __all__ = ["geojson_dict", "geojson_to_map", "read_geojson", "write_geojson"]

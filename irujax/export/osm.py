@@ -11,8 +11,11 @@ errors. Tagging follows the Lanelet2 tagging specification (``LinestringTagging.
   ``location=urban``, whose outer bound is one closed line string ``type=zebra_marking``,
   clockwise as Lanelet2 requires for area bounds.
 
-Every primitive also carries ``irujax:frame`` (the map frame the metres were in),
-``irujax:class``, ``irujax:confidence``, ``irujax:source``,
+Every primitive of an element also says the frame of its nodes and how to get back to the
+map's: ``irujax:node_frame=wgs84``, ``irujax:origin_latlon`` ("lat lon"),
+``irujax:rotation_enu_from_map`` (the 3x3 rotation from the map frame into east/north/up,
+row-major), ``irujax:axes`` and ``irujax:map_frame`` (the frame the map was in), so that
+``read_lanelet2_osm`` needs neither the origin nor the pose. It also carries ``irujax:class``, ``irujax:confidence``, ``irujax:source``,
 ``irujax:frames_used`` and ``irujax:element_id`` tags.
 
 Coordinates: Lanelet2 stores lat/lon in the file and projects them with a projector chosen at
@@ -64,9 +67,23 @@ def _projector(ll, origin_latlon: ArrayIn):
     return ll.projection.LocalCartesianProjector(ll.io.Origin(lat, lon, 0.0))
 
 
-def _tags(e: MapElement, frame: str) -> dict[str, str]:
+FRAME_TAGS = ("irujax:origin_latlon", "irujax:rotation_enu_from_map", "irujax:map_frame")
+"""The tags that say how the nodes' lat/lon go back to the map frame."""
+
+
+def _frame_tags(frame: str, origin: tuple[float, float], R: np.ndarray, rotated: bool) -> dict:
     return {
-        "irujax:frame": frame,
+        "irujax:node_frame": "wgs84",
+        "irujax:origin_latlon": f"{origin[0]!r} {origin[1]!r}",
+        "irujax:rotation_enu_from_map": " ".join(repr(float(v)) for v in R.reshape(-1)),
+        "irujax:axes": "rotated by T_world_lidar" if rotated else "map x/y taken as east/north",
+        "irujax:map_frame": frame,
+    }
+
+
+def _tags(e: MapElement, frame_tags: dict[str, str]) -> dict[str, str]:
+    return {
+        **frame_tags,
         "irujax:class": CLASS_NAMES[e.cls],
         "irujax:confidence": repr(float(e.confidence)),
         "irujax:source": e.source,
@@ -112,13 +129,15 @@ def write_lanelet2_osm(
         )
     proj = _projector(ll, origin_latlon)
     R = _frames.rotation_en(T_world_lidar)
+    frame_tags = _frame_tags(vmap.frame, _frames.check_origin(origin_latlon), R,
+                             T_world_lidar is not None)  # fmt: skip
     m = LaneletMap()
     for e in vmap.elements:
         p3 = e.points if e.points.shape[1] == 3 else np.c_[e.points, np.zeros(len(e.points))]
         q = p3 @ R.T  # east, north, up (2-D points at map-frame z = 0)
         keep = np.r_[True, np.any(np.diff(q, axis=0) != 0, axis=1)]
         q = q[keep]
-        tags = _tags(e, vmap.frame)
+        tags = _tags(e, frame_tags)
         if e.is_polygon:
             ring = q
             x, y = ring[:, 0], ring[:, 1]
@@ -155,7 +174,7 @@ def write_lanelet2_osm(
 def read_lanelet2_osm(
     path: str | Path,
     *,
-    origin_latlon: ArrayIn,
+    origin_latlon: ArrayIn | None = None,
     T_world_lidar: ArrayIn | None = None,
 ) -> VectorMap:
     """Reads the dividers, stop lines and crosswalk areas of a Lanelet2 OSM file.
@@ -163,7 +182,10 @@ def read_lanelet2_osm(
     ``line_thin``/``line_thick`` line strings (not area bounds) are lane dividers (``style``
     from ``subtype``), ``stop_line`` line strings stop lines, areas with ``subtype=crosswalk``
     crossings. Points come back in the map frame they were written from (the inverse of
-    ``write_lanelet2_osm`` with the same origin and transform), 3-D (z from ``ele``).
+    ``write_lanelet2_osm``), 3-D (z from ``ele``). The origin and rotation come from the
+    file's ``irujax:`` frame tags; ``origin_latlon`` / ``T_world_lidar`` are needed only for
+    files without them (e.g. from other tools: without ``T_world_lidar`` their east/north are
+    taken as the sensor's x/y, with a note), and are refused when they contradict the tags.
 
     The file is first checked to be well-formed XML whose root is ``<osm>`` (stdlib
     ``xml.etree.ElementTree.iterparse``, element by element, so memory stays bounded);
@@ -175,13 +197,15 @@ def read_lanelet2_osm(
     Raises:
       IrujaxError: lanelet2 is not installed.
       MissingDataError: no such file.
-      DataFormatError: not valid OSM XML, Lanelet2 reports errors while loading, or an
-        ``irujax:`` tag holds an unusable value.
+      DataFormatError: not valid OSM XML, Lanelet2 reports errors while loading, an
+        ``irujax:`` tag holds an unusable value, no origin is known, or the given origin or
+        rotation contradicts the file's.
     """
     path = Path(path)
-    check_osm_xml(path)
+    found = check_osm_xml(path)
+    origin, R, file_frame, notes = _file_frame(path, found, origin_latlon, T_world_lidar)
     ll = _lanelet2()
-    proj = _projector(ll, origin_latlon)
+    proj = _projector(ll, origin)
     try:
         lmap, errors = ll.io.loadRobust(str(path), proj)
     except RuntimeError as e:  # lanelet2 raises this for files its parser cannot read
@@ -191,9 +215,7 @@ def read_lanelet2_osm(
         raise DataFormatError(
             f"Lanelet2 reports {len(errors)} error(s), first: {errors[0]}", path=path, field="osm"
         )
-    R = _frames.rotation_en(T_world_lidar)
-    frames = set()
-    notes: list[str] = []
+    frames = {file_frame} if file_frame else set()
 
     def xyz(prim) -> np.ndarray:
         enu = np.array([[p.x, p.y, p.z] for p in prim], dtype=np.float64).reshape(-1, 3)
@@ -201,7 +223,8 @@ def read_lanelet2_osm(
 
     def common(attrs, where: str) -> dict:
         get = {k: v for k, v in attrs.items()}
-        frames.add(get.get("irujax:frame", FRAME_LIDAR))
+        if not file_frame:  # written by irujax before the frame tags
+            frames.add(get.get("irujax:frame", FRAME_LIDAR))
         try:
             out = {
                 "confidence": float(get.get("irujax:confidence", "1.0")),
@@ -267,6 +290,56 @@ def read_lanelet2_osm(
     return VectorMap(tuple(elements), frame=frame, meta=meta)
 
 
+def _file_frame(path: Path, found: dict[str, set[str]], origin_latlon, T_world_lidar):
+    """``(origin, R, map frame or "", notes)`` from the file's frame tags and the caller's."""
+    for k, vals in found.items():
+        if len(vals) > 1:
+            raise DataFormatError(f"primitives disagree: {sorted(vals)[:2]}", path=path, field=k)
+    notes: list[str] = []
+    tag = {k: next(iter(v)) for k, v in found.items()}
+    origin = None
+    if "irujax:origin_latlon" in tag:
+        try:
+            origin = _frames.check_origin([float(v) for v in tag["irujax:origin_latlon"].split()])
+        except ValueError as e:
+            raise DataFormatError(_first_line(e), path=path,
+                                  field="irujax:origin_latlon") from None  # fmt: skip
+        if origin_latlon is not None:
+            given = _frames.check_origin(origin_latlon)
+            if max(abs(a - b) for a, b in zip(given, origin, strict=True)) > 1e-9:
+                raise DataFormatError(f"the file was written with origin {origin[0]:.7f},"
+                                      f"{origin[1]:.7f}, not {given[0]:.7f},{given[1]:.7f}; "
+                                      "leave --origin-latlon out", path=path,
+                                      field="irujax:origin_latlon")  # fmt: skip
+    elif origin_latlon is not None:
+        origin = _frames.check_origin(origin_latlon)
+    else:
+        raise DataFormatError("the file does not record its origin: pass the origin it was "
+                              "written with (origin_latlon, irujax eval --origin-latlon)",
+                              path=path, field="origin_latlon")  # fmt: skip
+    if "irujax:rotation_enu_from_map" in tag:
+        try:
+            R = np.array([float(v) for v in tag["irujax:rotation_enu_from_map"].split()])
+            if R.shape != (9,) or not np.all(np.isfinite(R)):
+                raise ValueError("expected 9 finite numbers")
+        except ValueError as e:
+            raise DataFormatError(_first_line(e), path=path,
+                                  field="irujax:rotation_enu_from_map") from None  # fmt: skip
+        R = R.reshape(3, 3)
+        if T_world_lidar is not None:
+            given = _frames.rotation_en(T_world_lidar)
+            if np.max(np.abs(given - R)) > 1e-6:
+                raise DataFormatError("T_world_lidar's rotation differs from the one the file "
+                                      "was written with; leave the pose out", path=path,
+                                      field="irujax:rotation_enu_from_map")  # fmt: skip
+    else:
+        R = _frames.rotation_en(T_world_lidar)
+        if T_world_lidar is None:
+            notes.append(f"{path}: the file does not record its rotation and no T_world_lidar "
+                         "was given: east/north taken as the sensor's x/y")  # fmt: skip
+    return origin, R, tag.get("irujax:map_frame", ""), notes
+
+
 def _first_line(e: BaseException) -> str:
     lines = str(e).strip().splitlines()
     return lines[0][:200] if lines else type(e).__name__
@@ -276,11 +349,14 @@ MAX_OSM_BYTES = 1024 * 1024 * 1024
 """Larger OSM files are refused unread (the merged V2X-Seq TFD map is about 88 MB as JSON)."""
 
 
-def check_osm_xml(path: str | Path) -> None:
+def check_osm_xml(path: str | Path) -> dict[str, set[str]]:
     """Checks that ``path`` is a well-formed XML document whose root element is ``<osm>``.
 
     Parsed with the standard library's expat (``iterparse``; entity expansion is bounded by
     expat's amplification limits) one element at a time, each cleared once read.
+
+    Returns:
+      The values of the ``FRAME_TAGS`` found, per key.
 
     Raises:
       MissingDataError: no such file.
@@ -292,8 +368,11 @@ def check_osm_xml(path: str | Path) -> None:
     path = Path(path)
     check_regular_file(path, field="osm", what="OSM file", max_bytes=MAX_OSM_BYTES)
     root, depth = None, 0
+    found: dict[str, set[str]] = {}
     try:
         for event, elem in ET.iterparse(path, events=("start", "end")):
+            if event == "end" and elem.tag == "tag" and elem.get("k") in FRAME_TAGS:
+                found.setdefault(elem.get("k"), set()).add(str(elem.get("v")))
             if event == "start":
                 depth += 1
                 if root is None:
@@ -314,3 +393,4 @@ def check_osm_xml(path: str | Path) -> None:
                               field="osm") from None  # fmt: skip
     if root is None:
         raise DataFormatError("not valid OSM XML (no element)", path=path, field="osm")
+    return found

@@ -75,6 +75,7 @@ def read_map(
     T_world_lidar: ArrayIn | None = None,
     sample_token: str | None = None,
     origin_latlon: ArrayIn | None = None,
+    frame: str | None = None,
 ) -> VectorMap:
     """Reads a GeoJSON, MapTR/HDMapNet JSON, V2X-Seq map JSON or Lanelet2 OSM map.
 
@@ -87,7 +88,12 @@ def read_map(
       T_world_lidar: (4, 4) sensor -> world, to return world-frame maps in the sensor frame
         (for Lanelet2 OSM: the rotation it was written with).
       sample_token: which sample of a multi-sample MapTR file.
-      origin_latlon: the origin a Lanelet2 OSM file was written with (required for OSM).
+      origin_latlon: the origin a Lanelet2 OSM file was written with (needed for OSM files
+        that do not record it); for a foreign WGS84 GeoJSON, the sensor's origin, to return
+        it in the sensor frame.
+      frame: what a GeoJSON file's coordinates are (``virtual_lidar``, ``world``, ``wgs84``)
+        when the file does not say it the irujax way (see ``geojson_to_map``); refused for
+        the other formats, which say their frame themselves.
 
     Raises:
       MissingDataError: no such file.
@@ -95,13 +101,12 @@ def read_map(
     """
     path = Path(path)
     kind = sniff_format(path)
+    if frame is not None and kind != "geojson":
+        names = {"lanelet2_osm": "WGS84 nodes", "v2x": "the world frame",
+                 "maptr": "its patch-centred frame"}  # fmt: skip
+        raise DataFormatError(f"a frame can only be given for GeoJSON; this {kind} file is in "
+                              f"{names[kind]}", path=path, field="frame")  # fmt: skip
     if kind == "lanelet2_osm":
-        if origin_latlon is None:
-            raise DataFormatError(
-                "a Lanelet2 OSM map needs the origin it was written with (origin_latlon)",
-                path=path,
-                field="origin_latlon",
-            )
         from irujax.export.osm import read_lanelet2_osm
 
         return read_lanelet2_osm(path, origin_latlon=origin_latlon, T_world_lidar=T_world_lidar)
@@ -111,7 +116,8 @@ def read_map(
         return read_v2x_map(path, T_world_lidar=T_world_lidar)
     obj = read_json_file(path)
     if kind == "geojson":
-        return geojson_to_map(obj, path, T_world_lidar=T_world_lidar)
+        return geojson_to_map(obj, path, T_world_lidar=T_world_lidar, frame=frame,
+                              origin_latlon=origin_latlon)  # fmt: skip
     maps = maptr_to_maps(obj, path)
     if sample_token is not None:
         if sample_token not in maps:

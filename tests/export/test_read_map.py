@@ -71,8 +71,12 @@ def test_missing_file_and_osm_without_origin(tmp_path, vmap):
     with pytest.raises(MissingDataError):
         read_map(tmp_path / "none.json")
     c = write_lanelet2_osm(tmp_path / "c.osm", vmap, origin_latlon=ORIGIN)
+    assert read_map(c).counts() == vmap.counts()  # the file records its origin
+    untagged = tmp_path / "u.osm"  # as other tools write it: no irujax frame tags
+    untagged.write_text("\n".join(ln for ln in c.read_text().splitlines()
+                                  if "irujax:origin_latlon" not in ln))  # fmt: skip
     with pytest.raises(DataFormatError, match="origin_latlon"):
-        read_map(c)
+        read_map(untagged)
     bad = tmp_path / "g.geojson"
     bad.write_text(json.dumps({"type": "FeatureCollection", "features": [{"type": "Feature"}]}))
     with pytest.raises(DataFormatError, match=r"features\[0\]"):
