@@ -114,7 +114,16 @@ def write_lanelet2_osm(
     import itertools
 
     ll = _lanelet2()
-    from lanelet2.core import Area, AttributeMap, LaneletMap, LineString3d, Point3d
+    from lanelet2.core import (
+        Area,
+        AttributeMap,
+        Lanelet,
+        LaneletMap,
+        LineString3d,
+        Point3d,
+        AllWayStop,
+        LaneletWithStopLine,
+    )
 
     # ids from a counter of this file, not lanelet2's process-wide getId(): the same map
     # gives the same bytes however many exports the process made before
@@ -132,6 +141,8 @@ def write_lanelet2_osm(
     frame_tags = _frame_tags(vmap.frame, _frames.check_origin(origin_latlon), R,
                              T_world_lidar is not None)  # fmt: skip
     m = LaneletMap()
+    dividers: list = []
+    stops: list = []
     for e in vmap.elements:
         p3 = e.points if e.points.shape[1] == 3 else np.c_[e.points, np.zeros(len(e.points))]
         q = p3 @ R.T  # east, north, up (2-D points at map-frame z = 0)
@@ -162,13 +173,92 @@ def write_lanelet2_osm(
                     **tags,
                 }
             pts = [Point3d(getId(), *map(float, p)) for p in q]
-            m.add(LineString3d(getId(), pts, AttributeMap(attrs)))
+            ls = LineString3d(getId(), pts, AttributeMap(attrs))
+            m.add(ls)
+            (stops if e.cls == MapClass.STOP_LINE else dividers).append((ls, q[:, :2]))
+    with_stop = []
+    for stop, lanes in approach_lanes(dividers, stops):
+        for left, left_inv, right, right_inv in lanes:
+            lb = left.invert() if left_inv else left
+            rb = right.invert() if right_inv else right
+            attrs = {"type": "lanelet", "subtype": "road", "location": "urban",
+                     "one_way": "yes", "participant:vehicle": "yes",
+                     "irujax:derived": "between neighbouring dividers that end at a stop line"}
+            with_stop.append((Lanelet(getId(), lb, rb, AttributeMap(attrs)), stop))  # fmt: skip
+    if with_stop:
+        # every approach has a stop line and no signal is mapped: Lanelet2's rule for that
+        attrs = {"type": "regulatory_element", "subtype": "all_way_stop",
+                 "irujax:derived": "each approach lanelet stops at its stop line (ref_line)"}
+        rule = AllWayStop(getId(), AttributeMap(attrs),
+                          [LaneletWithStopLine(lt, st) for lt, st in with_stop])  # fmt: skip
+        for lt, _ in with_stop:
+            lt.addRegulatoryElement(rule)
+            m.add(lt)
     path = Path(path)
     with tempfile.TemporaryDirectory(prefix=".irujax-osm-") as tmp:
         tmp_file = Path(tmp) / "map.osm"
         ll.io.write(str(tmp_file), m, proj)
         data = tmp_file.read_bytes()
     return atomic.write_bytes(path, data)
+
+
+APPROACH_REACH_M = 3.0
+"""A divider belongs to a stop line's approach when one of its ends is this close to it."""
+LANE_WIDTH_M = (2.2, 5.5)
+"""Neighbouring approach dividers this far apart (along the stop line) bound a lane."""
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def approach_lanes(dividers: list, stops: list) -> list:
+    """The lanes of each stop line's approach, from the geometry alone.
+
+    A divider belongs to a stop line's approach when one of its ends lies within
+    ``APPROACH_REACH_M`` of the stop line and it meets the line at more than 60 degrees; it
+    is oriented to end there (traffic runs towards the stop line). Approach dividers are
+    ordered along the stop line, and each neighbouring pair ``LANE_WIDTH_M`` apart bounds one
+    lane, its left bound the one on the left of the driving direction.
+
+    Args:
+      dividers, stops: ``[(handle, (P, 2) east/north points)]``.
+
+    Returns:
+      ``[(stop handle, [(left handle, left reversed?, right handle, right reversed?)])]`` for
+      the stop lines with at least one lane.
+    """
+    out = []
+    for stop, sq in stops:
+        a, b = sq[0], sq[-1]
+        length = float(np.hypot(*(b - a)))
+        if length == 0:
+            continue
+        u = (b - a) / length
+        ends = []
+        for handle, q in dividers:
+            for reversed_, end, prev in ((False, q[-1], q[-2]), (True, q[0], q[1])):
+                t = float(np.dot(end - a, u))
+                off = abs(_cross(u, end - a))
+                d = end - prev
+                n = float(np.hypot(*d))
+                if n == 0 or not -APPROACH_REACH_M <= t <= length + APPROACH_REACH_M:
+                    continue
+                if off <= APPROACH_REACH_M and abs(float(np.dot(d / n, u))) < 0.5:
+                    ends.append((t, handle, reversed_, d / n))
+                    break
+        ends.sort(key=lambda x: x[0])
+        lanes = []
+        for (t0, h0, r0, d0), (t1, h1, r1, d1) in zip(ends, ends[1:], strict=False):
+            if not LANE_WIDTH_M[0] <= t1 - t0 <= LANE_WIDTH_M[1] or np.dot(d0, d1) < 0.8:
+                continue
+            drive = (d0 + d1) / np.linalg.norm(d0 + d1)
+            # the divider further along the stop line lies left of the drive when u points left
+            left_is_1 = _cross(drive, u) > 0
+            lanes.append((h1, r1, h0, r0) if left_is_1 else (h0, r0, h1, r1))
+        if lanes:
+            out.append((stop, lanes))
+    return out
 
 
 def read_lanelet2_osm(

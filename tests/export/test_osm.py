@@ -88,3 +88,73 @@ def test_missing_lanelet2_is_a_clear_error(tmp_path, vmap, monkeypatch):
     with pytest.raises(IrujaxError, match="irujax\\[lanelet2\\]"):
         write_lanelet2_osm(tmp_path / "m.osm", vmap, origin_latlon=ORIGIN)
     assert not (tmp_path / "m.osm").exists()
+
+
+def _four_arm_intersection():
+    """Four arms around (40, 0), two incoming lanes each (three dividers ending 0.5 m before the
+    stop line, dashed between the lanes), two outgoing lanes each that do not touch it."""
+    from irujax.types import MapElement, VectorMap
+
+    els = []
+    c = np.array([40.0, 0.0])
+    for k in range(4):
+        ang = np.radians(90.0 * k)
+        out = np.array([np.cos(ang), np.sin(ang)])  # from the centre along the arm
+        left = np.array([-out[1], out[0]])
+        stop_at = 12.0
+        for j, v in enumerate((0.0, -3.5, -7.0)):  # incoming: right of the arm's axis
+            a = c + out * (stop_at + 0.5) + left * v
+            b = c + out * 40.0 + left * v
+            style = "dashed" if j == 1 else "solid"
+            els.append(MapElement(MapClass.LANE_DIVIDER, [b, (a + b) / 2, a],
+                                  element_id=f"in{k}-{j}", attributes={"style": style}))
+        for j, v in enumerate((3.5, 7.0)):  # outgoing lanes' dividers
+            a = c + out * 14.0 + left * v
+            els.append(MapElement(MapClass.LANE_DIVIDER, [a, c + out * 40.0 + left * v],
+                                  element_id=f"out{k}-{j}"))
+        p0 = c + out * stop_at
+        els.append(MapElement(MapClass.STOP_LINE, [p0 + left * 0.2, p0 - left * 7.2],
+                              element_id=f"stop{k}"))
+    return VectorMap(tuple(els))
+
+
+def test_lanelets_routing_graph_and_stop_lines(tmp_path):
+    """Lanelets between neighbouring approach dividers, driving towards their stop line,
+    each stop line the ref_line of the all-way-stop rule; Lanelet2 routes over them."""
+    from lanelet2.routing import RoutingGraph
+    from lanelet2.traffic_rules import Locations, Participants, create
+
+    vm = _four_arm_intersection()
+    p = write_lanelet2_osm(tmp_path / "x.osm", vm, origin_latlon=ORIGIN)
+    lmap, errors = _load(p)
+    assert errors == []
+    lanelets = list(lmap.laneletLayer)
+    assert len(lanelets) == 8  # 4 approaches x 2 lanes; outgoing lanes have no stop line
+    rules = list(lmap.regulatoryElementLayer)
+    assert len(rules) == 1 and rules[0].attributes["subtype"] == "all_way_stop"
+    refs = {ls.id for ls in rules[0].parameters["ref_line"]}
+    stop_ids = {ls.id for ls in lmap.lineStringLayer if ls.attributes["type"] == "stop_line"}
+    assert refs == stop_ids and len(stop_ids) == 4
+    for lt in lanelets:
+        assert lt.attributes["subtype"] == "road" and lt.attributes["one_way"] == "yes"
+        left = np.array([[q.x, q.y] for q in lt.leftBound])
+        right = np.array([[q.x, q.y] for q in lt.rightBound])
+        drive = left[-1] - left[0]
+        # the lane ends at the stop line, nearer the centre than it starts
+        assert np.hypot(*(left[-1] - [40, 0])) < np.hypot(*(left[0] - [40, 0]))
+        d = right.mean(0) - left.mean(0)
+        assert drive[0] * d[1] - drive[1] * d[0] < 0  # right bound on the right
+    rules_de = create(Locations.Germany, Participants.Vehicle)
+    graph = RoutingGraph(lmap, rules_de)
+    assert graph.checkValidity() == []  # the wheel has no lanelet2.validation module
+    # the two lanes of an approach are neighbours across the dashed divider
+    pairs = 0
+    for lt in lanelets:
+        for other in graph.lefts(lt):
+            pairs += 1
+            assert other.rightBound.id == lt.leftBound.id
+            assert lt.leftBound.attributes["subtype"] == "dashed"
+    assert pairs == 4
+    # and the map reads back to the same elements
+    back = read_lanelet2_osm(p)
+    assert back.counts() == vm.counts()
