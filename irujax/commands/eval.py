@@ -1,8 +1,10 @@
 r"""Evaluate a predicted map against a ground-truth map (``eval.metrics``; the paper's
 "Evaluation Metrics").
 
-PRED and GT may each be any map irujax reads (recognised by content): our GeoJSON, MapTR /
-HDMapNet vector JSON, Lanelet2 OSM (with --origin-latlon) or a V2X-Seq map JSON. Both are
+PRED and GT may each be any map irujax reads (recognised by content): GeoJSON (a file that
+does not name its frame the irujax way: --pred-frame/--gt-frame), a MapTR results or GTs file
+or HDMapNet submission, Lanelet2 OSM (--origin-latlon only for files that do not record their
+origin) or a V2X-Seq map JSON. Both are
 evaluated in the sensor (virtual-LiDAR) frame on the patch given by --patch:
 
   - sensor-frame maps (our exports) are used as they are;
