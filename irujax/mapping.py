@@ -414,6 +414,7 @@ def write_outputs(
     pictures: bool = True,
     evaluate: bool = True,
     notes: tuple[str, ...] | list[str] = (),
+    view: bool = True,
 ) -> dict:
     """Writes every export, picture, the resolved config and the summary into ``out_dir``.
 
@@ -421,8 +422,11 @@ def write_outputs(
     lon/lat with ``origin_latlon``), ``map_maptr.json`` (MapTR/HDMapNet vector JSON),
     ``map_v2x.json`` (V2X-Seq map JSON, world frame; when the sequence has a world pose),
     ``map.osm`` (Lanelet2; with ``origin_latlon`` and the ``lanelet2`` extra installed),
-    ``bev.png``, ``camera.png``, ``config.json``, ``summary.json`` and, when the sequence has a
-    ground-truth map, ``evaluation.json``. ``notes`` are added to the summary's notes.
+    ``bev.png``, ``bev_intensity.png`` (the intensity image alone), ``camera.png``,
+    ``config.json``, ``summary.json``, when the sequence has a ground-truth map
+    ``evaluation.json``, and with ``view`` ``view.html`` (``irujax.view``: the page to inspect
+    the map, with the ground truth as a second layer). ``notes`` are added to the summary's
+    notes.
     """
     from irujax import export, io
 
@@ -463,6 +467,10 @@ def write_outputs(
                           title=f"{smap.sequence.intersection} {smap.sequence.sequence_id} "
                                 f"({smap.modality_used}, {smap.result.frames_used} frames)")  # fmt: skip
         written.append("bev.png")
+        from irujax import view as view_page
+
+        view_page.write_bev_intensity(out_dir / view_page.BEV_INTENSITY_PNG, image)
+        written.append(view_page.BEV_INTENSITY_PNG)
         rec = next((r for r in smap.sequence.records if r.image_path is not None), None)
         if rec is not None:
             try:
@@ -475,8 +483,14 @@ def write_outputs(
     atomic.write_json(out_dir / "config.json", to_dict(smap.config))
     summ = summary(smap, evaluation)
     summ["notes"] += list(notes)
-    summ["files"] = written + ["config.json", "summary.json"]
+    summ["files"] = written + ["config.json", "summary.json"] + (["view.html"] if view else [])
     atomic.write_json(out_dir / "summary.json", summ)
+    if view:
+        from irujax import view as view_page
+
+        refs = ([view_page.Reference("gt", gt, name=smap.sequence.map_path.name)]
+                if gt is not None else [])
+        view_page.write_view(out_dir / "view.html", out_dir, refs)
     return summ
 
 
