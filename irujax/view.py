@@ -169,16 +169,20 @@ def element_record(e: MapElement, index: int, feature: int | None = None) -> dic
 
 
 def _diff_params(grid: GridSpec):
-    """``DiffParams`` comparing the grid's rectangle (the metrics' patch on the default grid),
-    or the defaults when that rectangle is not a whole number of 0.15 m pixels."""
+    """``DiffParams`` comparing the grid's rectangle (the metrics' patch on the default grid)
+    at ``irujax diff``'s 0.15 m pixels, or at the grid's cell where 0.15 m does not divide the
+    rectangle, else ``irujax diff``'s defaults."""
     from eval.rasterize import Patch
     from irujax.changes import DiffParams
 
     cx, cy = grid.center
-    try:
-        return DiffParams(patch=Patch(cx, cy, grid.ny * grid.cell, grid.nx * grid.cell))
-    except ValueError:
-        return DiffParams()
+    patch = Patch(cx, cy, grid.ny * grid.cell, grid.nx * grid.cell)
+    for res in (0.15, grid.cell):
+        try:
+            return DiffParams(patch=patch, resolution=res)
+        except ValueError:
+            continue
+    return DiffParams()
 
 
 def reference_record(ref: Reference, vmap: VectorMap, grid: GridSpec) -> dict[str, Any]:
@@ -349,7 +353,8 @@ def _feature_indices(features: list, n_elements: int) -> list[int]:
     out: list[int] = []
     for i, feat in enumerate(features):
         geom = feat.get("geometry") or {}
-        parts = len(geom.get("coordinates") or ()) if geom.get("type", "").startswith("Multi") else 1
+        multi = str(geom.get("type", "")).startswith("Multi")
+        parts = len(geom.get("coordinates") or ()) if multi else 1
         out += [i] * parts
     return out if len(out) == n_elements else list(range(n_elements))
 

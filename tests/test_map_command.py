@@ -18,6 +18,7 @@ from irujax.types import CLASS_NAMES
 from irujax.commands.map import sequence_dirname
 from tests import pipeline_scene as scene
 from tests.io.builders import pcd_bytes, write_json
+from tests.test_view import embedded
 
 T0 = 1626155123944230
 YAW = 0.6
@@ -147,6 +148,11 @@ def test_cli_writes_every_output_and_refuses_to_overwrite(dataset, tmp_path):
     assert cfg["grid"]["nx"] == 400
     gj = json.loads((out / "map.geojson").read_text())
     assert gj["type"] == "FeatureCollection"
+    # the page to inspect it (irujax view), with the sequence's ground truth as a layer
+    assert {"view.html", "bev_intensity.png"} <= set(files) and "view.html" in summ["files"]
+    page = embedded((out / "view.html").read_text())
+    assert len(page["elements"]) == len(gj["features"]) and page["images"]["bev"]
+    assert page["grid"]["nx"] == 400 and [r["kind"] for r in page["references"]] == ["gt"]
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert main(args) == 2  # exists, no --force
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before

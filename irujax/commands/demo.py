@@ -5,7 +5,8 @@ Writes into --out (default ./irujax-demo/):
   map/    the fused vector map (GeoJSON, MapTR JSON, V2X-Seq JSON, Lanelet2 OSM), bev.png
           (intensity image with the map, ground truth beside it), camera.png (the map
           projected into the camera), evaluation.json (IoU, Chamfer, AP vs ground truth),
-          config.json and summary.json
+          config.json, summary.json and view.html (one offline page to inspect the map on
+          its BEV intensity image, the ground truth as a second layer: irujax view)
 
 It needs no network and no data: everything comes from irujax's simulator and the
 checkpoints shipped with it. About a minute on a 2-core CPU.
@@ -83,5 +84,6 @@ def run(args: argparse.Namespace) -> int:
     say(mapping.format_summary(summ))
     say(f"pictures: {out / 'map' / 'bev.png'} (map on the BEV intensity image, ground truth "
         f"beside it), {out / 'map' / 'camera.png'} (map projected into the camera)")
+    say(f"inspect it in a browser (offline): {out / 'map' / 'view.html'}")
     say(f"done in {time.perf_counter() - t0:.0f} s")
     return 0

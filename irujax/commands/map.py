@@ -99,6 +99,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--origin", default=None, metavar="LAT,LON",
                    help="WGS84 origin of the sensor frame: RFC 7946 GeoJSON and Lanelet2 OSM")  # fmt: skip
     p.add_argument("--no-pictures", action="store_true", help="skip the PNG pictures")
+    p.add_argument("--no-view", action="store_true",
+                   help="skip view.html (the page to inspect the map: irujax view)")  # fmt: skip
     p.add_argument("--force", action="store_true", help="replace an existing output directory")
 
 
@@ -294,7 +296,8 @@ def run(args: argparse.Namespace) -> int:
 
                 smap = mapping.map_sequence(seq, cfg, nets, on_frames=progress)
             summ = mapping.write_outputs(target, smap, origin_latlon=origin,
-                                         pictures=not args.no_pictures, notes=notes)  # fmt: skip
+                                         pictures=not args.no_pictures, notes=notes,
+                                         view=not args.no_view)  # fmt: skip
             if not args.quiet:
                 print(mapping.format_summary(summ))
     if not args.quiet:
