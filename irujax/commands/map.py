@@ -102,6 +102,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--maptr-classes", choices=("maptr", "irujax"), default="maptr",
                    help="classes of map_maptr.json: MapTR's divider/ped_crossing/boundary "
                    "(stop lines dropped; default) or those plus stop_line as class 3")  # fmt: skip
+    p.add_argument("--no-view", action="store_true",
+                   help="skip view.html (the page to inspect the map: irujax view)")  # fmt: skip
     p.add_argument("--force", action="store_true", help="replace an existing output directory")
 
 
@@ -298,7 +300,8 @@ def run(args: argparse.Namespace) -> int:
                 smap = mapping.map_sequence(seq, cfg, nets, on_frames=progress)
             summ = mapping.write_outputs(target, smap, origin_latlon=origin,
                                          pictures=not args.no_pictures, notes=notes,
-                                         maptr_classes=args.maptr_classes)  # fmt: skip
+                                         maptr_classes=args.maptr_classes,
+                                         view=not args.no_view)  # fmt: skip
             if not args.quiet:
                 print(mapping.format_summary(summ))
     if not args.quiet:
