@@ -10,8 +10,12 @@ import argparse
 import importlib
 import logging
 import sys
+import time
 
 from irujax.errors import IrujaxError
+
+STARTED = time.perf_counter()
+"""When this process imported the CLI (before JAX): the origin of start-up times."""
 
 # name -> (module, one-line help). The order is the order of ``irujax --help``.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -24,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "map-many": ("irujax.commands.map_many", "map many sequences (locally or on Ray)"),
     "diff": ("irujax.commands.diff", "element-level changes between two maps of one intersection"),
     "view": ("irujax.commands.view", "one self-contained HTML page to inspect a map, offline"),
+    "warmup": ("irujax.commands.warmup", "compile irujax map's programs into the user's cache"),
 }
 
 

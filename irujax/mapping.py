@@ -416,6 +416,7 @@ def write_outputs(
     notes: tuple[str, ...] | list[str] = (),
     maptr_classes: str = "maptr",
     view: bool = True,
+    startup: dict | None = None,
 ) -> dict:
     """Writes every export, picture, the resolved config and the summary into ``out_dir``.
 
@@ -429,7 +430,8 @@ def write_outputs(
     ``config.json``, ``summary.json``, when the sequence has a ground-truth map
     ``evaluation.json``, and with ``view`` ``view.html`` (``irujax.view``: the page to inspect
     the map, with the ground truth as a second layer). ``notes`` are added to the summary's
-    notes.
+    notes; ``startup`` (the process's time to its first frame and its compilation cache, from
+    ``irujax map``) goes into the summary as it is.
     """
     from irujax import export, io
 
@@ -491,6 +493,8 @@ def write_outputs(
     atomic.write_json(out_dir / "config.json", to_dict(smap.config))
     summ = summary(smap, evaluation)
     summ["notes"] += list(notes)
+    if startup is not None:
+        summ["startup"] = startup
     summ["files"] = written + ["config.json", "summary.json"] + (["view.html"] if view else [])
     atomic.write_json(out_dir / "summary.json", summ)
     if view:

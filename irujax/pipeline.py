@@ -757,6 +757,14 @@ class MapResult:
     modality_note: str = ""
 
 
+def initial_state(cfg: PipelineConfig) -> bev.BevState:
+    """The empty grid state of a map, committed to the default device like the states that
+    ``chunk_update`` returns: the first chunk then runs the same compiled program as every
+    later one (an uncommitted argument makes another program, compiled once more)."""
+    state = bev.init(cfg.grid, NUM_CLASSES)
+    return jax.device_put(state, next(iter(state.count.devices())))
+
+
 def _program_config(cfg: PipelineConfig) -> PipelineConfig:
     """``cfg`` as the jitted programs' static argument: without what only the host reads
     (``max_frames``), so that maps of 1, 10 or 50 frames share their compiled programs."""
@@ -800,7 +808,7 @@ def map_chunks(
     if cfg.uses_lidar and bev_net is None and cfg.modality == "lidar":
         raise ConfigError("the lidar modality needs a BEV network", field="--bev-model")
     full_cfg, cfg = cfg, _program_config(cfg)
-    state = bev.init(cfg.grid, NUM_CLASSES)
+    state = initial_state(cfg)
     planes, ground_points, frames = [], [], 0
     it: Iterator = iter(chunks)
     while True:

@@ -24,6 +24,7 @@ never the dataset, a folder holding it or holding any other input of the run.
 import argparse
 import contextlib
 import logging
+import time
 from pathlib import Path
 
 from irujax.errors import ConfigError
@@ -194,12 +195,13 @@ def check_grid(grid) -> None:
                           field="grid.x_min/grid.y_min")
 
 
-def setup_runtime(device: str | None) -> None:
+def setup_runtime(device: str | None):
+    """Selects ``device`` (None: JAX's default) and turns on the persistent compilation cache
+    of its backend (``irujax.runtime``); returns the cache directory, or None when off."""
     from irujax import runtime
 
-    runtime.enable_compilation_cache()
-    if device is not None:
-        runtime.select_device(device)
+    platform = runtime.select_device(device).platform if device is not None else None
+    return runtime.enable_compilation_cache(platform=platform)
 
 
 def open_sequences(data_dir: Path, sequence: str | None, tolerance_ms: float,
@@ -269,7 +271,7 @@ def sequence_dirname(seq) -> str:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from irujax import atomic, mapping
+    from irujax import atomic, cli, mapping, runtime
     from irujax.io import pcd
 
     cfg = build_config(args)
@@ -280,9 +282,11 @@ def run(args: argparse.Namespace) -> int:
     check_output_outside_inputs(args.out, [root, args.data_dir], run_inputs(args, seqs))
     names = [sequence_dirname(s) for s in seqs]
     with pcd.point_limit(args.max_points), \
-            atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
+            atomic.output_directory(args.out, force=args.force, marker=True) as tmp, \
+            runtime.count_compiles() as compiles:
         setup_runtime(args.device)
         nets = mapping.load_networks(cfg, args.camera_model, args.bev_model)
+        first_frame: list[float] = []  # seconds from the command's start to the first chunk
         for seq, name in zip(seqs, names):
             target = tmp if len(seqs) == 1 else tmp / name
             notes = []
@@ -295,15 +299,22 @@ def run(args: argparse.Namespace) -> int:
                       disable=args.quiet, leave=False) as bar:  # fmt: skip
                 def progress(k: int, bar=bar) -> None:
                     atomic.raise_if_interrupted()  # a signal whose exception was lost
+                    if not first_frame:
+                        first_frame.append(time.perf_counter() - cli.STARTED)
                     bar.update(k)
 
                 smap = mapping.map_sequence(seq, cfg, nets, on_frames=progress)
+            startup = {"seconds_to_first_frame": round(first_frame[0], 3) if first_frame
+                       else None, "compilation_cache": compiles.to_json()}  # fmt: skip
             summ = mapping.write_outputs(target, smap, origin_latlon=origin,
                                          pictures=not args.no_pictures, notes=notes,
                                          maptr_classes=args.maptr_classes,
-                                         view=not args.no_view)  # fmt: skip
+                                         view=not args.no_view, startup=startup)  # fmt: skip
             if not args.quiet:
                 print(mapping.format_summary(summ))
+                if first_frame:
+                    print(f"  start-up: first frame mapped {first_frame[0]:.1f} s after the "
+                          f"command started; compilation cache {compiles.describe()}")
     if not args.quiet:
         print(f"wrote {args.out}")
     return 0

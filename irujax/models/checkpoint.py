@@ -128,6 +128,7 @@ def load(path: str | Path) -> tuple[nnx.Module, dict[str, Any]]:
         network it describes.
     """
     import jax
+    import numpy as np
     import orbax.checkpoint as ocp
 
     path = Path(path).absolute()
@@ -172,7 +173,10 @@ def load(path: str | Path) -> tuple[nnx.Module, dict[str, Any]]:
                               f"it describes: {e}", path=path / "params") from None
     finally:
         ck.close()
-    restored = jax.tree.map(lambda a, s: a.astype(s.dtype), restored, abs_pure)
+    # to the model's dtypes on the host: a jitted convert per variable shape would be one more
+    # compiled program each (dozens per network) in every fresh process
+    restored = jax.tree.map(lambda a, s: a if a.dtype == s.dtype else jax.device_put(
+        np.asarray(a).astype(s.dtype), a.sharding), restored, abs_pure)
     nnx.replace_by_pure_dict(abs_state, restored)
     return nnx.merge(graphdef, abs_state), meta
 
