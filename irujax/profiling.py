@@ -20,7 +20,11 @@ that has a point cloud, with its image when paired, in time order); image-only f
   this is normally less than ``from_files``; vectorization included, export not.
 
 Compilation is measured separately (the first call of each program, ``compile_seconds``)
-and is cached across runs by JAX's persistent compilation cache. The NumPy/SciPy reference
+and is cached across runs by JAX's persistent compilation cache; the ``cache`` column says
+whether the warm-up found its programs there (``warm``: loaded, ``cold``: compiled by XLA,
+with the counts loaded/compiled; ``none``: already compiled in this process, ``off``: no
+cache). ``compile s`` of a warm row is tracing, lowering and loading: what a fresh process
+still pays with a warm cache. The NumPy/SciPy reference
 of the geometric path (``eval.reference_pipeline``) runs on the same chunks and class maps,
 and the speed-up of irujax's geometric path over it is reported in the same run.
 """
@@ -38,7 +42,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from irujax import bev, pipeline
+from irujax import bev, pipeline, runtime
 from irujax.mapping import Networks, SequenceMap, ground_truth, usable_records
 from irujax.reader import ReadStats, iter_chunks
 from irujax.timing import block
@@ -132,6 +136,7 @@ class ProfileRow:
     reference_geometric: float | None
     miou: float | None
     per_class_iou: dict[str, float | None]
+    compile_cache: dict | None = None  # runtime.CompileCounts.to_json() of the warm-up
 
 
 def lidar_path_records(seq: Sequence, modality: str) -> tuple[FrameRecord, ...]:
@@ -182,8 +187,10 @@ def profile_sequence(
             chunks = [(jax.device_put(c), real) for c, real in chunks]
             # warm-up: compiles every program (cached across processes)
             t = time.perf_counter()
-            staged_run(chunks, cfg_f, nets, out_dir=tmp)
-            pipeline.map_chunks(iter(chunks), cfg=cfg_f, camera=nets.camera, bev_net=nets.bev)
+            with runtime.count_compiles() as compiles:
+                staged_run(chunks, cfg_f, nets, out_dir=tmp)
+                pipeline.map_chunks(iter(chunks), cfg=cfg_f, camera=nets.camera,
+                                    bev_net=nets.bev)  # fmt: skip
             compile_s = time.perf_counter() - t
             staged, fused, vmap, class_maps, lidar = [], [], None, None, None
             for _ in range(repeats):
@@ -217,7 +224,8 @@ def profile_sequence(
                 ev = metrics.evaluate([res.vector_map], [gt])
                 miou = ev["mean"]["mIoU"]
                 per_class = {c: v["iou"] for c, v in ev["per_class"].items()}
-            rows.append(ProfileRow(len(records), med, compile_s, ref_s, miou, per_class))
+            rows.append(ProfileRow(len(records), med, compile_s, ref_s, miou, per_class,
+                                   compiles.to_json()))  # fmt: skip
     return rows
 
 
@@ -240,11 +248,22 @@ def rows_to_json(rows: list[ProfileRow], cfg: pipeline.PipelineConfig, extra: di
     }
 
 
+def _cache_cell(cc: dict | None) -> str:
+    """The ``cache`` column: how the warm-up found its programs, e.g. ``warm 14/0`` (loaded
+    from the persistent cache / compiled), ``cold 0/14``, ``off`` or ``none`` (already in
+    this process: an earlier frame count compiled them)."""
+    if cc is None:
+        return "-"
+    if cc["state"] in ("off", "none"):
+        return cc["state"]
+    return f"{cc['state']} {cc['hits']}/{cc['misses']}"
+
+
 def format_table(rows: list[ProfileRow]) -> str:
     """The Markdown table of a profile (our numbers, then the paper's Table 4)."""
     cols = ["frames", "mIoU", "from files s", "streamed s", "fused s", "read", "camera_net", "ground",
             "proj+lookup", "gridding", "bev_net", "fusion", "SOR", "cluster", "vector", "export",
-            "compile s", "geometric s", "NumPy geometric s", "speed-up"]  # fmt: skip
+            "compile s", "cache", "geometric s", "NumPy geometric s", "speed-up"]  # fmt: skip
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
 
     def f(v, p=3):
@@ -257,7 +276,8 @@ def format_table(rows: list[ProfileRow]) -> str:
             f(s.get(k)) for k in ("read", "camera_net", "ground", "projection+lookup", "gridding",
                                   "bev_net", "fusion", "outliers", "clustering", "vectorization",
                                   "export")  # fmt: skip
-        ] + [f(r.compile_seconds, 2), f(s["geometric"]), f(r.reference_geometric), f(sp, 1)]
+        ] + [f(r.compile_seconds, 2), _cache_cell(r.compile_cache), f(s["geometric"]),
+             f(r.reference_geometric), f(sp, 1)]  # fmt: skip
         lines.append("| " + " | ".join(vals) + " |")
     p = PAPER_TABLE4
     lines.append("")

@@ -75,7 +75,8 @@ def enable_compilation_cache(cache_dir: str | Path | None = None, *,
                              platform: str | None = None) -> Path | None:  # fmt: skip
     """Turns on JAX's persistent compilation cache (path-independent, survives processes).
 
-    ``cache_dir`` is used as given; without it, ``compilation_cache_dir(platform)``. Every
+    ``cache_dir`` is used as given; without it, ``compilation_cache_dir(platform)``, unless
+    the process already has a cache directory configured (then that one is kept). Every
     program is cached however short its compile (the CPU's many small ones add up). Must run
     before the first compile of the process to cover it (JAX opens the cache once). A
     directory that cannot be created leaves the cache off with a warning: the run goes on,
@@ -84,6 +85,9 @@ def enable_compilation_cache(cache_dir: str | Path | None = None, *,
     import jax
 
     d = Path(cache_dir) if cache_dir is not None else compilation_cache_dir(platform)
+    configured = jax.config.jax_compilation_cache_dir
+    if cache_dir is None and d is not None and configured:
+        return Path(configured)  # the caller's own cache (a test suite's, say) stays
     if d is None:
         log.debug("persistent compilation cache off (%s)", CACHE_ENV)
         return None

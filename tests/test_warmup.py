@@ -59,6 +59,13 @@ def test_cache_env_relocates_or_turns_off(clean_env, tmp_path):
             runtime.compilation_cache_dir("cpu")
 
 
+def test_a_cache_the_process_configured_is_kept(clean_env, tmp_path):
+    configured = jax.config.jax_compilation_cache_dir  # the suite's (tests/conftest.py)
+    assert configured and runtime.enable_compilation_cache(platform="cpu") == Path(configured)
+    assert jax.config.jax_compilation_cache_dir == configured
+    assert not (tmp_path / "home").exists()  # nothing made in the user's cache
+
+
 def test_uncreatable_cache_dir_leaves_the_cache_off(clean_env, tmp_path, caplog):
     blocker = tmp_path / "a_file"
     blocker.write_text("")

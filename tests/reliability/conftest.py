@@ -51,7 +51,9 @@ def map_args(data: Path, out: Path, ck: dict[str, Path], *extra: str) -> list[st
 
 
 def cli_env(cache: Path) -> dict[str, str]:
-    return dict(os.environ, XDG_CACHE_HOME=str(cache), PYTHONUNBUFFERED="1")
+    env = dict(os.environ, XDG_CACHE_HOME=str(cache), PYTHONUNBUFFERED="1")
+    env.pop("IRUJAX_COMPILATION_CACHE", None)  # a user's setting would move the cache out
+    return env
 
 
 def _default_sigint() -> None:
