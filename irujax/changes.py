@@ -39,6 +39,38 @@ matter):
 
 Distances are in metres; both maps must be in the sensor frame (``virtual_lidar``), as the
 metrics require.
+
+Evidence (``irujax.evidence``: the ``coverage.npz`` beside each map). A map that did not look
+somewhere cannot testify that a marking is gone, so every difference is weighed by what both
+maps saw where it lies:
+
+5. The *difference points* of a change: footprint points (every ``footprint_spacing`` m along
+   a line; a crossing's outline and interior) of an element farther than ``threshold_m`` from
+   every element of the same class in the other map: for ``removed`` those of the old
+   element, for ``added`` those of the new one, for ``moved`` and ``changed_class`` both
+   (each checked in the other map). A change with too few of them (below
+   ``min_difference`` of its footprint: a fragment lying on a longer line of the other map,
+   two pieces of one line) is no change: it goes to ``MapDiff.covered``.
+6. At each difference point the map that lacks the marking (the *absent* side) must have
+   seen the place about as well as the map that has it (the *present* side): with ``n_a`` and
+   ``n_p`` their ground samples there (``Coverage.samples``), the point scores
+   ``min(1, n_a / need)`` with ``need = min(saturation_samples, max(min_samples,
+   evidence_ratio * n_p))``: at least ``min_samples``, at least ``evidence_ratio`` of what
+   found the marking, and never more than ``saturation_samples`` (beyond which looking longer
+   finds nothing more). The change's *confidence* is the mean score over its difference
+   points, the smaller of the two sides' for ``moved`` / ``changed_class``, and never more
+   than the *strength* of the elements involved: ``min(1, support / min_support)`` with
+   ``support`` the class evidence the map that has an element gathered under it
+   (``Coverage.element_support``): a faint, barely-voted fragment is no proof of a new
+   marking, however well the other map looked.
+7. A change whose difference points score below ``min_observed`` (before the strength) is
+   ``unobserved`` (its ``candidate`` says what it would be); one with a confidence at or
+   above ``min_confidence`` is *confident*: ``MapDiff.changed``
+   (the map-many manifest's ``changed``) counts only those.
+
+A map without a coverage file (a surveyed ground truth, an older irujax's output) is taken as
+having observed every place of the patch (the report's ``evidence`` says so): its absences
+count in full, and a marking it has asks only ``min_samples`` of the other map.
 """
 
 import dataclasses
@@ -63,8 +95,12 @@ from irujax.types import (
 
 log = logging.getLogger(__name__)
 
-KINDS: tuple[str, ...] = ("added", "removed", "moved", "changed_class")
-"""The kinds of change, in report order."""
+CHANGE_KINDS: tuple[str, ...] = ("added", "removed", "moved", "changed_class")
+"""The kinds of marking change."""
+
+KINDS: tuple[str, ...] = (*CHANGE_KINDS, "unobserved")
+"""Every kind a ``Change`` may have, in report order (``unobserved``: a difference where one of
+the maps did not see the place well enough to tell)."""
 
 _BIG = 1e9  # cost of an infeasible pair in the assignment
 
@@ -100,6 +136,18 @@ class DiffParams:
       distance_thickness: OpenCV thickness of the rasters the distances are taken on (1 px).
       overlap_thickness: OpenCV thickness of the rasters IoU and overlaps are taken on (5 px,
         a 7-px band, as the metrics).
+      min_samples: ground samples per coverage cell below which a place counts as unseen
+        (default 8, about two frames of the default rig's median density per 0.5 m cell).
+      evidence_ratio: the absent side must have at least this fraction of the present side's
+        ground samples at a difference point (default 0.5).
+      saturation_samples: ... but never more than this many (default 200).
+      min_observed: a change whose absent side scores lower is ``unobserved`` (default 0.5).
+      min_confidence: a change with at least this confidence is confident (default 0.8).
+      min_difference: a change whose difference points are fewer than this fraction of its
+        footprint is covered by the other map, not a change (default 0.2).
+      footprint_spacing: metres between footprint points (default 0.25).
+      min_support: the class evidence under an element (camera votes for its class + LiDAR
+        labels, summed over its cells) at which it counts as fully seen (default 40).
     """
 
     threshold_m: float = 0.5
@@ -110,6 +158,14 @@ class DiffParams:
     resolution: float = 0.15
     distance_thickness: int = 1
     overlap_thickness: int = 5
+    min_samples: float = 8.0
+    evidence_ratio: float = 0.5
+    saturation_samples: float = 200.0
+    min_observed: float = 0.5
+    min_confidence: float = 0.8
+    min_difference: float = 0.2
+    footprint_spacing: float = 0.25
+    min_support: float = 40.0
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -131,6 +187,20 @@ class DiffParams:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
                 raise ValueError(f"DiffParams.{name} must be an integer in [1, 255], got {v!r}")
+        for name in ("min_samples", "evidence_ratio", "saturation_samples", "footprint_spacing",
+                     "min_support"):
+            set_(self, name, _positive(getattr(self, name), name))
+        if self.saturation_samples < self.min_samples:
+            raise ValueError(f"DiffParams.saturation_samples ({self.saturation_samples}) must be "
+                             f">= min_samples ({self.min_samples})")  # fmt: skip
+        for name in ("min_observed", "min_confidence", "min_difference"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
+                raise ValueError(f"DiffParams.{name} must be in [0, 1], got {v!r}")
+            set_(self, name, float(v))
+        if self.min_confidence < self.min_observed:
+            raise ValueError(f"DiffParams.min_confidence ({self.min_confidence}) must be >= "
+                             f"min_observed ({self.min_observed})")  # fmt: skip
 
     def metric_params(self, thickness: int):
         """The ``eval.metrics.MetricParams`` of the rasters drawn with ``thickness``."""
@@ -149,6 +219,14 @@ class DiffParams:
             "resolution": self.resolution,
             "distance_thickness": self.distance_thickness,
             "overlap_thickness": self.overlap_thickness,
+            "min_samples": self.min_samples,
+            "evidence_ratio": self.evidence_ratio,
+            "saturation_samples": self.saturation_samples,
+            "min_observed": self.min_observed,
+            "min_confidence": self.min_confidence,
+            "min_difference": self.min_difference,
+            "footprint_spacing": self.footprint_spacing,
+            "min_support": self.min_support,
             "distance": "bidirectional mean Chamfer distance of instance pixel clouds (m)",
         }
 
@@ -170,6 +248,16 @@ class Change:
         nearest pair).
       iou: the pair's 5-px instance-mask IoU.
       overlap: ``changed_class``: the overlap fraction of the smaller mask.
+      candidate: the marking change it is (``CHANGE_KINDS``); equal to ``kind`` except for an
+        ``unobserved`` change.
+      confidence: the evidence of both maps for it, in [0, 1] (module docstring, rule 6).
+      seen_old, seen_new: the score of each map at the difference points it lacks (None where
+        that map has the marking everywhere the other has it).
+      difference_points: how many footprint points lie where the maps differ.
+      support_old, support_new: the class evidence under the old / new element (None without
+        a coverage file or without such a side).
+      confident: a marking change with ``confidence >= min_confidence``: what the manifest's
+        ``changed`` counts.
     """
 
     kind: str
@@ -184,10 +272,20 @@ class Change:
     cd_new_to_old_m: float | None = None
     iou: float | None = None
     overlap: float | None = None
+    candidate: str | None = None
+    confidence: float | None = None
+    seen_old: float | None = None
+    seen_new: float | None = None
+    difference_points: int | None = None
+    support_old: float | None = None
+    support_new: float | None = None
+    confident: bool = False
 
     def to_dict(self) -> dict:
         d: dict[str, Any] = {"kind": self.kind}
-        if self.kind == "changed_class":
+        if self.candidate is not None and self.candidate != self.kind:
+            d["candidate"] = self.candidate
+        if (self.candidate or self.kind) == "changed_class":
             d["old_class"] = CLASS_NAMES[self.old_class]
             d["new_class"] = CLASS_NAMES[self.new_class]
         else:
@@ -196,9 +294,12 @@ class Change:
         for k in ("old_id", "new_id", "old_index", "new_index"):
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
-        for k in ("distance_m", "cd_old_to_new_m", "cd_new_to_old_m", "iou", "overlap"):
+        for k in ("distance_m", "cd_old_to_new_m", "cd_new_to_old_m", "iou", "overlap",
+                  "confidence", "seen_old", "seen_new", "support_old", "support_new"):
             v = getattr(self, k)
             d[k] = None if v is None else round(float(v), 4)
+        d["confident"] = self.confident
+        d["difference_points"] = self.difference_points
         return d
 
 
@@ -212,23 +313,35 @@ class MapDiff:
       outside_patch: element indices of each map (``"old"``, ``"new"``) that lie outside the
         patch (or are degenerate) and were not compared.
       params: the parameters used.
+      covered: differences with too few difference points (rule 5): ``(kind, old_index,
+        new_index)``, an index None where the kind has no such side.
+      evidence: per side (``"old"``, ``"new"``) what its evidence was: the coverage's frames
+        and modality, or None for a map taken as fully observed.
     """
 
     changes: tuple[Change, ...]
     unchanged: tuple[tuple[int, int, float], ...]
     outside_patch: dict
     params: DiffParams
+    covered: tuple[tuple[str, int | None, int | None], ...] = ()
+    evidence: dict = dataclasses.field(default_factory=lambda: {"old": None, "new": None})
 
     @property
     def changed(self) -> bool:
-        """Whether any marking changed."""
-        return bool(self.changes)
+        """Whether a marking changed: any confident change."""
+        return any(c.confident for c in self.changes)
 
     def counts(self) -> dict[str, int]:
-        """Number of changes of each kind (every kind present), plus ``unchanged``."""
+        """Number of changes of each kind (every kind present), plus ``confident`` (of those,
+        the confident ones), ``unchanged`` and ``covered``."""
         out = {k: sum(c.kind == k for c in self.changes) for k in KINDS}
+        out["confident"] = sum(c.confident for c in self.changes)
         out["unchanged"] = len(self.unchanged)
+        out["covered"] = len(self.covered)
         return out
+
+    def confident_changes(self) -> tuple[Change, ...]:
+        return tuple(c for c in self.changes if c.confident)
 
     def of_kind(self, kind: str) -> tuple[Change, ...]:
         return tuple(c for c in self.changes if c.kind == kind)
@@ -241,6 +354,8 @@ class MapDiff:
             "unchanged": [{"old_index": i, "new_index": j, "distance_m": round(d, 4)}
                           for i, j, d in self.unchanged],  # fmt: skip
             "outside_patch": {k: list(v) for k, v in self.outside_patch.items()},
+            "covered": [{"kind": k, "old_index": i, "new_index": j} for k, i, j in self.covered],
+            "evidence": self.evidence,
             "params": self.params.to_dict(),
         }
 
@@ -327,10 +442,13 @@ def pair_matrices(a: Instances, b: Instances, rows: list[int], cols: list[int],
     return d_ab, d_ba, iou
 
 
-def diff_maps(old: VectorMap, new: VectorMap, *, params: DiffParams | None = None) -> MapDiff:
+def diff_maps(old: VectorMap, new: VectorMap, *, params: DiffParams | None = None,
+              old_coverage: Any = None, new_coverage: Any = None) -> MapDiff:  # fmt: skip
     """The element-level changes from ``old`` to ``new`` (both in the sensor frame).
 
-    See the module docstring for the rules. The result does not depend on the order of the
+    ``old_coverage`` / ``new_coverage`` are the maps' evidence (``irujax.evidence.Coverage``);
+    None takes that map as having observed the whole patch. See the module docstring for the
+    rules. The result does not depend on the order of the
     elements in either map (up to exact ties between distances). ``added`` / ``removed``
     changes carry the distance to the nearest same-class element of the other map when one
     lies within ``2 * match_radius_m`` (else None).
@@ -426,15 +544,133 @@ def diff_maps(old: VectorMap, new: VectorMap, *, params: DiffParams | None = Non
         idx = c.old_index if c.old_index is not None else c.new_index
         return (KINDS.index(c.kind), int(cls), idx)
 
+    weighed, covered = weigh(changes, old, new, old_coverage, new_coverage, p)
     return MapDiff(
-        changes=tuple(sorted(changes, key=order)),
+        changes=tuple(sorted(weighed, key=order)),
         unchanged=tuple(sorted(unchanged)),
         outside_patch={
             "old": sorted(set(range(len(old))) - set(A.index)),
             "new": sorted(set(range(len(new))) - set(B.index)),
         },
         params=p,
+        covered=tuple(sorted(covered, key=lambda t: (t[0], t[1] if t[1] is not None else -1,
+                                                     t[2] if t[2] is not None else -1))),
+        evidence={"old": _evidence_summary(old_coverage), "new": _evidence_summary(new_coverage)},
     )
+
+
+# --------------------------------------------------------------------------------------------
+# Evidence
+# --------------------------------------------------------------------------------------------
+
+
+def _evidence_summary(cov: Any) -> dict | None:
+    if cov is None:
+        return None
+    return {"frames": int(cov.frames), "modality": cov.modality, "cell_m": cov.grid.cell,
+            "observed_fraction": round(cov.observed_fraction(1.0), 4)}  # fmt: skip
+
+
+def _geometry(e):
+    import shapely
+
+    xy = np.asarray(e.xy, np.float64)
+    if e.is_polygon and len(xy) >= 3:
+        return shapely.Polygon(xy)
+    return shapely.LineString(xy) if len(xy) >= 2 else shapely.Point(xy[0])
+
+
+def _samples(cov: Any, xy: np.ndarray) -> np.ndarray:
+    """Ground samples of ``cov`` at ``xy`` (+inf everywhere for a map without coverage)."""
+    return np.full(len(xy), np.inf) if cov is None else cov.samples_at(xy)
+
+
+def evidence_score(absent: np.ndarray, present: np.ndarray, params: DiffParams) -> np.ndarray:
+    """Per-point score ``min(1, n_a / need)`` of rule 6 (module docstring)."""
+    need = np.minimum(params.saturation_samples,
+                      np.maximum(params.min_samples, params.evidence_ratio * present))
+    return np.clip(np.where(np.isinf(absent), np.inf, absent) / need, 0.0, 1.0)
+
+
+def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, new_cov: Any,
+          params: DiffParams) -> tuple[list[Change], list[tuple[str, int | None, int | None]]]:  # fmt: skip
+    """The changes with their evidence (rules 5-7 of the module docstring), and the covered
+    differences taken out of them."""
+    import shapely
+
+    maps = {"old": old, "new": new}
+    covs = {"old": old_cov, "new": new_cov}
+    by_class: dict[tuple[str, int], Any] = {}
+
+    def others(side: str, cls: int):
+        """Union of the elements of class ``cls`` in map ``side`` (None when it has none)."""
+        key = (side, cls)
+        if key not in by_class:
+            geoms = [_geometry(e) for e in maps[side].elements if int(e.cls) == cls]
+            by_class[key] = shapely.union_all(geoms) if geoms else None
+        return by_class[key]
+
+    def side_score(side: str, index: int) -> tuple[float | None, int, int]:
+        """(score of the other map at the difference points, their number, footprint size)
+        of element ``index`` of map ``side``."""
+        from irujax.evidence import footprint_points
+
+        e = maps[side].elements[index]
+        pts = footprint_points(e, params.footprint_spacing)
+        other = "new" if side == "old" else "old"
+        geom = others(other, int(e.cls))
+        if geom is not None:
+            far = shapely.distance(shapely.points(pts), geom) > params.threshold_m
+            pts = pts[far]
+        n_total = len(footprint_points(e, params.footprint_spacing))
+        if not len(pts):
+            return None, 0, n_total
+        # a map without coverage sees everything where it lacks a marking, and asks only
+        # min_samples of the other map where it has one
+        present = np.zeros(len(pts)) if covs[side] is None else covs[side].samples_at(pts)
+        score = evidence_score(_samples(covs[other], pts), present, params)
+        return float(np.mean(score)), len(pts), n_total
+
+    def support(side: str, index: int) -> float | None:
+        """The element's class evidence from its map's coverage (None when unknown)."""
+        cov = covs[side]
+        vmap = maps[side]
+        if cov is None or len(cov.element_support) != len(vmap):
+            return None
+        eid = vmap.elements[index].element_id
+        if eid and cov.element_ids[index] and cov.element_ids[index] != eid:
+            return None
+        return float(cov.element_support[index])
+
+    out: list[Change] = []
+    covered: list[tuple[str, int | None, int | None]] = []
+    for c in changes:
+        seen = {"old": None, "new": None}
+        sup = {"old": None, "new": None}
+        diff_pts = total = 0
+        for side, idx in (("old", c.old_index), ("new", c.new_index)):
+            if idx is None:
+                continue
+            score, n, t = side_score(side, idx)
+            sup[side] = support(side, idx)
+            diff_pts += n
+            total += t
+            # the map that lacks the marking is the other one: its score is "seen_<other>"
+            seen["new" if side == "old" else "old"] = score
+        if total == 0 or diff_pts < params.min_difference * total:
+            covered.append((c.kind, c.old_index, c.new_index))
+            continue
+        observed = min(v for v in seen.values() if v is not None)
+        strength = [min(1.0, v / params.min_support) for v in sup.values() if v is not None]
+        conf = min([observed, *strength])
+        kind = c.kind if observed >= params.min_observed else "unobserved"
+        out.append(dataclasses.replace(
+            c, kind=kind, candidate=c.kind, confidence=conf, seen_old=seen["old"],
+            seen_new=seen["new"], difference_points=diff_pts, support_old=sup["old"],
+            support_new=sup["new"],
+            confident=kind != "unobserved" and conf >= params.min_confidence,
+        ))  # fmt: skip
+    return out, covered
 
 
 # --------------------------------------------------------------------------------------------
@@ -457,6 +693,7 @@ _KIND_COLORS = {
     "added": (0.85, 0.1, 0.1),
     "moved": (1.0, 0.45, 0.0),
     "changed_class": (0.75, 0.0, 0.85),
+    "unobserved": (0.55, 0.55, 0.55),
 }
 
 
@@ -535,7 +772,7 @@ def render_diff(path: str | Path, old: VectorMap, new: VectorMap, diff: MapDiff,
         ax.set_title(f"{name}: {n}", fontsize=8)
     handles = [Line2D([0], [0], color=_rgb(int(c)), linewidth=2) for c in MAP_CLASSES]
     labels = [CLASS_NAMES[c] for c in MAP_CLASSES]
-    for kind in ("removed", "moved", "changed_class"):
+    for kind in ("removed", "moved", "changed_class", "unobserved"):
         handles.append(Line2D([0], [0], color=_KIND_COLORS[kind], linewidth=4))
         labels.append({"removed": "removed / added"}.get(kind, kind))
     fig.legend(handles, labels, loc="upper right", ncol=3, fontsize=7, frameon=False,
@@ -564,17 +801,28 @@ def write_diff(out_dir: str | Path, old: VectorMap, new: VectorMap, diff: MapDif
 def format_diff(diff: MapDiff) -> str:
     """Human-readable lines: the counts, then one line per change."""
     c = diff.counts()
-    lines = [", ".join(f"{c[k]} {k}" for k in KINDS) + f" ({c['unchanged']} unchanged)"]
+    lines = [", ".join(f"{c[k]} {k}" for k in KINDS)
+             + f" ({c['confident']} confident; {c['unchanged']} unchanged, {c['covered']} "
+             "covered by the other map)"]  # fmt: skip
+    for side in ("old", "new"):
+        if diff.evidence.get(side) is None:
+            lines.append(f"  note: the {side} map has no coverage file: taken as having "
+                         "observed the whole patch")  # fmt: skip
     for ch in diff.changes:
-        if ch.kind == "changed_class":
+        kind = ch.candidate or ch.kind
+        if kind == "changed_class":
             what = (f"{CLASS_NAMES[ch.old_class]} {ch.old_id} -> {CLASS_NAMES[ch.new_class]} "
                     f"{ch.new_id} (overlap {ch.overlap:.2f})")  # fmt: skip
-        elif ch.kind == "moved":
+        elif kind == "moved":
             what = (f"{CLASS_NAMES[ch.old_class]} {ch.old_id} -> {ch.new_id} by "
                     f"{ch.distance_m:.2f} m")
-        elif ch.kind == "removed":
+        elif kind == "removed":
             what = f"{CLASS_NAMES[ch.old_class]} {ch.old_id}"
         else:
             what = f"{CLASS_NAMES[ch.new_class]} {ch.new_id}"
+        if ch.kind == "unobserved":
+            what = f"{kind} {what}"
+        if ch.confidence is not None:
+            what += f"  confidence {ch.confidence:.2f}{' (confident)' if ch.confident else ''}"
         lines.append(f"  {ch.kind:<14}{what}")
     return "\n".join(lines)

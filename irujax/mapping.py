@@ -421,8 +421,10 @@ def write_outputs(
     lon/lat with ``origin_latlon``), ``map_maptr.json`` (MapTR/HDMapNet vector JSON),
     ``map_v2x.json`` (V2X-Seq map JSON, world frame; when the sequence has a world pose),
     ``map.osm`` (Lanelet2; with ``origin_latlon`` and the ``lanelet2`` extra installed),
-    ``bev.png``, ``camera.png``, ``config.json``, ``summary.json`` and, when the sequence has a
-    ground-truth map, ``evaluation.json``. ``notes`` are added to the summary's notes.
+    ``coverage.npz`` (what the map saw: ground samples per cell and each element's support,
+    ``irujax.evidence``; ``irujax diff`` reads it), ``bev.png``, ``camera.png``,
+    ``config.json``, ``summary.json`` and, when the sequence has a ground-truth map,
+    ``evaluation.json``. ``notes`` are added to the summary's notes.
     """
     from irujax import export, io
 
@@ -434,6 +436,12 @@ def write_outputs(
     export.write_geojson(out_dir / "map.geojson", vmap, origin_latlon=origin_latlon,
                          T_world_lidar=T_world if origin_latlon is not None else None)  # fmt: skip
     written.append("map.geojson")
+    from irujax import evidence
+
+    evidence.write_coverage(out_dir / evidence.COVERAGE_NAME,
+                            evidence.from_map_result(smap.result, smap.config.grid,
+                                                     smap.modality_used))  # fmt: skip
+    written.append(evidence.COVERAGE_NAME)
     export.write_maptr_json(out_dir / "map_maptr.json", vmap,
                             sample_token=smap.sequence.sequence_id or "0",
                             patch_center=smap.config.grid.center)  # fmt: skip

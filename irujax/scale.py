@@ -15,7 +15,9 @@ of ``irujax map-many``:
    up to date. Finished sequences (a complete ``OUT/<name>/`` with its ``summary.json``,
    mapped with the same config) are skipped, so a rerun resumes. With ``previous`` each map is
    compared with ``previous/<name>/map.geojson`` (``irujax.changes``), the report written to
-   ``OUT/changes/<name>/`` and the manifest says whether the markings changed.
+   ``OUT/changes/<name>/`` and the manifest says whether the markings changed: ``changed`` is
+   true only for confident changes, those both maps' evidence (the ``coverage.npz`` beside
+   each ``map.geojson``) stands behind; differences one map did not see are ``unobserved``.
 
 Executors:
 
@@ -682,7 +684,8 @@ def finished(out_dir: Path, cfg: PipelineConfig) -> dict | None:
 
 
 def _diff_previous(name: str, out: Path, previous: Path, params) -> dict:
-    """Compares ``out/<name>/map.geojson`` with ``previous/<name>/map.geojson``."""
+    """Compares ``out/<name>/map.geojson`` with ``previous/<name>/map.geojson``, each weighed
+    by the ``coverage.npz`` beside it (a map without one counts as having seen everything)."""
     from irujax import changes
     from irujax.export import read_map
 
@@ -691,8 +694,11 @@ def _diff_previous(name: str, out: Path, previous: Path, params) -> dict:
     if not old_path.is_file():
         return {"changed": None, "changes_error": f"{old_path}: no previous map"}
     try:
+        from irujax import evidence
+
         old, new = read_map(old_path), read_map(new_path)
-        d = changes.diff_maps(old, new, params=params)
+        d = changes.diff_maps(old, new, params=params, old_coverage=evidence.read_beside(old_path),
+                              new_coverage=evidence.read_beside(new_path))  # fmt: skip
         target = out / CHANGES_DIR / name
         with atomic.output_directory(target, force=True, marker=True) as tmp:
             changes.write_diff(tmp, old, new, d, old_path=old_path, new_path=new_path,

@@ -101,7 +101,8 @@ def test_finds_every_edit_and_nothing_else():
     assert summary(d) == EXPECTED
     assert d.changed
     assert d.counts() == {"added": 1, "removed": 1, "moved": 2, "changed_class": 2,
-                          "unchanged": 8}  # fmt: skip
+                          "unobserved": 0, "confident": 6, "unchanged": 8,
+                          "covered": 0}  # fmt: skip
     moved = {c.old_id: c for c in d.of_kind("moved")}
     # the distance is the displacement in metres (1-px rasters: within a pixel or so)
     assert moved["d2"].distance_m == pytest.approx(1.0, abs=0.15)
@@ -316,7 +317,8 @@ def test_cli_diff(tmp_path, capsys):
     write_maptr_json(new, edited(), sample_token="0", patch_center=(40.0, 0.0))
     assert main(["diff", str(old), str(new), "--out", str(tmp_path / "d")]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("1 added, 1 removed, 2 moved, 2 changed_class (8 unchanged)")
+    assert out.startswith("1 added, 1 removed, 2 moved, 2 changed_class, 0 unobserved (6 confident; "
+                          "8 unchanged, 0 covered by the other map)")
     rep = json.loads((tmp_path / "d" / "changes.json").read_text())
     assert {(c["kind"], c.get("old_id"), c.get("new_id")) for c in rep["changes"]} == EXPECTED
     assert rep["inputs"]["old"] == str(old.absolute())

@@ -12,6 +12,15 @@ reads in metres of displacement) and the IoU of their 5-px masks.
   changed_class  an unmatched element overlapping an unmatched element of another class in
                  the other map (more than half of the smaller one): repainted as that class
   removed/added  unmatched elements of the old / new map
+  unobserved     a difference where the map lacking the marking did not see the place well
+                 enough to tell (candidate: what it would be)
+
+Every difference is weighed by what both maps saw there: the coverage.npz irujax writes beside
+each map.geojson (ground samples per 0.5 m cell; --old-coverage / --new-coverage name other
+files). Where the map that lacks a marking has fewer than half the ground samples of the map
+that has it (or fewer than 8 per cell), the difference is unobserved; each change gets a
+confidence in [0, 1], and only changes with confidence >= --min-confidence (0.8) are
+confident. A map without a coverage file is taken as having observed the whole patch.
 
 With --out DIR: DIR/changes.json (every change with its kind, class(es), element ids and
 distance; the parameters) and DIR/changes.png (old and new side by side, changes highlighted).
@@ -52,6 +61,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    metavar="FILE", help="virtuallidar_to_world calib JSON, for world-frame maps")
     p.add_argument("--origin-latlon", default=None, metavar="LAT,LON",
                    help="origin a Lanelet2 OSM map was written with")  # fmt: skip
+    p.add_argument("--old-coverage", type=Path, default=None, metavar="FILE",
+                   help="the old map's evidence (default: coverage.npz beside OLD_MAP, if any)")
+    p.add_argument("--new-coverage", type=Path, default=None, metavar="FILE",
+                   help="the new map's evidence (default: coverage.npz beside NEW_MAP, if any)")
+    p.add_argument("--min-confidence", type=float, default=0.8, metavar="C",
+                   help="a change at least this confident is confident (default 0.8)")
     p.add_argument("--no-picture", action="store_true", help="skip changes.png")
     p.add_argument("--force", action="store_true", help="replace an existing --out directory")
 
@@ -106,12 +121,26 @@ def run(args: argparse.Namespace) -> int:
     try:
         params = changes.DiffParams(threshold_m=args.threshold_m,
                                     match_radius_m=args.match_radius_m,
-                                    patch=Patch(cx, cy, w, h), resolution=args.resolution)
+                                    patch=Patch(cx, cy, w, h), resolution=args.resolution,
+                                    min_confidence=args.min_confidence,
+                                    min_observed=min(0.5, args.min_confidence))  # fmt: skip
     except ValueError as e:
         raise ConfigError(str(e), field="options") from None
     origin = _floats(args.origin_latlon, 2, "--origin-latlon") if args.origin_latlon else None
+    from irujax import evidence
+
+    cov_paths = []
+    for given, map_path, flag in ((args.old_coverage, args.old, "--old-coverage"),
+                                  (args.new_coverage, args.new, "--new-coverage")):
+        if given is not None and not given.is_file():
+            from irujax.errors import MissingDataError
+
+            raise MissingDataError("no such file", path=given, field=flag)
+        beside = evidence.beside(map_path)
+        cov_paths.append(given if given is not None else beside if beside.is_file() else None)
     if args.out is not None:
-        inputs = [p for p in (args.old, args.new, args.T_world_lidar) if p is not None]
+        inputs = [p for p in (args.old, args.new, args.T_world_lidar, *cov_paths)
+                  if p is not None]  # fmt: skip
         atomic.check_outside_inputs(args.out, inputs=inputs)
     # the output directory is made (or refused) before the work, not after it
     with (atomic.output_directory(args.out, force=args.force, marker=True)
@@ -123,7 +152,9 @@ def run(args: argparse.Namespace) -> int:
             T = read_extrinsic(args.T_world_lidar).T
         old, new = (read_sensor_map(p, T_world_lidar=T, origin_latlon=origin, center=(cx, cy))
                     for p in (args.old, args.new))  # fmt: skip
-        diff = changes.diff_maps(old, new, params=params)
+        old_cov, new_cov = (None if p is None else evidence.read_coverage(p) for p in cov_paths)
+        diff = changes.diff_maps(old, new, params=params, old_coverage=old_cov,
+                                 new_coverage=new_cov)  # fmt: skip
         if not args.quiet:
             print(changes.format_diff(diff))
             for m in (old, new):  # what the readers skipped or found odd, one line each

@@ -16,7 +16,9 @@ without stopping the others; the exit status is 1 when any sequence failed.
 
 With --previous DIR each new map is compared with DIR/<name>/map.geojson ('irujax diff'):
 the manifest says 'changed: true/false' with counts per kind, and OUT/changes/<name>/ holds
-changes.json and changes.png.
+changes.json and changes.png. Only confident changes set 'changed': a difference where one of
+the two maps saw the place too little (fewer frames, occlusion; the coverage.npz beside each
+map) is counted as 'unobserved' instead.
 
 examples:
   irujax map-many sims/ --out maps/2026-06

@@ -14,6 +14,21 @@ examples:
 --randomize draws the scene from the wide domain-randomization distribution the training
 data uses (rig, junction shape, markings, rendering, LiDAR; ranges in docs/simulator.md);
 without it a seed gives the default DAIR-like scene, as the benchmark scenes are.
+
+--change KIND writes a known change instead of one sequence: OUT/before/ and OUT/after/ (two
+datasets of the same intersection, rig and traffic model; the after traffic redrawn, as on
+another day) and OUT/change.json, the ground truth of the change (its kind, the map change it
+makes, one sentence, the changed marking's points and ids before and after):
+
+  repaint           a crossing burnt off, a stop line painted across its entry half
+                    (changed_class)
+  remove-crossing   a crossing burnt off (removed)
+  move-stop-line    a stop line moved 1.5 m back, away from the junction (moved)
+  add-lane          the widest entry lane split by a new solid divider (added)
+
+  irujax simulate --out /tmp/chg --seed 7 --change move-stop-line --frames 10 --image-size 480x270
+  irujax map /tmp/chg/before --out /tmp/chg-maps/before; irujax map /tmp/chg/after --out /tmp/chg-maps/after
+  irujax diff /tmp/chg-maps/before/map.geojson /tmp/chg-maps/after/map.geojson
 """
 
 import argparse
@@ -38,6 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lidar-jitter", action="store_true",
                         help="per-frame angular jitter of the LiDAR beams (non-repeating pattern)")
     parser.add_argument("--busy", type=float, metavar="X", help="traffic density in [0, 1] (default: random)")
+    parser.add_argument("--change", default=None, metavar="KIND",
+                        help="write before/ and after/ versions with this change and change.json: "
+                             "repaint, remove-crossing, move-stop-line or add-lane")
     parser.add_argument("--randomize", action="store_true",
                         help="draw the scene from the wide domain-randomization distribution (with "
                              "--seed; see docs/simulator.md)")
@@ -79,6 +97,13 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("benchmark scenes are fixed; use --randomize with --seed",
                           field="--randomize")
     size = parse_image_size(args.image_size)
+    from irujax.sim.edits import CHANGES
+
+    if args.change is not None and args.change not in CHANGES:
+        raise ConfigError(f"unknown change {args.change!r}; one of {', '.join(CHANGES)}",
+                          field="--change")
+    if args.change is not None and args.report:
+        raise ConfigError("not with --change", field="--report")
 
     import dataclasses
 
@@ -101,6 +126,8 @@ def run(args: argparse.Namespace) -> int:
     if args.busy is not None:
         params = dataclasses.replace(params, busy=args.busy)
     t0 = time.perf_counter()
+    if args.change is not None:
+        return _write_change(args, seed, size, params, name, loc, t0)
     with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
         scene = make_scene(seed, frames=args.frames, image_size=size, params=params, name=name, intersection=loc)
         with tqdm(total=args.frames, desc=f"simulate {scene.name}", unit="frame") as bar:
@@ -111,4 +138,35 @@ def run(args: argparse.Namespace) -> int:
     print(f"ground truth: {summary['gt_counts']}")
     if args.report:
         print(report_text(summary["report"]), end="")
+    return 0
+
+
+def _write_change(args, seed: int, size, params, name, loc, t0: float) -> int:
+    """``--change``: OUT/before/, OUT/after/ and OUT/change.json."""
+    import numpy as np
+    from tqdm import tqdm
+
+    from irujax import atomic
+    from irujax.sim import edits
+    from irujax.sim.scene import make_scene
+    from irujax.sim.sequence import simulate_sequence
+
+    with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
+        before = make_scene(seed, frames=args.frames, image_size=size, params=params, name=name,
+                            intersection=loc)  # fmt: skip
+        try:
+            after, truth = edits.change_scene(before, args.change,
+                                              np.random.default_rng([seed, 25]))  # fmt: skip
+        except ValueError as e:
+            raise ConfigError(str(e), field="--change") from None
+        for side, scene in (("before", before), ("after", after)):
+            with tqdm(total=args.frames, desc=f"simulate {scene.name} ({side})",
+                      unit="frame") as bar:  # fmt: skip
+                simulate_sequence(tmp / side, scene, on_frame=lambda i: bar.update(1))
+        atomic.write_json(tmp / "change.json", {"seed": seed, "scene": before.name,
+                                                "frames": args.frames, **truth.to_dict()})
+    dt = time.perf_counter() - t0
+    print(f"wrote {args.frames} frames before and after of {before.name} to {args.out} in "
+          f"{dt:.1f} s")
+    print(f"change: {truth.description} ({truth.map_change}); see {args.out}/change.json")
     return 0
