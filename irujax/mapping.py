@@ -425,8 +425,9 @@ def write_outputs(
     sequence has a ground-truth map),
     ``map_v2x.json`` (V2X-Seq map JSON, world frame; when the sequence has a world pose),
     ``map.osm`` (Lanelet2; with ``origin_latlon`` and the ``lanelet2`` extra installed),
-    ``bev.png``, ``bev_intensity.png`` (the intensity image alone), ``camera.png``,
-    ``config.json``, ``summary.json``, when the sequence has a ground-truth map
+    ``coverage.npz`` (what the map saw: ground samples per cell and each element's support,
+    ``irujax.evidence``; ``irujax diff`` reads it), ``bev.png``, ``bev_intensity.png`` (the
+    intensity image alone), ``camera.png``, ``config.json``, ``summary.json``, when the sequence has a ground-truth map
     ``evaluation.json``, and with ``view`` ``view.html`` (``irujax.view``: the page to inspect
     the map, with the ground truth as a second layer). ``notes`` are added to the summary's
     notes.
@@ -441,6 +442,12 @@ def write_outputs(
     export.write_geojson(out_dir / "map.geojson", vmap, origin_latlon=origin_latlon,
                          T_world_lidar=T_world if origin_latlon is not None else None)  # fmt: skip
     written.append("map.geojson")
+    from irujax import evidence
+
+    evidence.write_coverage(out_dir / evidence.COVERAGE_NAME,
+                            evidence.from_map_result(smap.result, smap.config.grid,
+                                                     smap.modality_used))  # fmt: skip
+    written.append(evidence.COVERAGE_NAME)
     grid = smap.config.grid
     maptr_kw = dict(sample_token=smap.sequence.sequence_id or "0", patch_center=grid.center,
                     patch_size=(grid.x_max - grid.x_min, grid.y_max - grid.y_min),
