@@ -67,15 +67,18 @@ KIND_COLORS: Mapping[str, str] = {
     "removed": "#e8112d",
     "moved": "#ff7300",
     "changed_class": "#c000d9",
+    "unobserved": "#9a9a9a",
 }
-"""Highlight colours of the change kinds (those of ``changes.png``)."""
+"""Highlight colours of the change kinds (those of ``changes.png``; grey: a difference where
+one map did not observe the place well enough to call it a change, ``irujax.changes``)."""
 
 _REF_LABELS = {
     "gt": {"title": "ground truth", "added": "not in the ground truth",
            "removed": "missed (ground truth only)", "moved": "moved vs ground truth",
-           "changed_class": "other class than the ground truth"},
+           "changed_class": "other class than the ground truth",
+           "unobserved": "not observed well enough to compare"},
     "old": {"title": "older map", "added": "added", "removed": "removed", "moved": "moved",
-            "changed_class": "changed class"},
+            "changed_class": "changed class", "unobserved": "unobserved (not a change)"},
 }  # fmt: skip
 
 
@@ -87,11 +90,14 @@ class Reference:
       kind: ``"gt"`` (ground truth) or ``"old"`` (an earlier map of the intersection).
       vmap: the map, in the sensor frame.
       name: what the page calls its source (a file name).
+      coverage: the reference map's evidence (``irujax.evidence.Coverage``; None: taken as
+        having observed the whole patch, as a ground truth has).
     """
 
     kind: str
     vmap: VectorMap
     name: str = ""
+    coverage: Any = None
 
     def __post_init__(self):
         if self.kind not in _REF_LABELS:
@@ -185,18 +191,26 @@ def _diff_params(grid: GridSpec):
     return DiffParams()
 
 
-def reference_record(ref: Reference, vmap: VectorMap, grid: GridSpec) -> dict[str, Any]:
-    """A reference layer: its elements and the changes from it (old) to ``vmap`` (new)."""
+def reference_record(ref: Reference, vmap: VectorMap, grid: GridSpec,
+                     coverage: Any = None) -> dict[str, Any]:  # fmt: skip
+    """A reference layer: its elements and the changes from it (old) to ``vmap`` (new), each
+    weighed by both maps' evidence (``coverage``: the map's; None = observed everywhere)."""
     from irujax.changes import KINDS, diff_maps
 
     if ref.vmap.frame != FRAME_LIDAR:
         raise ValueError(f"the {_REF_LABELS[ref.kind]['title']} is in frame "
                          f"{ref.vmap.frame!r}; expected {FRAME_LIDAR!r}")  # fmt: skip
     params = _diff_params(grid)
-    diff = diff_maps(ref.vmap, vmap, params=params)
+    diff = diff_maps(ref.vmap, vmap, params=params, old_coverage=ref.coverage,
+                     new_coverage=coverage)  # fmt: skip
     changes = []
     for c in diff.changes:
-        rec = {"kind": c.kind, "ref": c.old_index, "map": c.new_index}
+        rec = {"kind": c.kind, "ref": c.old_index, "map": c.new_index,
+               "confident": bool(c.confident)}  # fmt: skip
+        if c.confidence is not None:
+            rec["confidence"] = round(float(c.confidence), 3)
+        if c.kind == "unobserved" and c.candidate:
+            rec["candidate"] = c.candidate
         if c.distance_m is not None:
             rec["d_m"] = round(float(c.distance_m), 3)
         if c.kind == "changed_class":
@@ -321,6 +335,15 @@ def view_data(map_dir: str | Path, references: tuple[Reference, ...] | list[Refe
     bev = _read_png(map_dir / BEV_INTENSITY_PNG)
     cam = _read_png(map_dir / "camera.png")
     notes = []
+    coverage = None
+    if references:
+        from irujax import evidence
+
+        if (map_dir / evidence.COVERAGE_NAME).is_file():
+            coverage = evidence.read_coverage(map_dir / evidence.COVERAGE_NAME)
+        else:
+            notes.append(f"no {evidence.COVERAGE_NAME} in the map directory: its differences "
+                         "to the other layers are judged as if it had observed everywhere")
     if bev is None:
         notes.append(f"no {BEV_INTENSITY_PNG} in the map directory: no BEV base layer "
                      "(maps written before the view existed, or with --no-pictures)")
@@ -340,7 +363,7 @@ def view_data(map_dir: str | Path, references: tuple[Reference, ...] | list[Refe
         "kind_colors": dict(KIND_COLORS),
         "rings_m": list(RING_RADII_M),
         "elements": [element_record(e, k, feature_of[k]) for k, e in enumerate(vmap.elements)],
-        "references": [reference_record(r, vmap, grid) for r in references],
+        "references": [reference_record(r, vmap, grid, coverage) for r in references],
         "summary": _summary_numbers(summ),
         "images": {"bev": None if bev is None else _data_url(bev),
                    "camera": None if cam is None else _data_url(cam)},  # fmt: skip

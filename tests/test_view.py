@@ -172,7 +172,10 @@ def test_reference_layer_carries_the_diff(tmp_path):
     d = changes.diff_maps(old, new, params=view._diff_params(GRID))
     assert [(c["kind"], c["ref"], c["map"]) for c in ref["changes"]] == [
         (c.kind, c.old_index, c.new_index) for c in d.changes]
-    assert ref["counts"] == {"added": 1, "removed": 1, "moved": 2, "changed_class": 2}
+    # no coverage.npz in the directory: both maps count as having observed everywhere
+    assert ref["counts"] == {"added": 1, "removed": 1, "moved": 2, "changed_class": 2,
+                             "unobserved": 0}
+    assert all(c["confident"] == (c.get("confidence", 0) >= 0.8) for c in ref["changes"])
     assert ref["unchanged"] == 8 and len(ref["elements"]) == len(old)
     moved = {new.elements[c["map"]].element_id: c["d_m"] for c in ref["changes"]
              if c["kind"] == "moved"}  # fmt: skip

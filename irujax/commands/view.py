@@ -79,11 +79,17 @@ def run(args: argparse.Namespace) -> int:
         from irujax.io import read_extrinsic
 
         T = read_extrinsic(args.T_world_lidar).T
+    from irujax import evidence
+
     refs = []
     for kind, path in (("gt", args.gt), ("old", args.diff)):
         if path is not None:
             vmap = read_sensor_map(path, T_world_lidar=T, origin_latlon=origin)
-            refs.append(view.Reference(kind, vmap, name=path.name))
+            coverage = None
+            if kind == "old" and (path.parent / evidence.COVERAGE_NAME).is_file():
+                # an older irujax map: what it observed, so that absence needs evidence
+                coverage = evidence.read_coverage(path.parent / evidence.COVERAGE_NAME)
+            refs.append(view.Reference(kind, vmap, name=path.name, coverage=coverage))
     view.write_view(args.html, args.map_dir, refs, title=args.title)
     if not args.quiet:
         print(f"wrote {args.html}")

@@ -315,7 +315,9 @@
     if (outside) return "outside the compared patch";
     if (!c) return "unchanged";
     var s = labels[c.kind];
+    if (c.kind === "unobserved" && c.candidate) s += ": would be " + (labels[c.candidate] || c.candidate);
     if (c.d_m !== undefined) s += " (" + fmt(c.d_m, 2) + " m)";
+    if (c.confidence !== undefined) s += ", confidence " + fmt(c.confidence, 2) + (c.confident ? " (confident)" : "");
     var other = side === "map" ? c.ref : c.map;
     if (other !== null && other !== undefined) {
       var o = side === "map" ? layer.ref.elements[other] : data.elements[other];
@@ -417,7 +419,7 @@
     var sw0 = h("span", {"class": "swatch dashed"}, null, d0);
     sw0.style.borderColor = "#555";
     h("span", {}, "reference map (dashed)", d0);
-    ["added", "moved", "changed_class"].forEach(function (kind) {
+    ["added", "moved", "changed_class", "unobserved"].forEach(function (kind) {
       var d = h("div", {}, null, legend);
       var sw = h("span", {"class": "swatch"}, null, d);
       sw.style.background = data.kind_colors[kind];
@@ -431,7 +433,7 @@
     var ref = layer.ref;
     h("h2", {}, "vs " + ref.labels.title + (ref.name ? " (" + ref.name + ")" : ""), diffs);
     var t = h("table", {"class": "diff-counts", "data-ref": ref.kind}, null, diffs);
-    ["removed", "added", "moved", "changed_class"].forEach(function (kind) {
+    ["removed", "added", "moved", "changed_class", "unobserved"].forEach(function (kind) {
       var tr = h("tr", {"data-kind": kind}, null, t);
       h("th", {}, ref.labels[kind], tr); h("td", {}, String(ref.counts[kind]), tr);
     });
