@@ -158,7 +158,7 @@ class Runner:
         """Maps every sequence; returns (evaluation pooled over sequences, per-sequence
         seconds (warm, when ``timed``), the results). A timed run maps each sequence once
         untimed first, unless an earlier run with the same config and networks compiled it."""
-        from eval import metrics
+        from irujax.metrics import evaluation as metrics
         from irujax import mapping
 
         nets = self.nets_by_arch[arch]
@@ -214,8 +214,8 @@ def density_per_band(results) -> dict:
     """Ground points per m² per band from the accumulated BEV counts (cell centroids
     repeated by count), over the band ring ∩ grid ∩ the LiDAR's ±50° FOV, per LiDAR frame
     (the frames whose point cloud went into the grid, summed over the sequences)."""
-    from eval import bands
-    from eval.rasterize import Patch
+    from irujax.metrics import bands
+    from irujax.metrics.rasterize import Patch
     from irujax import bev
 
     pts = []

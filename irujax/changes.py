@@ -1,7 +1,7 @@
 """Element-level changes between two vector maps of one intersection (``irujax diff``).
 
 An operator re-maps an intersection and wants to know what was repainted. ``diff_maps(old,
-new)`` matches the elements of the two maps with the instance distance of ``eval.metrics`` and
+new)`` matches the elements of the two maps with the instance distance of ``irujax.metrics.evaluation`` and
 reports four kinds of change:
 
 - ``moved``: an old and a new element of the same class were matched, but their
@@ -12,12 +12,12 @@ reports four kinds of change:
   a crossing).
 - ``removed`` / ``added``: old / new elements left without a partner.
 
-Matching, per class (the pair quantities of ``eval.metrics.pairwise_instances``, computed with
-the same ``eval.rasterize`` / ``eval.distance`` functions, skipping pairs too far apart to
+Matching, per class (the pair quantities of ``irujax.metrics.evaluation.pairwise_instances``, computed with
+the same ``irujax.metrics.rasterize`` / ``irujax.metrics.distance`` functions, skipping pairs too far apart to
 matter):
 
 1. Both maps are clipped to the patch and every element is rasterised alone
-   (``eval.rasterize``), as the metrics do. Elements wholly outside the patch take no part;
+   (``irujax.metrics.rasterize``), as the metrics do. Elements wholly outside the patch take no part;
    ``MapDiff.outside_patch`` lists them.
 2. Distances are the bidirectional mean ``CD = (mean_a d(a, B) + mean_b d(b, A)) / 2`` of the
    instance pixel clouds drawn with ``distance_thickness`` (default 1 px), not 5 px: the
@@ -81,7 +81,7 @@ from typing import Any
 
 import numpy as np
 
-from eval.rasterize import Patch, canvas_shape
+from irujax.metrics.rasterize import Patch, canvas_shape
 from irujax import atomic
 from irujax.types import (
     CLASS_COLORS_RGB,
@@ -130,7 +130,7 @@ class DiffParams:
       class_overlap: an unmatched old and new element of different classes are one element
         repainted when their mask overlap exceeds this fraction of the smaller mask (default
         0.5).
-      patch: the compared rectangle of the sensor frame (``eval.rasterize.Patch``; default the
+      patch: the compared rectangle of the sensor frame (``irujax.metrics.rasterize.Patch``; default the
         metrics' 60 m x 60 m at (40, 0)).
       resolution: metres per pixel (default 0.15).
       distance_thickness: OpenCV thickness of the rasters the distances are taken on (1 px).
@@ -203,8 +203,8 @@ class DiffParams:
                              f"min_observed ({self.min_observed})")  # fmt: skip
 
     def metric_params(self, thickness: int):
-        """The ``eval.metrics.MetricParams`` of the rasters drawn with ``thickness``."""
-        from eval.metrics import MetricParams
+        """The ``irujax.metrics.evaluation.MetricParams`` of the rasters drawn with ``thickness``."""
+        from irujax.metrics.evaluation import MetricParams
 
         return MetricParams(patch=self.patch, resolution=self.resolution, thickness=thickness,
                             maptr_thresholds=())  # fmt: skip
@@ -395,9 +395,9 @@ class Instances:
 
 
 def instances(vmap: VectorMap, params: DiffParams) -> Instances:
-    """``vmap`` clipped to the patch and rasterised (``eval.rasterize``) three ways."""
-    from eval.distance import PixelCloud
-    from eval.rasterize import clip_map, rasterize_instances
+    """``vmap`` clipped to the patch and rasterised (``irujax.metrics.rasterize``) three ways."""
+    from irujax.metrics.distance import PixelCloud
+    from irujax.metrics.rasterize import clip_map, rasterize_instances
 
     shape = canvas_shape(params.patch, params.resolution)
     clipped = clip_map(vmap, params.patch, with_areas=True)
@@ -419,13 +419,13 @@ def pair_matrices(a: Instances, b: Instances, rows: list[int], cols: list[int],
     """``(d_ab, d_ba, iou)`` between instances ``rows`` of ``a`` and ``cols`` of ``b``.
 
     ``d_ab[r, k]`` is the mean distance from the pixels of ``a``'s instance to ``b``'s
-    (``eval.distance.instance_chamfer`` on the thin rasters), ``iou`` the IoU of the band
-    masks (``eval.distance.mask_iou``); equal to ``eval.metrics.pairwise_instances`` at those
+    (``irujax.metrics.distance.instance_chamfer`` on the thin rasters), ``iou`` the IoU of the band
+    masks (``irujax.metrics.distance.mask_iou``); equal to ``irujax.metrics.evaluation.pairwise_instances`` at those
     thicknesses. Pairs that cannot matter are skipped (``inf`` distances, IoU 0): their band
     masks are disjoint and the gap between their bounding boxes, a lower bound of every point
     distance and so of both means, is at least ``2 * match_radius_m``.
     """
-    from eval.distance import instance_chamfer, mask_iou
+    from irujax.metrics.distance import instance_chamfer, mask_iou
 
     res = params.resolution
     d_ab = np.full((len(rows), len(cols)), np.inf)
@@ -456,7 +456,7 @@ def diff_maps(old: VectorMap, new: VectorMap, *, params: DiffParams | None = Non
     Raises:
       ValueError: a map is not in the sensor frame.
     """
-    from eval.distance import instance_chamfer, mask_iou
+    from irujax.metrics.distance import instance_chamfer, mask_iou
 
     p = params if params is not None else DiffParams()
     for name, vmap in (("old", old), ("new", new)):

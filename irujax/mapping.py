@@ -471,7 +471,7 @@ def write_outputs(
         written.append("gt_maptr.json")
     evaluation = None
     if gt is not None:
-        from eval import metrics
+        from irujax.metrics import evaluation as metrics
 
         evaluation = metrics.evaluate([vmap], [gt])
         atomic.write_json(out_dir / "evaluation.json", evaluation)

@@ -21,7 +21,7 @@ that has a point cloud, with its image when paired, in time order); image-only f
 
 Compilation is measured separately (the first call of each program, ``compile_seconds``)
 and is cached across runs by JAX's persistent compilation cache. The NumPy/SciPy reference
-of the geometric path (``eval.reference_pipeline``) runs on the same chunks and class maps,
+of the geometric path (``irujax.reference_pipeline``) runs on the same chunks and class maps,
 and the speed-up of irujax's geometric path over it is reported in the same run.
 """
 
@@ -153,7 +153,8 @@ def profile_sequence(
 ) -> list[ProfileRow]:
     """Profiles mapping the first F frames of ``lidar_path_records`` for each F in
     ``frame_counts``."""
-    from eval import metrics, reference_pipeline
+    from irujax import reference_pipeline
+    from irujax.metrics import evaluation as metrics
 
     usable = lidar_path_records(seq, cfg.modality)
     image_only = len(usable_records(seq, cfg.modality)) - len(usable)

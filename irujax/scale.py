@@ -241,7 +241,7 @@ def check_name(name: str, *, where: Path | None = None, field: str = "name") -> 
 def task_name(seq: Sequence) -> str:
     """The output folder of a sequence: ``irujax map``'s ``<intersection>_<sequence>``, with
     characters outside letters, digits, ``_ . -`` replaced by ``_``."""
-    from irujax.commands.map import sequence_dirname
+    from irujax.io.names import sequence_dirname
 
     name = sequence_dirname(seq)  # portable and at most MAX_NAME_CHARS (io.names)
     if not name[0].isalnum() or name in _RESERVED:

@@ -35,7 +35,7 @@ from jaxtyping import Array, Bool, Float, Int  # noqa: F401  (re-exported aliase
 
 class MapClass(enum.IntEnum):
     """Semantic classes. 0 is background; the three map classes follow in the evaluation's
-    order (``eval.metrics``)."""
+    order (``irujax.metrics.evaluation``)."""
 
     BACKGROUND = 0
     LANE_DIVIDER = 1

@@ -178,7 +178,7 @@ def _diff_params(grid: GridSpec):
     """``DiffParams`` comparing the grid's rectangle (the metrics' patch on the default grid)
     at ``irujax diff``'s 0.15 m pixels, or at the grid's cell where 0.15 m does not divide the
     rectangle, else ``irujax diff``'s defaults."""
-    from eval.rasterize import Patch
+    from irujax.metrics.rasterize import Patch
     from irujax.changes import DiffParams
 
     cx, cy = grid.center

@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pytest
 
-from eval.rasterize import Patch
+from irujax.metrics.rasterize import Patch
 from irujax import changes
 from irujax.types import MapClass, MapElement, VectorMap
 
@@ -193,9 +193,9 @@ def test_elements_outside_the_patch_are_not_compared():
 
 
 def test_pair_quantities_are_the_metrics_instance_distance():
-    """``pair_matrices`` equals ``eval.metrics.pairwise_instances`` (1-px CD, 5-px IoU) on
+    """``pair_matrices`` equals ``irujax.metrics.evaluation.pairwise_instances`` (1-px CD, 5-px IoU) on
     every pair it computes, and the pairs it skips are truly beyond ``2 * match_radius_m``."""
-    from eval.metrics import CLASS_KEYS, pairwise_instances
+    from irujax.metrics.evaluation import CLASS_KEYS, pairwise_instances
 
     p = changes.DiffParams()
     old, new = intersection(), edited()

@@ -12,7 +12,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from eval.rasterize import Patch
+from irujax.metrics.rasterize import Patch
 from irujax import changes, evidence
 from irujax.errors import DataFormatError
 from irujax.types import GridSpec, MapElement, VectorMap

@@ -15,7 +15,7 @@ from PIL import Image
 
 from irujax import geometry, mapping, pipeline
 from irujax.types import CLASS_NAMES
-from irujax.commands.map import sequence_dirname
+from irujax.io.names import sequence_dirname
 from tests import pipeline_scene as scene
 from tests.io.builders import pcd_bytes, write_json
 from tests.test_view import embedded
@@ -107,7 +107,7 @@ def test_map_sequence_on_handmade_directory_matches_its_ground_truth(dataset):
     assert smap.result.frames_used == 3 and smap.read.skipped == []
     gt = mapping.ground_truth(smap)
     assert gt.counts() == {"lane_divider": 2, "stop_line": 1, "ped_crossing": 0}
-    from eval import metrics
+    from irujax.metrics import evaluation as metrics
 
     ev = metrics.evaluate([smap.vector_map], [gt])
     assert ev["per_class"]["lane_divider"]["iou"] > 0.8

@@ -212,7 +212,7 @@ def test_profile_times_the_lidar_path_frames_and_counts_the_image_only_ones(mixe
     assert "1 image-only frame(s) not profiled" in caplog.text
     assert "sequence has only 5 frames" in caplog.text  # 6 asked for, 5 on the LiDAR path
     # irujax map of those 5 frames alone is the map the profile evaluates
-    from eval import metrics
+    from irujax.metrics import evaluation as metrics
 
     smap = mapping.map_sequence(dataclasses.replace(seq, records=profiled), cfg, nets, workers=2)
     assert mapping.summary(smap)["frames"]["pointclouds_used"] == 5

@@ -4,7 +4,7 @@ import jax
 import numpy as np
 import pytest
 
-from eval import reference_pipeline as ref
+from irujax import reference_pipeline as ref
 from irujax import pipeline
 from tests import pipeline_scene as scene
 from tests.test_pipeline import _cfg, _chunks

@@ -413,7 +413,7 @@ def _rasterize_layout(layout, rng):
 def test_synthetic_intersection_with_perfect_labels(seed):
     # Defaults on the simulator's intersections, untuned: labelled paint cells in, metrics out.
     L = pytest.importorskip("irujax.sim.layout")
-    metrics = pytest.importorskip("eval.metrics")
+    metrics = pytest.importorskip("irujax.metrics.evaluation")
     rng = np.random.default_rng(seed)
     layout = L.build_layout(rng, L.LayoutParams())
     gt = L.layout_vector_map(layout, lambda x, y: np.zeros_like(x))

@@ -109,7 +109,7 @@ def read_sensor_map(path: Path, *, T_world_lidar=None, origin_latlon=None,
 
 
 def run(args: argparse.Namespace) -> int:
-    from eval.rasterize import Patch, canvas_shape
+    from irujax.metrics.rasterize import Patch, canvas_shape
     from irujax import atomic, changes
     from irujax.errors import ConfigError
 

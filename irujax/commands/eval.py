@@ -1,4 +1,4 @@
-r"""Evaluate a predicted map against a ground-truth map (``eval.metrics``; the paper's
+r"""Evaluate a predicted map against a ground-truth map (``irujax.metrics.evaluation``; the paper's
 "Evaluation Metrics").
 
 PRED and GT may each be any map irujax reads (recognised by content): GeoJSON (a file that
@@ -375,8 +375,8 @@ def _check_out(out: Path, args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from eval import metrics
-    from eval.rasterize import Patch, canvas_shape
+    from irujax.metrics import evaluation as metrics
+    from irujax.metrics.rasterize import Patch, canvas_shape
     from irujax import atomic
     from irujax.errors import ConfigError
 

@@ -255,19 +255,10 @@ def run_inputs(args: argparse.Namespace, seqs) -> list[Path]:
     return paths
 
 
-def sequence_dirname(seq) -> str:
-    """``<intersection>_<sequence>``, made a portable folder name (``io.names.safe_component``).
-
-    The names come from the user's data_info.json: ``/var/data/victim`` or ``../../x`` must
-    name a folder inside ``--out``, not a path elsewhere.
-    """
-    from irujax.io.names import safe_component
-
-    return safe_component("_".join(p for p in (seq.intersection, seq.sequence_id) if p))
-
-
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
+
+    from irujax.io.names import sequence_dirname
 
     from irujax import atomic, mapping
     from irujax.io import pcd

@@ -63,3 +63,13 @@ def safe_component(name: str, *, fallback: str = "sequence") -> str:
     if body[0] in ".-":
         body = "_" + body
     return f"{body[:MAX_NAME_CHARS - 9]}-{tag}"
+
+
+def sequence_dirname(seq) -> str:
+    """``<intersection>_<sequence>`` of a sequence, made a portable folder name
+    (``safe_component``): the output folder of its map under ``--out``.
+
+    The names come from the user's data_info.json: ``/var/data/victim`` or ``../../x`` must
+    name a folder inside ``--out``, not a path elsewhere.
+    """
+    return safe_component("_".join(p for p in (seq.intersection, seq.sequence_id) if p))

@@ -102,11 +102,11 @@ def scene_summary(scene: Scene) -> dict:
 
 
 def _cached_sector():
-    """``eval.bands.SectorArea`` (ring ∩ ±50° FOV, no patch) with its band areas memoised (the
+    """``irujax.metrics.bands.SectorArea`` (ring ∩ ±50° FOV, no patch) with its band areas memoised (the
     shapely polygons are costly and the same every frame)."""
     import functools
 
-    from eval.bands import SectorArea
+    from irujax.metrics.bands import SectorArea
 
     class _Cached(SectorArea):
         @functools.lru_cache(maxsize=None)  # noqa: B019 (one object per report)
@@ -120,7 +120,7 @@ class _Report:
     """Accumulates the ``--report`` statistics over frames."""
 
     def __init__(self):
-        from eval.bands import DISTANCE_BANDS
+        from irujax.metrics.bands import DISTANCE_BANDS
 
         self.bands = DISTANCE_BANDS
         self.area = _cached_sector()
@@ -134,7 +134,7 @@ class _Report:
         self.overflow = 0
 
     def add(self, i: int, fo: FrameOutput) -> None:
-        from eval.bands import ground_point_density
+        from irujax.metrics.bands import ground_point_density
 
         g = fo.point_ground
         pts = fo.points[g]
@@ -152,7 +152,7 @@ class _Report:
             self.asphalt[b].append(fo.intensity[m & fo.point_road & (fo.point_class == 0)])
 
     def result(self) -> dict:
-        from eval.bands import band_key, ground_point_density
+        from irujax.metrics.bands import band_key, ground_point_density
 
         pooled = ground_point_density(self.pooled, area=self.area, bands=self.bands, num_frames=1)
         rows = []
@@ -174,7 +174,7 @@ class _Report:
         near, far = rows[0]["single_frame_density"], rows[-1]["single_frame_density"]
         return {
             "density_definition": "ground returns in the band / area of {band ring} ∩ {azimuth within ±50°} "
-                                  "(eval.bands.ground_point_density with SectorArea(patch=None, azimuth_deg=(-50, 50)))",
+                                  "(irujax.metrics.bands.ground_point_density with SectorArea(patch=None, azimuth_deg=(-50, 50)))",
             "bands": rows, "near_far_ratio": near / far if far else None,
             "frames": len(self.single), "pooled_frames": len(self.pooled),
             "points_per_frame_mean": float(np.mean(self.points)),

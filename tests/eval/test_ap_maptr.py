@@ -5,7 +5,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from eval import ap, maptr
+from irujax.metrics import ap, maptr
 
 
 def _fraction_ap(confidence, is_tp, sample, index, num_gt):

@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from eval import bands, metrics
-from eval.rasterize import Patch
+from irujax.metrics import bands
+from irujax.metrics import evaluation as metrics
+from irujax.metrics.rasterize import Patch
 from irujax.types import GridSpec
 from tests.eval.maps import dataset
 from tests.eval.reference import CLASSES, _instances

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from eval import metrics
+from irujax.metrics import evaluation as metrics
 from irujax import geometry
 from irujax.cli import main
 from irujax.types import FRAME_WORLD

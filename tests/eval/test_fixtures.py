@@ -18,8 +18,8 @@ import json
 import numpy as np
 import pytest
 
-from eval import metrics
-from eval.rasterize import Patch
+from irujax.metrics import evaluation as metrics
+from irujax.metrics.rasterize import Patch
 from tests.eval.reference import CLASSES, fixture_map, load_fixtures, reference_evaluate
 
 FIX = load_fixtures()
@@ -141,8 +141,8 @@ def test_maptr(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_maptr_pair_distances(name):
-    from eval import maptr
-    from eval.rasterize import clip_map
+    from irujax.metrics import maptr
+    from irujax.metrics.rasterize import clip_map
 
     f = _fixture(name)
     pe = clip_map(fixture_map(f["pred"]), CENTRED)

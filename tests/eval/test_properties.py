@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from eval import metrics
-from eval.rasterize import Patch, canvas_shape, clip_map, pixel_coords
+from irujax.metrics import evaluation as metrics
+from irujax.metrics.rasterize import Patch, canvas_shape, clip_map, pixel_coords
 from irujax.types import MapElement, VectorMap
 from tests.eval.maps import dataset, perturb, random_gt
 from tests.eval.reference import CLASSES, reference_evaluate
@@ -310,7 +310,7 @@ def test_fill_option_fills_crossings():
 
 
 def test_hdmapnet_compat_quirks():
-    from eval.rasterize import hdmapnet_id_rasters
+    from irujax.metrics.rasterize import hdmapnet_id_rasters
 
     patch = Patch()
     # a split element takes two ids but one confidence entry (pitfall P8)
@@ -379,7 +379,9 @@ def test_compat_ascending_sort_bug_and_per_sample_mean():
     ],
 )
 def test_params_validation(kw):
-    with pytest.raises(ValueError):
+    # ValueError from the checks; a wrong type (thickness=2.5) is refused by the suite's
+    # runtime type checking of irujax (a TypeError) before the checks see it
+    with pytest.raises((ValueError, TypeError)):
         metrics.MetricParams(**kw)
 
 

@@ -2,7 +2,7 @@
 
 ``_maptr_scores`` re-implements the scoring of MapTR's evaluation (``format_res_gt_by_classes``,
 ``custom_tpfp_gen``, ``eval_map``; nuScenes configs with ``eval_use_same_gt_sample_num_flag``)
-from its behaviour as documented there, independently of ``eval.maptr``, and reads the files
+from its behaviour as documented there, independently of ``irujax.metrics.maptr``, and reads the files
 the way MapTR does (lists paired by position, ``type`` as the class index).
 """
 

@@ -15,7 +15,7 @@ import pytest
 
 from irujax import atomic, export
 from irujax.cli import main
-from irujax.commands.map import sequence_dirname
+from irujax.io.names import sequence_dirname
 from irujax.errors import DataFormatError, OutputExistsError
 from irujax.io import index_dataset
 from irujax.io.names import MAX_NAME_CHARS, component_problem, safe_component

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import pytest
 
-from eval.rasterize import MAX_CANVAS_PIXELS, Patch, canvas_shape
+from irujax.metrics.rasterize import MAX_CANVAS_PIXELS, Patch, canvas_shape
 from irujax import export, reader
 from irujax.errors import CalibrationError, DataFormatError, IrujaxError
 from irujax.io import index_dataset, pcd, read_calibration, read_pcd
@@ -97,11 +97,11 @@ def test_valid_lanelet2_osm_still_reads(tmp_path):
 
 def test_canvas_size_is_checked_before_anything_is_allocated():
     """A 3 km patch at 0.15 m (4e8 px) took 49 s and 7.3 GB; it was simply computed."""
-    assert canvas_shape(Patch(40, 0, 60, 60), 0.15) == (400, 400)
-    assert canvas_shape(Patch(0, 0, 750, 750), 0.15) == (5000, 5000)  # the limit itself
+    assert canvas_shape(Patch(40.0, 0.0, 60.0, 60.0), 0.15) == (400, 400)
+    assert canvas_shape(Patch(0.0, 0.0, 750.0, 750.0), 0.15) == (5000, 5000)  # the limit itself
     assert 5000 * 5000 == MAX_CANVAS_PIXELS
-    for patch, res in ((Patch(1500, 0, 3000, 3000), 0.15), (Patch(0, 0, 60, 60), 1e-300),
-                       (Patch(0, 0, 1e300, 1e300), 1.0), (Patch(0, 0, 750.15, 750), 0.15)):
+    for patch, res in ((Patch(1500.0, 0.0, 3000.0, 3000.0), 0.15), (Patch(0.0, 0.0, 60.0, 60.0), 1e-300),
+                       (Patch(0.0, 0.0, 1e300, 1e300), 1.0), (Patch(0.0, 0.0, 750.15, 750.0), 0.15)):
         with pytest.raises(ValueError, match="canvas, more than"):
             canvas_shape(patch, res)
 

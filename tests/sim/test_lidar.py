@@ -151,7 +151,7 @@ def test_scene_density_meets_targets_without_traffic(name):
     traffic) measured like the report does."""
     import dataclasses
 
-    from eval.bands import DISTANCE_BANDS, SectorArea, band_key, ground_point_density
+    from irujax.metrics.bands import DISTANCE_BANDS, SectorArea, band_key, ground_point_density
     from irujax.sim.render import Renderer
     from irujax.sim.suite import BENCHMARK
     from irujax.sim.scene import make_scene

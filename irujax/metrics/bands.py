@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 import shapely
 
-from eval.rasterize import Patch
+from irujax.metrics.rasterize import Patch
 from irujax.types import GridSpec
 
 DISTANCE_BANDS: tuple[tuple[float, float], ...] = (

@@ -3,14 +3,14 @@
 Implements the evaluation (the adopted default mode and ``hdmapnet_compat``) on
 ``irujax.types.VectorMap`` s in the sensor frame. One call does everything::
 
-    from eval import metrics
+    from irujax.metrics import evaluation as metrics
     result = metrics.evaluate([pred_map], [gt_map], params=metrics.MetricParams())
     result["mean"]["mIoU"], result["per_class"]["stop_line"]["AP"]
 
 Pipeline per sample (host-side NumPy / OpenCV / SciPy; rasterising is not differentiable):
 
 1. Shift both maps so that the patch centre (default (40, 0)) is the origin and clip every
-   element to the W x H patch; a clipped element stays one instance (``eval.rasterize``).
+   element to the W x H patch; a clipped element stays one instance (``irujax.metrics.rasterize``).
 2. Map vertices to pixels exactly as HDMapNet (float64, ``* Cw/W``, truncate) and rasterise
    with ``cv2.polylines`` at thickness T (default 5, a 7-px band); crossings are closed
    outlines (``fill_polygons`` fills them as well).
@@ -20,11 +20,11 @@ Pipeline per sample (host-side NumPy / OpenCV / SciPy; rasterising is not differ
    empty-set rules (an empty side costs the cap).
 5. Instance AP (default): instances rasterised alone; TP iff bidirectional-mean CD < 1.0 m AND
    mask IoU > 0.1; confidence-descending matching to the best eligible unmatched GT; one
-   dataset-pooled PR curve per class; 10-point AP (``eval.ap``). ``hdmapnet_compat`` replaces
+   dataset-pooled PR curve per class; 10-point AP (``irujax.metrics.ap``). ``hdmapnet_compat`` replaces
    this with HDMapNet's code path (shared uint8 id raster, greedy global-min matching,
    ascending-confidence curve, per-sample AP averaged).
-6. MapTR Chamfer AP on vectors at 0.5 / 1.0 / 1.5 m (``eval.maptr``), as a secondary metric.
-7. IoU per distance band (planar range from the sensor, paper Table 5; ``eval.bands``), and,
+6. MapTR Chamfer AP on vectors at 0.5 / 1.0 / 1.5 m (``irujax.metrics.maptr``), as a secondary metric.
+7. IoU per distance band (planar range from the sensor, paper Table 5; ``irujax.metrics.bands``), and,
    when ground points are given, ground-point density per band.
 
 Every undefined value is ``None`` (JSON null), never NaN.
@@ -34,14 +34,15 @@ import dataclasses
 import logging
 import math
 from collections.abc import Sequence
+from typing import SupportsFloat
 
 import numpy as np
 
-from eval import ap as ap_lib
-from eval import bands as bands_lib
-from eval import maptr as maptr_lib
-from eval.distance import PixelCloud, instance_chamfer, mask_iou
-from eval.rasterize import (
+from irujax.metrics import ap as ap_lib
+from irujax.metrics import bands as bands_lib
+from irujax.metrics import maptr as maptr_lib
+from irujax.metrics.distance import PixelCloud, instance_chamfer, mask_iou
+from irujax.metrics.rasterize import (
     METRIC_CLASSES,
     Patch,
     canvas_shape,
@@ -179,11 +180,11 @@ def _mean_defined(values) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
-def _ratio(num: float, den: float) -> float | None:
+def _ratio(num: SupportsFloat, den: SupportsFloat) -> float | None:
     return float(num) / float(den) if den else None
 
 
-def _capped(num: float, den: float, cap: float) -> float | None:
+def _capped(num: SupportsFloat, den: SupportsFloat, cap: float) -> float | None:
     r = _ratio(num, den)
     return None if r is None else min(r, cap)
 
