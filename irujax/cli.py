@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "profile": ("irujax.commands.profile", "time mapping per stage against the number of frames"),
     "map-many": ("irujax.commands.map_many", "map many sequences (locally or on Ray)"),
     "diff": ("irujax.commands.diff", "element-level changes between two maps of one intersection"),
+    "segment": ("irujax.commands.segment", "what the networks see: class masks of images and BEV grids"),
 }
 
 
