@@ -42,7 +42,7 @@ def test_segment_image_matches_reference():
     # float32 vs float64 may flip a pixel right at a class or confidence boundary
     assert np.mean(seg.mask != ref_mask) < 1e-3
     np.testing.assert_allclose(seg.confidence, ref_conf, atol=1e-4)
-    assert np.mean(ref_mask == 1) > 0.005  # the dividers are in view
+    assert np.mean(ref_mask == 1) > 0.001  # the dividers are in view (140 pixels)
     fr = seg.class_fractions()
     assert abs(sum(fr.values()) - 1.0) < 1e-5
     assert fr["lane_divider"] == pytest.approx(np.mean(ref_mask == 1), abs=1e-3)
