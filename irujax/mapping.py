@@ -397,6 +397,10 @@ def summary(smap: SequenceMap, evaluation: dict | None = None) -> dict:
         "ground_height_m": round(ground_height(res), 4),
         "notes": list(smap.notes) + list(seq.warnings),
     }
+    if smap.config.uses_camera and int(np.sum(res.agreement)) > 0:
+        from irujax import agreement
+
+        out["agreement"] = agreement.scores(res.agreement)
     if evaluation is not None:
         out["evaluation"] = {
             "mIoU": evaluation["mean"].get("mIoU"),
@@ -496,6 +500,12 @@ def format_summary(summ: dict) -> str:
         "  seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in summ["seconds"].items())
         + f" (total {summ['seconds_total']:.2f})",
     ]
+    if "agreement" in summ:
+        a = summ["agreement"]
+        pct = lambda v: "-" if v is None else f"{100 * v:.1f} %"  # noqa: E731
+        lines.append(f"  cross-modal agreement: camera paint on LiDAR paint "
+                     f"{pct(a['camera_supported'])}, LiDAR paint the camera calls paint "
+                     f"{pct(a['lidar_supported'])}")
     if "evaluation" in summ:
         e = summ["evaluation"]
         iou = ", ".join(f"{k} {v:.3f}" if v is not None else f"{k} -" for k, v in e["IoU"].items())

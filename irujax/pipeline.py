@@ -33,7 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from irujax import bev, cluster, fusion, ground, outliers, project, ring_contrast, structure
+from irujax import agreement, bev, cluster, fusion, ground, outliers, project, ring_contrast
+from irujax import structure
 from irujax import vectorize
 from irujax.cluster import ClusterParams
 from irujax.ground import GroundParams
@@ -301,11 +302,16 @@ class Chunk(NamedTuple):
 
 
 class ChunkOutput(NamedTuple):
-    """What a chunk leaves behind besides the accumulated state (diagnostics only)."""
+    """What a chunk leaves behind besides the accumulated state (diagnostics only).
+
+    ``agreement`` is the chunk's cross-modal agreement histogram
+    (``irujax.agreement.histogram``; zeros without a camera branch).
+    """
 
     planes: Float[Array, "b 4"]
     ground_points: Int[Array, " b"]
     camera_votes: Int[Array, " b"]
+    agreement: Int[Array, "2 4 d"]
 
 
 def ground_stage(chunk: Chunk, *, cfg: PipelineConfig) -> tuple[Float[Array, "b 4"], Bool[Array, "b n"]]:
@@ -360,10 +366,13 @@ def geometry_update(
         cam_cls = jnp.full(is_ground.shape, -1, jnp.int32)
     # gridding: scatter-mean intensity, centroids and camera votes per BEV cell
     state = grid_stage(state, chunk, is_ground, cam_cls, cfg=cfg)
+    # cross-modal agreement of the camera's classes with the LiDAR's bright ground returns
+    agree = agreement.chunk_histogram(chunk.points, chunk.intensity, is_ground, cam_cls)
     out = ChunkOutput(
         planes=planes,
         ground_points=jnp.sum(is_ground, axis=1, dtype=jnp.int32),
         camera_votes=jnp.sum(cam_cls > 0, axis=1, dtype=jnp.int32),
+        agreement=agree,
     )
     return state, out
 
@@ -457,6 +466,7 @@ def ipm_update(
         planes=jnp.broadcast_to(plane, (b, 4)),
         ground_points=jnp.zeros(b, jnp.int32),
         camera_votes=jnp.sum(cls > 0, axis=1, dtype=jnp.int32),
+        agreement=jnp.zeros(agreement.empty_histogram().shape, jnp.int32),
     )
     return state, out
 
@@ -744,6 +754,8 @@ class MapResult:
       planes: (F, 4) the ground plane fitted in each frame.
       seconds: wall-clock seconds per stage (blocking on device results).
       modality_note: what the pipeline actually did when a sensor was missing, or "".
+      agreement: the cross-modal agreement histogram summed over the LiDAR frames
+        (``irujax.agreement``; all zero without a camera branch).
     """
 
     vector_map: VectorMap
@@ -755,6 +767,7 @@ class MapResult:
     planes: np.ndarray
     seconds: dict[str, float]
     modality_note: str = ""
+    agreement: np.ndarray = dataclasses.field(default_factory=agreement.empty_histogram)
 
 
 def _program_config(cfg: PipelineConfig) -> PipelineConfig:
@@ -802,6 +815,7 @@ def map_chunks(
     full_cfg, cfg = cfg, _program_config(cfg)
     state = bev.init(cfg.grid, NUM_CLASSES)
     planes, ground_points, frames = [], [], 0
+    agree = agreement.empty_histogram()
     it: Iterator = iter(chunks)
     while True:
         with timer.stage("read"):
@@ -814,6 +828,7 @@ def map_chunks(
             timer.mark(state)
         planes.append(np.asarray(out.planes)[:real])
         ground_points.append(np.asarray(out.ground_points)[:real])
+        agree += np.asarray(out.agreement, np.int64)
         frames += real
         if on_chunk is not None:
             on_chunk(real)
@@ -901,4 +916,5 @@ def map_chunks(
         planes=np.concatenate(planes) if planes else np.zeros((0, 4), np.float32),
         seconds=dict(timer.seconds),
         modality_note=note,
+        agreement=agree,
     )

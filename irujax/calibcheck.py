@@ -1,0 +1,306 @@
+"""Calibration check: the LiDAR-camera rotation under which the two sensors' paint agrees best.
+
+A roadside camera drifts (wind, maintenance, a repainted pole) while its stored
+``virtuallidar_to_camera`` stays put. The LiDAR's paint returns (``irujax.agreement``: ground
+points brighter than ``PAINT_CONTRAST`` x their range ring's median) must land on the pixels
+the camera network calls paint; when the stored extrinsic is off, they land beside them. So
+the check scores small rotations of the extrinsic and reports the best one.
+
+A perturbation ``delta = (yaw, pitch, roll)`` (degrees) rotates the LiDAR frame before the
+stored transform: ``T'(delta) = T_cam_lidar @ D(delta)`` with ``D = Rz(yaw) Ry(pitch) Rx(roll)``
+(yaw about the LiDAR's vertical z axis, pitch about y, roll about x), so the projection into
+the network-resolution class map is ``P'(delta) = P @ D(delta)``. The score of ``delta`` is
+
+    s(delta) = mean q(paint points) - mean q(asphalt points)
+
+over the frames' ground points that project into the image, with ``q`` the camera network's
+paint probability (``1 - p(background)``), blurred by a Gaussian of ``BLUR_PX`` network pixels
+and sampled bilinearly (so that ``s`` varies smoothly with ``delta``), and *asphalt* the ground
+points darker than ``ASPHALT_CONTRAST`` x their ring's median. Subtracting the asphalt term
+keeps a rotation from winning by pointing the whole cloud at a region the camera finds paint
+everywhere. The search is a grid over ``[-range, range]^3`` then finer grids around the best.
+
+The stored calibration is flagged when the best rotation is larger than ``threshold_deg``
+(L2 over the three angles) and scores at least ``min_gain`` (relative) better than the
+stored one.
+"""
+
+import dataclasses
+import itertools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float
+
+from irujax import agreement
+
+BLUR_PX = 1.5
+ASPHALT_CONTRAST = 1.5
+MAX_POINTS_PER_FRAME = 16384  # of each kind (paint, asphalt), a deterministic subsample
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckParams:
+    """Search and warning parameters of the calibration check.
+
+    Attributes:
+      range_deg: the first grid spans ``[-range_deg, range_deg]`` on each angle.
+      coarse_steps: grid points per angle of the first grid (odd, so 0 is on it).
+      refine_levels: finer grids around the best, each ``refine_factor`` times narrower.
+      refine_factor: shrink of the grid's half-width per level (the steps per angle stay).
+      threshold_deg: a best rotation larger than this is a drift worth a warning.
+      min_gain: ... when its score beats the stored calibration's by this fraction.
+    """
+
+    range_deg: float = 2.0
+    coarse_steps: int = 9
+    refine_levels: int = 3
+    refine_factor: float = 4.0
+    threshold_deg: float = 0.3
+    min_gain: float = 0.05
+
+    def __post_init__(self):
+        if not self.range_deg > 0:
+            raise ValueError(f"range_deg must be > 0, got {self.range_deg}")
+        if self.coarse_steps < 3 or self.coarse_steps % 2 == 0:
+            raise ValueError(f"coarse_steps must be odd and >= 3, got {self.coarse_steps}")
+        if self.refine_levels < 0 or not self.refine_factor > 1:
+            raise ValueError("refine_levels must be >= 0 and refine_factor > 1")
+        if not self.threshold_deg >= 0 or not self.min_gain >= 0:
+            raise ValueError("threshold_deg and min_gain must be >= 0")
+
+
+class Evidence(NamedTuple):
+    """What the check scores, per frame (padded to one point count).
+
+    Attributes:
+      paint: (F, M, 3) float32 LiDAR paint points; ``paint_valid`` (F, M) bool.
+      asphalt: (F, M, 3) float32 asphalt ground points; ``asphalt_valid`` (F, M) bool.
+      paint_prob: (F, h, w) float32 blurred camera paint probability at network resolution.
+      P: (F, 3, 4) float32 stored projection into the network-resolution map.
+    """
+
+    paint: Float[Array, "f m 3"]
+    paint_valid: Bool[Array, "f m"]
+    asphalt: Float[Array, "f m 3"]
+    asphalt_valid: Bool[Array, "f m"]
+    paint_prob: Float[Array, "f h w"]
+    P: Float[Array, "f 3 4"]
+
+
+def rotation(delta_deg: Float[Array | np.ndarray, "... 3"]) -> Float[Array, "... 4 4"]:
+    """``D(delta) = Rz(yaw) Ry(pitch) Rx(roll)`` as homogeneous 4x4 (module docstring)."""
+    d = jnp.deg2rad(jnp.asarray(delta_deg, jnp.float32))
+    y, p, r = d[..., 0], d[..., 1], d[..., 2]
+    cy, sy, cp, sp, cr, sr = jnp.cos(y), jnp.sin(y), jnp.cos(p), jnp.sin(p), jnp.cos(r), jnp.sin(r)
+    one, zero = jnp.ones_like(y), jnp.zeros_like(y)
+    R = jnp.stack([
+        jnp.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr, zero], -1),
+        jnp.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr, zero], -1),
+        jnp.stack([-sp, cp * sr, cp * cr, zero], -1),
+        jnp.stack([zero, zero, zero, one], -1),
+    ], -2)  # fmt: skip
+    return R
+
+
+def _bilinear(img: Float[Array, "h w"], uv: Float[Array, "n 2"]) -> Float[Array, " n"]:
+    """``img`` at pixel coordinates ``uv`` (pixel centres at ``+0.5``), edges clamped."""
+    h, w = img.shape
+    x = jnp.clip(uv[:, 0] - 0.5, 0.0, w - 1.0)
+    y = jnp.clip(uv[:, 1] - 0.5, 0.0, h - 1.0)
+    x0 = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, w - 2)
+    y0 = jnp.clip(jnp.floor(y).astype(jnp.int32), 0, h - 2)
+    fx, fy = x - x0.astype(jnp.float32), y - y0.astype(jnp.float32)
+    a = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
+    b = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+    return a * (1 - fy) + b * fy
+
+
+def _sample(prob, P, pts, valid):
+    """Sum of ``prob`` at the visible projections of ``pts`` under ``P``, and their count."""
+    h, w = prob.shape
+    hom = jnp.concatenate([pts, jnp.ones((*pts.shape[:-1], 1), pts.dtype)], -1)
+    q = hom @ P.T
+    z = q[:, 2]
+    front = valid & (z > 0.1)
+    uv = q[:, :2] / jnp.where(front, z, 1.0)[:, None]
+    vis = front & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    val = _bilinear(prob, uv)
+    return jnp.sum(jnp.where(vis, val, 0.0)), jnp.sum(vis)
+
+
+def scores(ev: Evidence, deltas: Float[Array, "k 3"]) -> Float[Array, " k"]:
+    """``s(delta)`` for each row of ``deltas`` (degrees), over all the evidence's frames."""
+
+    def one(delta):
+        D = rotation(delta)
+
+        def frame(prob, P, paint, pv, asph, av):
+            Pd = P @ D
+            sp, np_ = _sample(prob, Pd, paint, pv)
+            sa, na = _sample(prob, Pd, asph, av)
+            return jnp.stack([sp, np_.astype(jnp.float32), sa, na.astype(jnp.float32)])
+
+        t = jnp.sum(jax.vmap(frame)(ev.paint_prob, ev.P, ev.paint, ev.paint_valid, ev.asphalt,
+                                    ev.asphalt_valid), axis=0)  # fmt: skip
+        return t[0] / jnp.maximum(t[1], 1.0) - t[2] / jnp.maximum(t[3], 1.0)
+
+    return jax.lax.map(one, jnp.asarray(deltas, jnp.float32), batch_size=32)
+
+
+scores_jit = jax.jit(scores)
+
+
+def blur(prob: Float[Array, "f h w"], sigma_px: float = BLUR_PX) -> Float[Array, "f h w"]:
+    """Separable Gaussian blur (radius 3 sigma, edges renormalised)."""
+    r = max(1, int(math.ceil(3 * sigma_px)))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma_px) ** 2)
+    k = jnp.asarray(k / k.sum(), jnp.float32)
+    x = jnp.asarray(prob, jnp.float32)
+    ones = jnp.ones_like(x)
+
+    def conv(a, axis):
+        return jnp.apply_along_axis(lambda v: jnp.convolve(v, k, mode="same"), axis, a)
+
+    num = conv(conv(x, 1), 2)
+    den = conv(conv(ones, 1), 2)
+    return num / den
+
+
+def frame_evidence(points: np.ndarray, intensity: np.ndarray, ground: np.ndarray,
+                   paint_prob: np.ndarray, P: np.ndarray, *, seed: int = 0
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """One frame's paint and asphalt points (each at most ``MAX_POINTS_PER_FRAME``, a seeded
+    subsample) from its ground points and intensities; returns (paint, asphalt,
+    paint_prob, P)."""
+    pts = np.asarray(points, np.float32)
+    inten = np.asarray(intensity, np.float32)
+    g = np.asarray(ground, bool)
+    paint = np.asarray(agreement.lidar_paint(pts, inten, g))
+    ring = np.asarray(agreement.ring_of(pts))
+    med = np.full(agreement.NUM_RINGS, np.inf, np.float32)
+    for k in np.unique(ring[g]):
+        v = np.sort(inten[g & (ring == k)])
+        med[k] = v[(len(v) - 1) // 2]
+    asphalt = g & ~paint & (inten < ASPHALT_CONTRAST * med[ring])
+    rng = np.random.default_rng(seed)
+
+    def take(mask):
+        idx = np.flatnonzero(mask)
+        if len(idx) > MAX_POINTS_PER_FRAME:
+            idx = np.sort(rng.choice(idx, MAX_POINTS_PER_FRAME, replace=False))
+        return pts[idx]
+
+    return take(paint), take(asphalt), np.asarray(paint_prob, np.float32), np.asarray(P, np.float32)
+
+
+def stack_evidence(frames: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+                   ) -> Evidence:  # fmt: skip
+    """Pads per-frame ``frame_evidence`` results into one ``Evidence``."""
+    def pad(arrs):
+        m = max(1, max(len(a) for a in arrs))
+        m = 1 << (m - 1).bit_length()  # few distinct shapes, few compiles
+        out = np.zeros((len(arrs), m, 3), np.float32)
+        val = np.zeros((len(arrs), m), bool)
+        for i, a in enumerate(arrs):
+            out[i, : len(a)] = a
+            val[i, : len(a)] = True
+        return jnp.asarray(out), jnp.asarray(val)
+
+    paint, pv = pad([f[0] for f in frames])
+    asph, av = pad([f[1] for f in frames])
+    prob = blur(jnp.asarray(np.stack([f[2] for f in frames])))
+    return Evidence(paint, pv, asph, av, prob, jnp.asarray(np.stack([f[3] for f in frames])))
+
+
+def _grid(center: np.ndarray, half: float, steps: int) -> np.ndarray:
+    axis = np.linspace(-half, half, steps)
+    return center[None, :] + np.array(list(itertools.product(axis, axis, axis)))
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckResult:
+    """The outcome of the check.
+
+    Attributes:
+      best_deg: (yaw, pitch, roll) the rotation of the LiDAR frame (degrees) that maximizes
+        agreement; ``T_cam_lidar @ D(best_deg)`` is the corrected extrinsic.
+      score_stored / score_best: ``s`` at zero and at ``best_deg``.
+      offset_deg: L2 norm of ``best_deg``.
+      warn: whether the stored calibration looks off (module docstring).
+      paint_points / asphalt_points: evidence used, over all frames.
+    """
+
+    best_deg: tuple[float, float, float]
+    score_stored: float
+    score_best: float
+    offset_deg: float
+    warn: bool
+    paint_points: int
+    asphalt_points: int
+
+
+def search(ev: Evidence, params: CheckParams = CheckParams()) -> CheckResult:
+    """Coarse-to-fine grid search of the rotation maximizing ``scores`` (module docstring)."""
+    center = np.zeros(3)
+    half = params.range_deg
+    s0 = float(scores_jit(ev, jnp.zeros((1, 3)))[0])
+    best, best_s = center, s0
+    for _ in range(params.refine_levels + 1):
+        cand = _grid(center, half, params.coarse_steps)
+        s = np.asarray(scores_jit(ev, jnp.asarray(cand, jnp.float32)))
+        i = int(np.argmax(s))
+        if s[i] > best_s:
+            best, best_s = cand[i], float(s[i])
+        center = best
+        half = half / params.refine_factor
+    offset = float(np.linalg.norm(best))
+    gain = (best_s - s0) / max(abs(s0), 1e-6)
+    warn = offset > params.threshold_deg and gain >= params.min_gain
+    return CheckResult(tuple(round(float(v), 4) for v in best), round(s0, 5), round(best_s, 5),
+                       round(offset, 4), bool(warn), int(np.sum(np.asarray(ev.paint_valid))),
+                       int(np.sum(np.asarray(ev.asphalt_valid))))  # fmt: skip
+
+
+def _paint_probability(net, images: jax.Array) -> jax.Array:
+    from irujax import pipeline
+    from irujax.models import preprocess_camera
+
+    x = preprocess_camera(images, size=net.input_size)
+    prob = jax.nn.softmax(pipeline._apply(net, x).astype(jnp.float32), axis=-1)
+    return 1.0 - prob[..., 0]
+
+
+_paint_probability_jit = jax.jit(_paint_probability)
+
+
+def sequence_evidence(records, cfg, camera, *, frames: int) -> tuple[Evidence, int]:
+    """The evidence of the first ``frames`` paired frames of ``records`` (ground from
+    ``irujax.pipeline.ground_stage``, paint probability from ``camera``); and the frames used."""
+    from irujax import pipeline
+    from irujax.reader import iter_chunks
+
+    paired = [r for r in records if r.pointcloud_path is not None and r.image_path is not None]
+    got: list = []
+    for chunk, real in iter_chunks(paired[: max(frames * 2, frames + 4)],
+                                   chunk_size=min(cfg.chunk_size, frames),
+                                   point_bucket=cfg.point_bucket,
+                                   image_size=camera.input_size):  # fmt: skip
+        _, is_ground = pipeline.ground_stage(chunk, cfg=cfg)
+        prob = np.asarray(_paint_probability_jit(camera, jnp.asarray(chunk.images)))
+        g = np.asarray(is_ground)
+        for b in range(real):
+            if not chunk.has_image[b] or not g[b].any():
+                continue
+            v = np.asarray(chunk.valid[b])
+            got.append(frame_evidence(np.asarray(chunk.points[b])[v],
+                                      np.asarray(chunk.intensity[b])[v], g[b][v], prob[b],
+                                      np.asarray(chunk.P[b]), seed=len(got)))  # fmt: skip
+            if len(got) == frames:
+                break
+        if len(got) == frames:
+            break
+    return (stack_evidence(got) if got else None), len(got)

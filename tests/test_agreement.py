@@ -1,0 +1,131 @@
+"""Cross-modal agreement and the calibration check, against float64 NumPy references and on
+the analytic scene (known paint, known calibration)."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from irujax import agreement, calibcheck, ground, pipeline, project
+from irujax.pipeline import PipelineConfig
+from irujax.types import Calibration
+from tests import pipeline_scene as scene
+
+
+def _paint_reference(pts, inten, g, k=agreement.PAINT_CONTRAST, w=agreement.RING_WIDTH_M,
+                     min_n=agreement.MIN_RING_POINTS):  # fmt: skip
+    """float64, one ring at a time with np.sort."""
+    pts = pts.astype(np.float64)
+    ring = np.minimum(np.floor(np.hypot(pts[:, 0], pts[:, 1]) / w), agreement.NUM_RINGS - 1)
+    out = np.zeros(len(pts), bool)
+    for r in np.unique(ring[g]):
+        m = g & (ring == r)
+        v = np.sort(inten[m].astype(np.float64))
+        if len(v) < min_n:
+            continue
+        out[m] = inten[m].astype(np.float64) > k * v[(len(v) - 1) // 2]
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lidar_paint_matches_reference(seed):
+    rng = np.random.default_rng(seed)
+    n = 3000
+    pts = np.c_[rng.uniform(-60, 60, (n, 2)), rng.normal(-1.7, 0.05, n)].astype(np.float32)
+    inten = rng.lognormal(np.log(0.08), 0.4, n)
+    bright = rng.random(n) < 0.05
+    inten[bright] *= rng.uniform(2, 10, bright.sum())
+    inten = np.clip(inten, 0, 1).astype(np.float32)
+    g = rng.random(n) < 0.8
+    got = np.asarray(agreement.lidar_paint(pts, inten, g))
+    ref = _paint_reference(pts, inten, g)
+    np.testing.assert_array_equal(got, ref)
+    assert 0 < ref.sum() < bright.sum() + 50  # bright points, mostly; none off the ground
+    assert not got[~g].any()
+
+
+def test_histogram_and_scores_match_reference():
+    rng = np.random.default_rng(3)
+    n = 2000
+    pts = np.c_[rng.uniform(-80, 80, (n, 2)), np.zeros(n)].astype(np.float32)
+    paint = rng.random(n) < 0.3
+    cls = rng.integers(-1, 4, n)
+    h = np.asarray(agreement.histogram(pts, paint, cls))
+    d = np.hypot(pts[:, 0], pts[:, 1]).astype(np.float64)
+    band = np.digitize(d, agreement.DISTANCE_BANDS_M[1:-1])
+    ref = np.zeros_like(h)
+    for i in range(n):
+        if cls[i] >= 0:
+            ref[int(paint[i]), cls[i], band[i]] += 1
+    np.testing.assert_array_equal(h, ref)
+    s = agreement.scores(h)
+    cam = (cls > 0)
+    assert s["camera_supported"] == round(np.sum(cam & paint) / np.sum(cam), 4)
+    assert s["lidar_supported"] == round(np.sum(paint & cam) / np.sum(paint & (cls >= 0)), 4)
+    far = band == 3
+    assert s["lidar_supported_by_band"]["60m+"] == round(
+        np.sum(paint & cam & far) / np.sum(paint & (cls >= 0) & far), 4)
+    assert agreement.scores(agreement.empty_histogram())["camera_supported"] is None
+
+
+def test_rotation_matches_scipy():
+    rng = np.random.default_rng(4)
+    for d in rng.uniform(-5, 5, (5, 3)):
+        ref = Rotation.from_euler("ZYX", d, degrees=True).as_matrix()
+        np.testing.assert_allclose(np.asarray(calibcheck.rotation(d))[:3, :3], ref, atol=1e-6)
+
+
+def _yawed(cal: Calibration, yaw_deg: float) -> Calibration:
+    """``cal`` with its extrinsic rotated by ``yaw_deg`` about the LiDAR's z axis."""
+    D = np.eye(4)
+    D[:3, :3] = Rotation.from_euler("z", yaw_deg, degrees=True).as_matrix()
+    return Calibration(K=cal.K, image_size=cal.image_size, T_cam_lidar=cal.T_cam_lidar @ D)
+
+
+@pytest.fixture(scope="module")
+def scene_frame():
+    rng = np.random.default_rng(5)
+    cal = scene.calibration(320, 180)
+    img = scene.render_image(cal)
+    pts, inten = scene.lidar_points(rng, spacing=0.12)
+    _, g = ground.fit_ground_plane(pts, np.ones(len(pts), bool), params=PipelineConfig().ground)
+    return cal, img, pts, inten, np.asarray(g)
+
+
+def _camera_classes(cal, img, pts, g):
+    net = pipeline.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal)),
+                                 {"input_size": list(cal.image_size)})  # fmt: skip
+    cmap = pipeline.segment_camera(net, img[None], min_confidence=0.5)[0]
+    cls, _ = project.camera_classes(pts, g, cal.projection, cmap)
+    return np.asarray(cls)
+
+
+def test_agreement_on_the_scene_falls_with_a_wrong_calibration(scene_frame):
+    cal, img, pts, inten, g = scene_frame
+    paint = np.asarray(agreement.lidar_paint(pts, inten, g))
+    truth = scene.paint_class(pts[:, 0], pts[:, 1]) > 0
+    assert np.mean(truth[paint]) > 0.99 and np.mean(paint[truth & g]) > 0.95
+    good = agreement.scores(agreement.histogram(pts, paint, _camera_classes(cal, img, pts, g)))
+    bad = agreement.scores(agreement.histogram(pts, paint,
+                                               _camera_classes(_yawed(cal, 2.0), img, pts, g)))
+    assert good["lidar_supported"] > 0.5 and good["camera_supported"] > 0.5
+    assert bad["lidar_supported"] < 0.5 * good["lidar_supported"]
+
+
+def test_check_recovers_a_one_degree_yaw(scene_frame):
+    cal, img, pts, inten, g = scene_frame
+    net = pipeline.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal)),
+                                 {"input_size": list(cal.image_size)})  # fmt: skip
+    prob = np.asarray(calibcheck._paint_probability_jit(net, img[None]))[0]
+    stored = _yawed(cal, -1.0)  # the stored extrinsic is off by -1 degree of yaw
+    ev = calibcheck.stack_evidence([calibcheck.frame_evidence(pts, inten, g, prob,
+                                                              stored.projection)])
+    res = calibcheck.search(ev, calibcheck.CheckParams(range_deg=1.5, coarse_steps=7,
+                                                          refine_levels=2))
+    assert res.warn
+    assert abs(res.best_deg[0] - 1.0) < 0.2 and abs(res.best_deg[1]) < 0.3
+    assert res.score_best > res.score_stored
+    # the true calibration is left alone
+    ok = calibcheck.search(calibcheck.stack_evidence(
+        [calibcheck.frame_evidence(pts, inten, g, prob, cal.projection)]),
+        calibcheck.CheckParams(range_deg=1.5, coarse_steps=7, refine_levels=1))
+    assert not ok.warn and ok.offset_deg < 0.3
