@@ -22,7 +22,11 @@ everywhere. The search is a grid over ``[-range, range]^3`` then finer grids aro
 
 The stored calibration is flagged when the best rotation is larger than ``threshold_deg``
 (L2 over the three angles) and scores at least ``min_gain`` (relative) better than the
-stored one.
+stored one; but only when the evidence is conclusive: at least ``MIN_VISIBLE_PAINT`` LiDAR
+paint points project into the image and the best score is at least ``MIN_SCORE`` (the camera
+does find more paint under the LiDAR's paint than under its asphalt). A LiDAR whose near
+returns saturate on asphalt, or a camera network that misses the site's paint, gives no
+evidence, and the check says so instead of guessing.
 """
 
 import dataclasses
@@ -40,6 +44,8 @@ from irujax import agreement
 BLUR_PX = 1.5
 ASPHALT_CONTRAST = 1.5
 MAX_POINTS_PER_FRAME = 16384  # of each kind (paint, asphalt), a deterministic subsample
+MIN_VISIBLE_PAINT = 200
+MIN_SCORE = 0.02
 
 
 @dataclasses.dataclass(frozen=True)
@@ -232,6 +238,8 @@ class CheckResult:
       offset_deg: L2 norm of ``best_deg``.
       warn: whether the stored calibration looks off (module docstring).
       paint_points / asphalt_points: evidence used, over all frames.
+      paint_visible: LiDAR paint points inside the image under the stored calibration.
+      conclusive: whether the evidence suffices to judge (module docstring).
     """
 
     best_deg: tuple[float, float, float]
@@ -241,6 +249,16 @@ class CheckResult:
     warn: bool
     paint_points: int
     asphalt_points: int
+    paint_visible: int = 0
+    conclusive: bool = True
+
+
+def visible_paint(ev: Evidence) -> int:
+    """LiDAR paint points projecting into the image under the stored calibration."""
+    def frame(prob, P, paint, pv):
+        return _sample(prob, P, paint, pv)[1]
+
+    return int(jnp.sum(jax.vmap(frame)(ev.paint_prob, ev.P, ev.paint, ev.paint_valid)))
 
 
 def search(ev: Evidence, params: CheckParams = CheckParams()) -> CheckResult:
@@ -259,10 +277,12 @@ def search(ev: Evidence, params: CheckParams = CheckParams()) -> CheckResult:
         half = half / params.refine_factor
     offset = float(np.linalg.norm(best))
     gain = (best_s - s0) / max(abs(s0), 1e-6)
-    warn = offset > params.threshold_deg and gain >= params.min_gain
+    seen = visible_paint(ev)
+    conclusive = seen >= MIN_VISIBLE_PAINT and best_s >= MIN_SCORE
+    warn = conclusive and offset > params.threshold_deg and gain >= params.min_gain
     return CheckResult(tuple(round(float(v), 4) for v in best), round(s0, 5), round(best_s, 5),
                        round(offset, 4), bool(warn), int(np.sum(np.asarray(ev.paint_valid))),
-                       int(np.sum(np.asarray(ev.asphalt_valid))))  # fmt: skip
+                       int(np.sum(np.asarray(ev.asphalt_valid))), seen, bool(conclusive))  # fmt: skip
 
 
 def _paint_probability(net, images: jax.Array) -> jax.Array:
@@ -304,3 +324,41 @@ def sequence_evidence(records, cfg, camera, *, frames: int) -> tuple[Evidence, i
         if len(got) == frames:
             break
     return (stack_evidence(got) if got else None), len(got)
+
+
+def paint_hits(ev: Evidence, delta_deg) -> float | None:
+    """Fraction of the visible LiDAR paint points whose (blurred) camera paint probability is
+    at least 0.5 under the rotation ``delta_deg``: the agreement, in plain terms."""
+    D = rotation(jnp.asarray(delta_deg, jnp.float32))
+
+    def frame(prob, P, paint, pv):
+        hit, n = _sample(jnp.where(prob >= 0.5, 1.0, 0.0), P @ D, paint, pv)
+        return jnp.stack([hit, n.astype(jnp.float32)])
+
+    t = np.asarray(jnp.sum(jax.vmap(frame)(ev.paint_prob, ev.P, ev.paint, ev.paint_valid), 0))
+    return round(float(t[0] / t[1]), 4) if t[1] > 0 else None
+
+
+def result_dict(res: CheckResult, calibration, ev: Evidence | None = None) -> dict:
+    """``res`` as JSON: angles, scores, warning and the corrected extrinsic of
+    ``calibration`` (``T_cam_lidar @ D(best_deg)``); with ``ev``, ``paint_hits`` before and
+    after."""
+    corrected = np.asarray(calibration.T_cam_lidar, np.float64) @ np.asarray(
+        rotation(np.asarray(res.best_deg)), np.float64)
+    out = {
+        "best_rotation_deg": {"yaw": res.best_deg[0], "pitch": res.best_deg[1],
+                              "roll": res.best_deg[2]},
+        "offset_deg": res.offset_deg,
+        "score_stored": res.score_stored,
+        "score_best": res.score_best,
+        "warn": res.warn,
+        "paint_points": res.paint_points,
+        "asphalt_points": res.asphalt_points,
+        "paint_visible": res.paint_visible,
+        "conclusive": res.conclusive,
+        "corrected_T_cam_lidar": [[round(float(v), 9) for v in row] for row in corrected],
+    }
+    if ev is not None:
+        out["paint_hits_stored"] = paint_hits(ev, np.zeros(3))
+        out["paint_hits_best"] = paint_hits(ev, np.asarray(res.best_deg))
+    return out

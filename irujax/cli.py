@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "map-many": ("irujax.commands.map_many", "map many sequences (locally or on Ray)"),
     "diff": ("irujax.commands.diff", "element-level changes between two maps of one intersection"),
     "segment": ("irujax.commands.segment", "what the networks see: class masks of images and BEV grids"),
+    "check-calib": ("irujax.commands.check_calib", "check the LiDAR-camera extrinsic against the paint both see"),
 }
 
 
