@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "diff": ("irujax.commands.diff", "element-level changes between two maps of one intersection"),
     "segment": ("irujax.commands.segment", "what the networks see: class masks of images and BEV grids"),
     "check-calib": ("irujax.commands.check_calib", "check the LiDAR-camera extrinsic against the paint both see"),
+    "adapt": ("irujax.commands.adapt", "fine-tune the camera network at one site from the LiDAR's paint"),
 }
 
 

@@ -1,0 +1,172 @@
+"""Fine-tune the camera network at one site without labels, from the LiDAR's paint.
+
+Reads the first --frames paired frames of one sequence of DATA_DIR, labels their pixels from
+the LiDAR (ground returns much brighter than the asphalt of their range ring are paint, of
+the class the BEV network gives their grid cell; asphalt-level returns are background;
+returns above the ground mask what they cover; everything else is ignored), fine-tunes the
+camera network on them (train/'s step: AdamW, the training losses, augmentation) and writes
+MODEL_DIR, a checkpoint directory that 'irujax map --camera-model MODEL_DIR' takes, with
+MODEL_CARD.md and meta.json saying the site, the frames, the steps and the cross-modal
+agreement (irujax.agreement) before and after.
+
+The train state is saved in --workdir (default: .MODEL_DIR.adapt next to MODEL_DIR) every
+--checkpoint-every steps and when --time-budget runs out; --resume continues from it and
+ends where an uninterrupted run would. --camera is the only branch adapted so far: --bev and
+--both are refused.
+
+examples:
+  irujax adapt sim/yizhuang-a --out models/yizhuang-a --time-budget 600
+  irujax map sim/yizhuang-a --out maps/a --camera-model models/yizhuang-a
+"""
+
+import argparse
+import logging
+import os
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data_dir", type=Path, help="dataset root or infrastructure-side folder")
+    p.add_argument("--out", type=Path, required=True, help="the adapted checkpoint directory")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--camera", dest="branch", action="store_const", const="camera",
+                   help="adapt the camera network (default)")  # fmt: skip
+    g.add_argument("--bev", dest="branch", action="store_const", const="bev",
+                   help="adapt the BEV network (not available yet)")  # fmt: skip
+    g.add_argument("--both", dest="branch", action="store_const", const="both",
+                   help="adapt both (not available yet)")  # fmt: skip
+    p.set_defaults(branch="camera")
+    p.add_argument("--sequence", default=None, help="the site's sequence (default: the first)")
+    p.add_argument("--frames", type=int, default=20, help="paired frames used (default 20)")
+    p.add_argument("--steps", type=int, default=300, help="optimizer steps (default 300)")
+    p.add_argument("--time-budget", type=float, default=None, metavar="S",
+                   help="stop training after S seconds (the state is saved; --resume goes on)")
+    p.add_argument("--batch-size", type=int, default=4, help="frames per step (default 4)")
+    p.add_argument("--lr", type=float, default=5e-5, help="learning rate (default 5e-5)")
+    p.add_argument("--seed", type=int, default=0, help="data order and augmentation seed")
+    p.add_argument("--checkpoint-every", type=int, default=50,
+                   help="save the train state every N steps (default 50)")
+    p.add_argument("--camera-model", default="default",
+                   help="the network to start from: checkpoint directory or 'default'")
+    p.add_argument("--bev-model", default="default",
+                   help="the BEV network that classes the LiDAR's paint: directory or 'default'")
+    p.add_argument("--workdir", type=Path, default=None, help="where the train state is kept")
+    p.add_argument("--resume", action="store_true", help="continue the run in --workdir")
+    p.add_argument("--device", choices=("cpu", "gpu"), default=None,
+                   help="JAX device (default: JAX's default)")  # fmt: skip
+    p.add_argument("--force", action="store_true", help="replace an existing MODEL_DIR")
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+    import json
+    import shlex
+    import sys
+
+    import jax
+
+    from irujax import adapt, atomic, mapping, models, pipeline
+    from irujax.commands.map import open_sequences, setup_runtime
+    from irujax.config import to_dict
+    from irujax.errors import ConfigError, IrujaxError, OutputExistsError
+
+    if args.branch != "camera":
+        raise ConfigError("only the camera network can be adapted so far; use --camera",
+                          field=f"--{args.branch}")  # fmt: skip
+    for name in ("frames", "steps", "batch_size", "checkpoint_every"):
+        if getattr(args, name) < 1:
+            raise ConfigError(f"must be >= 1, got {getattr(args, name)}",
+                              field="--" + name.replace("_", "-"))  # fmt: skip
+    if not args.lr > 0:
+        raise ConfigError(f"must be > 0, got {args.lr}", field="--lr")
+    if args.time_budget is not None and not args.time_budget > 0:
+        raise ConfigError(f"must be > 0, got {args.time_budget}", field="--time-budget")
+    atomic.check_writable(args.out)
+    root, seqs = open_sequences(args.data_dir, args.sequence, 50.0, "drop")
+    seq = seqs[0]
+    inputs = [args.data_dir] + [Path(m) for m in (args.camera_model, args.bev_model)
+                                if m != mapping.DEFAULT_MODEL]  # fmt: skip
+    atomic.check_outside_inputs(args.out, roots=[root, args.data_dir], inputs=inputs)
+    out_abs = Path(os.path.realpath(args.out.absolute()))
+    workdir = args.workdir or out_abs.parent / f".{out_abs.name}.adapt"
+    if (workdir / "config.json").exists() and not args.resume:
+        raise OutputExistsError("holds an adaptation run; continue it with --resume or remove "
+                                "it", path=workdir, field="--workdir")  # fmt: skip
+    if args.out.exists() and any(args.out.iterdir()) and not args.force:
+        raise OutputExistsError("exists and is not empty (use --force)", path=args.out,
+                                field="--out")  # fmt: skip
+    setup_runtime(args.device)
+    cfg = pipeline.PipelineConfig()
+    if args.camera_model == mapping.DEFAULT_MODEL:
+        model, meta = models.load_default("camera")
+        init_from = "default"
+    else:
+        model, meta = models.load(args.camera_model)
+        init_from = str(args.camera_model)
+    if meta.get("modality") != "camera":
+        raise ConfigError(f"checkpoint is a {meta.get('modality')} network, not a camera one",
+                          path=args.camera_model, field="--camera-model")  # fmt: skip
+    camera = pipeline.split_network(model, meta)
+    bev_net = mapping.load_network(args.bev_model, "bev")
+    site = adapt.collect(seq.records, cfg, camera, bev_net, frames=args.frames)
+    if len(site.images) == 0:
+        raise IrujaxError("no paired frame could be read", path=seq.side_root, field="frames")
+    stats = adapt.label_stats(site.labels)
+    if stats["lane_divider"] + stats["stop_line"] + stats["ped_crossing"] == 0:
+        raise IrujaxError("the LiDAR found no paint to learn from (no ground return "
+                          "brighter than 4x its range ring's median lands in the images)",
+                          path=seq.side_root, field="frames")  # fmt: skip
+    log.info("pseudo-labels over %d frames: %s", len(site.images), stats)
+    before = adapt.agreement_of(camera, site, min_confidence=cfg.camera.min_confidence)
+    tcfg = adapt.segnet_config(meta, init_from=init_from, steps=args.steps,
+                               batch_size=min(args.batch_size, len(site.images)), lr=args.lr,
+                               seed=args.seed)  # fmt: skip
+    tcfg = dataclasses.replace(tcfg, checkpoint_every=min(args.checkpoint_every, args.steps))
+    workdir.mkdir(parents=True, exist_ok=True)
+    run_cfg = {"segnet": to_dict(tcfg), "frames": list(site.frames),
+               "data_dir": str(args.data_dir), "sequence_id": seq.sequence_id}  # fmt: skip
+    if args.resume and (workdir / "config.json").exists():
+        old = json.loads((workdir / "config.json").read_text())
+        if old != run_cfg:
+            raise ConfigError("this run's settings differ from the run in --workdir",
+                              path=workdir / "config.json", field="--resume")  # fmt: skip
+    atomic.write_json(workdir / "config.json", run_cfg)
+
+    def progress(step, terms):
+        atomic.raise_if_interrupted()
+        if step % 10 == 0 and not args.quiet:
+            print(f"  step {step}/{tcfg.steps}: loss {float(terms['loss']):.4f}", flush=True)
+
+    tuned, steps_done, wall = adapt.fine_tune(model, tcfg, site, workdir, resume=args.resume,
+                                              time_budget_s=args.time_budget,
+                                              on_step=progress)  # fmt: skip
+    after_net = pipeline.split_network(tuned, meta)
+    after = adapt.agreement_of(after_net, site, min_confidence=cfg.camera.min_confidence)
+    command = "irujax " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
+        if sys.argv and "adapt" in sys.argv else "irujax adapt"
+    new_meta = {k: v for k, v in meta.items() if k not in ("format", "stored_dtype")}
+    new_meta["adaptation"] = {
+        "command": command, "init_from": init_from, "data_dir": str(args.data_dir),
+        "intersection": seq.intersection, "sequence_id": seq.sequence_id,
+        "frames": list(site.frames), "steps": steps_done, "planned_steps": tcfg.steps,
+        "batch_size": tcfg.batch_size, "lr": tcfg.lr, "seed": tcfg.seed,
+        "wall_time_s": round(wall, 1), "device": str(jax.devices()[0].platform),
+        "label_pixels": stats, "agreement_before": before, "agreement_after": after,
+    }  # fmt: skip
+    with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
+        staged = models.save(Path(tmp) / ".checkpoint", tuned, new_meta, store_dtype="float32",
+                             files={"MODEL_CARD.md": adapt.model_card(new_meta)})  # fmt: skip
+        for child in staged.iterdir():
+            os.replace(child, Path(tmp) / child.name)
+        staged.rmdir()
+    if not args.quiet:
+        pct = lambda v: "-" if v is None else f"{100 * v:.1f} %"  # noqa: E731
+        print(f"adapted at {seq.intersection or '-'} sequence {seq.sequence_id or '-'}: "
+              f"{steps_done} steps on {len(site.images)} frames in {wall:.0f} s; agreement "
+              f"camera->LiDAR {pct(before['camera_supported'])} -> "
+              f"{pct(after['camera_supported'])}, LiDAR->camera "
+              f"{pct(before['lidar_supported'])} -> {pct(after['lidar_supported'])}")
+        print(f"wrote {args.out}")
+    return 0
