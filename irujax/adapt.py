@@ -210,9 +210,10 @@ def label_stats(labels: np.ndarray) -> dict:
 
 
 def segnet_config(meta: dict, *, init_from: str, steps: int, batch_size: int, lr: float,
-                  seed: int) -> Any:  # fmt: skip
+                  seed: int, paint_weight: float = 1.0) -> Any:  # fmt: skip
     """The ``train.config.SegNetConfig`` of a fine-tuning run of the network ``meta``
-    describes (its own training config when it has one)."""
+    describes (its own training config when it has one); ``paint_weight`` multiplies the
+    cross-entropy weight of the three paint classes (pseudo-labelled paint pixels are few)."""
     from irujax import config as cfglib
     from train.config import SegNetConfig
 
@@ -224,7 +225,9 @@ def segnet_config(meta: dict, *, init_from: str, steps: int, batch_size: int, lr
         cfg = cfglib.from_dict(SegNetConfig, {
             "model": meta["architecture"], "modality": "camera", meta["architecture"]: meta["sizes"],
             "data": {"image_width": w, "image_height": h}}, where="meta.json")  # fmt: skip
-    return dataclasses.replace(cfg, init_from=init_from, steps=steps, batch_size=batch_size,
+    w = cfg.loss.class_weights
+    loss = dataclasses.replace(cfg.loss, class_weights=(w[0], *(paint_weight * v for v in w[1:])))
+    return dataclasses.replace(cfg, init_from=init_from, steps=steps, batch_size=batch_size, loss=loss,
                                lr=lr, seed=seed, lr_decay_at=(0.8,), eval_every=10**9,
                                checkpoint_every=max(1, min(cfg.checkpoint_every, steps)),
                                log_every=max(1, min(10, steps)))  # fmt: skip

@@ -45,6 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="stop training after S seconds (the state is saved; --resume goes on)")
     p.add_argument("--batch-size", type=int, default=4, help="frames per step (default 4)")
     p.add_argument("--lr", type=float, default=5e-5, help="learning rate (default 5e-5)")
+    p.add_argument("--paint-weight", type=float, default=1.0,
+                   help="cross-entropy weight of paint pixels relative to the network's own "
+                        "training (default 1)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="data order and augmentation seed")
     p.add_argument("--checkpoint-every", type=int, default=50,
                    help="save the train state every N steps (default 50)")
@@ -79,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, name) < 1:
             raise ConfigError(f"must be >= 1, got {getattr(args, name)}",
                               field="--" + name.replace("_", "-"))  # fmt: skip
+    if not args.paint_weight > 0:
+        raise ConfigError(f"must be > 0, got {args.paint_weight}", field="--paint-weight")
     if not args.lr > 0:
         raise ConfigError(f"must be > 0, got {args.lr}", field="--lr")
     if args.time_budget is not None and not args.time_budget > 0:
@@ -122,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     before = adapt.agreement_of(camera, site, min_confidence=cfg.camera.min_confidence)
     tcfg = adapt.segnet_config(meta, init_from=init_from, steps=args.steps,
                                batch_size=min(args.batch_size, len(site.images)), lr=args.lr,
-                               seed=args.seed)  # fmt: skip
+                               seed=args.seed, paint_weight=args.paint_weight)  # fmt: skip
     tcfg = dataclasses.replace(tcfg, checkpoint_every=min(args.checkpoint_every, args.steps))
     workdir.mkdir(parents=True, exist_ok=True)
     run_cfg = {"segnet": to_dict(tcfg), "frames": list(site.frames),
