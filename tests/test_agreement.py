@@ -99,6 +99,7 @@ def _camera_classes(cal, img, pts, g):
     return np.asarray(cls)
 
 
+@pytest.mark.slow
 def test_agreement_on_the_scene_falls_with_a_wrong_calibration(scene_frame):
     cal, img, pts, inten, g = scene_frame
     paint = np.asarray(agreement.lidar_paint(pts, inten, g))
