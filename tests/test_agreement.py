@@ -130,3 +130,50 @@ def test_check_recovers_a_one_degree_yaw(scene_frame):
         [calibcheck.frame_evidence(pts, inten, g, prob, cal.projection)]),
         calibcheck.CheckParams(range_deg=1.5, coarse_steps=7, refine_levels=1))
     assert not ok.warn and ok.offset_deg < 0.3
+
+
+def _scores_reference(ev, deltas):
+    """float64 NumPy: project, keep visible points, bilinear sample (centres at +0.5, edges
+    clamped), paint mean minus asphalt mean, summed over frames."""
+    out = []
+    for d in deltas:
+        D = np.eye(4)
+        D[:3, :3] = Rotation.from_euler("ZYX", d, degrees=True).as_matrix()
+        tot = np.zeros(4)
+        for f in range(ev.P.shape[0]):
+            img = np.asarray(ev.paint_prob[f], np.float64)
+            h, w = img.shape
+            P = np.asarray(ev.P[f], np.float64) @ D
+            for k, (pts, val) in enumerate(((ev.paint, ev.paint_valid),
+                                            (ev.asphalt, ev.asphalt_valid))):
+                p = np.asarray(pts[f], np.float64)[np.asarray(val[f])]
+                q = np.c_[p, np.ones(len(p))] @ P.T
+                ok = q[:, 2] > 0.1
+                uv = q[ok, :2] / q[ok, 2:3]
+                vis = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+                x = np.clip(uv[vis, 0] - 0.5, 0, w - 1)
+                y = np.clip(uv[vis, 1] - 0.5, 0, h - 1)
+                x0 = np.clip(np.floor(x).astype(int), 0, w - 2)
+                y0 = np.clip(np.floor(y).astype(int), 0, h - 2)
+                fx, fy = x - x0, y - y0
+                v = ((img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx) * (1 - fy)
+                     + (img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx) * fy)
+                tot[2 * k] += v.sum()
+                tot[2 * k + 1] += vis.sum()
+        out.append(tot[0] / max(tot[1], 1) - tot[2] / max(tot[3], 1))
+    return np.array(out)
+
+
+def test_calibration_scores_match_reference():
+    rng = np.random.default_rng(6)
+    cal = scene.calibration(64, 36)
+    frames = []
+    for _ in range(2):
+        pts = np.c_[rng.uniform(12, 40, (300, 1)), rng.uniform(-6, 6, (300, 1)),
+                    np.full((300, 1), scene.GROUND_Z)].astype(np.float32)  # fmt: skip
+        frames.append((pts[:40], pts[40:], rng.random((36, 64)).astype(np.float32),
+                       cal.projection.astype(np.float32)))  # fmt: skip
+    ev = calibcheck.stack_evidence(frames)
+    deltas = np.r_[np.zeros((1, 3)), rng.uniform(-2, 2, (4, 3))]
+    got = np.asarray(calibcheck.scores_jit(ev, deltas))
+    np.testing.assert_allclose(got, _scores_reference(ev, deltas), atol=2e-4)

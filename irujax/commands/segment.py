@@ -92,6 +92,8 @@ def resolve_inputs(paths: list[Path]) -> list[tuple[str, Path]]:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
+    import numpy as np
+
     from irujax import atomic, io, mapping, segment
     from irujax.commands.map import check_grid, setup_runtime
     from irujax.config import apply_overrides
@@ -149,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
             seg = segment.segment_bev_state(bev_net, state, grid=cfg.grid,
                                             min_confidence=cfg.lidar.min_confidence)  # fmt: skip
             files = segment.write_segmentation(tmp, name, seg, segment.bev_picture(state))
-            occupied = segment.np.asarray(state.count) > 0
+            occupied = np.asarray(state.count) > 0
             report["inputs"].append({
                 "input": str(path), "kind": "bev", "sequence_id": seq.sequence_id,
                 "intersection": seq.intersection, "frames": frames,
