@@ -124,6 +124,12 @@ def run(args: argparse.Namespace) -> int:
                           "brighter than 4x its range ring's median lands in the images)",
                           path=seq.side_root, field="frames")  # fmt: skip
     log.info("pseudo-labels over %d frames: %s", len(site.images), stats)
+    paint_px = stats["lane_divider"] + stats["stop_line"] + stats["ped_crossing"]
+    if paint_px < 0.01 * (paint_px + stats["background"]):
+        log.warning("only %d of %d pseudo-labelled pixels are paint: the LiDAR sees little "
+                    "paint here (its intensity saturates or compresses the contrast), so the "
+                    "network will mostly learn background; compare the maps before using it",
+                    paint_px, paint_px + stats["background"])  # fmt: skip
     before = adapt.agreement_of(camera, site, min_confidence=cfg.camera.min_confidence)
     tcfg = adapt.segnet_config(meta, init_from=init_from, steps=args.steps,
                                batch_size=min(args.batch_size, len(site.images)), lr=args.lr,
