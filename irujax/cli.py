@@ -28,6 +28,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "map-many": ("irujax.commands.map_many", "map many sequences (locally or on Ray)"),
     "diff": ("irujax.commands.diff", "element-level changes between two maps of one intersection"),
     "view": ("irujax.commands.view", "one self-contained HTML page to inspect a map, offline"),
+    "segment": ("irujax.commands.segment", "what the networks see: class masks of images and BEV grids"),
+    "check-calib": ("irujax.commands.check_calib", "check the LiDAR-camera extrinsic against the paint both see"),
+    "adapt": ("irujax.commands.adapt", "fine-tune the camera network at one site from the LiDAR's paint"),
     "warmup": ("irujax.commands.warmup", "compile irujax map's programs into the user's cache"),
 }
 

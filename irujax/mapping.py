@@ -397,6 +397,10 @@ def summary(smap: SequenceMap, evaluation: dict | None = None) -> dict:
         "ground_height_m": round(ground_height(res), 4),
         "notes": list(smap.notes) + list(seq.warnings),
     }
+    if smap.config.uses_camera and int(np.sum(res.agreement)) > 0:
+        from irujax import agreement
+
+        out["agreement"] = agreement.scores(res.agreement)
     if evaluation is not None:
         out["evaluation"] = {
             "mIoU": evaluation["mean"].get("mIoU"),
@@ -426,8 +430,9 @@ def write_outputs(
     sequence has a ground-truth map),
     ``map_v2x.json`` (V2X-Seq map JSON, world frame; when the sequence has a world pose),
     ``map.osm`` (Lanelet2; with ``origin_latlon`` and the ``lanelet2`` extra installed),
-    ``bev.png``, ``bev_intensity.png`` (the intensity image alone), ``camera.png``,
-    ``config.json``, ``summary.json``, when the sequence has a ground-truth map
+    ``coverage.npz`` (what the map saw: ground samples per cell and each element's support,
+    ``irujax.evidence``; ``irujax diff`` reads it), ``bev.png``, ``bev_intensity.png`` (the
+    intensity image alone), ``camera.png``, ``config.json``, ``summary.json``, when the sequence has a ground-truth map
     ``evaluation.json``, and with ``view`` ``view.html`` (``irujax.view``: the page to inspect
     the map, with the ground truth as a second layer). ``notes`` are added to the summary's
     notes; ``startup`` (the process's time to its first frame and its compilation cache, from
@@ -443,6 +448,12 @@ def write_outputs(
     export.write_geojson(out_dir / "map.geojson", vmap, origin_latlon=origin_latlon,
                          T_world_lidar=T_world if origin_latlon is not None else None)  # fmt: skip
     written.append("map.geojson")
+    from irujax import evidence
+
+    evidence.write_coverage(out_dir / evidence.COVERAGE_NAME,
+                            evidence.from_map_result(smap.result, smap.config.grid,
+                                                     smap.modality_used))  # fmt: skip
+    written.append(evidence.COVERAGE_NAME)
     grid = smap.config.grid
     maptr_kw = dict(sample_token=smap.sequence.sequence_id or "0", patch_center=grid.center,
                     patch_size=(grid.x_max - grid.x_min, grid.y_max - grid.y_min),
@@ -466,7 +477,7 @@ def write_outputs(
         written.append("gt_maptr.json")
     evaluation = None
     if gt is not None:
-        from eval import metrics
+        from irujax.metrics import evaluation as metrics
 
         evaluation = metrics.evaluate([vmap], [gt])
         atomic.write_json(out_dir / "evaluation.json", evaluation)
@@ -522,6 +533,12 @@ def format_summary(summ: dict) -> str:
         "  seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in summ["seconds"].items())
         + f" (total {summ['seconds_total']:.2f})",
     ]
+    if "agreement" in summ:
+        a = summ["agreement"]
+        pct = lambda v: "-" if v is None else f"{100 * v:.1f} %"  # noqa: E731
+        lines.append(f"  cross-modal agreement: camera paint on LiDAR paint "
+                     f"{pct(a['camera_supported'])}, LiDAR paint the camera calls paint "
+                     f"{pct(a['lidar_supported'])}")
     if "evaluation" in summ:
         e = summ["evaluation"]
         iou = ", ".join(f"{k} {v:.3f}" if v is not None else f"{k} -" for k, v in e["IoU"].items())

@@ -25,7 +25,7 @@ whether the warm-up found its programs there (``warm``: loaded, ``cold``: compil
 with the counts loaded/compiled; ``none``: already compiled in this process, ``off``: no
 cache). ``compile s`` of a warm row is tracing, lowering and loading: what a fresh process
 still pays with a warm cache. The NumPy/SciPy reference
-of the geometric path (``eval.reference_pipeline``) runs on the same chunks and class maps,
+of the geometric path (``irujax.reference_pipeline``) runs on the same chunks and class maps,
 and the speed-up of irujax's geometric path over it is reported in the same run.
 """
 
@@ -158,7 +158,8 @@ def profile_sequence(
 ) -> list[ProfileRow]:
     """Profiles mapping the first F frames of ``lidar_path_records`` for each F in
     ``frame_counts``."""
-    from eval import metrics, reference_pipeline
+    from irujax import reference_pipeline
+    from irujax.metrics import evaluation as metrics
 
     usable = lidar_path_records(seq, cfg.modality)
     image_only = len(usable_records(seq, cfg.modality)) - len(usable)

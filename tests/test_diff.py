@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pytest
 
-from eval.rasterize import Patch
+from irujax.metrics.rasterize import Patch
 from irujax import changes
 from irujax.types import MapClass, MapElement, VectorMap
 
@@ -101,7 +101,8 @@ def test_finds_every_edit_and_nothing_else():
     assert summary(d) == EXPECTED
     assert d.changed
     assert d.counts() == {"added": 1, "removed": 1, "moved": 2, "changed_class": 2,
-                          "unchanged": 8}  # fmt: skip
+                          "unobserved": 0, "confident": 6, "unchanged": 8,
+                          "covered": 0}  # fmt: skip
     moved = {c.old_id: c for c in d.of_kind("moved")}
     # the distance is the displacement in metres (1-px rasters: within a pixel or so)
     assert moved["d2"].distance_m == pytest.approx(1.0, abs=0.15)
@@ -192,9 +193,9 @@ def test_elements_outside_the_patch_are_not_compared():
 
 
 def test_pair_quantities_are_the_metrics_instance_distance():
-    """``pair_matrices`` equals ``eval.metrics.pairwise_instances`` (1-px CD, 5-px IoU) on
+    """``pair_matrices`` equals ``irujax.metrics.evaluation.pairwise_instances`` (1-px CD, 5-px IoU) on
     every pair it computes, and the pairs it skips are truly beyond ``2 * match_radius_m``."""
-    from eval.metrics import CLASS_KEYS, pairwise_instances
+    from irujax.metrics.evaluation import CLASS_KEYS, pairwise_instances
 
     p = changes.DiffParams()
     old, new = intersection(), edited()
@@ -317,7 +318,8 @@ def test_cli_diff(tmp_path, capsys):
                      num_points=None)
     assert main(["diff", str(old), str(new), "--out", str(tmp_path / "d")]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("1 added, 1 removed, 2 moved, 2 changed_class (8 unchanged)")
+    assert out.startswith("1 added, 1 removed, 2 moved, 2 changed_class, 0 unobserved (6 confident; "
+                          "8 unchanged, 0 covered by the other map)")
     rep = json.loads((tmp_path / "d" / "changes.json").read_text())
     assert {(c["kind"], c.get("old_id"), c.get("new_id")) for c in rep["changes"]} == EXPECTED
     assert rep["inputs"]["old"] == str(old.absolute())
