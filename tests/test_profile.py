@@ -26,10 +26,10 @@ def test_profile_rows_have_every_stage(dataset):
         assert r.seconds["from_files"] == pytest.approx(r.seconds["read"] + r.seconds["fused"])
         assert r.seconds["streamed"] > 0.0
         assert r.reference_geometric > 0 and r.miou is not None
-    # the analytic scene with its exact networks maps well from a single frame
-    assert rows[-1].per_class_iou["lane_divider"] > 0.8
         assert r.compile_cache["state"] in ("cold", "warm", "partly warm", "none")
         assert r.compile_cache["dir"] is not None
+    # the analytic scene with its exact networks maps well from a single frame
+    assert rows[-1].per_class_iou["lane_divider"] > 0.8
     table = profiling.format_table(rows)
     assert table.count("\n|") >= 3 and "Paper Table 4" in table and "| cache |" in table
 
