@@ -7,8 +7,10 @@ warmup compiles them once, up front, for the given config and networks:
 
 - with DATA_DIR: exactly the chunk shapes mapping its sequences will run (their point clouds
   are read to size the chunks; images are not decoded);
-- without: clouds of --points points (a roadside LiDAR frame has some 40k-120k), at every
-  frame count a chunk can hold, so that any sequence of such clouds finds its programs.
+- without: clouds of --points points (default 100,000), at every frame count a chunk can
+  hold. A chunk's capacity is its largest cloud rounded up to point_bucket (4096 points by
+  default), so 100,000 warms chunks whose largest cloud has 98,305-102,400 points; clouds of
+  other sizes still compile on first use (once: then they are cached too).
 
 Each modality of --modality (default fusion and lidar) compiles programs of its own.
 Programs of frames without a point cloud (inverse perspective mapping) are not warmed.
