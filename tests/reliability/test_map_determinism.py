@@ -3,7 +3,8 @@
 - Across processes: the same inputs, config and seed give byte-identical exports in two
   separate ``python -m irujax map`` processes (fresh JAX and Warp state), the first with an
   empty compilation cache (cold: every program compiled), the second with the cache the first
-  left (warm: programs loaded). Only ``summary.json``'s timings may differ.
+  left (warm: programs loaded). Only ``summary.json``'s timings may differ (and its
+  ``startup``, which says the first was cold and the second found every program).
 - Across the ways of running that should not matter: reader threads, the point capacity
   bucket (padding) and the chunk size. The integer statistics (counts, camera votes) and every
   cell class are identical; the float32 sums of the BEV grid (intensity, centroid offsets,
@@ -23,7 +24,7 @@ from irujax import atomic, io, mapping, pipeline
 from irujax.config import apply_overrides
 from tests.reliability.conftest import GRID_FLAGS, map_args, run_cli, snapshot
 
-TIMING_KEYS = ("seconds", "seconds_total")
+TIMING_KEYS = ("seconds", "seconds_total", "startup")
 EXPORTS = ("map.geojson", "map_maptr.json", "map_v2x.json", "map.osm", "config.json",
            "evaluation.json", "bev.png", "camera.png", "summary.json")
 
@@ -40,15 +41,20 @@ def test_two_processes_cold_and_warm_cache_write_identical_bytes(
     r = run_cli(map_args(long_dataset, b, tiny_checkpoints), cli_cache)
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in a.iterdir())
-    assert names == sorted((*EXPORTS, atomic.MARKER))
+    assert set(EXPORTS) | {atomic.MARKER} <= set(names)  # and whatever else map writes
     assert sorted(p.name for p in b.iterdir()) == names
     sa, sb = snapshot(a), snapshot(b)
     differ = sorted(k for k in sa if sa[k][1:] != sb[k][1:])
-    assert differ in ([], ["summary.json"])  # nothing but the summary, and there only timings:
+    # nothing but the summary, and there only timings (view.html shows its seconds_total):
+    assert differ in ([], ["summary.json"], ["summary.json", "view.html"])
     ja = json.loads((a / "summary.json").read_text())
     jb = json.loads((b / "summary.json").read_text())
     assert _without_timings(ja) == _without_timings(jb)
     assert ja["frames"]["used"] == 16 and ja["modality"] == "fusion"
+    # the first process compiled every program, the second loaded every one from the cache
+    cold, warm = ja["startup"]["compilation_cache"], jb["startup"]["compilation_cache"]
+    assert cold["state"] == "cold" and cold["misses"] > 0, cold
+    assert warm["state"] == "warm" and warm["hits"] == cold["misses"], warm
     # and the timings are the only keys that can hold run-dependent values
     assert set(ja) - set(_without_timings(ja)) == set(TIMING_KEYS)
 
