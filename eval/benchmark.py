@@ -88,7 +88,7 @@ def ensure_sequences(data: Path, scenes: list[str], frames: int, image_size: tup
     from tqdm import tqdm
 
     from irujax import atomic
-    from irujax.sim.scene import make_scene
+    from irujax.sim import scene_by_name
     from irujax.sim.sequence import simulate_sequence
     from irujax.sim.suite import BENCHMARK
 
@@ -100,7 +100,7 @@ def ensure_sequences(data: Path, scenes: list[str], frames: int, image_size: tup
         if marker.is_file() and json.loads(marker.read_text()) == want:
             continue
         with atomic.output_directory(out, force=True) as tmp:
-            scene = make_scene(name, frames=frames, image_size=image_size)
+            scene = scene_by_name(name, frames=frames, image_size=image_size)
             with tqdm(total=frames, desc=f"simulate {name}", unit="frame", leave=False) as bar:
                 simulate_sequence(tmp, scene, on_frame=lambda i: bar.update(1))
             atomic.write_json(tmp / "benchmark.json", want)

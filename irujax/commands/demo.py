@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from irujax.commands.simulate import parse_image_size
     from irujax.errors import ConfigError
     from irujax.pipeline import PipelineConfig
-    from irujax.sim.scene import make_scene
+    from irujax.sim import scene_by_name
     from irujax.sim.sequence import simulate_sequence
     from irujax.sim.suite import BENCHMARK
 
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
         runtime.enable_compilation_cache()
         b = BENCHMARK[args.scene]
-        scene = make_scene(args.scene, frames=args.frames, image_size=size)
+        scene = scene_by_name(args.scene, frames=args.frames, image_size=size)
         data = tmp / "data"
         with tqdm(total=args.frames, desc=f"simulate {b.name}", unit="frame",
                   disable=args.quiet, leave=False) as bar:  # fmt: skip

@@ -28,13 +28,18 @@ def render_frame(scene, index, **kwargs):
     return _render(scene, index, **kwargs)
 
 
-def scene_by_name(name: str, **kwargs) -> Scene:
-    """A benchmark scene by name (``irujax.sim.suite.BENCHMARK``)."""
+def scene_by_name(name: str, *, params: SceneParams | None = None, name_as: str | None = None,
+                  intersection: str | None = None, **kwargs) -> Scene:
+    """A benchmark scene by name (``irujax.sim.suite.BENCHMARK``: its seed, parameters,
+    display name and ``intersection_loc``; ``params`` / ``name_as`` / ``intersection``
+    replace them); ``kwargs`` go to ``make_scene`` (frames, image_size)."""
     from irujax.sim.suite import BENCHMARK
 
     if name not in BENCHMARK:
         raise KeyError(f"unknown scene {name!r}; known: {', '.join(sorted(BENCHMARK))}")
-    return make_scene(name, **kwargs)
+    b = BENCHMARK[name]
+    return make_scene(b.seed, params=params or b.params, name=name_as or b.name,
+                      intersection=intersection or b.intersection, **kwargs)
 
 
 def simulate_sequence(out_dir, scene, **kwargs):

@@ -1,6 +1,6 @@
 """A simulated roadside scene: intersection, sensors, lighting, camera look, traffic.
 
-``make_scene(seed | name)`` draws everything from one seed (independent sub-streams per
+``make_scene(seed)`` draws everything from one seed (independent sub-streams per
 part, so e.g. the traffic does not change when the layout code draws one more number), builds
 the static device tables once (ground surface, street furniture) and runs the traffic
 simulation for the requested number of frames.
@@ -493,7 +493,7 @@ def _wide_rig(S: dom.Sampler, image_size, z_pole: float, params: SceneParams):
 
 
 def make_scene(
-    seed: "int | str",
+    seed: int,
     *,
     frames: int = 100,
     image_size: tuple[int, int] = (1920, 1080),
@@ -504,22 +504,17 @@ def make_scene(
     """Draws a complete scene from ``seed`` (see the module docstring).
 
     Args:
-      seed: non-negative integer (the same seed gives the same scene), or the name of a
-        benchmark scene (``irujax.sim.suite.BENCHMARK``: its seed and parameters).
+      seed: non-negative integer (the same seed gives the same scene); a benchmark scene by
+        name is ``irujax.sim.scene_by_name``.
       frames: number of 10 Hz frames the traffic is simulated for.
       image_size: (width, height) of the camera.
       params: what to draw (``SceneParams()``: everything random).
       name: a display name (defaults to ``seed<N>``).
       intersection: ``intersection_loc`` written into the dataset (defaults to ``simNNNNNN``).
     """
-    if isinstance(seed, str):
-        from irujax.sim.suite import BENCHMARK
-
-        if seed not in BENCHMARK:
-            raise ValueError(f"unknown scene {seed!r}; known: {', '.join(sorted(BENCHMARK))}")
-        b = BENCHMARK[seed]
-        return make_scene(b.seed, frames=frames, image_size=image_size, params=params or b.params,
-                          name=name or b.name, intersection=intersection or b.intersection)
+    if isinstance(seed, str) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be an integer, got {seed!r} (a benchmark scene by name: "
+                        "irujax.sim.scene_by_name)")
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
     if frames < 1:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from irujax.sim.render import Renderer, lidar_param_vector
-from irujax.sim.scene import make_scene
+from irujax.sim import scene_by_name
 from irujax.sim.sequence import simulate_sequence
 from irujax.sim.suite import BENCHMARK
 
@@ -100,11 +100,11 @@ def scene_digests(scene) -> dict[str, str]:
 
 @pytest.mark.parametrize("name", sorted(BENCHMARK))
 def test_benchmark_scene_state_is_unchanged(name):
-    assert scene_digests(make_scene(name, frames=1, image_size=SIZE)) == SCENE_DIGESTS[name]
+    assert scene_digests(scene_by_name(name, frames=1, image_size=SIZE)) == SCENE_DIGESTS[name]
 
 
 def test_benchmark_frame_and_files_are_unchanged(tmp_path):
-    scene = make_scene(FRAME_SCENE, frames=1, image_size=SIZE)
+    scene = scene_by_name(FRAME_SCENE, frames=1, image_size=SIZE)
     fo = Renderer(scene).frame(0)
     got = {"image": _h(fo.image), "label": _h(fo.label), "points": _h(fo.points),
            "intensity": _h(fo.intensity),
