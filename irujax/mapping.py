@@ -513,7 +513,11 @@ def write_outputs(
 
         refs = ([view_page.Reference("gt", gt, name=smap.sequence.map_path.name)]
                 if gt is not None else [])
-        view_page.write_view(out_dir / "view.html", out_dir, refs)
+        # named after the sequence, not the (temporary) directory: the same map, the same bytes
+        from irujax.io.names import sequence_dirname
+
+        view_page.write_view(out_dir / "view.html", out_dir, refs,
+                             name=sequence_dirname(smap.sequence) or "map")  # fmt: skip
     return summ
 
 

@@ -283,12 +283,12 @@ def _grid_of(config: Any, path: Path) -> GridSpec | None:
 
 
 def _summary_numbers(summ: Any) -> dict[str, Any]:
-    """The numbers of ``summary.json`` the page shows (whatever of them the file has)."""
+    """The numbers of ``summary.json`` the page shows (whatever of them the file has). Not its
+    timings: the page, like every export, has the same bytes on every run of the same map."""
     if not isinstance(summ, dict):
         return {}
     out: dict[str, Any] = {}
-    for k in ("intersection", "sequence_id", "modality", "fusion_method", "seconds_total",
-              "ground_height_m"):  # fmt: skip
+    for k in ("intersection", "sequence_id", "modality", "fusion_method", "ground_height_m"):
         if k in summ:
             out[k] = _jsonable(summ[k])
     if isinstance(summ.get("elements"), dict):
@@ -305,9 +305,10 @@ def _summary_numbers(summ: Any) -> dict[str, Any]:
     return out
 
 
-def view_data(map_dir: str | Path, references: tuple[Reference, ...] | list[Reference] = ()
-              ) -> dict[str, Any]:  # fmt: skip
-    """The data the page embeds, read from the map directory ``map_dir``.
+def view_data(map_dir: str | Path, references: tuple[Reference, ...] | list[Reference] = (),
+              *, name: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """The data the page embeds, read from the map directory ``map_dir`` (``name``: what the
+    page calls the map; default the directory's name).
 
     Raises:
       MissingDataError: no ``map.geojson`` in ``map_dir``.
@@ -352,7 +353,7 @@ def view_data(map_dir: str | Path, references: tuple[Reference, ...] | list[Refe
     return {
         "format": FORMAT,
         "map": {
-            "name": map_dir.name or str(map_dir),
+            "name": name or map_dir.name or str(map_dir),
             "frame": vmap.frame,
             "geojson_frame": obj.get("irujax:frame"),
             "features": n_features,
@@ -400,10 +401,10 @@ def _script_json(obj: Any) -> str:
 
 
 def build_view(map_dir: str | Path, references: tuple[Reference, ...] | list[Reference] = (),
-               *, title: str | None = None) -> str:  # fmt: skip
+               *, title: str | None = None, name: str | None = None) -> str:  # fmt: skip
     """The HTML text of the view of ``map_dir`` (``view_data``), with ``references`` as
     further layers."""
-    data = view_data(map_dir, references)
+    data = view_data(map_dir, references, name=name)
     s = data["summary"]
     name = " ".join(str(s[k]) for k in ("intersection", "sequence_id") if s.get(k))
     title = title or f"irujax map {name or data['map']['name']}"
@@ -416,9 +417,9 @@ def build_view(map_dir: str | Path, references: tuple[Reference, ...] | list[Ref
 
 def write_view(path: str | Path, map_dir: str | Path,
                references: tuple[Reference, ...] | list[Reference] = (), *,
-               title: str | None = None) -> Path:  # fmt: skip
+               title: str | None = None, name: str | None = None) -> Path:  # fmt: skip
     """Writes ``build_view(map_dir, references)`` to ``path`` atomically."""
-    return atomic.write_text(path, build_view(map_dir, references, title=title))
+    return atomic.write_text(path, build_view(map_dir, references, title=title, name=name))
 
 
 __all__ = [

@@ -112,7 +112,7 @@ def _files(d: Path) -> list[Path]:
 
 
 def _without_timings(summary: dict) -> dict:
-    return {k: v for k, v in summary.items() if k not in ("seconds", "seconds_total")}
+    return {k: v for k, v in summary.items() if k not in ("seconds", "seconds_total", "startup")}
 
 
 def assert_same_outputs(got: Path, want: Path) -> None:

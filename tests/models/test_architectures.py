@@ -38,9 +38,16 @@ def test_unet_with_paper_widths_has_the_usual_parameter_count():
     assert abs(n - 31.04e6) / 31.04e6 < 0.002, n
 
 
-@pytest.mark.parametrize("name", NAMES)
-@pytest.mark.parametrize("hw", [(33, 47), pytest.param((16, 16), marks=pytest.mark.slow),
-                                (7, 70)])
+def _padding_cases():
+    """Every network at (33, 47); (7, 70) for the convolutional ones; the ViT-Adapter's
+    (7, 70) and the unpadded (16, 16) under -m slow (20-25 s of CI each)."""
+    for name in NAMES:
+        for hw in ((33, 47), (16, 16), (7, 70)):
+            slow = hw == (16, 16) or (hw == (7, 70) and name == "vit_adapter")
+            yield pytest.param(name, hw, marks=pytest.mark.slow) if slow else (name, hw)
+
+
+@pytest.mark.parametrize("name,hw", list(_padding_cases()))
 def test_logits_at_input_resolution_equal_explicit_padding(tiny_forward, name, hw, rng):
     """Any size works: the logits have the input's size and equal the logits of the input
     zero-padded by hand to the network's multiple, cropped (the internal pad/crop is exact)."""
@@ -57,7 +64,8 @@ def test_logits_at_input_resolution_equal_explicit_padding(tiny_forward, name, h
     assert np.isfinite(np.asarray(y)).all()
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow)
+                                  if n == "vit_adapter" else n for n in NAMES])  # fmt: skip
 def test_batch_elements_are_independent(tiny_forward, name, rng):
     """GroupNorm and attention never mix images of a batch."""
     fwd = tiny_forward[name]

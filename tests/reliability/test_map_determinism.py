@@ -45,8 +45,7 @@ def test_two_processes_cold_and_warm_cache_write_identical_bytes(
     assert sorted(p.name for p in b.iterdir()) == names
     sa, sb = snapshot(a), snapshot(b)
     differ = sorted(k for k in sa if sa[k][1:] != sb[k][1:])
-    # nothing but the summary, and there only timings (view.html shows its seconds_total):
-    assert differ in ([], ["summary.json"], ["summary.json", "view.html"])
+    assert differ in ([], ["summary.json"])  # nothing but the summary, and there only timings:
     ja = json.loads((a / "summary.json").read_text())
     jb = json.loads((b / "summary.json").read_text())
     assert _without_timings(ja) == _without_timings(jb)

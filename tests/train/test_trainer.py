@@ -41,7 +41,9 @@ def _leaves(tree):
 
 
 @pytest.mark.parametrize("model,modality", [
-    ("pidnet", "camera"),
+    # the slowest to compile (62 s of CI): the trainer path is the U-Net's, PIDNet's own
+    # training heads are test_architectures.py's; the full matrix runs under -m slow
+    pytest.param("pidnet", "camera", marks=pytest.mark.slow),
     ("unet", "bev"),
     pytest.param("vit_adapter", "camera", marks=pytest.mark.slow),
 ])

@@ -465,7 +465,6 @@
     if (S.evaluation.mAP !== undefined) srow("mAP", fmt(S.evaluation.mAP, 3), "mAP");
     if (S.evaluation.IoU) Object.keys(S.evaluation.IoU).forEach(function (k) { srow("\u2003IoU " + k, fmt(S.evaluation.IoU[k], 3), "iou:" + k); });
   }
-  if (S.seconds_total !== undefined) srow("mapping time", fmt(S.seconds_total, 1) + " s", "seconds");
   if (S.ground_height_m !== undefined) srow("ground below sensor", fmt(S.ground_height_m, 2) + " m", "ground");
   srow("frame", data.map.frame + (data.map.geojson_frame && data.map.geojson_frame !== data.map.frame ? " (GeoJSON in " + data.map.geojson_frame + ")" : ""), "frame");
   srow("grid", grid.nx + " \u00d7 " + grid.ny + " cells of " + grid.cell + " m", "grid");
