@@ -16,6 +16,7 @@ def test_measured_device_numbers_are_physical():
     assert 0.1 < bw < 1e5 and 0.1 < fl < 1e7
 
 
+@pytest.mark.slow  # a whole profile run (18 s of CI) for a benchmark tool
 @pytest.mark.skipif(not SHIPPED, reason="no shipped checkpoints in this checkout")
 def test_floors_of_a_profile(tmp_path, capsys):
     prof = {"rows": [{"frames": f, "seconds": {"projection+lookup": 0.01 * f, "ground": 0.1 * f,

@@ -74,6 +74,7 @@ def test_two_steps_save_restore_export(tmp_path, model, modality):
     assert json.loads((tmp_path / "config.json").read_text())["model"] == model
 
 
+@pytest.mark.slow  # 42 s of CI; resuming is also exercised by --export-now and the config check
 def test_interrupted_run_resumes_to_the_same_result_bitwise(tmp_path):
     """4 steps straight == 2 steps, stop, resume for 2 more: parameters, optimizer state and
     logged losses are bitwise equal (same compiled step, same inputs, same keys)."""
