@@ -367,7 +367,11 @@ def geometry_update(
     # gridding: scatter-mean intensity, centroids and camera votes per BEV cell
     state = grid_stage(state, chunk, is_ground, cam_cls, cfg=cfg)
     # cross-modal agreement of the camera's classes with the LiDAR's bright ground returns
-    agree = agreement.chunk_histogram(chunk.points, chunk.intensity, is_ground, cam_cls)
+    # (nothing to compare without a camera branch: not computed)
+    if class_map is not None:
+        agree = agreement.chunk_histogram(chunk.points, chunk.intensity, is_ground, cam_cls)
+    else:
+        agree = jnp.zeros(agreement.empty_histogram().shape, jnp.int32)
     out = ChunkOutput(
         planes=planes,
         ground_points=jnp.sum(is_ground, axis=1, dtype=jnp.int32),

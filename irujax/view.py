@@ -30,7 +30,6 @@ import dataclasses
 import html
 import json
 import logging
-import math
 import re
 from collections.abc import Mapping
 from importlib import resources
@@ -41,6 +40,7 @@ import numpy as np
 
 from irujax import atomic
 from irujax.errors import DataFormatError, MissingDataError
+from irujax.export.geojson import _jsonable
 from irujax.types import (
     CLASS_COLORS_RGB,
     CLASS_NAMES,
@@ -125,25 +125,6 @@ def polygon_area(xy: np.ndarray) -> float:
     """
     x, y = xy[:, 0], xy[:, 1]
     return float(abs(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) / 2.0)
-
-
-def _number(v: Any) -> Any:
-    """A JSON-safe scalar: non-finite floats become None, NumPy scalars Python ones."""
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    return _number(v)
 
 
 def element_record(e: MapElement, index: int, feature: int | None = None) -> dict[str, Any]:

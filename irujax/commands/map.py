@@ -52,6 +52,23 @@ def parse_origin(text: str | None) -> tuple[float, float] | None:
     return lat, lon
 
 
+def add_network_and_config_arguments(p: argparse.ArgumentParser) -> None:
+    """The networks, the config, the device and the pairing tolerance: the flags every
+    command that runs the pipeline shares (map, profile, warmup)."""
+    p.add_argument("--camera-model", default="default",
+                   help="camera checkpoint directory, or 'default' (shipped)")  # fmt: skip
+    p.add_argument("--bev-model", default="default",
+                   help="BEV checkpoint directory, or 'default' (shipped)")  # fmt: skip
+    p.add_argument("--config", type=Path, default=None,
+                   help="a Python file whose get_config() returns a PipelineConfig")  # fmt: skip
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field, e.g. --set outliers.std_ratio=1.5")  # fmt: skip
+    p.add_argument("--device", choices=("cpu", "gpu"), default=None,
+                   help="JAX device (default: JAX's default)")  # fmt: skip
+    p.add_argument("--tolerance-ms", type=float, default=50.0,
+                   help="image/point-cloud pairing tolerance (default 50 ms)")  # fmt: skip
+
+
 def add_pipeline_arguments(p: argparse.ArgumentParser, *, frames: bool = True) -> None:
     """The flags that choose a ``PipelineConfig`` and the networks (shared with profile,
     which has its own ``--frames`` list)."""
@@ -65,18 +82,7 @@ def add_pipeline_arguments(p: argparse.ArgumentParser, *, frames: bool = True) -
                        help="map at most N frames: the first N, in time order, of those the "
                             "modality can use (lidar: with a point cloud; camera: with an "
                             "image; fusion: all)")  # fmt: skip
-    p.add_argument("--camera-model", default="default",
-                   help="camera checkpoint directory, or 'default' (shipped)")  # fmt: skip
-    p.add_argument("--bev-model", default="default",
-                   help="BEV checkpoint directory, or 'default' (shipped)")  # fmt: skip
-    p.add_argument("--config", type=Path, default=None,
-                   help="a Python file whose get_config() returns a PipelineConfig")  # fmt: skip
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field, e.g. --set outliers.std_ratio=1.5")  # fmt: skip
-    p.add_argument("--device", choices=("cpu", "gpu"), default=None,
-                   help="JAX device (default: JAX's default)")  # fmt: skip
-    p.add_argument("--tolerance-ms", type=float, default=50.0,
-                   help="image/point-cloud pairing tolerance (default 50 ms)")  # fmt: skip
+    add_network_and_config_arguments(p)
     p.add_argument("--unpaired", choices=("keep", "drop"), default="keep",
                    help="images and point clouds with no partner within --tolerance-ms: "
                         "keep them as one-sensor frames (default: a cloud feeds the LiDAR "

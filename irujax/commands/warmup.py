@@ -26,6 +26,7 @@ from pathlib import Path
 
 from irujax.commands.map import (
     DEFAULT_MAX_POINTS,
+    add_network_and_config_arguments,
     build_config,
     open_sequences,
     setup_runtime,
@@ -52,18 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--labelled-capacities", default="4096,8192", metavar="C[,C...]",
                    help="labelled-point capacities of the SOR + clustering program, powers of "
                         "two (default 4096,8192: maps of up to 8192 cells per class)")  # fmt: skip
-    p.add_argument("--camera-model", default="default",
-                   help="camera checkpoint directory, or 'default' (shipped)")  # fmt: skip
-    p.add_argument("--bev-model", default="default",
-                   help="BEV checkpoint directory, or 'default' (shipped)")  # fmt: skip
-    p.add_argument("--config", type=Path, default=None,
-                   help="a Python file whose get_config() returns a PipelineConfig")  # fmt: skip
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field, as for irujax map")  # fmt: skip
-    p.add_argument("--device", choices=("cpu", "gpu"), default=None,
-                   help="JAX device (default: JAX's default)")  # fmt: skip
-    p.add_argument("--tolerance-ms", type=float, default=50.0,
-                   help="image/point-cloud pairing tolerance, as for irujax map")  # fmt: skip
+    add_network_and_config_arguments(p)
     p.add_argument("--max-points", type=int, default=None, metavar="N",
                    help=f"most points one point cloud may declare (default "
                         f"{DEFAULT_MAX_POINTS:,})")  # fmt: skip
