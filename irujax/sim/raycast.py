@@ -98,6 +98,19 @@ class Hit(NamedTuple):
 # ------------------------------------------------------------------------------------------
 
 
+def bucket_capacity(n: int, minimum: int) -> int:
+    """The capacity that ``n`` items are padded to: ``minimum * 2**k``, the first at or above
+    ``n``. Geometric buckets keep the number of distinct shapes, and so of compiled programs,
+    logarithmic in the range of scene sizes (linear multiples compile anew for almost every
+    randomized scene); the padding costs at most 2x the items."""
+    if minimum < 1:
+        raise ValueError(f"minimum must be >= 1, got {minimum}")
+    cap = int(minimum)
+    while cap < n:
+        cap *= 2
+    return cap
+
+
 def _pad(a, n: int, fill: float = 0.0):
     import numpy as np
 

@@ -284,8 +284,8 @@ class Renderer:
             plan = _interp_plan(scene.traffic, f + 0.5)
             b, c = traffic_mod.frame_primitives(plan, 0, scene.ground_z)
             nb, nc = max(nb, len(b)), max(nc, len(c))
-        self.cap_b = int(math.ceil(nb / 32) * 32)
-        self.cap_c = int(math.ceil(nc / 32) * 32)
+        self.cap_b = rc.bucket_capacity(nb, 32)
+        self.cap_c = rc.bucket_capacity(nc, 32)
         self._cam = None
         self._lid = None
         self.key = jax.random.key(scene.seed % (2**31))

@@ -218,21 +218,17 @@ class Scene:
         return t + self.style.image_offset_us, t
 
 
-def _pad_capacity(n: int, multiple: int) -> int:
-    return max(multiple, int(math.ceil(n / multiple) * multiple))
-
-
 def static_world(objects: L.StaticObjects, *, box_multiple=64, cyl_multiple=64, sph_multiple=32) -> StaticWorld:
     """Device primitives of the street furniture, padded to bucketed capacities (few compiles
     across scenes)."""
     b, c, s = objects.boxes, objects.cylinders, objects.spheres
     prims = rc.Prims(
         rc.make_boxes([x[0] for x in b] or np.zeros((0, 3)), [x[1] for x in b] or np.zeros((0, 3)),
-                      [x[2] for x in b] or np.zeros(0), capacity=_pad_capacity(len(b), box_multiple)),
+                      [x[2] for x in b] or np.zeros(0), capacity=rc.bucket_capacity(len(b), box_multiple)),
         rc.make_cylinders([x[0] for x in c] or np.zeros((0, 2)), [x[1] for x in c] or np.zeros((0, 2)),
-                          [x[2] for x in c] or np.zeros(0), capacity=_pad_capacity(len(c), cyl_multiple)),
+                          [x[2] for x in c] or np.zeros(0), capacity=rc.bucket_capacity(len(c), cyl_multiple)),
         rc.make_spheres([x[0] for x in s] or np.zeros((0, 3)), [x[1] for x in s] or np.zeros(0),
-                        capacity=_pad_capacity(len(s), sph_multiple)),
+                        capacity=rc.bucket_capacity(len(s), sph_multiple)),
     )
 
     def mats(items, idx, cap):

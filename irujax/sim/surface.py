@@ -31,6 +31,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from irujax.sim import layout as L
+from irujax.sim import raycast as rc
 from irujax.sim import texture
 
 # decal table columns
@@ -140,7 +141,7 @@ def _bounds(decals: list[L.Decal]) -> tuple[float, float, float, float]:
     return (float(b[:, 0].min()), float(b[:, 1].min()), float(b[:, 2].max()), float(b[:, 3].max()))
 
 
-def bin_decals(decals: list[L.Decal], cell: float = 1.0, k_multiple: int = 4, *, bounds=None):
+def bin_decals(decals: list[L.Decal], cell: float = 1.0, k_minimum: int = 4, *, bounds=None):
     """Cell lists: every cell of a ``cell``-metre grid lists the decals that may touch it.
 
     Returns ``(lists (ncx*ncy, K) int32 with -1 padding, (x0, y0, cell, ncx, ncy))``; the lists
@@ -175,7 +176,7 @@ def bin_decals(decals: list[L.Decal], cell: float = 1.0, k_multiple: int = 4, *,
         members.append(cells)
         counts[cells[:, 0], cells[:, 1]] += 1
     K = int(max(counts.max() if decals else 1, 1))
-    K = int(math.ceil(K / k_multiple) * k_multiple)
+    K = rc.bucket_capacity(K, k_minimum)
     lists = np.full((ncx * ncy, K), -1, np.int32)
     fill = np.zeros(ncx * ncy, np.int32)
     for i, cells in enumerate(members):
@@ -316,10 +317,10 @@ def build_tables(decals: list[L.Decal], road_polygon, materials: BaseMaterials) 
                          jnp.asarray(sdf), jnp.asarray(geom), jnp.asarray(materials.vector()))
 
 
-def _pad_rows(a: np.ndarray, multiple: int, fill=0):
-    """Pads the first axis up to a multiple (bucketed shapes: few compiles across scenes)."""
+def _pad_rows(a: np.ndarray, minimum: int, fill=0):
+    """Pads the first axis up to ``raycast.bucket_capacity`` (few compiles across scenes)."""
     n = a.shape[0]
-    m = max(multiple, -(-n // multiple) * multiple)
+    m = rc.bucket_capacity(n, minimum)
     out = np.full((m,) + a.shape[1:], fill, a.dtype)
     out[:n] = a
     return out

@@ -6,6 +6,9 @@ The reference digests below were computed on ``main`` before ``irujax.sim.domain
 (CPU, the pinned jax / numpy / Pillow of this repository's environment): the scene state of
 all 7 scenes, and the written files of one 160x90 frame of one of them. A digest that changes
 here means the benchmark data changed; update it only together with a benchmark rerun.
+The "tables" digests hash the surface tables without their padding (the padded shapes are a
+compiler bucketing choice); they were recomputed when the bucketing became geometric, from
+the code before and after that change, which gave the same values.
 """
 
 import hashlib
@@ -22,31 +25,31 @@ from irujax.sim.suite import BENCHMARK
 SIZE = (160, 90)
 
 SCENE_DIGESTS = {
-    "cross-wide-4lane": {"tables": "8576586c9553b5b3", "gt": "741aa823d184335e",
+    "cross-wide-4lane": {"tables": "c5967c245a2a9470", "gt": "741aa823d184335e",
                          "camera": "2d4c1f7b19d7e70b", "lidar": "2e34f4a3a5d445c2",
                          "look": "a0e6dc9ce8d22c8b", "world": "2b61c1f9c43506a4",
                          "traffic": "e69c5b29231be31c"},
-    "cross-skew70-3lane": {"tables": "390cf0c0ef028cbd", "gt": "a2bbcb97f3f68a3a",
+    "cross-skew70-3lane": {"tables": "9616f647c7e5a959", "gt": "a2bbcb97f3f68a3a",
                            "camera": "64089f7c3ecee351", "lidar": "c41d2952de1a8874",
                            "look": "449ccc53367807cb", "world": "7b1ed902a7f635e1",
                            "traffic": "cca07d2811d8064a"},
-    "cross-2lane-quiet": {"tables": "5abf68dcaa96f677", "gt": "0db72a153320be52",
+    "cross-2lane-quiet": {"tables": "4e2d81c7c9856e3e", "gt": "0db72a153320be52",
                           "camera": "d4c3dc37978437d2", "lidar": "a06839c4f34349ca",
                           "look": "04d89080aa18bf93", "world": "90167323e8c6c7b2",
                           "traffic": "80c6efa9587ba293"},
-    "t-junction-3lane": {"tables": "bc40449410beffb3", "gt": "b16db10a0da281ea",
+    "t-junction-3lane": {"tables": "e7b17f6fe70e5542", "gt": "b16db10a0da281ea",
                          "camera": "7ed86aeea637cb2c", "lidar": "239013f80b6b6980",
                          "look": "7c2539353dd8e8f6", "world": "bc5f1d8ed51838e3",
                          "traffic": "c3591733fd991949"},
-    "t-skew60-2lane": {"tables": "803f5c3df1b6417e", "gt": "171243dd4c024930",
+    "t-skew60-2lane": {"tables": "4685c786f0215ccf", "gt": "171243dd4c024930",
                        "camera": "17c137664c54bc21", "lidar": "17c26573d6e1c7a8",
                        "look": "fa1bb26396bc71bb", "world": "deaff71b2053ef36",
                        "traffic": "c7fe680cc51941f0"},
-    "cross-skew80-1lane": {"tables": "c92f8326c657a994", "gt": "008e9c4bbf8c7900",
+    "cross-skew80-1lane": {"tables": "e52b37b6d92b27fd", "gt": "008e9c4bbf8c7900",
                            "camera": "fea2ada67d90b9ad", "lidar": "3c22b3a8668bebb7",
                            "look": "383ad447c13d3a68", "world": "4a13cd371bbb27f1",
                            "traffic": "878071e769e49183"},
-    "t-junction-4lane": {"tables": "92f35a7a1f856514", "gt": "77297c54dd57c5ae",
+    "t-junction-4lane": {"tables": "6db258e5c939597e", "gt": "77297c54dd57c5ae",
                          "camera": "c33bcb2511ddd891", "lidar": "9774e91b447498d2",
                          "look": "7931108e6fa79897", "world": "9a702aa59b73e8af",
                          "traffic": "755e11f6d9860449"},
@@ -81,11 +84,29 @@ def _h(*arrays) -> str:
     return h.hexdigest()[:16]
 
 
+def _unpadded_tables(tables) -> list[np.ndarray]:
+    """The surface tables without their padding (trailing decal columns of zeros, trailing
+    cell-list rows and columns of -1): the shapes are bucketed for the compiler and may
+    change without changing what is drawn."""
+    out = []
+    for name, a in zip(tables._fields, tables):
+        a = np.asarray(a)
+        if name.endswith("_decals"):
+            used = np.flatnonzero(np.any(a != 0, axis=0))
+            a = a[:, : used[-1] + 1 if len(used) else 0]
+        elif name.endswith("_lists"):
+            rows = np.flatnonzero(np.any(a >= 0, axis=1))
+            cols = np.flatnonzero(np.any(a >= 0, axis=0))
+            a = a[: rows[-1] + 1 if len(rows) else 0, : cols[-1] + 1 if len(cols) else 0]
+        out.append(a)
+    return out
+
+
 def scene_digests(scene) -> dict[str, str]:
     """Digests of everything ``make_scene`` draws or builds (before any rendering)."""
     gt = list(scene.gt_map)
     return {
-        "tables": _h(*[np.asarray(x) for x in scene.tables]),
+        "tables": _h(*_unpadded_tables(scene.tables)),
         "gt": _h(*[np.asarray(e.points) for e in gt], np.array([e.cls for e in gt])),
         "camera": _h(scene.camera.K, scene.camera.T_cam_lidar),
         "lidar": _h(scene.lidar.elevations_deg, scene.lidar.azimuths_deg, scene.lidar.origin,

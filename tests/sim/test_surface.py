@@ -193,3 +193,36 @@ def test_road_sdf_sign_and_distance():
     ref = np.where(inside, -d, d)
     assert np.all(np.sign(sdf[np.abs(ref) > 0.3]) == np.sign(ref[np.abs(ref) > 0.3]))
     np.testing.assert_allclose(sdf, ref, atol=0.3)  # 1.5 cells: rasterised polygon edges
+
+
+def test_bucket_capacity_is_the_first_doubling_at_or_above(rng):
+    from irujax.sim.raycast import bucket_capacity
+
+    for n in [0, 1, *rng.integers(1, 200_000, 200).tolist()]:
+        for minimum in (1, 4, 32, 16384):
+            cap = bucket_capacity(n, minimum)
+            k = max(0, math.ceil(math.log2(max(n, 1) / minimum)))  # float64 reference
+            assert cap == minimum * 2**k and cap >= n
+            assert cap == minimum or cap // 2 < n  # the first one: half of it is too small
+    with pytest.raises(ValueError, match="minimum"):
+        bucket_capacity(3, 0)
+
+
+def test_padding_to_larger_buckets_does_not_change_the_surface(rng):
+    """The shapes of the tables are bucketed so scenes of different sizes share compiled
+    programs; padding entries (decal id -1, zero decal rows, unused cells) must contribute
+    nothing: the same points evaluate bit for bit the same with every table padded further."""
+    decals = [_paint(_rect(*rng.uniform(-8, 8, 2), rng.uniform(0.2, 5), rng.uniform(0.1, 1),
+                           rng.uniform(0, 3)), wear=float(rng.uniform(0, 0.5)))
+              for _ in range(25)]
+    t = _tables(decals)
+    assert t.poly_lists.shape[1] in (4, 8, 16, 32, 64) and t.poly_decals.shape[1] == 128
+    grown = t._replace(
+        poly_decals=jnp.pad(t.poly_decals, ((0, 0), (0, 128))),
+        poly_lists=jnp.pad(t.poly_lists, ((0, t.poly_lists.shape[0]), (0, 4)), constant_values=-1),
+        ring_lists=jnp.pad(t.ring_lists, ((0, 0), (0, 4)), constant_values=-1))
+    xy = rng.uniform(-10, 10, (2000, 2))
+    jac = np.tile([0.02, 0.0, 0.0, 0.02], (2000, 1))
+    a, b = _eval(xy, jac, t, True), _eval(xy, jac, grown, True)
+    for name in a._fields:
+        np.testing.assert_array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)))
