@@ -4,11 +4,17 @@ Examples:
   python -m eval.segnet --checkpoint runs/camera/model
   python -m eval.segnet --checkpoint irujax/checkpoints/bev --frames 30 --out bev_bench.json
   python -m eval.segnet --checkpoint runs/camera/model --scenes cross-wide-4lane,t-skew60-2lane
+  python -m eval.segnet --checkpoint irujax/checkpoints/camera \
+      --images-dir SEQ/infrastructure-side/image --labels-dir SEQ/infrastructure-side/gt_label
 
 Camera checkpoints are scored on image-space label images: for each scene, ``--images``
 frames ``0, every, 2 every, ...`` are rendered at ``supersample`` x the network input size and
 reduced as the simulator's training samples are (box-averaged image, majority label), then
-segmented. BEV checkpoints are scored on grid label rasters: the ground returns of the first
+segmented. With ``--images-dir`` and ``--labels-dir`` a camera checkpoint is scored instead on
+a user's labelled photographs: every label PNG (0 background, 1 lane_divider, 2 stop_line,
+3 ped_crossing, 255 ignored) with an image of the same stem, segmented as ``irujax segment``
+does (``irujax.segment.segment_image``: the network at its input size, class probabilities
+resized back) and compared at the label's resolution. BEV checkpoints are scored on grid label rasters: the ground returns of the first
 ``--frames`` LiDAR frames are gridded into the network's input (``irujax.bev.network_input``
 of the checkpoint's ``bev_input``) on the checkpoint's grid and compared with ``irujax.sim.training.bev_label_raster`` on the cells that hold a return,
 the only cells whose class the mapping pipeline takes from the BEV network
@@ -195,6 +201,63 @@ def evaluate_checkpoint(path: str | Path, *, modality: str | None = None, images
     return out
 
 
+_IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+
+
+def labelled_pairs(image_dir: str | Path, label_dir: str | Path) -> list[tuple[Path, Path]]:
+    """(image, label) paths: every ``*.png`` of ``label_dir`` with an image of the same stem
+    in ``image_dir`` (sorted by stem). ConfigError when a folder is missing or no pair exists."""
+    image_dir, label_dir = Path(image_dir), Path(label_dir)
+    for d, flag in ((image_dir, "--images-dir"), (label_dir, "--labels-dir")):
+        if not d.is_dir():
+            raise ConfigError(f"{d}: not a directory", field=flag)
+    images = {p.stem: p for p in sorted(image_dir.iterdir())
+              if p.suffix.lower() in _IMAGE_SUFFIXES}
+    pairs = [(images[p.stem], p) for p in sorted(label_dir.glob("*.png")) if p.stem in images]
+    if not pairs:
+        raise ConfigError(f"{label_dir}: no label PNG has an image of the same name in "
+                          f"{image_dir}", field="--labels-dir")
+    return pairs
+
+
+def evaluate_labelled_images(path: str | Path, image_dir: str | Path, label_dir: str | Path
+                             ) -> dict[str, Any]:  # fmt: skip
+    """IoUs of a camera checkpoint on labelled images (see the module docstring); pixels are
+    pooled over all images."""
+    from PIL import Image
+
+    from irujax.errors import DataFormatError
+    from irujax.io.images import read_image
+    from irujax.mapping import load_network
+    from irujax.segment import segment_image
+
+    net = load_network(path, "camera")
+    total = np.zeros((4, 4), np.int64)
+    per_image = {}
+    for image_path, label_path in labelled_pairs(image_dir, label_dir):
+        try:
+            label = np.asarray(Image.open(label_path))
+        except OSError as e:
+            raise DataFormatError(f"cannot read the label image ({e})", path=label_path) from None
+        if label.ndim != 2 or (label.dtype != np.uint8):
+            raise DataFormatError(f"labels must be one 8-bit channel, got shape {label.shape} "
+                             f"{label.dtype}", path=label_path)
+        bad = (label > 3) & (label != IGNORE)
+        if bad.any():
+            raise DataFormatError(f"label values {np.unique(label[bad])[:5].tolist()} are not class "
+                             f"ids 0-3 or {IGNORE}", path=label_path)
+        rgb = read_image(image_path)
+        if rgb.shape[:2] != label.shape:
+            raise DataFormatError(f"image is {rgb.shape[1]}x{rgb.shape[0]}, its label "
+                             f"{label.shape[1]}x{label.shape[0]}", path=label_path)
+        pred = segment_image(net, rgb, min_confidence=0.0).mask
+        cm = _confusion(label, pred)
+        total += cm
+        per_image[label_path.stem] = _scores(cm)
+    return {"checkpoint": str(path), "modality": "camera", "images_dir": str(image_dir), "labels_dir": str(label_dir), "scored": "pixels",
+            "scenes": per_image, "total": _scores(total)}
+
+
 def _table(result: dict[str, Any]) -> str:
     def f(v):
         return "   n/a" if v is None else f"{v:6.3f}"
@@ -227,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=30, help="LiDAR frames per BEV image")
     p.add_argument("--scenes", help="comma-separated benchmark scene names (default: all 7)")
     p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--images-dir", help="score on these images (needs --labels-dir)")
+    p.add_argument("--labels-dir", help="label PNGs named as the images (0-3, 255 ignored)")
     p.add_argument("--out", help="write the result as JSON here")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s",
@@ -238,10 +303,17 @@ def main(argv: list[str] | None = None) -> int:
         from irujax.runtime import enable_compilation_cache
 
         enable_compilation_cache()
-        result = evaluate_checkpoint(
-            args.checkpoint, modality=args.modality, images=args.images, every=args.every,
-            frames=args.frames, scenes=args.scenes.split(",") if args.scenes else None,
-            batch_size=args.batch_size)
+        if (args.images_dir is None) != (args.labels_dir is None):
+            raise ConfigError("--images-dir and --labels-dir go together",
+                              field="--labels-dir" if args.images_dir else "--images-dir")
+        if args.images_dir is not None:
+            result = evaluate_labelled_images(args.checkpoint, args.images_dir,
+                                              args.labels_dir)
+        else:
+            result = evaluate_checkpoint(
+                args.checkpoint, modality=args.modality, images=args.images, every=args.every,
+                frames=args.frames, scenes=args.scenes.split(",") if args.scenes else None,
+                batch_size=args.batch_size)
         if args.out:
             from irujax.atomic import write_json
 

@@ -70,3 +70,61 @@ def test_camera_checkpoint_on_one_benchmark_scene(tmp_path, capsys):
     assert "TOTAL" in capsys.readouterr().out
     assert ev.main(["--checkpoint", str(tmp_path / "ck"), "--modality", "bev"]) == 2
     assert ev.main(["--checkpoint", str(tmp_path / "ck"), "--scenes", "nowhere"]) == 2
+
+
+def _tiny_camera_checkpoint(path):
+    model = models.build("unet", in_channels=3, rngs=nnx.Rngs(0), **TINY_SIZES["unet"])
+    meta = dict(architecture="unet", sizes=TINY_SIZES["unet"], modality="camera",
+                in_channels=3, num_classes=4, class_names=["background", "lane_divider",
+                                                           "stop_line", "ped_crossing"],
+                input_size=[48, 32])
+    models.save(path, model, meta)
+    return path
+
+
+def test_labelled_images_are_scored_pixel_by_pixel(tmp_path, rng, capsys):
+    from PIL import Image
+
+    from irujax.mapping import load_network
+    from irujax.segment import segment_image
+
+    ck = _tiny_camera_checkpoint(tmp_path / "ck")
+    img_dir, lab_dir = tmp_path / "image", tmp_path / "gt_label"
+    img_dir.mkdir()
+    lab_dir.mkdir()
+    labels = {}
+    for stem, (w, h) in (("000001", (64, 40)), ("000002", (50, 30))):
+        Image.fromarray(rng.integers(0, 256, (h, w, 3)).astype(np.uint8)).save(img_dir / f"{stem}.png")
+        lab = rng.integers(0, 4, (h, w)).astype(np.uint8)
+        lab[:3] = 255  # ignored
+        Image.fromarray(lab).save(lab_dir / f"{stem}.png")
+        labels[stem] = lab
+    Image.fromarray(np.zeros((4, 4), np.uint8)).save(lab_dir / "no-image.png")  # not a pair
+    out = tmp_path / "r.json"
+    assert ev.main(["--checkpoint", str(ck), "--images-dir", str(img_dir), "--labels-dir",
+                    str(lab_dir), "--out", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert sorted(r["scenes"]) == ["000001", "000002"]
+    net = load_network(ck, "camera")
+    want = np.zeros((4, 4), np.int64)  # the reference: count pixel by pixel
+    for stem, lab in labels.items():
+        rgb = np.asarray(Image.open(img_dir / f"{stem}.png"))
+        pred = segment_image(net, rgb, min_confidence=0.0).mask
+        for t, p in zip(lab.ravel(), pred.ravel()):
+            if t != 255:
+                want[t, p] += 1
+    np.testing.assert_array_equal(np.asarray(r["total"]["confusion"]), want)
+    # bad input: one line naming the file, exit 2, nothing written
+    lab = labels["000002"].copy()
+    lab[5, 5] = 7
+    Image.fromarray(lab).save(lab_dir / "000002.png")
+    capsys.readouterr()
+    assert ev.main(["--checkpoint", str(ck), "--images-dir", str(img_dir), "--labels-dir",
+                    str(lab_dir), "--out", str(tmp_path / "bad.json")]) == 2
+    # (the tool logs its progress at INFO on stderr too; the error is one line of its own)
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith(ev.PROG)]
+    assert len(err) == 1 and "000002.png" in err[0] and "[7]" in err[0]
+    assert not (tmp_path / "bad.json").exists()
+    assert ev.main(["--checkpoint", str(ck), "--images-dir", str(img_dir)]) == 2
+    assert ev.main(["--checkpoint", str(ck), "--images-dir", str(tmp_path / "none"),
+                    "--labels-dir", str(lab_dir)]) == 2

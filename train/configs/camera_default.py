@@ -2,18 +2,22 @@
 
 The camera network shipped as ``irujax/checkpoints/camera``: PIDNet (small topology, planes
 16: 1.94M parameters; forward 37-46 ms per 512 x 288 image on the 2-core CI CPU) on 512 x 288
-RGB frames of the simulator's training scenes, 24 shards x 24 = 576 images.
+RGB frames of the simulator's randomized training scenes (``SceneParams(randomize=True)``).
 
-Expected runtime on the 2-core CPU: sample generation ~3-5 s per image (once; cached in
-<workdir>/cache; 11 shards took 10 minutes with ``--set data.workers=2``), then ~1.3 s per
-batch-8 step alone on the machine, so 6000 steps ~ 2.2 h; a GPU is much faster.
+Expected runtime on the 2-core CPU: sample generation ~4-10 s per image once the renderer's
+programs are compiled (each process compiles them in its first few scenes; cached in
+<workdir>/cache), then ~1.3 s per batch-8 step alone on the machine, so 6000 steps ~ 2.2 h;
+a GPU is much faster. On a 16-core GPU host, 14 generating processes and the GPU process wrote
+19 shards (17 training shards of 24 images and the 2 validation shards of 12) in 535 s.
 
-Measured: the shipped network is this config run on an H100 with ``--batch-size 16 --steps
-12000 --time-budget 480``, which fitted 10034 steps (543 s in all, at 0.027 s/step):
-validation mIoU 0.574 over the 3 map classes, 0.625 on the 7 benchmark intersections
-(``python -m eval.segnet``); its MODEL_CARD.md has the exact command. The same config with
-``--time-budget 4500`` on this CPU fitted 2950 steps at batch 8 (validation 0.533, benchmark
-0.578).
+Measured: the shipped network is this config fine-tuned on an H200 from the network shipped
+before it (``--set init_from=default --set batch_size=16 --set data.train_shards=17 --steps
+14000 --time-budget 450``; 8059 steps fitted, 455 s in all): validation mIoU 0.490 on the
+randomized validation scenes, 0.625 on the 7 benchmark intersections (``python -m
+eval.segnet``); its MODEL_CARD.md has the exact command. The network before it (trained on the
+fixed-look simulator: 10034 steps at batch 16 on 576 images, 543 s on an H100) also scored
+0.625 on the benchmark, and 0.005 against the independent scene's camera masks, where this
+one scores 0.020.
 
 Departures from the paper's recipe, on purpose: no ImageNet-pretrained backbone exists here,
 so the learning rate is 1e-3 (the paper fine-tunes pretrained nets at 1e-4), with the paper's
