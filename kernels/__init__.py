@@ -1,6 +1,6 @@
 """Warp kernels of irujax and their JAX bridges.
 
-One module per domain (``bev``, ``neighbors``, ``projection``, ``ransac``, ``raycast``, ...),
+One module per domain (``bev``, ``neighbors``, ``projection``),
 each holding private ``@wp.kernel``s and the public bridges built from them once at import
 (``wp.jax_kernel`` / ``wp.jax_callable``). This package never imports ``irujax``.
 

@@ -16,8 +16,8 @@ Decisions:
   keeps the file's ``P``. When ``cam_K`` is missing, K is taken from ``P[:, :3]``.
 - Rotations are kept exactly as given in ``T_*`` (that is how the labels were projected);
   ``Calibration`` adds the orthonormalized (polar) copy ``T_*_rigid``. A rotation with
-  ``max |R Rᵀ - I| > ORTHONORMAL_TOLERANCE`` is reported as a warning (quirk §8.1), not an
-  error. A reflected (det < 0) or singular rotation, a non-finite value, a zero or negative
+  ``max |R Rᵀ - I| > ORTHONORMAL_TOLERANCE`` is reported as a warning (docs/formats.md, quirk
+  Q1), not an error. A reflected (det < 0) or singular rotation, a non-finite value, a zero or negative
   focal length, or a K whose last row is not (0, 0, 1) is a ``CalibrationError``.
 - Numbers written as JSON strings (``"2183.4"``) are accepted; booleans are not; numbers too
   large for a float (``1e400``, a 400-digit integer) are errors, like NaN.

@@ -10,11 +10,11 @@ Rules:
 - Layout: ``sequence_id`` in the entries -> V2X-Seq-SPD; ``batch_id`` / ``valid_batch_splits``
   / flat ``batch_start_id`` or a ``calib_virtuallidar_to_world_path`` without sequences ->
   DAIR-V2X-C; otherwise DAIR-V2X-I.
-- Key names: the data's and the documentation's variants (§1.5, quirk §8.13) are all accepted:
-  ``calib_camera_intrinsic_path`` / ``calib_camera_intrisinc_path``,
+- Key names: the data's and the documentation's variants (docs/formats.md, quirk Q2) are all
+  accepted: ``calib_camera_intrinsic_path`` / ``calib_camera_intrisinc_path``,
   ``calib_virtuallidar_to_camera_path`` / ``calib_virtuallidar_to_cam_path``,
   ``image_path`` / ``infrastructure_image_path`` and so on. Label keys are not needed (label
-  files may be missing, as for the unreleased test split, quirk §8.9).
+  files may be missing, as for the unreleased test split, quirk Q3).
 - Paths are relative to the side folder; a path starting with the side folder's name
   (DAIR-V2X-C's root-relative ``infrastructure-side/image/000084.jpg``) is taken relative to
   the dataset root. Every path must stay inside the dataset root after normalisation (``..``
@@ -272,7 +272,7 @@ def _splits(info: Path, i: int, e: dict) -> tuple[tuple[str, str], ...]:
                     raise DataFormatError(f"expected {{{a}, {b}}}, got {_show(s)}", path=info,
                                           field=f"[{i}].{key}[{k}]")
                 out.append((str(s[a]), str(s[b])))
-        elif a in e and b in e:  # the documentation's flat variant (quirk §8.13)
+        elif a in e and b in e:  # the documentation's flat variant (docs/formats.md, Q2)
             out.append((str(e[a]), str(e[b])))
     return tuple(out)
 

@@ -32,7 +32,7 @@ top-level key whose value is not an object (e.g. a ``"version"`` string) is skip
 warning.
 Neighbour ids may be the string ``"None"``; booleans are JSON booleans. Neither matters here.
 
-Frames (§5.3): by default the map stays in the SPD world frame (``FRAME_WORLD``). With
+Frames (docs/formats.md): by default the map stays in the SPD world frame (``FRAME_WORLD``). With
 ``T_world_lidar`` the 2-D world points are brought into the sensor frame with the *rigid*
 inverse (rotation orthonormalized first): each world point ``(x, y)`` is taken where the
 world-vertical line through it meets the sensor-frame plane ``z = ground_z``, then mapped by

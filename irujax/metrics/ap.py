@@ -14,7 +14,7 @@ Adopted default (``match_by_confidence`` + ``ten_point_ap``):
 
 HDMapNet compatibility (``hdmapnet_sample_ap``) replicates ``evaluation/AP.py`` at commit
 7911227: greedy matching on the global minimum of the capped float32 CD matrix (confidence
-plays no part), the curve sorted by confidence *ascending* (the bug, pitfall P2), float32
+plays no part), the curve sorted by confidence *ascending* (the bug; docs/metrics.md), float32
 precision and recall, precision smoothed to the running maximum on its right, and ten recall
 levels from ``torch.linspace(0.1, 1, 10)`` in float32. Its AP is per sample; the caller
 averages over the (sample, class) pairs that have any instance.

@@ -3,7 +3,7 @@
 A mask becomes the point set ``{(row, col) * resolution}`` of its non-zero pixels. Distances
 are computed in pixel units with ``scipy.spatial.cKDTree`` (exact Euclidean distances of integer
 offsets) and scaled by the resolution; HDMapNet's float32 ``torch.cdist`` instead has a noise
-floor of about 1e-3 m (pitfall P5).
+floor of about 1e-3 m (docs/metrics.md).
 """
 
 import numpy as np

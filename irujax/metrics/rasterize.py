@@ -327,9 +327,9 @@ def hdmapnet_id_rasters(
     class, with ``color = id``; ids start at 1 and run on across classes. Each clipped piece
     takes its own id (HDMapNet iterates a MultiLineString's parts, as with shapely 1.8), while
     the element's confidence is appended to the list only once, after the ``-1`` placeholder
-    for id 0: ids and confidences drift apart after a split (pitfall P8), as in HDMapNet.
+    for id 0: ids and confidences drift apart after a split (docs/metrics.md), as in HDMapNet.
     Later ids overwrite earlier ones where they overlap; ids above 255 saturate to 255 in
-    OpenCV (pitfall P9). One difference remains: an element that only touches the patch (its
+    OpenCV. One difference remains: an element that only touches the patch (its
     clip is a point) is dropped here, while HDMapNet would append its confidence without an id.
 
     Returns:
