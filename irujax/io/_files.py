@@ -13,6 +13,7 @@ Every reader in ``irujax.io`` reads its input through ``read_file_bytes``:
 
 import contextlib
 import errno
+import logging
 import os
 import stat
 from collections.abc import Iterator
@@ -22,6 +23,20 @@ from typing import BinaryIO
 from irujax.errors import DataFormatError, MissingDataError
 
 MiB = 1024 * 1024
+
+
+def note(notes: list[str] | None, line: str, *, log: logging.Logger) -> None:
+    """Appends a warning line to ``notes``; without a list to collect it, logs it as a warning.
+
+    The readers' way of reporting what they repaired or tolerated: a caller that collects notes
+    (the dataset reader puts them into ``Sequence.warnings``) passes a list, anyone else gets
+    the line on ``log``.
+    """
+    if notes is None:
+        log.warning(line)
+    else:
+        log.debug(line)
+        notes.append(line)
 
 
 def _reason(e: OSError) -> str:

@@ -36,6 +36,7 @@ warnings when no list is passed); the dataset reader collects them into ``Sequen
 """
 
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -46,7 +47,7 @@ import numpy as np
 
 from irujax import geometry
 from irujax.errors import CalibrationError, DataFormatError, MissingDataError
-from irujax.io._files import MiB, read_file_bytes
+from irujax.io._files import MiB, note, read_file_bytes
 from irujax.types import Calibration
 
 log = logging.getLogger(__name__)
@@ -171,13 +172,8 @@ def _positive_int(path: Path, field: str, value: Any) -> int:
     return int(f)
 
 
-def _note(notes: list[str] | None, line: str) -> None:
-    """Appends a warning line to ``notes``; without a list to collect it, logs it as a warning."""
-    if notes is None:
-        log.warning(line)
-    else:
-        log.debug(line)
-        notes.append(line)
+_note = functools.partial(note, log=log)
+"""``note`` on this module's logger."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

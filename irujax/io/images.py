@@ -19,6 +19,7 @@
   limit, which Pillow refuses while opening).
 """
 
+import functools
 import io
 import logging
 import re
@@ -30,7 +31,7 @@ from numpy.typing import ArrayLike
 from PIL import Image
 
 from irujax.errors import DataFormatError, IrujaxError
-from irujax.io._files import MiB, check_regular_file
+from irujax.io._files import MiB, check_regular_file, note
 
 log = logging.getLogger(__name__)
 
@@ -43,13 +44,8 @@ _EXT_FORMATS = {".jpg": "JPEG", ".jpeg": "JPEG", ".png": "PNG", ".bmp": "BMP", "
                 ".tiff": "TIFF"}
 
 
-def _note(notes: list[str] | None, line: str) -> None:
-    """Appends a warning line to ``notes``; without a list to collect it, logs it as a warning."""
-    if notes is None:
-        log.warning(line)
-    else:
-        log.debug(line)
-        notes.append(line)
+_note = functools.partial(note, log=log)
+"""``note`` on this module's logger."""
 
 
 def _magic_format(path: Path) -> str:
