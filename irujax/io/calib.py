@@ -16,8 +16,8 @@ Decisions:
   keeps the file's ``P``. When ``cam_K`` is missing, K is taken from ``P[:, :3]``.
 - Rotations are kept exactly as given in ``T_*`` (that is how the labels were projected);
   ``Calibration`` adds the orthonormalized (polar) copy ``T_*_rigid``. A rotation with
-  ``max |R Rᵀ - I| > ORTHONORMAL_TOLERANCE`` is reported as a warning (quirk §8.1), not an
-  error. A reflected (det < 0) or singular rotation, a non-finite value, a zero or negative
+  ``max |R Rᵀ - I| > ORTHONORMAL_TOLERANCE`` is reported as a warning (docs/formats.md, quirk
+  Q1), not an error. A reflected (det < 0) or singular rotation, a non-finite value, a zero or negative
   focal length, or a K whose last row is not (0, 0, 1) is a ``CalibrationError``.
 - Numbers written as JSON strings (``"2183.4"``) are accepted; booleans are not; numbers too
   large for a float (``1e400``, a 400-digit integer) are errors, like NaN.
@@ -36,6 +36,7 @@ warnings when no list is passed); the dataset reader collects them into ``Sequen
 """
 
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -46,7 +47,7 @@ import numpy as np
 
 from irujax import geometry
 from irujax.errors import CalibrationError, DataFormatError, MissingDataError
-from irujax.io._files import MiB, read_file_bytes
+from irujax.io._files import MiB, note, read_file_bytes
 from irujax.types import Calibration
 
 log = logging.getLogger(__name__)
@@ -171,13 +172,8 @@ def _positive_int(path: Path, field: str, value: Any) -> int:
     return int(f)
 
 
-def _note(notes: list[str] | None, line: str) -> None:
-    """Appends a warning line to ``notes``; without a list to collect it, logs it as a warning."""
-    if notes is None:
-        log.warning(line)
-    else:
-        log.debug(line)
-        notes.append(line)
+_note = functools.partial(note, log=log)
+"""``note`` on this module's logger."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
