@@ -29,6 +29,7 @@ z = 0, so a tilted ``T_world_lidar`` gives them a small ``ele``); ``read_lanelet
 3-D points.
 """
 
+import dataclasses
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -117,12 +118,9 @@ def write_lanelet2_osm(
     from lanelet2.core import (
         Area,
         AttributeMap,
-        Lanelet,
         LaneletMap,
         LineString3d,
         Point3d,
-        AllWayStop,
-        LaneletWithStopLine,
     )
 
     # ids from a counter of this file, not lanelet2's process-wide getId(): the same map
@@ -176,24 +174,7 @@ def write_lanelet2_osm(
             ls = LineString3d(getId(), pts, AttributeMap(attrs))
             m.add(ls)
             (stops if e.cls == MapClass.STOP_LINE else dividers).append((ls, q[:, :2]))
-    with_stop = []
-    for stop, lanes in approach_lanes(dividers, stops):
-        for left, left_inv, right, right_inv in lanes:
-            lb = left.invert() if left_inv else left
-            rb = right.invert() if right_inv else right
-            attrs = {"type": "lanelet", "subtype": "road", "location": "urban",
-                     "one_way": "yes", "participant:vehicle": "yes",
-                     "irujax:derived": "between neighbouring dividers that end at a stop line"}
-            with_stop.append((Lanelet(getId(), lb, rb, AttributeMap(attrs)), stop))  # fmt: skip
-    if with_stop:
-        # every approach has a stop line and no signal is mapped: Lanelet2's rule for that
-        attrs = {"type": "regulatory_element", "subtype": "all_way_stop",
-                 "irujax:derived": "each approach lanelet stops at its stop line (ref_line)"}
-        rule = AllWayStop(getId(), AttributeMap(attrs),
-                          [LaneletWithStopLine(lt, st) for lt, st in with_stop])  # fmt: skip
-        for lt, _ in with_stop:
-            lt.addRegulatoryElement(rule)
-            m.add(lt)
+    _add_lanelets(m, dividers, stops, getId)
     path = Path(path)
     with tempfile.TemporaryDirectory(prefix=".irujax-osm-") as tmp:
         tmp_file = Path(tmp) / "map.osm"
@@ -203,62 +184,259 @@ def write_lanelet2_osm(
 
 
 APPROACH_REACH_M = 3.0
-"""A divider belongs to a stop line's approach when one of its ends is this close to it."""
+"""A divider bounds a stop line's approach lane when one of its ends lies this close to the
+stop line's line (across it: a centre line often runs on past the stop line)."""
+SPAN_MARGIN_M = 1.0
+"""... and lies along the stop line, or at most this far beyond one of its ends."""
 LANE_WIDTH_M = (2.2, 5.5)
-"""Neighbouring approach dividers this far apart (along the stop line) bound a lane."""
+"""Neighbouring parallel dividers this far apart bound a lane."""
+SAME_ROAD_WIDTH = 0.25
+"""An outbound lane's width is within this fraction of the approach lanes' mean width (a
+median between the two directions is not a lane)."""
+DOUBLE_LINE_M = 1.0
+"""Dividers closer than this are one marking (a double centre line)."""
+OUTBOUND_WINDOW_M = (-20.0, 12.0)
+"""An outbound divider's junction-side end lies this far from the stop line (positive: towards
+the junction; a dashed line begins where its first dash does, up to a dash period back)."""
+PARALLEL_COS = 0.9
+"""Dividers of one arm run within about 25 degrees of each other."""
+CONNECTOR_POINTS = 9
+"""Points per bound of a connector lanelet through the junction."""
+THROUGH_DEG, UTURN_DEG = 45.0, 150.0
+"""A heading change under 45 degrees is straight on, over 150 a U-turn (not connected)."""
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> float:
     return float(a[0] * b[1] - a[1] * b[0])
 
 
-def approach_lanes(dividers: list, stops: list) -> list:
-    """The lanes of each stop line's approach, from the geometry alone.
+def _unit(v: np.ndarray) -> np.ndarray | None:
+    n = float(np.hypot(*v))
+    return v / n if n > 0 else None
 
-    A divider belongs to a stop line's approach when one of its ends lies within
-    ``APPROACH_REACH_M`` of the stop line and it meets the line at more than 60 degrees; it
-    is oriented to end there (traffic runs towards the stop line). Approach dividers are
-    ordered along the stop line, and each neighbouring pair ``LANE_WIDTH_M`` apart bounds one
-    lane, its left bound the one on the left of the driving direction.
+
+@dataclasses.dataclass
+class Approach:
+    """One stop line's arm: its inbound lanes (towards the stop line) and outbound lanes.
+
+    A bound is ``(handle, reversed?)``: the divider, and whether it runs against the lane.
+    Lanes are ordered from the left of their driving direction; ``drive`` is the inbound
+    driving direction (towards the junction), unit east/north.
+    """
+
+    stop: Any
+    drive: np.ndarray
+    inbound: list[tuple[tuple[Any, bool], tuple[Any, bool]]]
+    outbound: list[tuple[tuple[Any, bool], tuple[Any, bool]]]
+    outbound_dir: np.ndarray | None = None
+
+
+def _ends(q: np.ndarray):
+    """``(reversed?, end point, unit direction arriving at it)`` for both ends of ``q``."""
+    for rev, end, prev in ((False, q[-1], q[-2]), (True, q[0], q[1])):
+        d = _unit(end - prev)
+        if d is not None:
+            yield rev, end, d
+
+
+def approach_lanes(dividers: list, stops: list) -> list[Approach]:
+    """The lanes of each stop line's approach, from the geometry alone (rules: module
+    docstring, "Lanes").
 
     Args:
       dividers, stops: ``[(handle, (P, 2) east/north points)]``.
 
     Returns:
-      ``[(stop handle, [(left handle, left reversed?, right handle, right reversed?)])]`` for
-      the stop lines with at least one lane.
+      One ``Approach`` per stop line with at least one inbound lane.
     """
     out = []
     for stop, sq in stops:
         a, b = sq[0], sq[-1]
-        length = float(np.hypot(*(b - a)))
-        if length == 0:
+        u = _unit(b - a)
+        if u is None:
             continue
-        u = (b - a) / length
-        ends = []
+        length = float(np.hypot(*(b - a)))
+        ends = []  # (position along the stop line, handle, reversed?, direction)
         for handle, q in dividers:
-            for reversed_, end, prev in ((False, q[-1], q[-2]), (True, q[0], q[1])):
+            for rev, end, d in _ends(q):
                 t = float(np.dot(end - a, u))
-                off = abs(_cross(u, end - a))
-                d = end - prev
-                n = float(np.hypot(*d))
-                if n == 0 or not -APPROACH_REACH_M <= t <= length + APPROACH_REACH_M:
-                    continue
-                if off <= APPROACH_REACH_M and abs(float(np.dot(d / n, u))) < 0.5:
-                    ends.append((t, handle, reversed_, d / n))
+                if (-SPAN_MARGIN_M <= t <= length + SPAN_MARGIN_M
+                        and abs(_cross(u, end - a)) <= APPROACH_REACH_M
+                        and abs(float(np.dot(d, u))) < 0.5):
+                    ends.append((t, handle, rev, d, end))
                     break
         ends.sort(key=lambda x: x[0])
-        lanes = []
-        for (t0, h0, r0, d0), (t1, h1, r1, d1) in zip(ends, ends[1:], strict=False):
-            if not LANE_WIDTH_M[0] <= t1 - t0 <= LANE_WIDTH_M[1] or np.dot(d0, d1) < 0.8:
+        lanes, widths, drives = [], [], []
+        for (t0, h0, r0, d0, _), (t1, h1, r1, d1, _) in zip(ends, ends[1:], strict=False):
+            if not LANE_WIDTH_M[0] <= t1 - t0 <= LANE_WIDTH_M[1] or np.dot(d0, d1) < PARALLEL_COS:
                 continue
-            drive = (d0 + d1) / np.linalg.norm(d0 + d1)
-            # the divider further along the stop line lies left of the drive when u points left
+            drive = _unit(d0 + d1)
+            # the divider further along the stop line is on the left when u points left
             left_is_1 = _cross(drive, u) > 0
-            lanes.append((h1, r1, h0, r0) if left_is_1 else (h0, r0, h1, r1))
-        if lanes:
-            out.append((stop, lanes))
+            lanes.append(((h1, r1), (h0, r0)) if left_is_1 else ((h0, r0), (h1, r1)))
+            widths.append(t1 - t0)
+            drives.append(drive)
+        if not lanes:
+            continue
+        drive = _unit(np.sum(drives, axis=0))
+        left_first = _cross(drive, u) < 0  # u runs from the left of the drive to its right
+        if not left_first:
+            lanes = lanes[::-1]
+        # the approach's leftmost bound: where the outbound side begins
+        left_end = [e for e in ends if (e[1], e[2]) == lanes[0][0]][0][4]
+        # lateral offsets from the left bound, distances along the drive from the stop line
+        origin = left_end - drive * float(np.dot(left_end - a, drive))
+        outbound = _outbound_lanes(dividers, origin, drive, float(np.mean(widths)))
+        out.append(Approach(stop, drive, lanes, outbound,
+                            -drive if outbound else None))  # fmt: skip
     return out
+
+
+def _outbound_lanes(dividers: list, origin: np.ndarray, drive: np.ndarray, width: float) -> list:
+    """The lanes left of an approach that run away from the junction (module docstring)."""
+    left = np.array([-drive[1], drive[0]])
+    cand = []  # (offset to the left of the approach's left bound, handle, reversed?)
+    for handle, q in dividers:
+        for rev, end, d in _ends(q):
+            # ``d`` arrives at ``end``; an outbound divider leaves the junction from it
+            s = float(np.dot(end - origin, drive))
+            lat = float(np.dot(end - origin, left))
+            if (OUTBOUND_WINDOW_M[0] <= s <= OUTBOUND_WINDOW_M[1] and lat >= -0.5
+                    and float(np.dot(d, drive)) > PARALLEL_COS):
+                cand.append((lat, handle, not rev))
+                break
+    cand.sort(key=lambda x: x[0])
+    lanes: list = []
+    lo, hi = width * (1 - SAME_ROAD_WIDTH), width * (1 + SAME_ROAD_WIDTH)
+    prev = None
+    for c in cand:
+        if prev is not None and c[0] - prev[0] < DOUBLE_LINE_M:
+            prev = c  # the far line of a double line bounds the outbound side
+            continue
+        if prev is not None:
+            gap = c[0] - prev[0]
+            if lo <= gap <= hi:
+                # driving away from the junction, the centre side is on the left
+                lanes.append(((prev[1], prev[2]), (c[1], c[2])))
+            elif lanes or gap > LANE_WIDTH_M[1]:
+                break  # the carriageway ends (a median before it is skipped)
+        prev = c
+    return lanes
+
+
+def _movement(d_in: np.ndarray, d_out: np.ndarray) -> tuple[str, float] | None:
+    ang = float(np.degrees(np.arctan2(_cross(d_in, d_out), float(np.dot(d_in, d_out)))))
+    if abs(ang) > UTURN_DEG:
+        return None
+    return ("straight" if abs(ang) <= THROUGH_DEG else "left" if ang > 0 else "right"), ang
+
+
+def lane_connections(approaches: list[Approach]) -> list[tuple[int, int, int, int, str]]:
+    """Which inbound lane continues into which outbound lane (module docstring, "Junction").
+
+    Returns:
+      ``(approach, inbound lane, target approach, outbound lane, movement)`` tuples, lanes
+      indexed from the left of their driving direction.
+    """
+    out = []
+    for i, ap in enumerate(approaches):
+        moves = []
+        for j, other in enumerate(approaches):
+            if j == i or not other.outbound:
+                continue
+            mv = _movement(ap.drive, other.outbound_dir)
+            if mv is not None:
+                moves.append((-mv[1], j, mv[0]))  # the leftmost movement first
+        moves.sort()
+        n, k = len(ap.inbound), len(moves)
+        if not k:
+            continue
+        groups: dict[int, list[int]] = {m: [] for m in range(k)}
+        for lane in range(n):
+            first, last = (lane * k) // n, -(-(lane + 1) * k // n) - 1
+            for m in range(first, last + 1):
+                groups[m].append(lane)
+        for m, (_, j, kind) in enumerate(moves):
+            lanes_in, n_out = groups[m], len(approaches[j].outbound)
+            for g, lane in enumerate(lanes_in):
+                if kind == "right":  # right turns keep to the right
+                    g_r = len(lanes_in) - 1 - g
+                    target = n_out - 1 - min(g_r, n_out - 1)
+                else:
+                    target = min(g, n_out - 1)
+                out.append((i, lane, j, target, kind))
+    return out
+
+
+def _add_lanelets(m, dividers: list, stops: list, new_id) -> None:
+    """Adds the approach, outbound and junction lanelets and the stop rule to ``m``."""
+    from lanelet2.core import (
+        AllWayStop,
+        AttributeMap,
+        Lanelet,
+        LaneletWithStopLine,
+    )
+
+    approaches = approach_lanes(dividers, stops)
+    base = {"type": "lanelet", "subtype": "road", "location": "urban", "one_way": "yes",
+            "participant:vehicle": "yes"}  # fmt: skip
+
+    def bound(b):
+        return b[0].invert() if b[1] else b[0]
+
+    def lanelet(left, right, why: str, **extra) -> Any:
+        attrs = {**base, **extra, "irujax:derived": why}
+        return Lanelet(new_id(), left, right, AttributeMap(attrs))
+
+    inbound = [[lanelet(bound(lb), bound(rb), "between neighbouring dividers that end at a "
+                        "stop line") for lb, rb in ap.inbound] for ap in approaches]  # fmt: skip
+    outbound = [[lanelet(bound(lb), bound(rb), "between neighbouring dividers left of an "
+                         "approach, leaving the junction") for lb, rb in ap.outbound]
+                for ap in approaches]  # fmt: skip
+    connectors = []
+    for i, lane, j, target, kind in lane_connections(approaches):
+        src, dst = inbound[i][lane], outbound[j][target]
+        d_in, d_out = approaches[i].drive, approaches[j].outbound_dir
+        ends = [(b[len(b) - 1], c[0]) for b, c in ((src.leftBound, dst.leftBound),
+                                                   (src.rightBound, dst.rightBound))]
+        # one tangent length for both bounds (the lane's mean chord), so they stay apart
+        reach = float(np.mean([np.hypot(q.x - p.x, q.y - p.y) for p, q in ends]))
+        left = _connector_bound(*ends[0], d_in, d_out, reach, new_id)
+        right = _connector_bound(*ends[1], d_in, d_out, reach, new_id)
+        connectors.append(lanelet(left, right, "connects an approach lane to an outbound "
+                                  "lane through the junction", turn_direction=kind))  # fmt: skip
+    with_stop = [(lt, ap.stop) for ap, lts in zip(approaches, inbound, strict=True) for lt in lts]
+    if with_stop:
+        attrs = {"type": "regulatory_element", "subtype": "all_way_stop",
+                 "irujax:derived": "no signal or priority is mapped: every approach lane "
+                 "yields at its stop line (ref_line)"}  # fmt: skip
+        rule = AllWayStop(new_id(), AttributeMap(attrs),
+                          [LaneletWithStopLine(lt, st) for lt, st in with_stop])  # fmt: skip
+        for lt, _ in with_stop:
+            lt.addRegulatoryElement(rule)
+    for lt in [lt for lts in inbound + outbound for lt in lts] + connectors:
+        m.add(lt)
+
+
+def _connector_bound(p0, p1, d_in: np.ndarray, d_out: np.ndarray, reach: float, new_id):
+    """A ``type=virtual`` line string from point ``p0`` to point ``p1`` (the bounds' own
+    points, so Lanelet2 sees the lanelets as successors): a cubic Hermite curve leaving along
+    ``d_in`` and arriving along ``d_out``, both tangents ``reach`` long."""
+    from lanelet2.core import AttributeMap, LineString3d, Point3d
+
+    a = np.array([p0.x, p0.y, p0.z])
+    b = np.array([p1.x, p1.y, p1.z])
+    t0 = np.r_[d_in, 0.0] * reach
+    t1 = np.r_[d_out, 0.0] * reach
+    pts = [p0]
+    for s in np.linspace(0.0, 1.0, CONNECTOR_POINTS)[1:-1]:
+        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+        q = h00 * a + h10 * t0 + h01 * b + h11 * t1
+        q[2] = a[2] + s * (b[2] - a[2])
+        pts.append(Point3d(new_id(), *map(float, q)))
+    pts.append(p1)
+    return LineString3d(new_id(), pts, AttributeMap({"type": "virtual"}))
 
 
 def read_lanelet2_osm(
