@@ -455,7 +455,8 @@ def train_and_evaluate(
     _append(workdir / "metrics.jsonl", {"step": step, "val": _brief(val), "final": True})
     model = nnx.merge(model_def, jax.device_get(rounded))
     meta = export_meta(cfg, step=step, wall_time_s=wall(), val=val, devices=devices,
-                       command=command, n_train=len(train_set), data_time_s=data_time)
+                       command=command, n_train=len(train_set), data_time_s=data_time,
+                       init=init_provenance(cfg))
     model_dir = models.save(workdir / "model", model, meta, store_dtype=cfg.export_dtype,
                             files={"MODEL_CARD.md": model_card(meta)}, force=True)
     write_json(workdir / "metrics.json", {"step": step, "val": val, "wall_time_s": wall()})
@@ -533,9 +534,32 @@ def _truncate_metrics(path: Path, step: int) -> None:
 # --------------------------------------------------------------------------------------------
 
 
+def init_provenance(cfg: SegNetConfig) -> dict[str, Any] | None:
+    """What ``cfg.init_from`` names, from its meta.json: the path as given, and how that
+    network was trained (command, steps, batch size, samples, device; None where its record
+    lacks one). None without ``init_from``. Read when the run exports, so a fine-tuned
+    network's card says which network it started from even after ``default`` has changed."""
+    if not cfg.init_from:
+        return None
+    branch = "camera" if cfg.modality == "camera" else "bev"
+    path = (checkpoint.default_path(branch) if cfg.init_from == "default"
+            else Path(cfg.init_from))
+    try:
+        tr = json.loads((path / "meta.json").read_text()).get("training", {})
+    except (OSError, ValueError):
+        tr = {}
+    return {"from": cfg.init_from, **{k: tr.get(k) for k in
+                                      ("command", "steps", "batch_size", "train_samples",
+                                       "device")}}
+
+
 def export_meta(cfg: SegNetConfig, *, step: int, wall_time_s: float, val: dict, devices,
-                command: str | None, n_train: int, data_time_s: float = 0.0) -> dict[str, Any]:
+                command: str | None, n_train: int, data_time_s: float = 0.0,
+                init: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The exported network's meta.json; ``init`` is ``init_provenance(cfg)`` (recorded under
+    ``training.init`` when the run started from another network)."""
     early = {"planned_steps": cfg.steps} if step < cfg.steps else {}  # --export-now
+    started = {"init": init} if init else {}
     return {
         "architecture": cfg.model,
         "sizes": cfg.sizes,
@@ -560,6 +584,7 @@ def export_meta(cfg: SegNetConfig, *, step: int, wall_time_s: float, val: dict, 
             "wall_time_s": round(wall_time_s, 1),
             "data_time_s": round(data_time_s, 1),
             "python": platform.python_version(),
+            **started,
             "config": cfglib.to_dict(cfg),
         },
         "metrics": {"split": "validation (held-out training-generator scenes)",
@@ -583,6 +608,11 @@ def model_card(meta: dict[str, Any]) -> str:
               if not c.get("init_from") else
               f"Fine-tuned by irujax's own training command from `{c['init_from']}` (an irujax "
               "network: `init_from`); no external pretrained weights were used.")
+    init = tr.get("init")
+    if init and init.get("steps") is not None:
+        origin += (f" That network was trained {init['steps']} steps at batch "
+                   f"{init.get('batch_size')} on {init.get('train_samples')} samples on "
+                   f"{init.get('device')}: `{init.get('command')}`.")
     optimiser = (f"AdamW lr {c['lr']} (x{c['lr_decay']} at {c['lr_decay_at']} of training), "
                  f"betas ({c['b1']}, {c['b2']}), weight decay {c['weight_decay']}")
     wall = (f"{tr['wall_time_s']} s in all runs of the command; {tr.get('data_time_s', 0)} s "

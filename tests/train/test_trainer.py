@@ -310,8 +310,15 @@ def test_init_from_starts_a_run_from_an_exported_network(tmp_path):
     assert summary["finished"] and summary["step"] == 2
     meta = json.loads((tmp_path / "b" / "model" / "meta.json").read_text())
     assert meta["training"]["config"]["init_from"] == str(tmp_path / "a" / "model")
+    first_meta = json.loads((tmp_path / "a" / "model" / "meta.json").read_text())["training"]
+    assert meta["training"]["init"] == {"from": str(tmp_path / "a" / "model"),
+                                        **{k: first_meta[k] for k in ("command", "steps",
+                                           "batch_size", "train_samples", "device")}}
+    assert "init" not in first_meta  # a run from scratch records no starting network
     card = (tmp_path / "b" / "model" / "MODEL_CARD.md").read_text()
     assert f"Fine-tuned by irujax's own training command from `{tmp_path / 'a' / 'model'}`" in card
+    assert (f"That network was trained {first_meta['steps']} steps at batch "
+            f"{first_meta['batch_size']} on {first_meta['train_samples']} samples") in card
     assert "no pretrained weights" in (tmp_path / "a" / "model" / "MODEL_CARD.md").read_text()
 
 

@@ -10,9 +10,9 @@ programs are compiled (each process compiles them in its first few scenes; cache
 a GPU is much faster. On a 16-core GPU host, 14 generating processes and the GPU process wrote
 19 shards (17 training shards of 24 images and the 2 validation shards of 12) in 535 s.
 
-Measured: the shipped network is this config fine-tuned on an H200 from the network shipped
-before it (``--set init_from=default --set batch_size=16 --set data.train_shards=17 --steps
-14000 --time-budget 450``; 8059 steps fitted, 455 s in all): validation mIoU 0.490 on the
+Measured: the shipped network is this config (fine-tuning from the network shipped before
+it, ``init_from="default"``) run on an H200 with ``--set batch_size=16 --steps 14000
+--time-budget 450`` (8059 steps fitted, 455 s in all): validation mIoU 0.490 on the
 randomized validation scenes, 0.625 on the 7 benchmark intersections (``python -m
 eval.segnet``); its MODEL_CARD.md has the exact command. The network before it (trained on the
 fixed-look simulator: 10034 steps at batch 16 on 576 images, 543 s on an H100) also scored
@@ -38,5 +38,9 @@ def get_config() -> SegNetConfig:
         lr=1e-3,
         eval_every=1000,
         checkpoint_every=500,
-        data=dataclasses.replace(DataConfig(), train_shards=24, samples_per_shard=24),
+        # the shipped network was fine-tuned from the one shipped before it (that one: this
+        # config with init_from="" and train_shards=24, on the fixed-look simulator); from
+        # scratch, set init_from="" and more shards
+        init_from="default",
+        data=dataclasses.replace(DataConfig(), train_shards=17, samples_per_shard=24),
     )
