@@ -173,7 +173,10 @@ def write_lanelet2_osm(
             pts = [Point3d(getId(), *map(float, p)) for p in q]
             ls = LineString3d(getId(), pts, AttributeMap(attrs))
             m.add(ls)
-            (stops if e.cls == MapClass.STOP_LINE else dividers).append((ls, q[:, :2]))
+            if e.cls == MapClass.STOP_LINE:
+                stops.append((ls, q[:, :2]))
+            else:
+                dividers.append((ls, q[:, :2], str(e.attributes.get("color", "")) == "yellow"))
     _add_lanelets(m, dividers, stops, getId)
     path = Path(path)
     with tempfile.TemporaryDirectory(prefix=".irujax-osm-") as tmp:
@@ -244,7 +247,9 @@ def approach_lanes(dividers: list, stops: list) -> list[Approach]:
     docstring, "Lanes").
 
     Args:
-      dividers, stops: ``[(handle, (P, 2) east/north points)]``.
+      dividers: ``[(handle, (P, 2) east/north points, yellow?)]`` (``yellow``: the map says
+        the line is yellow, a line between opposing traffic).
+      stops: ``[(handle, (P, 2) east/north points)]``.
 
     Returns:
       One ``Approach`` per stop line with at least one inbound lane.
@@ -257,14 +262,17 @@ def approach_lanes(dividers: list, stops: list) -> list[Approach]:
             continue
         length = float(np.hypot(*(b - a)))
         ends = []  # (position along the stop line, handle, reversed?, direction)
-        for handle, q in dividers:
+        for handle, q, _ in dividers:
+            near = []  # the end nearer the stop line's line (a short piece has both near)
             for rev, end, d in _ends(q):
                 t = float(np.dot(end - a, u))
+                across = abs(_cross(u, end - a))
                 if (-SPAN_MARGIN_M <= t <= length + SPAN_MARGIN_M
-                        and abs(_cross(u, end - a)) <= APPROACH_REACH_M
+                        and across <= APPROACH_REACH_M
                         and abs(float(np.dot(d, u))) < 0.5):
-                    ends.append((t, handle, rev, d, end))
-                    break
+                    near.append((across, (t, handle, rev, d, end)))
+            if near:
+                ends.append(min(near, key=lambda x: x[0])[1])
         ends.sort(key=lambda x: x[0])
         lanes, widths, drives = [], [], []
         for (t0, h0, r0, d0, _), (t1, h1, r1, d1, _) in zip(ends, ends[1:], strict=False):
@@ -295,15 +303,15 @@ def approach_lanes(dividers: list, stops: list) -> list[Approach]:
 def _outbound_lanes(dividers: list, origin: np.ndarray, drive: np.ndarray, width: float) -> list:
     """The lanes left of an approach that run away from the junction (module docstring)."""
     left = np.array([-drive[1], drive[0]])
-    cand = []  # (offset to the left of the approach's left bound, handle, reversed?)
-    for handle, q in dividers:
+    cand = []  # (offset to the left of the approach's left bound, handle, reversed?, yellow?)
+    for handle, q, yellow in dividers:
         for rev, end, d in _ends(q):
             # ``d`` arrives at ``end``; an outbound divider leaves the junction from it
             s = float(np.dot(end - origin, drive))
             lat = float(np.dot(end - origin, left))
             if (OUTBOUND_WINDOW_M[0] <= s <= OUTBOUND_WINDOW_M[1] and lat >= -0.5
                     and float(np.dot(d, drive)) > PARALLEL_COS):
-                cand.append((lat, handle, not rev))
+                cand.append((lat, handle, not rev, yellow))
                 break
     cand.sort(key=lambda x: x[0])
     lanes: list = []
@@ -315,7 +323,9 @@ def _outbound_lanes(dividers: list, origin: np.ndarray, drive: np.ndarray, width
             continue
         if prev is not None:
             gap = c[0] - prev[0]
-            if lo <= gap <= hi:
+            if prev[3] and c[3] and not lanes:
+                pass  # between two yellow lines: a painted median, no lane
+            elif lo <= gap <= hi:
                 # driving away from the junction, the centre side is on the left
                 lanes.append(((prev[1], prev[2]), (c[1], c[2])))
             elif lanes or gap > LANE_WIDTH_M[1]:
@@ -396,13 +406,7 @@ def _add_lanelets(m, dividers: list, stops: list, new_id) -> None:
     connectors = []
     for i, lane, j, target, kind in lane_connections(approaches):
         src, dst = inbound[i][lane], outbound[j][target]
-        d_in, d_out = approaches[i].drive, approaches[j].outbound_dir
-        ends = [(b[len(b) - 1], c[0]) for b, c in ((src.leftBound, dst.leftBound),
-                                                   (src.rightBound, dst.rightBound))]
-        # one tangent length for both bounds (the lane's mean chord), so they stay apart
-        reach = float(np.mean([np.hypot(q.x - p.x, q.y - p.y) for p, q in ends]))
-        left = _connector_bound(*ends[0], d_in, d_out, reach, new_id)
-        right = _connector_bound(*ends[1], d_in, d_out, reach, new_id)
+        left, right = _connector_bounds(src, dst, new_id)
         connectors.append(lanelet(left, right, "connects an approach lane to an outbound "
                                   "lane through the junction", turn_direction=kind))  # fmt: skip
     with_stop = [(lt, ap.stop) for ap, lts in zip(approaches, inbound, strict=True) for lt in lts]
@@ -418,25 +422,78 @@ def _add_lanelets(m, dividers: list, stops: list, new_id) -> None:
         m.add(lt)
 
 
-def _connector_bound(p0, p1, d_in: np.ndarray, d_out: np.ndarray, reach: float, new_id):
-    """A ``type=virtual`` line string from point ``p0`` to point ``p1`` (the bounds' own
-    points, so Lanelet2 sees the lanelets as successors): a cubic Hermite curve leaving along
-    ``d_in`` and arriving along ``d_out``, both tangents ``reach`` long."""
+def _xy_dir(ls, end: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A line string's last (``end``) or first point and its unit direction there (east/north),
+    pointing along the line string."""
+    n = len(ls)
+    p, q = (ls[n - 1], ls[n - 2]) if end else (ls[0], ls[1])
+    a, b = np.array([p.x, p.y]), np.array([q.x, q.y])
+    d = _unit(a - b if end else b - a)
+    return a, (d if d is not None else np.zeros(2))
+
+
+def _cross_section(left, right, end: bool):
+    """Where a lane's two bounds meet one line across the lane (module docstring, "Junction").
+
+    ``end``: the lane's end (its bounds run on along their own directions to the section
+    through the end that lies furthest on); else its start (the bounds are run back to the
+    section through the start that lies furthest back). Returns ``(left point, right point,
+    lane direction)``; the two points lie on a line perpendicular to the direction.
+    """
+    (a_l, e_l), (a_r, e_r) = _xy_dir(left, end), _xy_dir(right, end)
+    d = _unit(e_l + e_r)
+    if d is None or min(float(e_l @ d), float(e_r @ d)) < PARALLEL_COS:
+        d = _unit(e_l) if _unit(e_l) is not None else np.array([1.0, 0.0])
+        e_l = e_r = d  # bounds not near-parallel: extend both along one direction
+    s_l, s_r = float(a_l @ d), float(a_r @ d)
+    s = max(s_l, s_r) if end else min(s_l, s_r)
+    p_l = a_l + e_l * ((s - s_l) / float(e_l @ d))
+    p_r = a_r + e_r * ((s - s_r) / float(e_r @ d))
+    return p_l, p_r, d
+
+
+def _connector_bounds(src, dst, new_id):
+    """The two ``type=virtual`` bounds of the junction lanelet from lanelet ``src`` into
+    ``dst``: each starts at ``src``'s bound end point and ends at ``dst``'s bound start point
+    (the bounds' own points, so Lanelet2 sees the three lanelets as successors). Between the
+    two lanes' cross-sections (``_cross_section``) both bounds are one centre curve offset by
+    half the lane width to either side, so they cannot cross while the curve's radius exceeds
+    half the width; before and after it each bound runs straight along its own lane line."""
     from lanelet2.core import AttributeMap, LineString3d, Point3d
 
-    a = np.array([p0.x, p0.y, p0.z])
-    b = np.array([p1.x, p1.y, p1.z])
-    t0 = np.r_[d_in, 0.0] * reach
-    t1 = np.r_[d_out, 0.0] * reach
-    pts = [p0]
-    for s in np.linspace(0.0, 1.0, CONNECTOR_POINTS)[1:-1]:
-        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
-        q = h00 * a + h10 * t0 + h01 * b + h11 * t1
-        q[2] = a[2] + s * (b[2] - a[2])
-        pts.append(Point3d(new_id(), *map(float, q)))
-    pts.append(p1)
-    return LineString3d(new_id(), pts, AttributeMap({"type": "virtual"}))
+    p_l, p_r, d_in = _cross_section(src.leftBound, src.rightBound, end=True)
+    q_l, q_r, d_out = _cross_section(dst.leftBound, dst.rightBound, end=False)
+    m0, m1 = 0.5 * (p_l + p_r), 0.5 * (q_l + q_r)
+    w0, w1 = float(np.hypot(*(p_l - p_r))), float(np.hypot(*(q_l - q_r)))
+    chord = float(np.hypot(*(m1 - m0)))
+    turn = abs(float(np.arctan2(_cross(d_in, d_out), float(d_in @ d_out))))
+    # tangent length that makes the Hermite curve a circular arc for a symmetric turn
+    # (chord for a straight line)
+    reach = chord * (2 * np.tan(turn / 4) / np.sin(turn / 2) if turn > 1e-6 else 1.0)
+    s = np.linspace(0.0, 1.0, CONNECTOR_POINTS)[1:-1, None]
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    c = h00 * m0 + h10 * reach * d_in + h01 * m1 + h11 * reach * d_out
+    dc = ((6 * s**2 - 6 * s) * m0 + (3 * s**2 - 4 * s + 1) * reach * d_in
+          + (-6 * s**2 + 6 * s) * m1 + (3 * s**2 - 2 * s) * reach * d_out)  # fmt: skip
+    normal = np.c_[-dc[:, 1], dc[:, 0]] / np.hypot(dc[:, 0], dc[:, 1])[:, None]
+    half = 0.5 * ((1 - s) * w0 + s * w1)
+    bounds = []
+    for first, last, p, q, side in ((src.leftBound, dst.leftBound, p_l, q_l, 1.0),
+                                    (src.rightBound, dst.rightBound, p_r, q_r, -1.0)):
+        a, b = first[len(first) - 1], last[0]
+        xy = [p, *(c + side * half * normal), q]
+        if np.hypot(a.x - p[0], a.y - p[1]) < 1e-6:
+            xy = xy[1:]
+        if np.hypot(b.x - q[0], b.y - q[1]) < 1e-6:
+            xy = xy[:-1]
+        # heights: along the bound's length, from the first point's to the last one's
+        full = np.array([[a.x, a.y], *xy, [b.x, b.y]])
+        cum = np.r_[0.0, np.cumsum(np.hypot(*np.diff(full, axis=0).T))]
+        z = a.z + (b.z - a.z) * cum / max(cum[-1], 1e-9)
+        pts = [a, *(Point3d(new_id(), float(x), float(y), float(h))
+                    for (x, y), h in zip(xy, z[1:-1], strict=True)), b]  # fmt: skip
+        bounds.append(LineString3d(new_id(), pts, AttributeMap({"type": "virtual"})))
+    return bounds
 
 
 def read_lanelet2_osm(

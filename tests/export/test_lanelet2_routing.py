@@ -18,13 +18,6 @@ from lanelet2.routing import RoutingGraph  # noqa: E402
 from lanelet2.traffic_rules import Locations, Participants, create  # noqa: E402
 
 ORIGIN = (39.9, 116.4)
-# known open cases (issue 21): connector bounds cross where the two bounds of a lane end or
-# start staggered (a dashed divider's first dash far back), and one lanelet matches no lane
-_OPEN = pytest.mark.xfail(strict=True, reason="connector bounds cross / unmatched lane: open")
-
-
-def _params(open_names):
-    return [pytest.param(n, marks=_OPEN) if n in open_names else n for n in sorted(BENCHMARK)]
 WHOLE = (-300.0, -300.0, 300.0, 300.0)  # every arm, not only the sensor's view
 
 
@@ -78,7 +71,7 @@ def _check_geometry(lt):
     assert drive[0] * d[1] - drive[1] * d[0] < 0
 
 
-@pytest.mark.parametrize("name", _params({"t-junction-3lane", "t-junction-4lane"}))
+@pytest.mark.parametrize("name", sorted(BENCHMARK))
 def test_benchmark_intersection_routes_through_the_junction(tmp_path, scenes, name):
     scene = scenes[name]
     vm = L.layout_vector_map(scene.layout, scene.ground_z, region=WHOLE)
@@ -144,7 +137,7 @@ def test_benchmark_intersection_routes_through_the_junction(tmp_path, scenes, na
             assert route is not None and [x.id for x in route] == [lt.id, c.id, nxt[0].id]
 
 
-@pytest.mark.parametrize("name", _params({"cross-2lane-quiet", "t-junction-4lane"}))
+@pytest.mark.parametrize("name", sorted(BENCHMARK))
 def test_benchmark_ground_truth_as_distributed(tmp_path, scenes, name):
     """The sensor's cropped GT: loads, each lanelet is a simulator lane, ends at a stop line."""
     scene = scenes[name]
