@@ -471,7 +471,8 @@ def _connector_bounds(src, dst, new_id):
     # (chord for a straight line)
     reach = chord * (2 * np.tan(turn / 4) / np.sin(turn / 2) if turn > 1e-6 else 1.0)
     s = np.linspace(0.0, 1.0, CONNECTOR_POINTS)[1:-1, None]
-    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
     c = h00 * m0 + h10 * reach * d_in + h01 * m1 + h11 * reach * d_out
     dc = ((6 * s**2 - 6 * s) * m0 + (3 * s**2 - 4 * s + 1) * reach * d_in
           + (-6 * s**2 + 6 * s) * m1 + (3 * s**2 - 2 * s) * reach * d_out)  # fmt: skip
