@@ -6,7 +6,9 @@
   are built once); ``-n 0`` runs it in this one.
 - Strict dtype promotion and rank promotion errors catch silent float64 and broadcasting bugs.
 - ``device``: every device-parametrised test runs on each JAX device present (CPU in CI; the
-  GPU too when run on the lent accelerator).
+  GPU too on a CUDA host). Its GPU cases carry the ``gpu`` marker (added in
+  ``pytest_collection_modifyitems``), which pyproject's addopts deselect by default:
+  ``pytest -m gpu`` runs them.
 """
 
 import os
@@ -47,6 +49,36 @@ def device(request):
     """Each JAX device present; the test body runs with it as the default device."""
     with jax.default_device(request.param):
         yield request.param
+
+
+GPU_PLATFORMS = frozenset({"gpu", "cuda", "rocm"})
+"""JAX platform names of an accelerator the ``gpu`` marker stands for."""
+
+
+def is_gpu_device(value) -> bool:
+    """Whether a ``device`` parameter is a GPU: a JAX device whose platform is a GPU's, or a
+    device name such as ``"cuda"``, ``"gpu"`` or ``"cuda:0"``."""
+    platform = getattr(value, "platform", value)
+    return isinstance(platform, str) and platform.split(":")[0].lower() in GPU_PLATFORMS
+
+
+def mark_gpu_items(items) -> int:
+    """Adds ``pytest.mark.gpu`` to every item parametrised over a GPU ``device`` (through the
+    ``device`` fixture or a ``device`` argument); returns how many it marked."""
+    marked = 0
+    for item in items:
+        callspec = getattr(item, "callspec", None)
+        if callspec is not None and is_gpu_device(callspec.params.get("device")):
+            item.add_marker(pytest.mark.gpu)
+            marked += 1
+    return marked
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Marks the GPU cases before ``-m`` deselects (``tryfirst``: ahead of pytest's own
+    marker selection, which runs in this hook too)."""
+    mark_gpu_items(items)
 
 
 @pytest.fixture

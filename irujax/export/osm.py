@@ -27,6 +27,48 @@ projector to get those metres back (``read_lanelet2_osm`` does, and rotates back
 frame). ``ele`` is the up component relative to the origin (2-D points are taken at map-frame
 z = 0, so a tilted ``T_world_lidar`` gives them a small ``ele``); ``read_lanelet2_osm`` returns
 3-D points.
+
+Lanes (``approach_lanes``; the thresholds are the module constants below). The map has no lane
+objects, only markings, so lanes are read off the markings' geometry:
+
+- Inbound (approach) lane: two dividers, each with an end within ``APPROACH_REACH_M`` (3 m) of
+  a stop line's line and along it (at most ``SPAN_MARGIN_M`` beyond its ends), arriving across
+  it, neighbours along the stop line, ``LANE_WIDTH_M`` (2.2-5.5 m) apart and within about
+  25 degrees of parallel (``PARALLEL_COS``). Of a divider's two ends the one nearer the stop
+  line counts (a map cropped at the stop line leaves short pieces with both ends near it).
+  The lanelet drives towards the stop line; its bounds are the dividers themselves.
+- Outbound lane: left of an approach (traffic keeps right), two neighbouring dividers that run
+  away from the junction and whose junction-side ends lie within ``OUTBOUND_WINDOW_M`` (20 m
+  back to 12 m ahead) of the stop line: an outbound dashed line starts at its first dash,
+  which may lie far back. Their spacing must be within ``SAME_ROAD_WIDTH`` (25 %) of the
+  approach lanes' mean width; lines closer than ``DOUBLE_LINE_M`` are one marking (a double
+  centre line: the far line bounds the outbound side); a gap between two yellow lines (a
+  divider's ``color`` attribute, when the map has one) is a painted median, not a lane.
+- Junction (``lane_connections``): each approach's movements into the other approaches'
+  outbound lanes, straight under ``THROUGH_DEG`` (45 degrees of heading change), left or
+  right up to ``UTURN_DEG`` (150 degrees; U-turns are not connected); an approach's lanes
+  share its movements from the left (the leftmost lane takes the leftmost movements), right
+  turns into the rightmost outbound lane. A connector lanelet (``type=virtual`` bounds,
+  ``turn_direction``) starts on the approach lanelet's two bound end points and ends on the
+  outbound lanelet's two start points, Lanelet2's successor rule. Its bounds cannot cross: at
+  each end the lane's two bounds are run straight on along their own lines to one line across
+  the lane (through the end lying furthest on, or the start lying furthest back: a centre line
+  often ends past the stop line, an outbound dashed line starts a dash period back), and
+  between those two cross-sections both bounds are one centre curve (a cubic Hermite curve,
+  tangents sized to make a symmetric turn a circular arc) offset by half the lane width to
+  either side.
+
+Rule: one ``all_way_stop`` regulatory element (Lanelet2's regulatory element tagging spec)
+lists every approach lanelet as a ``yield`` lanelet with its stop line as ``ref_line``. A
+``traffic_light`` element must refer to a mapped light and ``right_of_way`` must say which
+lanelets have priority; the map knows neither, and an all-way stop is the element whose roles
+the map fills exactly (stop at the line, then go), so nothing is claimed that was not mapped.
+
+Checks: the ``lanelet2`` wheel on PyPI has no ``lanelet2.validation`` module. The tests check
+instead what its checks that concern these lanelets would: ``lanelet2.io.loadRobust`` reports
+no errors, ``RoutingGraph.checkValidity()`` none, both bounds run the same way with the right
+one on the right, neither bound crosses itself or the other (shapely), successors share their
+bound points, every approach and outbound lanelet is one of a simulated intersection's lanes.
 """
 
 import dataclasses
