@@ -183,7 +183,7 @@ def painted_cells(pts, inten, valid, grid):
     import jax
     import jax.numpy as jnp
 
-    from irujax import bev
+    from irujax.stages import bev
 
     cls = jnp.full(valid.shape, -1, jnp.int32)
     state = jax.jit(functools.partial(bev.update, grid=grid))(
@@ -204,7 +204,7 @@ def painted_cells(pts, inten, valid, grid):
 def run_kernels(args) -> list[Row]:
     import jax
 
-    from irujax import bev, cluster, ground, outliers, project
+    from irujax.stages import bev, cluster, ground, outliers, project
     from irujax.types import GridSpec
 
     ref = None if args.no_reference else load_reference()

@@ -216,7 +216,7 @@ def density_per_band(results) -> dict:
     (the frames whose point cloud went into the grid, summed over the sequences)."""
     from irujax.metrics import bands
     from irujax.metrics.rasterize import Patch
-    from irujax import bev
+    from irujax.stages import bev
 
     pts = []
     for smap in results:

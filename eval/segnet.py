@@ -15,7 +15,7 @@ a user's labelled photographs: every label PNG (0 background, 1 lane_divider, 2 
 3 ped_crossing, 255 ignored) with an image of the same stem, segmented as ``irujax segment``
 does (``irujax.segment.segment_image``: the network at its input size, class probabilities
 resized back) and compared at the label's resolution. BEV checkpoints are scored on grid label rasters: the ground returns of the first
-``--frames`` LiDAR frames are gridded into the network's input (``irujax.bev.network_input``
+``--frames`` LiDAR frames are gridded into the network's input (``irujax.stages.bev.network_input``
 of the checkpoint's ``bev_input``) on the checkpoint's grid and compared with ``irujax.sim.training.bev_label_raster`` on the cells that hold a return,
 the only cells whose class the mapping pipeline takes from the BEV network
 (``irujax.pipeline.lidar_stage``). The score on all cells of the grid is reported beside it,
@@ -83,7 +83,7 @@ def camera_samples(bench, size: tuple[int, int], *, images: int, every: int,
 
 
 def bev_sample(bench, grid, *, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """``irujax.bev.cell_stats`` of the ground returns of frames ``0..frames-1`` (ground found
+    """``irujax.stages.bev.cell_stats`` of the ground returns of frames ``0..frames-1`` (ground found
     as the pipeline finds it) and the label raster (every cell labelled; see
     ``train.data.observed_labels``)."""
     from irujax.sim.render import Renderer
@@ -101,7 +101,7 @@ def _predictor(model, modality: str, *, bev_input: str = "intensity", grid=None)
     import jax
     from flax import nnx
 
-    from irujax import bev
+    from irujax.stages import bev
     from irujax.models import preprocess_camera
 
     graphdef, state = nnx.split(model)

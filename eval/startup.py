@@ -83,7 +83,7 @@ def _phases_child(data_dir: str, modality: str, sets: list[str]) -> None:
 
     from irujax import io, mapping, pipeline, runtime
     from irujax.config import apply_overrides
-    from irujax.reader import iter_chunks
+    from irujax.io.reader import iter_chunks
 
     lap("import jax, flax, irujax")
     runtime.enable_compilation_cache()

@@ -148,8 +148,9 @@ def collect(records, cfg: pipeline.PipelineConfig, camera: pipeline.SegNet,
             bev_net: pipeline.SegNet | None, *, frames: int) -> SiteData:  # fmt: skip
     """Reads the first ``frames`` paired frames of ``records`` and builds their pseudo-labels
     (BEV classes from ``bev_net`` on the grid accumulated over those frames)."""
-    from irujax import bev, segment
-    from irujax.reader import iter_chunks
+    from irujax import segment
+    from irujax.stages import bev
+    from irujax.io.reader import iter_chunks
 
     paired = [r for r in records if r.pointcloud_path is not None and r.image_path is not None]
     paired = paired[:frames]
@@ -189,7 +190,7 @@ def collect(records, cfg: pipeline.PipelineConfig, camera: pipeline.SegNet,
 
 def agreement_of(camera: pipeline.SegNet, site: SiteData, *, min_confidence: float) -> dict:
     """``irujax.agreement.scores`` of ``camera`` on the site's frames."""
-    from irujax import project
+    from irujax.stages import project
 
     hist = agreement.empty_histogram()
     for k in range(0, len(site.images), 4):

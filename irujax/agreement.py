@@ -4,13 +4,13 @@ Road paint is retro-reflective: a LiDAR ground return from paint is several time
 than the asphalt at the same range, whatever the sensor's intensity scale. So without any
 label the two sensors check each other:
 
-- *LiDAR paint*: a ground point (``irujax.ground``) whose intensity exceeds
+- *LiDAR paint*: a ground point (``irujax.stages.ground``) whose intensity exceeds
   ``PAINT_CONTRAST`` times the median intensity of the ground points of its range ring in the
   same frame (rings ``RING_WIDTH_M`` wide around the sensor, ``r = floor(hypot(x, y) / w)``;
   the median is the lower one, element ``(n - 1) // 2`` of the ring's sorted intensities; a
   ring with fewer than ``MIN_RING_POINTS`` ground points has no paint).
 - every ground point the camera sees confidently has a camera class: the class of the pixel
-  it projects to (``irujax.project``; -1 = outside the image, behind the camera or unsure).
+  it projects to (``irujax.stages.project``; -1 = outside the image, behind the camera or unsure).
 
 Over those points, per frame, ``histogram`` counts ``H[p, c, d]``: LiDAR paint or not
 (``p``), camera class ``c`` (0 background .. 3), distance band ``d`` (``DISTANCE_BANDS_M``

@@ -301,7 +301,7 @@ def sequence_evidence(records, cfg, camera, *, frames: int) -> tuple[Evidence, i
     """The evidence of the first ``frames`` paired frames of ``records`` (ground from
     ``irujax.pipeline.ground_stage``, paint probability from ``camera``); and the frames used."""
     from irujax import pipeline
-    from irujax.reader import iter_chunks
+    from irujax.io.reader import iter_chunks
 
     paired = [r for r in records if r.pointcloud_path is not None and r.image_path is not None]
     got: list = []

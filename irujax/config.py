@@ -1,7 +1,7 @@
 """Typed configuration: frozen dataclasses, dotted overrides, JSON round trips.
 
 Each stage owns a frozen parameter dataclass in its own module (``GroundParams`` in
-``irujax.ground``, ...); ``irujax.pipeline.PipelineConfig`` composes them. This module holds
+``irujax.stages.ground``, ...); ``irujax.pipeline.PipelineConfig`` composes them. This module holds
 the generic machinery every config uses:
 
 - ``apply_overrides(cfg, ["ground.distance_threshold=0.08", "frames=50"])``: dotted

@@ -41,7 +41,7 @@ import shapely
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from irujax import lines
+from irujax.vectorize import lines
 from irujax.types import CLASS_NAMES, MAP_CLASSES, MapClass, MapElement, VectorMap
 
 
@@ -173,7 +173,7 @@ def _merge_lines(members: list[MapElement], params: MergeParams) -> np.ndarray:
 
 
 def _merge_polygons(members: list[MapElement], params: MergeParams) -> np.ndarray:
-    from irujax import shapes
+    from irujax.vectorize import shapes
 
     poly = shapely.union_all([shapely.make_valid(_geometry(e)) for e in members])
     poly = shapes.largest_polygon(poly)

@@ -1,7 +1,7 @@
 """Host-side orchestration of mapping a sequence: networks, reading, outputs, evaluation.
 
 ``irujax.pipeline`` holds the array program; this module feeds it from disk
-(``irujax.reader``), chooses what a sequence with a missing sensor can still do, and writes
+(``irujax.io.reader``), chooses what a sequence with a missing sensor can still do, and writes
 the results (``write_outputs``): vector maps in every export format, pictures, the resolved
 config and a summary. ``irujax map``, ``irujax demo``, ``irujax profile``, ``irujax
 map-many`` and the benchmarks all map through ``map_sequence``.
@@ -21,7 +21,7 @@ from irujax import atomic, pipeline
 from irujax.config import to_dict
 from irujax.errors import ConfigError, IrujaxError
 from irujax.io.pairing import UNPAIRED_IMAGE, UNPAIRED_POINTCLOUD, unpaired_sensor
-from irujax.reader import ReadStats, iter_chunks
+from irujax.io.reader import ReadStats, iter_chunks
 from irujax.timing import StageTimer
 from irujax.types import FrameRecord, Sequence, VectorMap
 
@@ -279,7 +279,7 @@ def _seen(chunks, seen: list[tuple[int, bool]]):
 
 
 NO_PLANE = (0.0, 0.0, 1.0, 0.0)
-"""What ``irujax.ground.fit_ground_plane`` returns when it finds no plane (fewer than 3 valid
+"""What ``irujax.stages.ground.fit_ground_plane`` returns when it finds no plane (fewer than 3 valid
 points, or no hypothesis within ``max_tilt_deg`` of level), with no inliers."""
 
 

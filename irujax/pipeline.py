@@ -33,14 +33,15 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from irujax import agreement, bev, cluster, fusion, ground, outliers, project, ring_contrast
-from irujax import structure
+from irujax import agreement, fusion
+from irujax.stages import bev, cluster, ground, outliers, project, ring_contrast
+from irujax.vectorize import structure
 from irujax import vectorize
-from irujax.cluster import ClusterParams
-from irujax.ground import GroundParams
-from irujax.outliers import OutlierParams
-from irujax.project import ProjectParams
-from irujax.structure import StructureParams
+from irujax.stages.cluster import ClusterParams
+from irujax.stages.ground import GroundParams
+from irujax.stages.outliers import OutlierParams
+from irujax.stages.project import ProjectParams
+from irujax.vectorize.structure import StructureParams
 from irujax.vectorize import VectorizeParams
 from irujax.config import to_dict
 from irujax.errors import ConfigError
@@ -134,7 +135,7 @@ class PipelineConfig:
       min_labelled_capacity: smallest per-class capacity of the labelled-point program.
       grid: the BEV grid (cells, bounds).
       ground, project, camera, lidar, outliers, cluster, vectorize: stage parameters.
-      structure: the road-structure checks of vectorization (``irujax.structure``).
+      structure: the road-structure checks of vectorization (``irujax.vectorize.structure``).
       ipm_ground_z: height of the ground plane in the sensor frame, metres, assumed when a
         sequence has no point clouds and the camera maps alone by inverse perspective mapping
         (DAIR-V2X's virtual-LiDAR ground is about 1.7 m below the origin).
@@ -216,7 +217,7 @@ def split_network(model: Any, meta: dict) -> SegNet:
     """A Flax NNX module -> ``SegNet`` (``nnx.split``), ready to pass into jitted programs.
 
     ``meta["input_size"]`` = (width, height) of a camera net's input; BEV nets take the grid,
-    as the input ``meta["bev_input"]`` names (``irujax.bev.BEV_INPUTS``; networks trained
+    as the input ``meta["bev_input"]`` names (``irujax.stages.bev.BEV_INPUTS``; networks trained
     before that key existed took ``"intensity"``).
     """
     from flax import nnx
@@ -269,7 +270,7 @@ def _pad_to(x: jax.Array, multiple: int) -> jax.Array:
 def segment_bev(
     net: SegNet, image: Float[Array, "nx ny c"], *, min_confidence: float
 ) -> Int[Array, "nx ny"]:
-    """BEV class per cell from the network's input image (``irujax.bev.network_input`` of the
+    """BEV class per cell from the network's input image (``irujax.stages.bev.network_input`` of the
     net's ``input_kind``; padded to a multiple of 32 for the net)."""
     nx, ny = image.shape[:2]
     logits = _apply(net, _pad_to(image[None], 32))[0, :nx, :ny]
@@ -523,7 +524,7 @@ class CellLabels(NamedTuple):
       centroid: (nx, ny, 3) float32 mean position of the ground points of each cell.
       counts: (3,) int32 number of selected cells per map class.
       height: (nx, ny) float32 ground height above the fitted plane, metres, 0 where empty
-        (``irujax.ring_contrast.ground_residual``; kerbs for ``irujax.structure``).
+        (``irujax.stages.ring_contrast.ground_residual``; kerbs for ``irujax.vectorize.structure``).
     """
 
     bev_image: Float[Array, "nx ny 2"]
@@ -695,7 +696,7 @@ def labelled_capacity(counts: np.ndarray, cfg: PipelineConfig) -> int:
 
 
 def observation(labels: CellLabels, grid: GridSpec) -> structure.Observation:
-    """What the LiDAR observed on the grid, on the host (for ``irujax.structure``)."""
+    """What the LiDAR observed on the grid, on the host (for ``irujax.vectorize.structure``)."""
     occupied, height = jax.device_get((labels.bev_image[..., 1] > 0, labels.height))
     return structure.Observation(grid, np.asarray(occupied), np.asarray(height))
 

@@ -42,9 +42,10 @@ from typing import Any
 import jax
 import numpy as np
 
-from irujax import bev, pipeline, runtime
+from irujax import pipeline, runtime
+from irujax.stages import bev
 from irujax.mapping import Networks, SequenceMap, ground_truth, usable_records
-from irujax.reader import ReadStats, iter_chunks
+from irujax.io.reader import ReadStats, iter_chunks
 from irujax.timing import block
 from irujax.types import NUM_CLASSES, FrameRecord, Sequence
 

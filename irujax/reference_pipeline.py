@@ -28,7 +28,7 @@ from irujax.types import NUM_CLASSES, GridSpec
 
 @dataclasses.dataclass
 class ReferenceState:
-    """Running per-cell sums (float64), as ``irujax.bev.BevState``."""
+    """Running per-cell sums (float64), as ``irujax.stages.bev.BevState``."""
 
     sum_intensity: np.ndarray
     count: np.ndarray

@@ -30,7 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, UInt8
 
-from irujax import bev, pipeline
+from irujax import pipeline
+from irujax.stages import bev
 from irujax.types import CLASS_COLORS_RGB, CLASS_NAMES, NUM_CLASSES, GridSpec
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
@@ -117,7 +118,7 @@ def segment_bev_state(net: pipeline.SegNet, state: bev.BevState, *, grid: GridSp
 def accumulate(records, cfg: pipeline.PipelineConfig) -> tuple[bev.BevState, int]:
     """The BEV grid of ``records``' point clouds (ground, gridding; no camera), and how many
     frames were read."""
-    from irujax.reader import ReadStats, iter_chunks
+    from irujax.io.reader import ReadStats, iter_chunks
 
     cfg = dataclasses.replace(cfg, modality="lidar", max_frames=None)
     state = bev.init(cfg.grid, NUM_CLASSES)

@@ -30,7 +30,7 @@ from collections.abc import Callable, Iterable
 import numpy as np
 
 from irujax import pipeline
-from irujax.reader import frame_slots, iter_chunks
+from irujax.io.reader import frame_slots, iter_chunks
 from irujax.timing import block
 from irujax.types import FrameRecord
 

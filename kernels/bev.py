@@ -1,6 +1,6 @@
 """BEV gridding kernels: per-cell sums, counts, centroid sums and class votes.
 
-Used by ``irujax.bev``. Cell of a point (the paper's Eq. 2, float32 arithmetic exactly as in the
+Used by ``irujax.stages.bev``. Cell of a point (the paper's Eq. 2, float32 arithmetic exactly as in the
 jnp backend): ``i = floor((x - x_min) / cell)``, ``j = floor((y - y_min) / cell)``; the point
 counts when ``0 <= i < nx`` and ``0 <= j < ny`` (tested in float before the integer conversion,
 so huge or NaN coordinates never overflow an int) and its ``valid`` flag is set.

@@ -1,6 +1,6 @@
 """Neighbour queries on a Warp ``HashGrid``: exact k-NN mean distances and eps-connected components.
 
-Used by ``irujax.outliers`` (statistical outlier removal) and ``irujax.cluster`` (Euclidean
+Used by ``irujax.stages.outliers`` (statistical outlier removal) and ``irujax.stages.cluster`` (Euclidean
 clustering). Both are multi-kernel programs that build an acceleration structure, so they are
 exposed to JAX through ``wp.jax_callable`` with graph capture off
 (``JaxCallableGraphMode.NONE``: the grid build allocates and the growth loops read a counter back

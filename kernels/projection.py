@@ -1,6 +1,6 @@
 """Camera projection kernels: LiDAR points -> pixels through a 3x4 ``P``, and class-map lookup.
 
-Used by ``irujax.project``. ``[u', v', w]^T = P [x, y, z, 1]^T``; a point is visible when it is
+Used by ``irujax.stages.project``. ``[u', v', w]^T = P [x, y, z, 1]^T``; a point is visible when it is
 valid, ``w > near`` (in front of the camera: for ``P = K [R|t]`` with K's last row
 ``[0, 0, 1]``, ``w`` is the camera-frame depth), and ``u = u'/w``, ``v = v'/w`` fall in
 ``0 <= u < width``, ``0 <= v < height``. Pixel ``(col, row) = (floor(u), floor(v))``: pixel

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from flax import nnx
 
-from irujax import adapt, ground, models, pipeline
+from irujax import adapt, models, pipeline
+from irujax.stages import ground
 from irujax.cli import main
 from irujax.pipeline import PipelineConfig
 from tests import pipeline_scene as scene

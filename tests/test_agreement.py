@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from irujax import agreement, calibcheck, ground, pipeline, project
+from irujax import agreement, calibcheck, pipeline
+from irujax.stages import ground, project
 from irujax.pipeline import PipelineConfig
 from irujax.types import Calibration
 from tests import pipeline_scene as scene

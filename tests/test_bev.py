@@ -1,4 +1,4 @@
-"""irujax.bev against the float64 np.add.at reference, both backends, jitted and eager."""
+"""irujax.stages.bev against the float64 np.add.at reference, both backends, jitted and eager."""
 
 import functools
 
@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from irujax import bev
+from irujax.stages import bev
 from irujax.types import GridSpec
 from tests.reference import dense as ref
 

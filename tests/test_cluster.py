@@ -1,4 +1,4 @@
-"""irujax.cluster against scipy connected components of the cKDTree <= eps graph (and DBSCAN)."""
+"""irujax.stages.cluster against scipy connected components of the cKDTree <= eps graph (and DBSCAN)."""
 
 import functools
 
@@ -8,7 +8,7 @@ import pytest
 from sklearn.cluster import DBSCAN
 from sklearn.metrics import adjusted_rand_score
 
-from irujax import cluster
+from irujax.stages import cluster
 from tests.reference import dense as ref
 
 MODES = {"eager": lambda f: f, "jit": jax.jit}

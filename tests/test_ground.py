@@ -1,4 +1,4 @@
-"""irujax.ground: RANSAC scoring and the fit vs float64 references given the same samples."""
+"""irujax.stages.ground: RANSAC scoring and the fit vs float64 references given the same samples."""
 
 import functools
 
@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from irujax import ground
+from irujax.stages import ground
 from tests.reference import dense as ref
 
 # float32 vs float64: a point-to-plane distance at |p| ~ 60 m carries ~1e-5 m rounding, so points

@@ -14,9 +14,10 @@ import jax
 import numpy as np
 import pytest
 
-from irujax import bev, pipeline
-from irujax.project import ProjectParams
-from irujax.reader import assemble_chunk
+from irujax import pipeline
+from irujax.stages import bev
+from irujax.stages.project import ProjectParams
+from irujax.io.reader import assemble_chunk
 from irujax.types import NUM_CLASSES, Frame, FrameRecord, GridSpec
 from tests import pipeline_scene as scene
 

@@ -1,4 +1,4 @@
-"""irujax.lines: orthogonal least squares, polylines, joining dashes (vs float64 references)."""
+"""irujax.vectorize.lines: orthogonal least squares, polylines, joining dashes (vs float64 references)."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import shapely
 
-from irujax import lines
+from irujax.vectorize import lines
 from tests.reference import vector as ref
 
 # Tolerances: fit_line and the reference are both float64 on the same points; they differ

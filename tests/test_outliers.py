@@ -1,4 +1,4 @@
-"""irujax.outliers against a cKDTree float64 implementation of Open3D's SOR rules."""
+"""irujax.stages.outliers against a cKDTree float64 implementation of Open3D's SOR rules."""
 
 import functools
 
@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from irujax import outliers
+from irujax.stages import outliers
 from tests.reference import dense as ref
 
 # float32 k-NN: squared distances of points ~50 m apart carry ~1e-6 relative rounding, their

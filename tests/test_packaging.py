@@ -43,7 +43,7 @@ def test_irujax_imports_without_warp(tmp_path):
         builtins.__import__ = no_warp
         import numpy as np
         import irujax.pipeline, irujax.sim.training, train.trainer, eval.segnet
-        from irujax import bev
+        from irujax.stages import bev
         from irujax.types import GridSpec
         g = GridSpec(nx=4, ny=4, cell=1.0, x_min=0.0, y_min=0.0)
         s, n = bev.scatter_sum(np.array([[0.5, 0.5, 0.0]]), np.array([1.0]), np.array([True]),

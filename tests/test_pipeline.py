@@ -13,7 +13,7 @@ import pytest
 from shapely.geometry import LineString
 
 from irujax import pipeline
-from irujax.reader import assemble_chunk, frame_slots
+from irujax.io.reader import assemble_chunk, frame_slots
 from irujax.types import Frame, FrameRecord, MapClass
 from tests import pipeline_scene as scene
 

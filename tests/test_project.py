@@ -1,4 +1,4 @@
-"""irujax.project against the float64 reference, both backends, jitted and eager, vmapped."""
+"""irujax.stages.project against the float64 reference, both backends, jitted and eager, vmapped."""
 
 import functools
 
@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from irujax import project
+from irujax.stages import project
 from irujax.types import Calibration
 from tests.reference import dense as ref
 

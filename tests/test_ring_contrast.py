@@ -1,4 +1,4 @@
-"""irujax.ring_contrast against the float64 loop reference, jitted and eager, and its
+"""irujax.stages.ring_contrast against the float64 loop reference, jitted and eager, and its
 invariances (intensity scale, ground tilt)."""
 
 import functools
@@ -7,8 +7,8 @@ import jax
 import numpy as np
 import pytest
 
-from irujax import bev
-from irujax import ring_contrast as rc
+from irujax.stages import bev
+from irujax.stages import ring_contrast as rc
 from irujax.types import GridSpec
 from tests.reference import dense as ref
 

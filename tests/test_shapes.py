@@ -1,11 +1,11 @@
-"""irujax.shapes: alpha shapes vs the alphashape package, bar grouping, crossing outlines."""
+"""irujax.vectorize.shapes: alpha shapes vs the alphashape package, bar grouping, crossing outlines."""
 
 import numpy as np
 import pytest
 import shapely
 from scipy.spatial import Delaunay
 
-from irujax import shapes
+from irujax.vectorize import shapes
 from tests.reference import vector as ref
 
 

@@ -1,4 +1,4 @@
-"""irujax.structure: zebra periodicity, crossing merging, road directions, kerbs, extension to
+"""irujax.vectorize.structure: zebra periodicity, crossing merging, road directions, kerbs, extension to
 the stop line; and their effect through irujax.vectorize."""
 
 import math
@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import shapely
 
-from irujax import lines, structure, vectorize
+from irujax import vectorize
+from irujax.vectorize import lines, structure
 from irujax.types import GridSpec, MapClass
 
 P = structure.StructureParams()

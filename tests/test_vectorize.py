@@ -8,7 +8,7 @@ import shapely
 import shapely.ops
 
 from irujax import vectorize as vz
-from irujax.lines import polyline_length as lines_length
+from irujax.vectorize.lines import polyline_length as lines_length
 from irujax.types import MapClass
 from tests.reference import vector as ref
 

@@ -21,7 +21,7 @@ import pytest
 
 from irujax import io, pipeline, runtime, warmup
 from irujax.errors import ConfigError
-from irujax.reader import frame_slots
+from irujax.io.reader import frame_slots
 from tests.test_map_command import _tiny_checkpoints, write_dataset
 
 KEY = f"jax-{jax.__version__}-jaxlib-{jaxlib.__version__}-cpu"

@@ -16,7 +16,7 @@ Camera (image in [0, 1], per sample):
 - JPEG-like artefacts (p = 0.5): 8x8 block DCT of YCbCr, quantised with the JPEG Annex K
   tables scaled to quality U(20, 95) (libjpeg's scaling), inverse DCT.
 
-BEV (``irujax.bev.cell_stats``: mean intensity, count, mean height; ``[i, j] = [x, y]``
+BEV (``irujax.stages.bev.cell_stats``: mean intensity, count, mean height; ``[i, j] = [x, y]``
 cells), before the network input is computed from it:
 - mirror y (p = 0.5; the sensor stays at y = 0, so the view stays physical); yaw +-3 deg about
   the sensor origin and a shift of +-1 m (nearest-cell resampling; cells from outside the grid
@@ -186,7 +186,7 @@ def augment_camera(key: Key[Array, ""], image: UInt8[Array, "h w 3"], label: Int
 
 def augment_bev(key: Key[Array, ""], stats: Float[Array, "nx ny 3"], label: Int[Array, "nx ny"],
                 *, grid: GridSpec) -> tuple[Float[Array, "nx ny 3"], Int[Array, "nx ny"]]:
-    """One augmented BEV sample of ``irujax.bev.cell_stats`` (see the module docstring)."""
+    """One augmented BEV sample of ``irujax.stages.bev.cell_stats`` (see the module docstring)."""
     ks = jax.random.split(key, 17)
     u = lambda i, lo, hi: jax.random.uniform(ks[i], (), jnp.float32, lo, hi)  # noqa: E731
     nx, ny, _ = stats.shape

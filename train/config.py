@@ -10,7 +10,7 @@ import dataclasses
 import inspect
 import typing
 
-from irujax.bev import BEV_INPUTS, input_channels
+from irujax.stages.bev import BEV_INPUTS, input_channels
 from irujax.models import ARCHITECTURES
 from irujax.types import GridSpec
 
@@ -121,7 +121,7 @@ class SegNetConfig:
 
     model: str = "pidnet"  # unet | pidnet | vit_adapter
     modality: str = "camera"  # camera (RGB, 3 channels) | bev (BEV grid, see bev_input)
-    # BEV network input (irujax.bev.BEV_INPUTS): "ring_contrast" (contrast against each range
+    # BEV network input (irujax.stages.bev.BEV_INPUTS): "ring_contrast" (contrast against each range
     # ring's asphalt, rank, occupancy, height; 4 channels) or "intensity" (mean intensity and
     # occupancy, 2 channels: the input of networks trained before ring_contrast)
     bev_input: str = "ring_contrast"

@@ -3,7 +3,7 @@
 Sources (``DataConfig.source``):
 - ``"sim"``: ``irujax.sim.training.camera_samples(shard, count, size)`` (camera frames and
   their label images at ``size`` = (width, height)) and ``bev_samples(shard, count, grid,
-  frames)`` (``irujax.bev.cell_stats`` of ``frames`` accumulated LiDAR frames and the label
+  frames)`` (``irujax.stages.bev.cell_stats`` of ``frames`` accumulated LiDAR frames and the label
   raster on ``grid``), one call per shard; the simulator draws every scene from
   ``irujax.sim.suite.training_seed``. Scene seeds of the 7 benchmark intersections are refused
   (checked for every scene a shard uses, not assumed).
@@ -14,7 +14,7 @@ Every shard is cached as ``<cache>/<modality>-<source>-<digest>.npz``; the diges
 shard, count, size / grid / frames and a fingerprint of the generator's source code (all of
 ``irujax/sim/*.py``), so a changed simulator never serves stale samples. Arrays: camera
 inputs (N, H, W, 3) uint8; BEV inputs (N, nx, ny, 3) float16, the per-cell statistics of
-``irujax.bev.cell_stats`` (mean intensity, point count clipped to 2048, mean height; the
+``irujax.stages.bev.cell_stats`` (mean intensity, point count clipped to 2048, mean height; the
 trainer computes the network's input from them after augmentation); labels (N, H, W) uint8 class ids
 (255 = ignored). With ``data.bev_ignore_empty`` the BEV labels of cells without a LiDAR return
 are set to 255 as the split loads (``observed_labels``; the cache keeps every label).
@@ -111,7 +111,7 @@ def synthetic_camera_samples(seed: int, count: int, size: tuple[int, int]
 def synthetic_bev_samples(seed: int, count: int, grid: GridSpec, frames: int
                           ) -> tuple[np.ndarray, np.ndarray]:
     """``count`` (cell stats float32 (nx, ny, 3), label uint8 (nx, ny)) pairs in the layout of
-    ``irujax.bev.cell_stats`` (mean intensity, point count, mean height): paint bright,
+    ``irujax.stages.bev.cell_stats`` (mean intensity, point count, mean height): paint bright,
     asphalt dark, occupancy falling with x like a roadside LiDAR's (more ``frames``,
     denser), a flat ground 1.7 m below the sensor."""
     rng = np.random.default_rng([seed, 11])
@@ -220,7 +220,7 @@ def _check(inputs: np.ndarray, labels: np.ndarray, cfg, shard: int) -> tuple[np.
     d = cfg.data
     hw = ((d.image_height, d.image_width) if cfg.modality == "camera"
           else (d.grid.nx, d.grid.ny))
-    c = 3  # RGB, or irujax.bev.cell_stats (mean intensity, count, mean height)
+    c = 3  # RGB, or irujax.stages.bev.cell_stats (mean intensity, count, mean height)
     if inputs.shape[1:] != (*hw, c) or labels.shape[1:] != hw or len(inputs) != len(labels):
         raise RuntimeError(f"shard {shard}: generator returned inputs {inputs.shape} and labels "
                            f"{labels.shape}; expected (n, {hw[0]}, {hw[1]}, {c}) and "

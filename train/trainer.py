@@ -37,7 +37,8 @@ from flax import nnx
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from irujax import bev, models
+from irujax import models
+from irujax.stages import bev
 from irujax import config as cfglib
 from irujax.atomic import write_json, write_text
 from irujax.errors import ConfigError, MissingDataError, OutputExistsError
@@ -140,7 +141,7 @@ def prepare_batch(cfg: SegNetConfig, inputs, labels, key, *, train: bool):
         else:
             x01 = inputs.astype(jnp.float32) * (1.0 / 255.0)
         return normalize_camera(x01), labels
-    stats = inputs.astype(jnp.float32)  # irujax.bev.cell_stats per sample
+    stats = inputs.astype(jnp.float32)  # irujax.stages.bev.cell_stats per sample
     if train and cfg.data.augment:
         keys = jax.random.split(key, inputs.shape[0])
         stats, labels = jax.vmap(functools.partial(augment.augment_bev, grid=cfg.data.grid))(
@@ -547,7 +548,7 @@ def export_meta(cfg: SegNetConfig, *, step: int, wall_time_s: float, val: dict, 
         "grid": dataclasses.asdict(cfg.data.grid) if cfg.modality == "bev" else None,
         "stored_dtype": cfg.export_dtype,
         "preprocess": ("irujax.models.preprocess_camera" if cfg.modality == "camera"
-                       else "irujax.bev.network_input"),
+                       else "irujax.stages.bev.network_input"),
         "bev_input": cfg.bev_input if cfg.modality == "bev" else None,
         "training": {
             "command": command,
@@ -593,8 +594,8 @@ def model_card(meta: dict[str, Any]) -> str:
     else:
         g = meta["grid"]
         kind = meta.get("bev_input") or "intensity"
-        what = ("`irujax.bev.bev_image`" if kind == "intensity" else
-                f"`irujax.bev.network_input` ({kind!r}: `irujax.ring_contrast`)")
+        what = ("`irujax.stages.bev.bev_image`" if kind == "intensity" else
+                f"`irujax.stages.bev.network_input` ({kind!r}: `irujax.stages.ring_contrast`)")
         inp = (f"{what} on a {g['nx']} x {g['ny']} grid of {g['cell']} m cells "
                f"(x from {g['x_min']} m, y from {g['y_min']} m)")
     if d["source"] == "sim":

@@ -7,7 +7,7 @@ One interface for all three::
     outs = model.heads(x_BHWC, train=True)        # SegOutputs(logits, aux_logits, boundary_logits)
 
 Inputs: the camera net takes ``preprocess_camera(rgb_uint8)`` (``[0, 1]`` then fixed
-per-channel normalisation); the BEV net takes ``irujax.bev.bev_image`` (mean intensity in
+per-channel normalisation); the BEV net takes ``irujax.stages.bev.bev_image`` (mean intensity in
 [0, 1], occupancy) unchanged. Classes are ``irujax.types.MapClass`` (4, background included).
 
 Checkpoints: ``load(path) -> (model, meta)`` restores a model written by ``python -m

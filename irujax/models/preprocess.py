@@ -6,7 +6,7 @@ constants (fixed; no pretrained weights are used, they are just a well-known nor
 Training applies its photometric augmentations in [0, 1] between the two steps, so it calls
 ``normalize_camera`` directly on the augmented image; the constants live only here.
 
-The BEV network's input needs no transform: ``irujax.bev.bev_image`` is already in [0, 1].
+The BEV network's input needs no transform: ``irujax.stages.bev.bev_image`` is already in [0, 1].
 """
 
 import jax

@@ -18,7 +18,7 @@ Training scenes are drawn from the randomized distribution (``training_scene``:
 - ``bev_samples``: ``frames`` consecutive LiDAR frames of a randomized scene (its LiDAR's
   beam table, fields of view, intensity curve and scale, drop-outs and noise drawn per
   scene, ``irujax.sim.lidar.draw_wide_lidar``); the ground returns (found by the pipeline's
-  own RANSAC) are gridded into ``irujax.bev.cell_stats`` (mean intensity, point count, mean
+  own RANSAC) are gridded into ``irujax.stages.bev.cell_stats`` (mean intensity, point count, mean
   height per cell), from which the trainer computes the network's input; the label raster
   is the ground-truth paint of the three map classes, per cell
   the class covering at least half of the cell's area (the surface's box filter over the cell).
@@ -157,8 +157,8 @@ def _evaluate(xy, jac, tables):
 
 
 def lidar_cell_stats(renderer, frames: "range | list[int]", grid: GridSpec) -> np.ndarray:
-    """``irujax.bev.cell_stats`` of the ground returns of ``frames`` of a scene, the ground
-    found as the mapping pipeline finds it (``irujax.ground`` RANSAC with its default
+    """``irujax.stages.bev.cell_stats`` of the ground returns of ``frames`` of a scene, the ground
+    found as the mapping pipeline finds it (``irujax.stages.ground`` RANSAC with its default
     parameters, per frame), so a network is trained on the input it will map with.
 
     Returns:
@@ -167,7 +167,7 @@ def lidar_cell_stats(renderer, frames: "range | list[int]", grid: GridSpec) -> n
     import jax
     import jax.numpy as jnp
 
-    from irujax import bev, ground
+    from irujax.stages import bev, ground
 
     global _GROUND
     if "_GROUND" not in globals():
@@ -209,7 +209,7 @@ def bev_samples(
       ``(stats (count, nx, ny, 3) float32, labels (count, nx, ny) uint8)``: per cell the
       mean intensity, point count and mean height of the ground returns
       (``lidar_cell_stats``; every BEV network input is computed from these by
-      ``irujax.bev.network_input``) and the label raster.
+      ``irujax.stages.bev.network_input``) and the label raster.
     """
     from irujax.sim.render import Renderer
 

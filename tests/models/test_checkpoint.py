@@ -102,7 +102,7 @@ def test_shipped_defaults_load_if_present():
             continue
         model, meta = models.load_default(branch)
         assert meta["modality"] == branch
-        from irujax import bev
+        from irujax.stages import bev
 
         kind = meta.get("bev_input") or "intensity"
         assert meta["in_channels"] == (3 if branch == "camera" else bev.input_channels(kind))

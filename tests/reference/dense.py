@@ -302,7 +302,7 @@ def pair_distance_margin(points, valid, eps):
 def ring_contrast_features(mean_intensity, occupied, mean_z, x_centres, y_centres, *,
                            ring_width, bins, floor, min_cells, spread, contrast_range,
                            contrast_scale, height_scale, trims):
-    """float64 loops over rings: ``irujax.ring_contrast``'s definition, stated plainly."""
+    """float64 loops over rings: ``irujax.stages.ring_contrast``'s definition, stated plainly."""
     mean = np.asarray(mean_intensity, np.float64)
     occ = np.asarray(occupied, bool)
     z = np.asarray(mean_z, np.float64)

@@ -158,7 +158,7 @@ def test_osm_ids_do_not_depend_on_earlier_exports_of_the_process(tmp_path):
 
 @pytest.mark.parametrize("cores,want", [(None, 4), (1, 4), (2, 4), (12, 12), (64, 16)])
 def test_default_reader_threads_follow_the_host(monkeypatch, cores, want):
-    from irujax import reader
+    from irujax.io import reader
 
     monkeypatch.setattr(reader.os, "cpu_count", lambda: cores)
     assert reader.default_workers() == want

@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from irujax.metrics.rasterize import MAX_CANVAS_PIXELS, Patch, canvas_shape
-from irujax import export, reader
+from irujax import export
+from irujax.io import reader
 from irujax.errors import CalibrationError, DataFormatError, IrujaxError
 from irujax.io import index_dataset, pcd, read_calibration, read_pcd
 from irujax.io.calib import distortion_shift_px

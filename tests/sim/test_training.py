@@ -58,7 +58,7 @@ def test_bev_samples_match_np_add_at_reference():
     assert stats.shape == (1, 120, 120, 3) and stats.dtype == np.float32
     assert lab.shape == (1, 120, 120) and set(np.unique(lab)) <= {0, 1, 2, 3}
     # reference: the same scene's returns on the pipeline's RANSAC ground, gridded with np.add.at
-    from irujax import ground
+    from irujax.stages import ground
     from irujax.sim.render import Renderer
 
     scene = training.training_scene(training._scene_seed(0, 0), 2)

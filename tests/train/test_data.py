@@ -46,7 +46,7 @@ def test_synthetic_samples_are_deterministic_and_labelled():
     assert set(np.unique(a[1])) <= {0, 1, 2, 3} and len(np.unique(a[1])) >= 3
     g = GridSpec(nx=20, ny=30, cell=1.0)
     bev, lab = data.synthetic_bev_samples(0, 2, g, 5)
-    assert bev.shape == (2, 20, 30, 3) and lab.shape == (2, 20, 30)  # irujax.bev.cell_stats
+    assert bev.shape == (2, 20, 30, 3) and lab.shape == (2, 20, 30)  # irujax.stages.bev.cell_stats
     assert np.all(bev[bev[..., 1] == 0] == 0)  # no intensity and no height without points
 
 
@@ -249,7 +249,7 @@ def test_bev_augmentation_keeps_points_and_labels_together():
     f = jax.jit(lambda k, b, y: augment.augment_bev(k, b, y, grid=g))
     x, y = (np.asarray(t) for t in f(jax.random.key(0), jnp.asarray(bev[0]),
                                       jnp.asarray(lab[0].astype(np.int32))))
-    # channels: mean intensity, count, mean height (irujax.bev.cell_stats)
+    # channels: mean intensity, count, mean height (irujax.stages.bev.cell_stats)
     empty = x[..., 1] == 0
     assert np.all(x[empty] == 0)  # empty cells have no intensity and no height
     # resampling moves cells and dropout empties some: no new counts appear

@@ -1,7 +1,7 @@
 """python -m train.segnet --config train/configs/bev_default.py --workdir runs/bev
 
 The BEV (LiDAR intensity image) network shipped as ``irujax/checkpoints/bev``: U-Net (base 8,
-depth 4, 0.49M parameters) on ``irujax.bev.bev_image`` (``bev_input="intensity"``: mean
+depth 4, 0.49M parameters) on ``irujax.stages.bev.bev_image`` (``bev_input="intensity"``: mean
 intensity and occupancy) of the default 600 x 600 grid (0.1 m cells), from 10 or 30
 accumulated LiDAR frames (alternating by shard), 72 shards x 8 = 576 maps of distinct
 training scenes (2 windows per scene). The samples are now drawn from the randomized

@@ -1,7 +1,7 @@
 """python -m train.segnet --config train/configs/bev_ring_contrast.py --workdir runs/bev_rc
 
 The BEV network of issue 18: the U-Net of ``bev_default.py`` on the scale-invariant
-``"ring_contrast"`` input (``irujax.ring_contrast``: log contrast against each 2 m range
+``"ring_contrast"`` input (``irujax.stages.ring_contrast``: log contrast against each 2 m range
 ring's asphalt level, rank in the ring, occupancy, height above the ground plane; 4
 channels), trained on the randomized simulator's scenes with a drawn sensor response per
 sample (``train.augment.augment_bev``: gain, gamma, range fall-off, saturation, noise,

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from irujax.outliers import compact
+from irujax.stages.outliers import compact
 
 
 def _knb():

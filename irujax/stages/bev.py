@@ -202,13 +202,13 @@ def bev_image(
 BEV_INPUTS = ("intensity", "ring_contrast")
 """What a BEV network sees (its checkpoint's ``meta["bev_input"]``): ``"intensity"`` is
 ``bev_image`` (mean intensity, occupancy; networks trained before the sensor-invariant input),
-``"ring_contrast"`` is ``irujax.ring_contrast.ring_contrast_features`` (contrast against each
+``"ring_contrast"`` is ``irujax.stages.ring_contrast.ring_contrast_features`` (contrast against each
 range ring's asphalt, rank, occupancy, height above the ground)."""
 
 
 def input_channels(kind: str) -> int:
     """Channels of the BEV network input ``kind`` (one of ``BEV_INPUTS``)."""
-    from irujax import ring_contrast
+    from irujax.stages import ring_contrast
 
     if kind not in BEV_INPUTS:
         raise ValueError(f"BEV input must be one of {BEV_INPUTS}, got {kind!r}")
@@ -235,7 +235,7 @@ def network_input(
     stats: Float[_In, "nx ny 3"], *, kind: str, grid: GridSpec
 ) -> Float[Array, "nx ny c"]:
     """The BEV network input ``kind`` (``BEV_INPUTS``) from ``cell_stats`` output."""
-    from irujax import ring_contrast
+    from irujax.stages import ring_contrast
 
     input_channels(kind)  # validates kind
     st = jnp.asarray(stats, jnp.float32)

@@ -75,8 +75,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from irujax import lines, shapes
-from irujax import structure as structure_lib
+from irujax.vectorize import lines, shapes
+from irujax.vectorize import structure as structure_lib
 from irujax.types import CLASS_NAMES, SOURCES, MapClass, MapElement, VectorMap
 
 ArrayIn = ArrayLike | Sequence[Any] | float | int
@@ -684,7 +684,7 @@ def _crossing_elements(
 def _structure_pass(raw: list[dict], structure: "structure_lib.StructureParams",
                     obs: "structure_lib.Observation | None",
                     dropped_all: dict[str, dict[str, int]]) -> list[dict]:
-    """The divider checks of ``irujax.structure`` on the built elements (road directions,
+    """The divider checks of ``irujax.vectorize.structure`` on the built elements (road directions,
     kerbs, extension to the stop line)."""
     directions = structure_lib.road_directions(raw, structure)
     stop_lines = [np.asarray(r["points"]) for r in raw if r["cls"] == MapClass.STOP_LINE]
@@ -745,7 +745,7 @@ def vectorize(
       source: the elements' ``source`` (one of ``irujax.types.SOURCES``).
       frames_used: frames that went into the points; copied to every element.
       frame: the frame the coordinates are in (``VectorMap.frame``).
-      structure: the road-structure checks (``irujax.structure``); None skips them.
+      structure: the road-structure checks (``irujax.vectorize.structure``); None skips them.
       observation: what the sensors observed on the grid (zebra fractions, kerb steps);
         without it the zebra test uses the labelled points alone and kerbs are not tested.
 

@@ -32,7 +32,7 @@ the map's ``meta["dropped"]``:
   fragments of text run across the roads. Nothing is rejected when the map establishes no
   direction.
 - **Kerbs** (dividers): a kerb is a step in the ground, a marking is not. The ground's height
-  (``irujax.ring_contrast.ground_residual``) is sampled ``kerb_probe_offset`` to either side
+  (``irujax.stages.ring_contrast.ground_residual``) is sampled ``kerb_probe_offset`` to either side
   along the divider; where both sides were observed and the median step exceeds ``kerb_step``
   the divider is rejected (``kerb``).
 - **Dividers meet their stop line**: a lane divider ends at the stop line of its approach. A
@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 import shapely
 
-from irujax import lines
+from irujax.vectorize import lines
 from irujax.types import GridSpec, MapClass
 
 

@@ -4,7 +4,7 @@ A LiDAR's intensity scale is the sensor's own: 8-bit counts, calibrated reflecti
 saturated paint, a falloff with range that differs from one model to the next. What all of
 them share is that retro-reflective paint returns several times brighter than the asphalt
 around it *at the same range*. So the BEV network does not see the raw mean intensity of a cell
-(``irujax.bev.bev_image``) but its contrast against the asphalt level of its range ring, its
+(``irujax.stages.bev.bev_image``) but its contrast against the asphalt level of its range ring, its
 rank within that ring, whether the cell holds a return, and its height above the ground.
 
 Definitions, for the occupied cells (``count > 0``) of a ``GridSpec``; every channel is 0 in
@@ -57,7 +57,7 @@ from irujax.types import GridSpec
 
 INPUT_KIND = "ring_contrast"
 """The name a BEV checkpoint's ``meta["bev_input"]`` gives this input (``"intensity"`` is
-``irujax.bev.bev_image``, the input of networks trained before it)."""
+``irujax.stages.bev.bev_image``, the input of networks trained before it)."""
 
 CHANNELS = 4
 RING_WIDTH = 2.0  # metres
