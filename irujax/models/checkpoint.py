@@ -13,10 +13,24 @@ height) the camera net expects, or the BEV grid's (ny, nx) image size as (width,
 plus the training provenance (``training``: command, seed, steps, device, wall time;
 ``metrics``: validation IoU per class). ``load`` restores the variables onto an
 ``nnx.eval_shape`` model, so nothing is initialised twice, and never touches the network.
+
+Building that abstract model traces the network's construction, which costs seconds for a
+PIDNet (about 2.4 s on the 2-core CPU: every random-stream step of flax's ``Rngs`` inside the
+trace pays for a JAX error message it never shows). When the process has JAX's persistent
+compilation cache on (``irujax.runtime.enable_compilation_cache``: the CLI and benchmarks),
+the abstract model's structure (its ``nnx.split`` graph and the variables' shapes and dtypes,
+no values) is kept beside the compiled programs, in ``network-structures/`` of that cache
+directory, keyed by everything it depends on: architecture, sizes, channels, classes, the
+flax and jax versions and the source of ``irujax/models/``. A later process reads it in
+milliseconds. A cache entry that cannot be read or written is ignored (the model is traced
+as without a cache); the restored variables are checked against it as always.
 """
 
+import hashlib
 import json
 import logging
+import os
+import pickle
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -36,18 +50,75 @@ REQUIRED_META: tuple[str, ...] = (
 )
 
 
+_MODELS_DIR = Path(__file__).parent
+
+
+def structure_cache_key(meta: dict[str, Any]) -> str:
+    """The structure cache's file stem for the network ``meta`` describes (see the module
+    docstring): a digest of what the abstract model depends on."""
+    import flax
+    import jax
+
+    source = hashlib.sha256()
+    for f in sorted(_MODELS_DIR.glob("*.py")):
+        source.update(f.name.encode() + b"\0" + f.read_bytes())
+    desc = {"architecture": meta["architecture"], "sizes": meta["sizes"],
+            "in_channels": int(meta["in_channels"]), "num_classes": int(meta["num_classes"]),
+            "flax": flax.__version__, "jax": jax.__version__, "source": source.hexdigest()}
+    digest = hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:24]
+    return f"{meta['architecture']}-{digest}"
+
+
+def structure_cache_dir() -> Path | None:
+    """``network-structures/`` of the process's persistent compilation cache, or None when
+    that cache is off."""
+    import jax
+
+    root = jax.config.jax_compilation_cache_dir
+    return Path(root) / "network-structures" if root else None
+
+
+def _cached_structure(path: Path) -> nnx.Module | None:
+    try:
+        graphdef, state = pickle.loads(path.read_bytes())
+        return nnx.merge(graphdef, state)
+    except FileNotFoundError:
+        return None
+    except Exception as e:  # a truncated or foreign file: trace instead
+        log.debug("ignoring the network structure cache entry %s (%s)", path, e)
+        return None
+
+
+def _store_structure(path: Path, model: nnx.Module) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(pickle.dumps(nnx.split(model), protocol=pickle.HIGHEST_PROTOCOL))
+        os.replace(tmp, path)  # atomic: a reader sees the whole entry or none
+    except Exception as e:  # a read-only or full cache must not stop the load
+        log.debug("cannot write the network structure cache entry %s (%s)", path, e)
+        tmp.unlink(missing_ok=True)
+
+
 def _abstract_model(meta: dict[str, Any], where: Path) -> nnx.Module:
     from irujax.models import build  # the package imports this module
 
+    cache = structure_cache_dir()
+    entry = cache / f"{structure_cache_key(meta)}.pkl" if cache is not None else None
+    if entry is not None and (model := _cached_structure(entry)) is not None:
+        return model
     # JSON has no tuples: size keywords such as ViTAdapter's pos_grid come back as lists
     sizes = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["sizes"].items()}
     try:
-        return nnx.eval_shape(lambda: build(
+        model = nnx.eval_shape(lambda: build(
             meta["architecture"], in_channels=int(meta["in_channels"]),
             num_classes=int(meta["num_classes"]), rngs=nnx.Rngs(0), **sizes))
     except Exception as e:  # ConfigError from build, TypeError from odd sizes
         raise DataFormatError(f"cannot build the network it describes: {e}", path=where,
                               field="architecture") from None
+    if entry is not None:
+        _store_structure(entry, model)
+    return model
 
 
 def check_meta(meta: Any, where: Path) -> dict[str, Any]:

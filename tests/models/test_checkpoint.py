@@ -130,3 +130,43 @@ def test_tuple_sizes_survive_json(tiny_models, tmp_path):
     assert loaded.pos_grid == (4, 4)
     for a, b in zip(_leaves(tiny_models["vit_adapter"]), _leaves(loaded), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_structure_cache_gives_the_same_network_without_tracing(tiny_models, tmp_path,
+                                                                monkeypatch):
+    """With the compilation cache on, the first load stores the abstract model's structure
+    and later loads read it instead of tracing the construction; the network they give
+    computes exactly what an uncached load gives. A corrupt entry is ignored and replaced;
+    other sizes get another key."""
+    cache = tmp_path / "cc"
+    monkeypatch.setattr(checkpoint, "structure_cache_dir", lambda: cache)
+    models.save(tmp_path / "ck", tiny_models["unet"], META)
+    x = jax.random.normal(jax.random.key(0), (2, 24, 32, 3))
+
+    def run(model):
+        g, s = nnx.split(model)
+        return np.asarray(jax.jit(lambda s, x: nnx.merge(g, s)(x))(s, x))
+
+    first, _ = models.load(tmp_path / "ck")  # traces, stores
+    entries = sorted(cache.glob("*.pkl"))
+    assert len(entries) == 1 and entries[0].name.startswith("unet-")
+    real_eval_shape = checkpoint.nnx.eval_shape
+
+    def no_tracing(*a, **k):
+        raise AssertionError("traced the construction although the structure is cached")
+
+    monkeypatch.setattr(checkpoint.nnx, "eval_shape", no_tracing)
+    cached, _ = models.load(tmp_path / "ck")
+    monkeypatch.setattr(checkpoint.nnx, "eval_shape", real_eval_shape)
+    monkeypatch.setattr(checkpoint, "structure_cache_dir", lambda: None)
+    uncached, _ = models.load(tmp_path / "ck")
+    np.testing.assert_array_equal(run(cached), run(uncached))
+    np.testing.assert_array_equal(run(first), run(uncached))
+    monkeypatch.setattr(checkpoint, "structure_cache_dir", lambda: cache)
+    entries[0].write_bytes(b"not a pickle")
+    again, _ = models.load(tmp_path / "ck")
+    np.testing.assert_array_equal(run(again), run(uncached))
+    assert entries[0].read_bytes() != b"not a pickle"  # rewritten
+    wider = dict(META, sizes={**META["sizes"], "base": META["sizes"]["base"] * 2})
+    assert checkpoint.structure_cache_key(wider) != checkpoint.structure_cache_key(META)
+    assert checkpoint.structure_cache_key(dict(META)) == checkpoint.structure_cache_key(META)
