@@ -365,7 +365,8 @@ def tables(runner, nets, archs, *, table1_frames, table4_frames, pairs_only=None
       default_tag: how Table 2 marks the ``"default"`` pair: ``"shipped"``, or ``"given"``
         when ``--camera-model`` / ``--bev-model`` replaced a shipped network.
     """
-    from irujax.pipeline import CameraParams, PipelineConfig
+    from irujax.pipeline import PipelineConfig
+    from irujax.segment import CameraParams
 
     base = base or PipelineConfig()
     cfg = dataclasses.replace(base, max_frames=table1_frames)

@@ -69,7 +69,7 @@ def network_cost(modality: str) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from irujax import mapping, pipeline
+    from irujax import mapping, pipeline, segment
 
     net = mapping.load_network(mapping.DEFAULT_MODEL, modality)
     if modality == "camera":
@@ -78,7 +78,7 @@ def network_cost(modality: str) -> dict:
     else:
         g = pipeline.PipelineConfig().grid
         x = jnp.zeros((1, g.nx, g.ny, 2), jnp.float32)
-    cost = jax.jit(pipeline._apply).lower(net, x).compile().cost_analysis()
+    cost = jax.jit(segment._apply).lower(net, x).compile().cost_analysis()
     if isinstance(cost, list):  # older jax: one dict per computation
         cost = cost[0]
     weights = sum(v.nbytes for v in jax.tree.leaves(net.state))

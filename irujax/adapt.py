@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from irujax import agreement, pipeline
+from irujax import agreement, pipeline, segment
 from irujax.types import NUM_CLASSES
 
 log = logging.getLogger(__name__)
@@ -134,21 +134,21 @@ class SiteData:
     frames: tuple[str, ...]
 
 
-def _camera_prob(net: pipeline.SegNet, images: jax.Array) -> jax.Array:
+def _camera_prob(net: segment.SegNet, images: jax.Array) -> jax.Array:
     from irujax.models import preprocess_camera
 
     x = preprocess_camera(images, size=net.input_size)
-    return jax.nn.softmax(pipeline._apply(net, x).astype(jnp.float32), axis=-1)
+    return jax.nn.softmax(segment._apply(net, x).astype(jnp.float32), axis=-1)
 
 
 camera_prob_jit = jax.jit(_camera_prob)
 
 
-def collect(records, cfg: pipeline.PipelineConfig, camera: pipeline.SegNet,
-            bev_net: pipeline.SegNet | None, *, frames: int) -> SiteData:  # fmt: skip
+def collect(records, cfg: pipeline.PipelineConfig, camera: segment.SegNet,
+            bev_net: segment.SegNet | None, *, frames: int) -> SiteData:  # fmt: skip
     """Reads the first ``frames`` paired frames of ``records`` and builds their pseudo-labels
     (BEV classes from ``bev_net`` on the grid accumulated over those frames)."""
-    from irujax import segment
+    from irujax.mapping import accumulate
     from irujax.stages import bev
     from irujax.io.reader import iter_chunks
 
@@ -156,7 +156,7 @@ def collect(records, cfg: pipeline.PipelineConfig, camera: pipeline.SegNet,
     paired = paired[:frames]
     cell_class = None
     if bev_net is not None:
-        state, _ = segment.accumulate(paired, cfg)
+        state, _ = accumulate(paired, cfg)
         seg = segment.segment_bev_state(bev_net, state, grid=cfg.grid,
                                         min_confidence=cfg.lidar.min_confidence)  # fmt: skip
         cell_class = seg.mask.astype(np.int32)
@@ -188,13 +188,13 @@ def collect(records, cfg: pipeline.PipelineConfig, camera: pipeline.SegNet,
                     tuple(r.frame_id for r in paired[: len(images)]))
 
 
-def agreement_of(camera: pipeline.SegNet, site: SiteData, *, min_confidence: float) -> dict:
+def agreement_of(camera: segment.SegNet, site: SiteData, *, min_confidence: float) -> dict:
     """``irujax.agreement.scores`` of ``camera`` on the site's frames."""
     from irujax.stages import project
 
     hist = agreement.empty_histogram()
     for k in range(0, len(site.images), 4):
-        cmap = pipeline.segment_camera(camera, jnp.asarray(site.images[k:k + 4]),
+        cmap = segment.segment_camera(camera, jnp.asarray(site.images[k:k + 4]),
                                        min_confidence=min_confidence)  # fmt: skip
         for b, (p, inten, g, P) in enumerate(site.points[k:k + 4]):
             cls, _ = project.camera_classes(p, g, P, cmap[b])

@@ -286,11 +286,11 @@ def search(ev: Evidence, params: CheckParams = CheckParams()) -> CheckResult:
 
 
 def _paint_probability(net, images: jax.Array) -> jax.Array:
-    from irujax import pipeline
+    from irujax import segment
     from irujax.models import preprocess_camera
 
     x = preprocess_camera(images, size=net.input_size)
-    prob = jax.nn.softmax(pipeline._apply(net, x).astype(jnp.float32), axis=-1)
+    prob = jax.nn.softmax(segment._apply(net, x).astype(jnp.float32), axis=-1)
     return 1.0 - prob[..., 0]
 
 

@@ -17,13 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from irujax import atomic, pipeline
+from irujax import atomic, pipeline, segment
 from irujax.config import to_dict
 from irujax.errors import ConfigError, IrujaxError
 from irujax.io.pairing import UNPAIRED_IMAGE, UNPAIRED_POINTCLOUD, unpaired_sensor
 from irujax.io.reader import ReadStats, iter_chunks
+from irujax.stages import bev
 from irujax.timing import StageTimer
-from irujax.types import FrameRecord, Sequence, VectorMap
+from irujax.types import NUM_CLASSES, FrameRecord, Sequence, VectorMap
 
 log = logging.getLogger(__name__)
 
@@ -35,11 +36,11 @@ DEFAULT_MODEL = "default"
 class Networks:
     """The two segmentation networks (either may be None when the modality doesn't use it)."""
 
-    camera: pipeline.SegNet | None
-    bev: pipeline.SegNet | None
+    camera: segment.SegNet | None
+    bev: segment.SegNet | None
 
 
-def load_network(spec: str | Path | None, branch: str) -> pipeline.SegNet | None:
+def load_network(spec: str | Path | None, branch: str) -> segment.SegNet | None:
     """``"default"`` (the shipped checkpoint), a checkpoint directory, or None."""
     if spec is None:
         return None
@@ -54,7 +55,7 @@ def load_network(spec: str | Path | None, branch: str) -> pipeline.SegNet | None
             f"checkpoint is a {meta.get('modality')} network, not a {branch} one",
             path=spec, field=f"--{branch}-model",
         )  # fmt: skip
-    return pipeline.split_network(model, meta)
+    return segment.split_network(model, meta)
 
 
 def load_networks(cfg: pipeline.PipelineConfig, camera: Any = DEFAULT_MODEL,
@@ -116,6 +117,19 @@ def select_records(sequence: Sequence, cfg: pipeline.PipelineConfig) -> tuple[Fr
     time order, of those ``cfg.modality`` can use (``usable_records``)."""
     usable = usable_records(sequence, cfg.modality)
     return usable[: cfg.max_frames] if cfg.max_frames else usable
+
+
+def accumulate(records, cfg: pipeline.PipelineConfig) -> tuple[bev.BevState, int]:
+    """The BEV grid of ``records``' point clouds (ground, gridding; no camera), and how many
+    frames were read."""
+    cfg = dataclasses.replace(cfg, modality="lidar", max_frames=None)
+    state = bev.init(cfg.grid, NUM_CLASSES)
+    stats = ReadStats()
+    for chunk, _ in iter_chunks([r for r in records if r.pointcloud_path is not None],
+                                chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
+                                image_size=None, load_images=False, stats=stats):  # fmt: skip
+        state, _ = pipeline.chunk_update_jit(state, chunk, None, cfg=cfg)
+    return state, stats.frames
 
 
 def map_sequence(

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from irujax import agreement, fusion
+from irujax import agreement, fusion, segment
 from irujax.stages import bev, cluster, ground, outliers, project, ring_contrast
 from irujax.vectorize import structure
 from irujax import vectorize
@@ -59,62 +59,6 @@ log = logging.getLogger(__name__)
 
 MODALITIES = ("camera", "lidar", "fusion")
 FUSION_METHODS = ("points", "vectors")
-
-
-@dataclasses.dataclass(frozen=True)
-class CameraParams:
-    """The camera branch: per-pixel classes, then votes of projected ground points per cell.
-
-    Attributes:
-      min_confidence: pixels whose top softmax probability is below this are "unsure" and
-        cast no vote (the branch degrades to no evidence rather than wrong evidence).
-      min_votes: a cell needs at least this many votes for its winning map class.
-      min_fraction: ... and that class must hold at least this fraction of all the votes
-        (background included) the cell received from the camera.
-      min_intensity_contrast: the LiDAR intensity gate of data-level fusion (beyond the
-        paper): a camera-labelled cell is kept only if its mean LiDAR intensity is at least
-        this multiple of the mean intensity of the occupied cells around it
-        (``contrast_window`` cells square). Paint returns several times brighter than asphalt,
-        so this removes what the camera's coarse ground footprint smears onto asphalt (far
-        stop lines and crossing edges span a metre of road in one pixel row). 0 turns the
-        gate off (the paper's plain union). Cells without LiDAR neighbours are not gated.
-      contrast_window: side of the square window of the local background, cells (odd).
-    """
-
-    min_confidence: float = 0.5
-    min_votes: int = 1
-    min_fraction: float = 0.5
-    min_intensity_contrast: float = 1.5
-    contrast_window: int = 21
-
-    def __post_init__(self):
-        if not 0.0 <= self.min_confidence <= 1.0:
-            raise ValueError(f"camera.min_confidence must be in [0, 1], got {self.min_confidence}")
-        if self.min_votes < 1:
-            raise ValueError(f"camera.min_votes must be >= 1, got {self.min_votes}")
-        if not 0.0 < self.min_fraction <= 1.0:
-            raise ValueError(f"camera.min_fraction must be in (0, 1], got {self.min_fraction}")
-        if self.min_intensity_contrast < 0:
-            raise ValueError(
-                f"camera.min_intensity_contrast must be >= 0, got {self.min_intensity_contrast}"
-            )
-        if self.contrast_window < 1 or self.contrast_window % 2 == 0:
-            raise ValueError(f"camera.contrast_window must be odd, got {self.contrast_window}")
-
-
-@dataclasses.dataclass(frozen=True)
-class LidarParams:
-    """The LiDAR branch: the BEV net's class per occupied cell.
-
-    Attributes:
-      min_confidence: cells whose top softmax probability is below this stay background.
-    """
-
-    min_confidence: float = 0.5
-
-    def __post_init__(self):
-        if not 0.0 <= self.min_confidence <= 1.0:
-            raise ValueError(f"lidar.min_confidence must be in [0, 1], got {self.min_confidence}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,8 +96,8 @@ class PipelineConfig:
     grid: GridSpec = GridSpec()
     ground: GroundParams = GroundParams()
     project: ProjectParams = ProjectParams()
-    camera: CameraParams = CameraParams()
-    lidar: LidarParams = LidarParams()
+    camera: segment.CameraParams = segment.CameraParams()
+    lidar: segment.LidarParams = segment.LidarParams()
     outliers: OutlierParams = OutlierParams()
     cluster: ClusterParams = ClusterParams()
     vectorize: VectorizeParams = VectorizeParams()
@@ -182,99 +126,6 @@ class PipelineConfig:
     @property
     def uses_lidar(self) -> bool:
         return self.modality in ("lidar", "fusion")
-
-
-# --------------------------------------------------------------------------------------------
-# Networks
-# --------------------------------------------------------------------------------------------
-
-
-@jax.tree_util.register_pytree_node_class
-class SegNet:
-    """A segmentation network split for jit: static graph + parameter state (+ metadata).
-
-    A pytree whose only leaves are the parameters; the graph definition and the input size
-    are static (part of the compiled program's cache key), ``meta`` stays on the host.
-    """
-
-    def __init__(self, graphdef: Any, state: Any, input_size: tuple[int, int] = (0, 0),
-                 meta: dict | None = None, input_kind: str = "intensity"):
-        self.graphdef = graphdef
-        self.state = state
-        self.input_size = (int(input_size[0]), int(input_size[1]))
-        self.meta = dict(meta or {})
-        self.input_kind = str(input_kind)
-
-    def tree_flatten(self):
-        return (self.state,), (self.graphdef, self.input_size, self.input_kind)
-
-    @classmethod
-    def tree_unflatten(cls, aux, children):
-        return cls(aux[0], children[0], aux[1], input_kind=aux[2])
-
-
-def split_network(model: Any, meta: dict) -> SegNet:
-    """A Flax NNX module -> ``SegNet`` (``nnx.split``), ready to pass into jitted programs.
-
-    ``meta["input_size"]`` = (width, height) of a camera net's input; BEV nets take the grid,
-    as the input ``meta["bev_input"]`` names (``irujax.stages.bev.BEV_INPUTS``; networks trained
-    before that key existed took ``"intensity"``).
-    """
-    from flax import nnx
-
-    graphdef, state = nnx.split(model)
-    size = meta.get("input_size") or (0, 0)
-    kind = meta.get("bev_input") or "intensity"
-    if meta.get("modality") == "bev" and kind not in bev.BEV_INPUTS:
-        raise ConfigError(f"unknown BEV network input {kind!r}; expected one of "
-                          f"{', '.join(bev.BEV_INPUTS)}", field="meta.bev_input")
-    return SegNet(graphdef, state, (int(size[0]), int(size[1])), meta, input_kind=kind)
-
-
-def _apply(net: SegNet, x: jax.Array) -> jax.Array:
-    from flax import nnx
-
-    return nnx.merge(net.graphdef, net.state)(x)
-
-
-def _classes_and_confidence(logits: jax.Array, min_confidence: float) -> jax.Array:
-    """Argmax class per pixel, -1 where the top softmax probability is below the threshold."""
-    prob = jax.nn.softmax(logits.astype(jnp.float32), axis=-1)
-    cls = jnp.argmax(prob, axis=-1).astype(jnp.int32)
-    conf = jnp.max(prob, axis=-1)
-    return jnp.where(conf >= jnp.float32(min_confidence), cls, -1)
-
-
-def segment_camera(
-    net: SegNet, images: Any, *, min_confidence: float
-) -> Int[Array, "b h w"]:
-    """Camera class maps at the network's input size, -1 where unsure.
-
-    Args:
-      net: the camera network.
-      images: (B, H, W, 3) uint8 RGB at any size (resized to the network's input size here).
-      min_confidence: see ``CameraParams``.
-    """
-    from irujax.models import preprocess_camera
-
-    x = preprocess_camera(images, size=net.input_size)
-    return _classes_and_confidence(_apply(net, x), min_confidence)
-
-
-def _pad_to(x: jax.Array, multiple: int) -> jax.Array:
-    nx, ny = x.shape[-3], x.shape[-2]
-    px, py = (-nx) % multiple, (-ny) % multiple
-    return jnp.pad(x, ((0, 0), (0, px), (0, py), (0, 0)))
-
-
-def segment_bev(
-    net: SegNet, image: Float[Array, "nx ny c"], *, min_confidence: float
-) -> Int[Array, "nx ny"]:
-    """BEV class per cell from the network's input image (``irujax.stages.bev.network_input`` of the
-    net's ``input_kind``; padded to a multiple of 32 for the net)."""
-    nx, ny = image.shape[:2]
-    logits = _apply(net, _pad_to(image[None], 32))[0, :nx, :ny]
-    return jnp.maximum(_classes_and_confidence(logits, min_confidence), 0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -320,9 +171,9 @@ def ground_stage(chunk: Chunk, *, cfg: PipelineConfig) -> tuple[Float[Array, "b 
     return ground.fit_ground_plane_batch(chunk.points, chunk.valid, params=cfg.ground)
 
 
-def camera_stage(chunk: Chunk, camera: SegNet, *, cfg: PipelineConfig) -> Int[Array, "b h w"]:
+def camera_stage(chunk: Chunk, camera: segment.SegNet, *, cfg: PipelineConfig) -> Int[Array, "b h w"]:
     """Camera class maps of the chunk's frames at the network's resolution (-1 = unsure)."""
-    return segment_camera(camera, chunk.images, min_confidence=cfg.camera.min_confidence)
+    return segment.segment_camera(camera, chunk.images, min_confidence=cfg.camera.min_confidence)
 
 
 def lookup_stage(
@@ -385,7 +236,7 @@ def geometry_update(
 def chunk_update(
     state: bev.BevState,
     chunk: Chunk,
-    camera: SegNet | None,
+    camera: segment.SegNet | None,
     *,
     cfg: PipelineConfig,
 ) -> tuple[bev.BevState, ChunkOutput]:
@@ -400,7 +251,7 @@ def chunk_update(
 def ipm_update(
     state: bev.BevState,
     chunk: Chunk,
-    camera: SegNet,
+    camera: segment.SegNet,
     plane: Float[Array, " 4"],
     lidar_frames: Int[Array, ""],
     *,
@@ -537,7 +388,7 @@ class CellLabels(NamedTuple):
     height: Float[Array, "nx ny"]
 
 
-def camera_cell_classes(votes: Int[Array | np.ndarray, "nx ny c"], params: CameraParams) -> Int[Array, "nx ny"]:
+def camera_cell_classes(votes: Int[Array | np.ndarray, "nx ny c"], params: segment.CameraParams) -> Int[Array, "nx ny"]:
     """The camera branch's class per cell from accumulated votes (0 = no decision).
 
     The winning map class (ties -> the lower class id) must have at least ``min_votes``
@@ -573,12 +424,12 @@ def intensity_contrast(
 
 
 def lidar_stage(
-    state: bev.BevState, bev_net: SegNet, *, cfg: PipelineConfig
+    state: bev.BevState, bev_net: segment.SegNet, *, cfg: PipelineConfig
 ) -> Int[Array, "nx ny"]:
     """The LiDAR branch: the BEV net's class per occupied cell (0 = none)."""
     stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
     image = bev.network_input(stats, kind=bev_net.input_kind, grid=cfg.grid)
-    cls = segment_bev(bev_net, image, min_confidence=cfg.lidar.min_confidence)
+    cls = segment.segment_bev(bev_net, image, min_confidence=cfg.lidar.min_confidence)
     return jnp.where(state.count > 0, cls, 0)
 
 
@@ -612,7 +463,7 @@ def fuse_stage(
 
 
 def finish(
-    state: bev.BevState, bev_net: SegNet | None, *, cfg: PipelineConfig
+    state: bev.BevState, bev_net: segment.SegNet | None, *, cfg: PipelineConfig
 ) -> CellLabels:
     """The two branches on the accumulated grid and their union (result-level fusion)."""
     lidar = lidar_stage(state, bev_net, cfg=cfg) if bev_net is not None and cfg.uses_lidar else None
@@ -793,8 +644,8 @@ def map_chunks(
     chunks: Iterable[tuple[Chunk, int]],
     *,
     cfg: PipelineConfig,
-    camera: SegNet | None,
-    bev_net: SegNet | None,
+    camera: segment.SegNet | None,
+    bev_net: segment.SegNet | None,
     timer: StageTimer | None = None,
     on_chunk: Callable[[int], None] | None = None,
     counts: tuple[int, int] = (0, 0),

@@ -1,42 +1,200 @@
-"""What the networks see: class masks, confidence maps and overlays of single inputs.
+"""Segmentation networks at inference: the camera and BEV branches' networks and parameters.
 
-``irujax segment`` runs the camera network on images and the BEV network on a sequence's
-accumulated BEV grid, with the same code the mapping pipeline runs
-(``irujax.pipeline.segment_camera``'s preprocessing and ``irujax.pipeline.lidar_stage``'s
-network input), and writes per input:
+The mapping pipeline (``irujax.pipeline``) runs the networks inside its jitted programs:
 
-- ``<name>.mask.png``: 8-bit class ids (0 background, 1 lane_divider, 2 stop_line,
-  3 ped_crossing) at the input's resolution (images: their own pixels; BEV: one pixel per
-  grid cell, row ``i`` = cell ``i`` along x from ``x_min``, column ``j`` = cell ``j`` along y
-  from ``y_min``, the grid's own array order). A pixel whose top class probability is below
-  the branch's ``min_confidence`` is 0, as the pipeline treats it (unsure = no evidence);
-  BEV cells without a LiDAR return are 0.
-- ``<name>.confidence.png``: 8-bit top class probability, ``round(255 p)`` (0 in empty BEV
-  cells).
-- ``<name>.overlay.png``: the input (image, or the BEV intensity image) with the mask in the
-  classes' display colours.
+- ``SegNet``: a Flax NNX network split for jit (``split_network``), the parameters its only
+  pytree leaves;
+- ``segment_camera``: class maps of a batch of images at the network's input size, -1 where
+  the top class probability is below the camera branch's ``min_confidence``;
+- ``segment_bev``: a class per BEV cell from the network's input image (padded to a multiple
+  of 32 for the net);
+- ``CameraParams`` / ``LidarParams``: the two branches' parameters.
+
+``irujax segment`` and the site checks (``irujax.adapt``) look at single inputs with the same
+preprocessing, at the input's resolution (``segment_image``, ``segment_bev_state``):
+
+- a mask of class ids (0 background, 1 lane_divider, 2 stop_line, 3 ped_crossing) at the
+  input's resolution (images: their own pixels; BEV: one pixel per grid cell, row ``i`` = cell
+  ``i`` along x from ``x_min``, column ``j`` = cell ``j`` along y from ``y_min``, the grid's own
+  array order). A pixel whose top class probability is below the branch's ``min_confidence``
+  is 0, as the pipeline treats it (unsure = no evidence); BEV cells without a LiDAR return
+  are 0;
+- the top class probability per pixel (0 in empty BEV cells).
 
 Camera probabilities are computed at the network's input size and resized (linear) to the
 image's size before the argmax, so the mask is the network's decision interpolated, not a
-blocky nearest-neighbour enlargement.
+blocky nearest-neighbour enlargement. ``irujax.export.masks`` writes them as PNG files.
 """
 
 import dataclasses
-import io
-from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, UInt8
+from jaxtyping import Array, Float, Int, UInt8
 
-from irujax import pipeline
+from irujax.errors import ConfigError
 from irujax.stages import bev
-from irujax.types import CLASS_COLORS_RGB, CLASS_NAMES, NUM_CLASSES, GridSpec
+from irujax.types import CLASS_NAMES, NUM_CLASSES, GridSpec
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
-"""File names a folder's images are recognised by (case-insensitive); given files are read
-whatever their name (the format is sniffed from the bytes)."""
+# --------------------------------------------------------------------------------------------
+# The branches' parameters
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraParams:
+    """The camera branch: per-pixel classes, then votes of projected ground points per cell.
+
+    Attributes:
+      min_confidence: pixels whose top softmax probability is below this are "unsure" and
+        cast no vote (the branch degrades to no evidence rather than wrong evidence).
+      min_votes: a cell needs at least this many votes for its winning map class.
+      min_fraction: ... and that class must hold at least this fraction of all the votes
+        (background included) the cell received from the camera.
+      min_intensity_contrast: the LiDAR intensity gate of data-level fusion (beyond the
+        paper): a camera-labelled cell is kept only if its mean LiDAR intensity is at least
+        this multiple of the mean intensity of the occupied cells around it
+        (``contrast_window`` cells square). Paint returns several times brighter than asphalt,
+        so this removes what the camera's coarse ground footprint smears onto asphalt (far
+        stop lines and crossing edges span a metre of road in one pixel row). 0 turns the
+        gate off (the paper's plain union). Cells without LiDAR neighbours are not gated.
+      contrast_window: side of the square window of the local background, cells (odd).
+    """
+
+    min_confidence: float = 0.5
+    min_votes: int = 1
+    min_fraction: float = 0.5
+    min_intensity_contrast: float = 1.5
+    contrast_window: int = 21
+
+    def __post_init__(self):
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise ValueError(f"camera.min_confidence must be in [0, 1], got {self.min_confidence}")
+        if self.min_votes < 1:
+            raise ValueError(f"camera.min_votes must be >= 1, got {self.min_votes}")
+        if not 0.0 < self.min_fraction <= 1.0:
+            raise ValueError(f"camera.min_fraction must be in (0, 1], got {self.min_fraction}")
+        if self.min_intensity_contrast < 0:
+            raise ValueError(
+                f"camera.min_intensity_contrast must be >= 0, got {self.min_intensity_contrast}"
+            )
+        if self.contrast_window < 1 or self.contrast_window % 2 == 0:
+            raise ValueError(f"camera.contrast_window must be odd, got {self.contrast_window}")
+
+
+@dataclasses.dataclass(frozen=True)
+class LidarParams:
+    """The LiDAR branch: the BEV net's class per occupied cell.
+
+    Attributes:
+      min_confidence: cells whose top softmax probability is below this stay background.
+    """
+
+    min_confidence: float = 0.5
+
+    def __post_init__(self):
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise ValueError(f"lidar.min_confidence must be in [0, 1], got {self.min_confidence}")
+
+
+# --------------------------------------------------------------------------------------------
+# Networks in the pipeline's programs
+# --------------------------------------------------------------------------------------------
+
+
+@jax.tree_util.register_pytree_node_class
+class SegNet:
+    """A segmentation network split for jit: static graph + parameter state (+ metadata).
+
+    A pytree whose only leaves are the parameters; the graph definition and the input size
+    are static (part of the compiled program's cache key), ``meta`` stays on the host.
+    """
+
+    def __init__(self, graphdef: Any, state: Any, input_size: tuple[int, int] = (0, 0),
+                 meta: dict | None = None, input_kind: str = "intensity"):
+        self.graphdef = graphdef
+        self.state = state
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        self.meta = dict(meta or {})
+        self.input_kind = str(input_kind)
+
+    def tree_flatten(self):
+        return (self.state,), (self.graphdef, self.input_size, self.input_kind)
+
+    @classmethod
+    def tree_unflatten(cls, aux, children):
+        return cls(aux[0], children[0], aux[1], input_kind=aux[2])
+
+
+def split_network(model: Any, meta: dict) -> SegNet:
+    """A Flax NNX module -> ``SegNet`` (``nnx.split``), ready to pass into jitted programs.
+
+    ``meta["input_size"]`` = (width, height) of a camera net's input; BEV nets take the grid,
+    as the input ``meta["bev_input"]`` names (``irujax.stages.bev.BEV_INPUTS``; networks trained
+    before that key existed took ``"intensity"``).
+    """
+    from flax import nnx
+
+    graphdef, state = nnx.split(model)
+    size = meta.get("input_size") or (0, 0)
+    kind = meta.get("bev_input") or "intensity"
+    if meta.get("modality") == "bev" and kind not in bev.BEV_INPUTS:
+        raise ConfigError(f"unknown BEV network input {kind!r}; expected one of "
+                          f"{', '.join(bev.BEV_INPUTS)}", field="meta.bev_input")
+    return SegNet(graphdef, state, (int(size[0]), int(size[1])), meta, input_kind=kind)
+
+
+def _apply(net: SegNet, x: jax.Array) -> jax.Array:
+    from flax import nnx
+
+    return nnx.merge(net.graphdef, net.state)(x)
+
+
+def _classes_and_confidence(logits: jax.Array, min_confidence: float) -> jax.Array:
+    """Argmax class per pixel, -1 where the top softmax probability is below the threshold."""
+    prob = jax.nn.softmax(logits.astype(jnp.float32), axis=-1)
+    cls = jnp.argmax(prob, axis=-1).astype(jnp.int32)
+    conf = jnp.max(prob, axis=-1)
+    return jnp.where(conf >= jnp.float32(min_confidence), cls, -1)
+
+
+def segment_camera(
+    net: SegNet, images: Any, *, min_confidence: float
+) -> Int[Array, "b h w"]:
+    """Camera class maps at the network's input size, -1 where unsure.
+
+    Args:
+      net: the camera network.
+      images: (B, H, W, 3) uint8 RGB at any size (resized to the network's input size here).
+      min_confidence: see ``CameraParams``.
+    """
+    from irujax.models import preprocess_camera
+
+    x = preprocess_camera(images, size=net.input_size)
+    return _classes_and_confidence(_apply(net, x), min_confidence)
+
+
+def _pad_to(x: jax.Array, multiple: int) -> jax.Array:
+    nx, ny = x.shape[-3], x.shape[-2]
+    px, py = (-nx) % multiple, (-ny) % multiple
+    return jnp.pad(x, ((0, 0), (0, px), (0, py), (0, 0)))
+
+
+def segment_bev(
+    net: SegNet, image: Float[Array, "nx ny c"], *, min_confidence: float
+) -> Int[Array, "nx ny"]:
+    """BEV class per cell from the network's input image (``irujax.stages.bev.network_input`` of the
+    net's ``input_kind``; padded to a multiple of 32 for the net)."""
+    nx, ny = image.shape[:2]
+    logits = _apply(net, _pad_to(image[None], 32))[0, :nx, :ny]
+    return jnp.maximum(_classes_and_confidence(logits, min_confidence), 0)
+
+
+# --------------------------------------------------------------------------------------------
+# Single inputs at their own resolution (irujax segment, site checks)
+# --------------------------------------------------------------------------------------------
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,12 +218,12 @@ class Segmentation:
                 for c in range(NUM_CLASSES)}  # fmt: skip
 
 
-def _camera_probabilities(net: pipeline.SegNet, image: jax.Array, height: int,
+def _camera_probabilities(net: SegNet, image: jax.Array, height: int,
                           width: int) -> jax.Array:  # fmt: skip
     from irujax.models import preprocess_camera
 
     x = preprocess_camera(image[None], size=net.input_size)
-    prob = jax.nn.softmax(pipeline._apply(net, x).astype(jnp.float32), axis=-1)[0]
+    prob = jax.nn.softmax(_apply(net, x).astype(jnp.float32), axis=-1)[0]
     if prob.shape[:2] != (height, width):
         prob = jax.image.resize(prob, (height, width, prob.shape[-1]), method="linear")
     return prob / jnp.sum(prob, axis=-1, keepdims=True)
@@ -89,7 +247,7 @@ def decide(prob: np.ndarray, min_confidence: float, observed: np.ndarray | None 
     return Segmentation(mask, conf, prob)
 
 
-def segment_image(net: pipeline.SegNet, image: UInt8[np.ndarray, "h w 3"], *,
+def segment_image(net: SegNet, image: UInt8[np.ndarray, "h w 3"], *,
                   min_confidence: float) -> Segmentation:  # fmt: skip
     """The camera network on one RGB image, at the image's resolution."""
     h, w = image.shape[:2]
@@ -97,102 +255,19 @@ def segment_image(net: pipeline.SegNet, image: UInt8[np.ndarray, "h w 3"], *,
     return decide(np.asarray(prob), min_confidence)
 
 
-def _bev_probabilities(net: pipeline.SegNet, state: bev.BevState, grid: GridSpec) -> jax.Array:
+def _bev_probabilities(net: SegNet, state: bev.BevState, grid: GridSpec) -> jax.Array:
     stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
     image = bev.network_input(stats, kind=net.input_kind, grid=grid)
     nx, ny = image.shape[:2]
-    logits = pipeline._apply(net, pipeline._pad_to(image[None], 32))[0, :nx, :ny]
+    logits = _apply(net, _pad_to(image[None], 32))[0, :nx, :ny]
     return jax.nn.softmax(logits.astype(jnp.float32), axis=-1)
 
 
 _bev_probabilities_jit = jax.jit(_bev_probabilities, static_argnames=("grid",))
 
 
-def segment_bev_state(net: pipeline.SegNet, state: bev.BevState, *, grid: GridSpec,
+def segment_bev_state(net: SegNet, state: bev.BevState, *, grid: GridSpec,
                       min_confidence: float) -> Segmentation:  # fmt: skip
     """The BEV network on an accumulated grid (``irujax.pipeline.lidar_stage``'s input)."""
     prob = np.asarray(_bev_probabilities_jit(net, state, grid=grid))
     return decide(prob, min_confidence, observed=np.asarray(state.count) > 0)
-
-
-def accumulate(records, cfg: pipeline.PipelineConfig) -> tuple[bev.BevState, int]:
-    """The BEV grid of ``records``' point clouds (ground, gridding; no camera), and how many
-    frames were read."""
-    from irujax.io.reader import ReadStats, iter_chunks
-
-    cfg = dataclasses.replace(cfg, modality="lidar", max_frames=None)
-    state = bev.init(cfg.grid, NUM_CLASSES)
-    stats = ReadStats()
-    for chunk, _ in iter_chunks([r for r in records if r.pointcloud_path is not None],
-                                chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
-                                image_size=None, load_images=False, stats=stats):  # fmt: skip
-        state, _ = pipeline.chunk_update_jit(state, chunk, None, cfg=cfg)
-    return state, stats.frames
-
-
-def colour_mask(mask: np.ndarray) -> np.ndarray:
-    """(H, W) class ids -> (H, W, 3) uint8 display colours (background black)."""
-    lut = np.array([CLASS_COLORS_RGB[c] for c in range(NUM_CLASSES)], np.uint8)
-    return lut[np.clip(mask, 0, NUM_CLASSES - 1)]
-
-
-def overlay(base_rgb: np.ndarray, mask: np.ndarray, alpha: float = 0.6) -> np.ndarray:
-    """``base_rgb`` with the mask's classes blended in at ``alpha`` (background unchanged)."""
-    base = np.asarray(base_rgb, np.float32)
-    col = colour_mask(mask).astype(np.float32)
-    paint = (mask > 0)[..., None]
-    out = np.where(paint, (1 - alpha) * base + alpha * col, base)
-    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
-
-
-def bev_picture(state: bev.BevState) -> np.ndarray:
-    """The BEV mean intensity as a grey (nx, ny, 3) image, scaled to its 99th percentile."""
-    img = np.asarray(bev.bev_image(state.sum_intensity, state.count))
-    inten, occ = img[..., 0], img[..., 1] > 0
-    top = float(np.percentile(inten[occ], 99)) if occ.any() else 1.0
-    grey = np.where(occ, 40 + 215 * np.clip(inten / max(top, 1e-6), 0, 1), 0)
-    return np.repeat(np.rint(grey).astype(np.uint8)[..., None], 3, axis=-1)
-
-
-def png_bytes(array: np.ndarray) -> bytes:
-    """A (H, W) uint8 (grey) or (H, W, 3) uint8 (RGB) array as PNG bytes."""
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(array)).save(buf, format="PNG")
-    return buf.getvalue()
-
-
-def write_segmentation(out_dir: Path, name: str, seg: Segmentation, base_rgb: np.ndarray
-                       ) -> list[str]:  # fmt: skip
-    """Writes ``name``'s mask, confidence and overlay PNGs into ``out_dir``; their names."""
-    files = {
-        f"{name}.mask.png": seg.mask,
-        f"{name}.confidence.png": np.rint(255 * np.clip(seg.confidence, 0, 1)).astype(np.uint8),
-        f"{name}.overlay.png": overlay(base_rgb, seg.mask),
-    }
-    for fname, arr in files.items():
-        (out_dir / fname).write_bytes(png_bytes(arr))
-    return list(files)
-
-
-def unique_names(stems: list[str]) -> list[str]:
-    """Output names for the inputs' stems, made portable (``irujax.io.names.safe_component``)
-    and unique (a repeated name gets ``-2``, ``-3``, ...).
-
-    >>> unique_names(["a", "b", "a", "a-2"])
-    ['a', 'b', 'a-2', 'a-2-2']
-    """
-    from irujax.io.names import safe_component
-
-    taken: set[str] = set()
-    out = []
-    for s in stems:
-        base = safe_component(s, fallback="input")
-        name, k = base, 1
-        while name in taken:
-            k += 1
-            name = f"{base}-{k}"
-        taken.add(name)
-        out.append(name)
-    return out

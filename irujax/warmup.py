@@ -29,7 +29,7 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from irujax import pipeline
+from irujax import pipeline, segment
 from irujax.io.reader import frame_slots, iter_chunks
 from irujax.timing import block
 from irujax.types import FrameRecord
@@ -126,8 +126,8 @@ class Compiled:
 
 def warm(
     cfg: pipeline.PipelineConfig,
-    camera: pipeline.SegNet | None,
-    bev_net: pipeline.SegNet | None,
+    camera: segment.SegNet | None,
+    bev_net: segment.SegNet | None,
     shapes: Iterable[ChunkShape],
     *,
     labelled_capacities: Iterable[int] = (),

@@ -16,7 +16,7 @@ from flax import nnx
 
 from irujax import geometry
 from irujax.models import CAMERA_MEAN, CAMERA_STD
-from irujax.pipeline import SegNet, split_network
+from irujax.segment import SegNet, split_network
 from irujax.types import Calibration, GridSpec
 
 GROUND_Z = -1.7

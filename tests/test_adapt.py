@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from flax import nnx
 
-from irujax import adapt, models, pipeline
+from irujax import adapt, models, segment
 from irujax.stages import ground
 from irujax.cli import main
 from irujax.pipeline import PipelineConfig
@@ -78,11 +78,11 @@ def test_fine_tune_raises_agreement_and_resumes_exactly(frames, tmp_path):
     model, meta = _tiny()
     cfg = adapt.segnet_config(meta, init_from="", steps=20, batch_size=2, lr=2e-2, seed=0,
                               paint_weight=20.0)  # fmt: skip
-    before = adapt.agreement_of(pipeline.split_network(model, meta), site, min_confidence=0.3)
+    before = adapt.agreement_of(segment.split_network(model, meta), site, min_confidence=0.3)
     full, n, _ = adapt.fine_tune(model, cfg, site, tmp_path / "a", resume=False,
                                  time_budget_s=None)  # fmt: skip
     assert n == 20
-    after = adapt.agreement_of(pipeline.split_network(full, meta), site, min_confidence=0.3)
+    after = adapt.agreement_of(segment.split_network(full, meta), site, min_confidence=0.3)
     # the random init calls nearly every pixel paint; the tuned net puts its paint on the
     # LiDAR's paint and still covers most of it
     assert after["camera_supported"] > 2 * before["camera_supported"]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from irujax import agreement, calibcheck, pipeline
+from irujax import agreement, calibcheck, segment
 from irujax.stages import ground, project
 from irujax.pipeline import PipelineConfig
 from irujax.types import Calibration
@@ -93,9 +93,9 @@ def scene_frame():
 
 
 def _camera_classes(cal, img, pts, g):
-    net = pipeline.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal)),
+    net = segment.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal)),
                                  {"input_size": list(cal.image_size)})  # fmt: skip
-    cmap = pipeline.segment_camera(net, img[None], min_confidence=0.5)[0]
+    cmap = segment.segment_camera(net, img[None], min_confidence=0.5)[0]
     cls, _ = project.camera_classes(pts, g, cal.projection, cmap)
     return np.asarray(cls)
 
@@ -115,7 +115,7 @@ def test_agreement_on_the_scene_falls_with_a_wrong_calibration(scene_frame):
 
 def test_check_recovers_a_one_degree_yaw(scene_frame):
     cal, img, pts, inten, g = scene_frame
-    net = pipeline.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal)),
+    net = segment.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal)),
                                  {"input_size": list(cal.image_size)})  # fmt: skip
     prob = np.asarray(calibcheck._paint_probability_jit(net, img[None]))[0]
     stored = _yawed(cal, -1.0)  # the stored extrinsic is off by -1 degree of yaw

@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from irujax import pipeline
+from irujax import pipeline, segment
 from irujax.stages import bev
 from irujax.stages.project import ProjectParams
 from irujax.io.reader import assemble_chunk
@@ -128,7 +128,7 @@ def test_ipm_update_matches_the_numpy_reference(nets, lidar_frames, jit):
     fn = pipeline.ipm_update_jit if jit else pipeline.ipm_update
     new, out = fn(state, chunk, cam, jax.numpy.asarray(plane, jax.numpy.float32),
                   jax.numpy.int32(lidar_frames), cfg=cfg)  # fmt: skip
-    class_maps = np.asarray(pipeline.segment_camera(cam, chunk.images,
+    class_maps = np.asarray(segment.segment_camera(cam, chunk.images,
                                                     min_confidence=cfg.camera.min_confidence))
     votes, seen, edge = ipm_votes_reference(class_maps, chunk.P, chunk.has_image, plane, GRID,
                                             ProjectParams().near)  # fmt: skip
@@ -190,7 +190,7 @@ def test_an_image_only_frame_in_fusion_changes_camera_votes_only(mixed, nets):
     np.testing.assert_allclose(more.vector_map.meta["ipm"]["plane"], plane, atol=1e-6)
     chunk, _ = _chunk(image_only, cfg)
     cam, _ = nets
-    class_maps = np.asarray(pipeline.segment_camera(cam, chunk.images,
+    class_maps = np.asarray(segment.segment_camera(cam, chunk.images,
                                                     min_confidence=cfg.camera.min_confidence))
     votes, _, edge = ipm_votes_reference(class_maps, chunk.P, chunk.has_image,
                                          np.asarray(plane, np.float32), GRID, ProjectParams().near)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString
 
-from irujax import pipeline
+from irujax import pipeline, segment
 from irujax.io.reader import assemble_chunk, frame_slots
 from irujax.types import Frame, FrameRecord, MapClass
 from tests import pipeline_scene as scene
@@ -100,7 +100,7 @@ def test_intensity_gate_removes_camera_smear(frames, nets):
     off_paint = {}
     for contrast in (0.0, 1.5):
         res = _run(frames, nets, modality="camera",
-                   camera=pipeline.CameraParams(min_intensity_contrast=contrast))  # fmt: skip
+                   camera=segment.CameraParams(min_intensity_contrast=contrast))  # fmt: skip
         ii, _ = np.nonzero(np.asarray(res.labels.camera) == 2)
         # paint covers |x - 30| < 0.2; a cell centre beyond 0.25 holds no paint at all
         off_paint[contrast] = np.mean(np.abs(xs[ii] - scene.STOP_LINE_X) > 0.25)
@@ -159,9 +159,9 @@ def test_camera_cell_classes_rule():
     votes[0, 1] = [4, 3, 0, 0]  # 3/7 < 0.5
     votes[0, 2] = [1, 2, 2, 0]  # tie 1 vs 2 -> 1, 2/5 < 0.5 -> none
     votes[0, 3] = [0, 1, 0, 2]  # class 3 wins
-    got = np.asarray(pipeline.camera_cell_classes(votes, pipeline.CameraParams()))
+    got = np.asarray(pipeline.camera_cell_classes(votes, segment.CameraParams()))
     assert got.tolist() == [[1, 0, 0, 3]]
-    got = np.asarray(pipeline.camera_cell_classes(votes, pipeline.CameraParams(min_fraction=0.4)))
+    got = np.asarray(pipeline.camera_cell_classes(votes, segment.CameraParams(min_fraction=0.4)))
     assert got.tolist() == [[1, 1, 1, 3]]
 
 

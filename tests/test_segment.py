@@ -8,8 +8,9 @@ from PIL import Image
 
 from irujax import segment
 from irujax.cli import main
+from irujax.export import masks
 from irujax.models import CAMERA_MEAN, CAMERA_STD
-from irujax.pipeline import split_network
+from irujax.segment import split_network
 from tests import pipeline_scene as scene
 
 
@@ -65,10 +66,10 @@ def test_segment_image_at_other_resolution_keeps_input_size():
 def test_overlay_and_unique_names():
     mask = np.array([[0, 1], [2, 3]], np.uint8)
     base = np.full((2, 2, 3), 100, np.uint8)
-    ov = segment.overlay(base, mask, alpha=0.5)
+    ov = masks.overlay(base, mask, alpha=0.5)
     assert ov[0, 0].tolist() == [100, 100, 100]
     np.testing.assert_array_equal(ov[1, 1], np.rint(0.5 * 100 + 0.5 * np.array([30, 100, 255])))
-    assert segment.unique_names(["x", "x", "x"]) == ["x", "x-2", "x-3"]
+    assert masks.unique_names(["x", "x", "x"]) == ["x", "x-2", "x-3"]
 
 
 @pytest.fixture

@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
     import jax
 
-    from irujax import adapt, atomic, mapping, models, pipeline
+    from irujax import adapt, atomic, mapping, models, pipeline, segment
     from irujax.commands.map import open_sequences, setup_runtime
     from irujax.config import to_dict
     from irujax.errors import ConfigError, IrujaxError, OutputExistsError
@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     if meta.get("modality") != "camera":
         raise ConfigError(f"checkpoint is a {meta.get('modality')} network, not a camera one",
                           path=args.camera_model, field="--camera-model")  # fmt: skip
-    camera = pipeline.split_network(model, meta)
+    camera = segment.split_network(model, meta)
     bev_net = mapping.load_network(args.bev_model, "bev")
     site = adapt.collect(seq.records, cfg, camera, bev_net, frames=args.frames)
     if len(site.images) == 0:
@@ -153,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
     tuned, steps_done, wall = adapt.fine_tune(model, tcfg, site, workdir, resume=args.resume,
                                               time_budget_s=args.time_budget,
                                               on_step=progress)  # fmt: skip
-    after_net = pipeline.split_network(tuned, meta)
+    after_net = segment.split_network(tuned, meta)
     after = adapt.agreement_of(after_net, site, min_confidence=cfg.camera.min_confidence)
     command = "irujax " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
         if sys.argv and "adapt" in sys.argv else "irujax adapt"

@@ -30,6 +30,10 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+"""File names a folder's images are recognised by (case-insensitive); given files are read
+whatever their name (the format is sniffed from the bytes)."""
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("paths", type=Path, nargs="+", metavar="PATH",
@@ -68,7 +72,6 @@ def resolve_inputs(paths: list[Path]) -> list[tuple[str, Path]]:
         data_info.json.
     """
     from irujax.errors import MissingDataError
-    from irujax.segment import IMAGE_SUFFIXES
 
     items: list[tuple[str, Path]] = []
     for p in paths:
@@ -95,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from irujax import atomic, io, mapping, segment
+    from irujax.export import masks
     from irujax.commands.map import check_grid, setup_runtime
     from irujax.config import apply_overrides
     from irujax.errors import ConfigError, IrujaxError
@@ -122,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     stems = [p.stem for p in images]
     stems += ["_".join(x for x in (s.intersection, s.sequence_id) if x) + ".bev"
               for _, s in sequences]  # fmt: skip
-    names = segment.unique_names(stems)
+    names = masks.unique_names(stems)
     report: dict = {"camera_model": str(args.camera_model) if images else None,
                     "bev_model": str(args.bev_model) if sequences else None,
                     "inputs": []}  # fmt: skip
@@ -134,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
             atomic.raise_if_interrupted()
             rgb = io.read_image(path)
             seg = segment.segment_image(camera, rgb, min_confidence=cfg.camera.min_confidence)
-            files = segment.write_segmentation(tmp, name, seg, rgb)
+            files = masks.write_segmentation(tmp, name, seg, rgb)
             report["inputs"].append({
                 "input": str(path), "kind": "image", "size": [rgb.shape[1], rgb.shape[0]],
                 "files": files, "class_fractions": seg.class_fractions(),
@@ -144,13 +148,13 @@ def run(args: argparse.Namespace) -> int:
         for (path, seq), name in zip(sequences, names[len(images):]):
             atomic.raise_if_interrupted()
             records = [r for r in seq.records if r.pointcloud_path is not None][: args.frames]
-            state, frames = segment.accumulate(records, dataclasses.replace(cfg))
+            state, frames = mapping.accumulate(records, dataclasses.replace(cfg))
             if frames == 0:
                 raise IrujaxError("no point cloud of the sequence could be read",
                                   path=seq.side_root, field="pointcloud_path")  # fmt: skip
             seg = segment.segment_bev_state(bev_net, state, grid=cfg.grid,
                                             min_confidence=cfg.lidar.min_confidence)  # fmt: skip
-            files = segment.write_segmentation(tmp, name, seg, segment.bev_picture(state))
+            files = masks.write_segmentation(tmp, name, seg, masks.bev_picture(state))
             occupied = np.asarray(state.count) > 0
             report["inputs"].append({
                 "input": str(path), "kind": "bev", "sequence_id": seq.sequence_id,

@@ -11,6 +11,8 @@ map JSON lives in ``irujax.io`` (``write_v2x_map`` / ``read_v2x_map``); ``read_m
 - ``read_map(path, *, T_world_lidar=None)``: any of the above, recognised by content
 - ``render_bev(...)``, ``render_camera_overlay(...)``: PNG pictures (matplotlib / Pillow,
   imported on first use)
+- ``irujax.export.masks``: segmentation masks, confidence maps and overlays as PNG files
+  (``irujax segment``)
 """
 
 from irujax.export.geojson import read_geojson, write_geojson
