@@ -1,4 +1,16 @@
-"""Result-level fusion of vector maps: the union of two maps with duplicates merged.
+"""Both fusions of the two branches: of their cell labels on the grid, and of their vector maps.
+
+**Cell labels** (``fuse_cells``, inside the pipeline's jitted ``finish``): the camera branch's
+class per cell comes from the votes of the projected ground points (``camera_cell_classes``:
+the winning map class needs ``min_votes`` votes and ``min_fraction`` of all the cell's votes),
+gated by the LiDAR intensity (``intensity_contrast``: a camera-labelled cell whose mean
+intensity is below ``min_intensity_contrast`` times that of the occupied cells around it is
+dropped); the LiDAR branch's class per cell comes from the BEV network. Their union per
+class, with each cell's evidence (camera votes + 1 for a LiDAR label), is what the pipeline
+clusters (``fusion_method="points"``).
+
+**Vector maps** (``merge_maps``, on the host, ``fusion_method="vectors"``): the union of two
+maps with duplicates merged.
 
 The paper fuses "the vector map output from the point cloud and the vector map output from the
 image ... by taking the concatenation set". A plain concatenation keeps every marking twice
@@ -35,14 +47,136 @@ Unmatched elements are kept as they are (their source stays ``camera`` / ``lidar
 
 import dataclasses
 import math
+from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import shapely
+from jaxtyping import Array, Bool, Float, Int
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from irujax import segment
+from irujax.stages import bev, ring_contrast
 from irujax.vectorize import lines
-from irujax.types import CLASS_NAMES, MAP_CLASSES, MapClass, MapElement, VectorMap
+from irujax.types import (
+    CLASS_NAMES,
+    MAP_CLASSES,
+    NUM_CLASSES,
+    GridSpec,
+    MapClass,
+    MapElement,
+    VectorMap,
+)
+
+
+# --------------------------------------------------------------------------------------------
+# Cell labels: the union of the two branches on the grid (jitted)
+# --------------------------------------------------------------------------------------------
+
+
+class CellLabels(NamedTuple):
+    """Per-cell results of the two branches and their fusion.
+
+    Attributes:
+      bev_image: (nx, ny, 2) the BEV net's input (mean intensity, occupancy).
+      camera: (nx, ny) int32 class from the camera votes (0 = none).
+      lidar: (nx, ny) int32 class from the BEV net on occupied cells (0 = none).
+      selected: (3, nx, ny) bool, per map class, the cells the configured modality keeps.
+      support: (3, nx, ny) float32 evidence per map class (camera votes + 1 for a LiDAR label).
+      centroid: (nx, ny, 3) float32 mean position of the ground points of each cell.
+      counts: (3,) int32 number of selected cells per map class.
+      height: (nx, ny) float32 ground height above the fitted plane, metres, 0 where empty
+        (``irujax.stages.ring_contrast.ground_residual``; kerbs for ``irujax.vectorize.structure``).
+    """
+
+    bev_image: Float[Array, "nx ny 2"]
+    camera: Int[Array, "nx ny"]
+    lidar: Int[Array, "nx ny"]
+    selected: Bool[Array, "3 nx ny"]
+    support: Float[Array, "3 nx ny"]
+    centroid: Float[Array, "nx ny 3"]
+    counts: Int[Array, " 3"]
+    height: Float[Array, "nx ny"]
+
+
+def camera_cell_classes(votes: Int[Array | np.ndarray, "nx ny c"], params: segment.CameraParams) -> Int[Array, "nx ny"]:
+    """The camera branch's class per cell from accumulated votes (0 = no decision).
+
+    The winning map class (ties -> the lower class id) must have at least ``min_votes``
+    votes and at least ``min_fraction`` of all the cell's votes, background votes included.
+    """
+    votes = jnp.asarray(votes, jnp.int32)
+    total = jnp.sum(votes, axis=-1)
+    best = jnp.argmax(votes[..., 1:], axis=-1).astype(jnp.int32) + 1
+    best_votes = jnp.take_along_axis(votes, best[..., None], axis=-1)[..., 0]
+    ok = (best_votes >= params.min_votes) & (
+        best_votes.astype(jnp.float32) >= jnp.float32(params.min_fraction) * total.astype(jnp.float32)
+    )
+    return jnp.where(ok, best, 0)
+
+
+def intensity_contrast(
+    image: Float[Array, "nx ny 2"], window: int
+) -> tuple[Float[Array, "nx ny"], Bool[Array, "nx ny"]]:
+    """Each occupied cell's mean intensity over the mean of the occupied cells in the
+    ``window`` x ``window`` square around it; and where that background is defined."""
+    inten, occ = image[..., 0], image[..., 1]
+
+    def box(a: jax.Array) -> jax.Array:
+        # separable: a column pass then a row pass, 2 * window adds a cell (XLA's CPU
+        # reduce_window does the window x window square literally: ~10x slower at 21)
+        a = jax.lax.reduce_window(a, 0.0, jax.lax.add, (window, 1), (1, 1), padding="SAME")
+        return jax.lax.reduce_window(a, 0.0, jax.lax.add, (1, window), (1, 1), padding="SAME")
+
+    n = box(occ)
+    background = box(inten * occ) / jnp.maximum(n, 1.0)
+    ok = (n > 0) & (background > 0)
+    return jnp.where(ok, inten / jnp.where(ok, background, 1.0), 0.0), ok
+
+
+def fuse_cells(
+    state: bev.BevState, lidar: Int[Array, "nx ny"] | None, *,
+    camera: segment.CameraParams | None, grid: GridSpec,
+) -> CellLabels:  # fmt: skip
+    """The camera branch's cells from the votes, and the union with the LiDAR branch's.
+
+    Args:
+      state: the accumulated grid.
+      lidar: the LiDAR branch's class per cell (``irujax.pipeline.lidar_stage``), None
+        without a LiDAR branch.
+      camera: the camera branch's parameters, None without a camera branch.
+      grid: the BEV grid of ``state``.
+    """
+    image = bev.bev_image(state.sum_intensity, state.count)
+    occupied = state.count > 0
+    if camera is not None:
+        cam = jnp.where(occupied, camera_cell_classes(state.votes, camera), 0)
+        if camera.min_intensity_contrast > 0:
+            # LiDAR gate: the camera may not call a cell paint that the LiDAR sees as asphalt
+            contrast, defined = intensity_contrast(image, camera.contrast_window)
+            bright = contrast >= jnp.float32(camera.min_intensity_contrast)
+            cam = jnp.where(defined & ~bright, 0, cam)
+    else:
+        cam = jnp.zeros(grid.shape, jnp.int32)
+    lid = lidar if lidar is not None else jnp.zeros(grid.shape, jnp.int32)
+    classes = jnp.arange(1, NUM_CLASSES, dtype=jnp.int32)[:, None, None]
+    cam_c = cam[None] == classes
+    lid_c = lid[None] == classes
+    # result-level fusion: the union of both branches' labelled cells, per class
+    selected = cam_c | lid_c
+    votes = jnp.moveaxis(state.votes[..., 1:], -1, 0).astype(jnp.float32)
+    support = jnp.where(cam_c, votes, 0.0) + lid_c.astype(jnp.float32)
+    centroid, _ = bev.cell_centroids(state, grid=grid)
+    counts = jnp.sum(selected, axis=(1, 2), dtype=jnp.int32)
+    height = ring_contrast.ground_residual(centroid[..., 2], occupied, grid=grid)
+    return CellLabels(image, cam, lid, selected, support, centroid, counts, height)
+
+
+# --------------------------------------------------------------------------------------------
+# Vector maps: the union of two maps with duplicates merged (host, float64)
+# --------------------------------------------------------------------------------------------
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -21,6 +21,11 @@ one more program; the host then fits lines and polygons (``irujax.vectorize``).
 Modalities (the paper's tables): ``camera`` (camera branch only), ``lidar`` (BEV branch
 only), ``fusion`` (both). ``fusion_method="vectors"`` vectorizes each branch on its own and
 merges the two vector maps instead (the paper's second result-level fusion).
+
+The networks and their preprocessing are ``irujax.segment``'s, the stages
+``irujax.stages``' and ``irujax.vectorize``'s, both fusions ``irujax.fusion``'s; this module
+composes them into the jitted programs (the ``*_stage`` functions take the whole config and
+hand each stage its parameters) and drives those over a sequence.
 """
 
 import dataclasses
@@ -34,7 +39,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from irujax import agreement, fusion, segment
-from irujax.stages import bev, cluster, ground, outliers, project, ring_contrast
+from irujax.stages import bev, cluster, ground, outliers, project
 from irujax.vectorize import structure
 from irujax import vectorize
 from irujax.stages.cluster import ClusterParams
@@ -363,66 +368,6 @@ def ipm_plane(
 # --------------------------------------------------------------------------------------------
 
 
-class CellLabels(NamedTuple):
-    """Per-cell results of the two branches and their fusion.
-
-    Attributes:
-      bev_image: (nx, ny, 2) the BEV net's input (mean intensity, occupancy).
-      camera: (nx, ny) int32 class from the camera votes (0 = none).
-      lidar: (nx, ny) int32 class from the BEV net on occupied cells (0 = none).
-      selected: (3, nx, ny) bool, per map class, the cells the configured modality keeps.
-      support: (3, nx, ny) float32 evidence per map class (camera votes + 1 for a LiDAR label).
-      centroid: (nx, ny, 3) float32 mean position of the ground points of each cell.
-      counts: (3,) int32 number of selected cells per map class.
-      height: (nx, ny) float32 ground height above the fitted plane, metres, 0 where empty
-        (``irujax.stages.ring_contrast.ground_residual``; kerbs for ``irujax.vectorize.structure``).
-    """
-
-    bev_image: Float[Array, "nx ny 2"]
-    camera: Int[Array, "nx ny"]
-    lidar: Int[Array, "nx ny"]
-    selected: Bool[Array, "3 nx ny"]
-    support: Float[Array, "3 nx ny"]
-    centroid: Float[Array, "nx ny 3"]
-    counts: Int[Array, " 3"]
-    height: Float[Array, "nx ny"]
-
-
-def camera_cell_classes(votes: Int[Array | np.ndarray, "nx ny c"], params: segment.CameraParams) -> Int[Array, "nx ny"]:
-    """The camera branch's class per cell from accumulated votes (0 = no decision).
-
-    The winning map class (ties -> the lower class id) must have at least ``min_votes``
-    votes and at least ``min_fraction`` of all the cell's votes, background votes included.
-    """
-    votes = jnp.asarray(votes, jnp.int32)
-    total = jnp.sum(votes, axis=-1)
-    best = jnp.argmax(votes[..., 1:], axis=-1).astype(jnp.int32) + 1
-    best_votes = jnp.take_along_axis(votes, best[..., None], axis=-1)[..., 0]
-    ok = (best_votes >= params.min_votes) & (
-        best_votes.astype(jnp.float32) >= jnp.float32(params.min_fraction) * total.astype(jnp.float32)
-    )
-    return jnp.where(ok, best, 0)
-
-
-def intensity_contrast(
-    image: Float[Array, "nx ny 2"], window: int
-) -> tuple[Float[Array, "nx ny"], Bool[Array, "nx ny"]]:
-    """Each occupied cell's mean intensity over the mean of the occupied cells in the
-    ``window`` x ``window`` square around it; and where that background is defined."""
-    inten, occ = image[..., 0], image[..., 1]
-
-    def box(a: jax.Array) -> jax.Array:
-        # separable: a column pass then a row pass, 2 * window adds a cell (XLA's CPU
-        # reduce_window does the window x window square literally: ~10x slower at 21)
-        a = jax.lax.reduce_window(a, 0.0, jax.lax.add, (window, 1), (1, 1), padding="SAME")
-        return jax.lax.reduce_window(a, 0.0, jax.lax.add, (1, window), (1, 1), padding="SAME")
-
-    n = box(occ)
-    background = box(inten * occ) / jnp.maximum(n, 1.0)
-    ok = (n > 0) & (background > 0)
-    return jnp.where(ok, inten / jnp.where(ok, background, 1.0), 0.0), ok
-
-
 def lidar_stage(
     state: bev.BevState, bev_net: segment.SegNet, *, cfg: PipelineConfig
 ) -> Int[Array, "nx ny"]:
@@ -435,36 +380,16 @@ def lidar_stage(
 
 def fuse_stage(
     state: bev.BevState, lidar: Int[Array, "nx ny"] | None, *, cfg: PipelineConfig
-) -> CellLabels:
-    """The camera branch's cells from the votes, and the union with the LiDAR branch's."""
-    image = bev.bev_image(state.sum_intensity, state.count)
-    occupied = state.count > 0
-    if cfg.uses_camera:
-        cam = jnp.where(occupied, camera_cell_classes(state.votes, cfg.camera), 0)
-        if cfg.camera.min_intensity_contrast > 0:
-            # LiDAR gate: the camera may not call a cell paint that the LiDAR sees as asphalt
-            contrast, defined = intensity_contrast(image, cfg.camera.contrast_window)
-            bright = contrast >= jnp.float32(cfg.camera.min_intensity_contrast)
-            cam = jnp.where(defined & ~bright, 0, cam)
-    else:
-        cam = jnp.zeros(cfg.grid.shape, jnp.int32)
-    lid = lidar if lidar is not None and cfg.uses_lidar else jnp.zeros(cfg.grid.shape, jnp.int32)
-    classes = jnp.arange(1, NUM_CLASSES, dtype=jnp.int32)[:, None, None]
-    cam_c = cam[None] == classes
-    lid_c = lid[None] == classes
-    # result-level fusion: the union of both branches' labelled cells, per class
-    selected = cam_c | lid_c
-    votes = jnp.moveaxis(state.votes[..., 1:], -1, 0).astype(jnp.float32)
-    support = jnp.where(cam_c, votes, 0.0) + lid_c.astype(jnp.float32)
-    centroid, _ = bev.cell_centroids(state, grid=cfg.grid)
-    counts = jnp.sum(selected, axis=(1, 2), dtype=jnp.int32)
-    height = ring_contrast.ground_residual(centroid[..., 2], occupied, grid=cfg.grid)
-    return CellLabels(image, cam, lid, selected, support, centroid, counts, height)
+) -> fusion.CellLabels:
+    """The camera branch's cells from the votes, and the union with the LiDAR branch's
+    (``irujax.fusion.fuse_cells`` with the modality's branches)."""
+    return fusion.fuse_cells(state, lidar if cfg.uses_lidar else None,
+                             camera=cfg.camera if cfg.uses_camera else None, grid=cfg.grid)
 
 
 def finish(
     state: bev.BevState, bev_net: segment.SegNet | None, *, cfg: PipelineConfig
-) -> CellLabels:
+) -> fusion.CellLabels:
     """The two branches on the accumulated grid and their union (result-level fusion)."""
     lidar = lidar_stage(state, bev_net, cfg=cfg) if bev_net is not None and cfg.uses_lidar else None
     return fuse_stage(state, lidar, cfg=cfg)
@@ -487,7 +412,7 @@ class LabelledPoints(NamedTuple):
 
 
 def select_points(
-    labels: CellLabels, *, capacity: int
+    labels: fusion.CellLabels, *, capacity: int
 ) -> tuple[Float[Array, "3 m 3"], Bool[Array, "3 m"], Float[Array, "3 m"]]:
     """Each map class's selected cells as a padded point set (centroids, valid, support)."""
     flat_centroid = labels.centroid.reshape(-1, 3)
@@ -520,7 +445,7 @@ def cluster_stage(
     ])  # fmt: skip
 
 
-def denoise_and_cluster(labels: CellLabels, *, capacity: int, cfg: PipelineConfig) -> LabelledPoints:
+def denoise_and_cluster(labels: fusion.CellLabels, *, capacity: int, cfg: PipelineConfig) -> LabelledPoints:
     """SOR and Euclidean clustering of each map class's selected cells (one program)."""
     points, valid, support = select_points(labels, capacity=capacity)
     keep = outlier_stage(points, valid, cfg=cfg)
@@ -546,7 +471,7 @@ def labelled_capacity(counts: np.ndarray, cfg: PipelineConfig) -> int:
 # --------------------------------------------------------------------------------------------
 
 
-def observation(labels: CellLabels, grid: GridSpec) -> structure.Observation:
+def observation(labels: fusion.CellLabels, grid: GridSpec) -> structure.Observation:
     """What the LiDAR observed on the grid, on the host (for ``irujax.vectorize.structure``)."""
     occupied, height = jax.device_get((labels.bev_image[..., 1] > 0, labels.height))
     return structure.Observation(grid, np.asarray(occupied), np.asarray(height))
@@ -582,7 +507,7 @@ def _vectorize_points(
     )
 
 
-def _branch_labels(labels: CellLabels, branch: str) -> CellLabels:
+def _branch_labels(labels: fusion.CellLabels, branch: str) -> fusion.CellLabels:
     """The cell labels restricted to one branch (for vector-level fusion)."""
     classes = jnp.arange(1, NUM_CLASSES, dtype=jnp.int32)[:, None, None]
     own = (labels.camera if branch == "camera" else labels.lidar)[None] == classes
@@ -615,7 +540,7 @@ class MapResult:
     """
 
     vector_map: VectorMap
-    labels: CellLabels
+    labels: fusion.CellLabels
     state: bev.BevState
     frames_used: int
     frames_without_image: int

@@ -64,6 +64,12 @@ STAGES = ("read", "camera_net", "ground", "projection+lookup", "gridding", "bev_
 GEOMETRIC = ("ground", "projection+lookup", "gridding", "fusion", "outliers", "clustering")
 """Stages of the geometric path (everything but the networks, reading and the host steps)."""
 
+# The per-stage rows need each stage as a program of its own, blocked on before the next one
+# starts: the pipeline's entries (``pipeline.chunk_update_jit``, ``finish_jit``,
+# ``denoise_and_cluster_jit``) compile several stages into one program, where XLA overlaps and
+# fuses them, so their time cannot be split by stage. These jits wrap the pipeline's own stage
+# functions (the same code, nothing re-implemented); the ``fused``, ``from_files`` and
+# ``streamed`` rows run the pipeline's jitted entries themselves (``pipeline.map_chunks``).
 _camera_jit = jax.jit(pipeline.camera_stage, static_argnames=("cfg",))
 _ground_jit = jax.jit(pipeline.ground_stage, static_argnames=("cfg",))
 _lookup_jit = jax.jit(pipeline.lookup_stage, static_argnames=("cfg",))

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString
 
-from irujax import pipeline, segment
+from irujax import fusion, pipeline, segment
 from irujax.io.reader import assemble_chunk, frame_slots
 from irujax.types import Frame, FrameRecord, MapClass
 from tests import pipeline_scene as scene
@@ -159,9 +159,9 @@ def test_camera_cell_classes_rule():
     votes[0, 1] = [4, 3, 0, 0]  # 3/7 < 0.5
     votes[0, 2] = [1, 2, 2, 0]  # tie 1 vs 2 -> 1, 2/5 < 0.5 -> none
     votes[0, 3] = [0, 1, 0, 2]  # class 3 wins
-    got = np.asarray(pipeline.camera_cell_classes(votes, segment.CameraParams()))
+    got = np.asarray(fusion.camera_cell_classes(votes, segment.CameraParams()))
     assert got.tolist() == [[1, 0, 0, 3]]
-    got = np.asarray(pipeline.camera_cell_classes(votes, segment.CameraParams(min_fraction=0.4)))
+    got = np.asarray(fusion.camera_cell_classes(votes, segment.CameraParams(min_fraction=0.4)))
     assert got.tolist() == [[1, 1, 1, 3]]
 
 
@@ -188,7 +188,7 @@ def test_intensity_contrast_matches_reference(window, jit):
     occ = rng.random((70, 53)) < 0.5
     occ[:30, :20] = False  # an empty block: background undefined near its middle
     image = np.stack([np.where(occ, rng.gamma(2.0, 10.0, occ.shape), 0), occ], -1).astype(np.float32)
-    fn = jax.jit(pipeline.intensity_contrast, static_argnums=1) if jit else pipeline.intensity_contrast
+    fn = jax.jit(fusion.intensity_contrast, static_argnums=1) if jit else fusion.intensity_contrast
     got, defined = fn(jax.numpy.asarray(image), window)
     want, want_defined = _contrast_reference(image, window)
     np.testing.assert_array_equal(np.asarray(defined), want_defined)
