@@ -21,6 +21,11 @@ one more program; the host then fits lines and polygons (``irujax.vectorize``).
 Modalities (the paper's tables): ``camera`` (camera branch only), ``lidar`` (BEV branch
 only), ``fusion`` (both). ``fusion_method="vectors"`` vectorizes each branch on its own and
 merges the two vector maps instead (the paper's second result-level fusion).
+
+The networks and their preprocessing are ``irujax.segment``'s, the stages
+``irujax.stages``' and ``irujax.vectorize``'s, both fusions ``irujax.fusion``'s; this module
+composes them into the jitted programs (the ``*_stage`` functions take the whole config and
+hand each stage its parameters) and drives those over a sequence.
 """
 
 import dataclasses
@@ -33,8 +38,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from irujax import agreement, fusion
-from irujax.stages import bev, cluster, ground, outliers, project, ring_contrast
+from irujax import agreement, fusion, segment
+from irujax.stages import bev, cluster, ground, outliers, project
 from irujax.vectorize import structure
 from irujax import vectorize
 from irujax.stages.cluster import ClusterParams
@@ -59,62 +64,6 @@ log = logging.getLogger(__name__)
 
 MODALITIES = ("camera", "lidar", "fusion")
 FUSION_METHODS = ("points", "vectors")
-
-
-@dataclasses.dataclass(frozen=True)
-class CameraParams:
-    """The camera branch: per-pixel classes, then votes of projected ground points per cell.
-
-    Attributes:
-      min_confidence: pixels whose top softmax probability is below this are "unsure" and
-        cast no vote (the branch degrades to no evidence rather than wrong evidence).
-      min_votes: a cell needs at least this many votes for its winning map class.
-      min_fraction: ... and that class must hold at least this fraction of all the votes
-        (background included) the cell received from the camera.
-      min_intensity_contrast: the LiDAR intensity gate of data-level fusion (beyond the
-        paper): a camera-labelled cell is kept only if its mean LiDAR intensity is at least
-        this multiple of the mean intensity of the occupied cells around it
-        (``contrast_window`` cells square). Paint returns several times brighter than asphalt,
-        so this removes what the camera's coarse ground footprint smears onto asphalt (far
-        stop lines and crossing edges span a metre of road in one pixel row). 0 turns the
-        gate off (the paper's plain union). Cells without LiDAR neighbours are not gated.
-      contrast_window: side of the square window of the local background, cells (odd).
-    """
-
-    min_confidence: float = 0.5
-    min_votes: int = 1
-    min_fraction: float = 0.5
-    min_intensity_contrast: float = 1.5
-    contrast_window: int = 21
-
-    def __post_init__(self):
-        if not 0.0 <= self.min_confidence <= 1.0:
-            raise ValueError(f"camera.min_confidence must be in [0, 1], got {self.min_confidence}")
-        if self.min_votes < 1:
-            raise ValueError(f"camera.min_votes must be >= 1, got {self.min_votes}")
-        if not 0.0 < self.min_fraction <= 1.0:
-            raise ValueError(f"camera.min_fraction must be in (0, 1], got {self.min_fraction}")
-        if self.min_intensity_contrast < 0:
-            raise ValueError(
-                f"camera.min_intensity_contrast must be >= 0, got {self.min_intensity_contrast}"
-            )
-        if self.contrast_window < 1 or self.contrast_window % 2 == 0:
-            raise ValueError(f"camera.contrast_window must be odd, got {self.contrast_window}")
-
-
-@dataclasses.dataclass(frozen=True)
-class LidarParams:
-    """The LiDAR branch: the BEV net's class per occupied cell.
-
-    Attributes:
-      min_confidence: cells whose top softmax probability is below this stay background.
-    """
-
-    min_confidence: float = 0.5
-
-    def __post_init__(self):
-        if not 0.0 <= self.min_confidence <= 1.0:
-            raise ValueError(f"lidar.min_confidence must be in [0, 1], got {self.min_confidence}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,8 +101,8 @@ class PipelineConfig:
     grid: GridSpec = GridSpec()
     ground: GroundParams = GroundParams()
     project: ProjectParams = ProjectParams()
-    camera: CameraParams = CameraParams()
-    lidar: LidarParams = LidarParams()
+    camera: segment.CameraParams = segment.CameraParams()
+    lidar: segment.LidarParams = segment.LidarParams()
     outliers: OutlierParams = OutlierParams()
     cluster: ClusterParams = ClusterParams()
     vectorize: VectorizeParams = VectorizeParams()
@@ -182,99 +131,6 @@ class PipelineConfig:
     @property
     def uses_lidar(self) -> bool:
         return self.modality in ("lidar", "fusion")
-
-
-# --------------------------------------------------------------------------------------------
-# Networks
-# --------------------------------------------------------------------------------------------
-
-
-@jax.tree_util.register_pytree_node_class
-class SegNet:
-    """A segmentation network split for jit: static graph + parameter state (+ metadata).
-
-    A pytree whose only leaves are the parameters; the graph definition and the input size
-    are static (part of the compiled program's cache key), ``meta`` stays on the host.
-    """
-
-    def __init__(self, graphdef: Any, state: Any, input_size: tuple[int, int] = (0, 0),
-                 meta: dict | None = None, input_kind: str = "intensity"):
-        self.graphdef = graphdef
-        self.state = state
-        self.input_size = (int(input_size[0]), int(input_size[1]))
-        self.meta = dict(meta or {})
-        self.input_kind = str(input_kind)
-
-    def tree_flatten(self):
-        return (self.state,), (self.graphdef, self.input_size, self.input_kind)
-
-    @classmethod
-    def tree_unflatten(cls, aux, children):
-        return cls(aux[0], children[0], aux[1], input_kind=aux[2])
-
-
-def split_network(model: Any, meta: dict) -> SegNet:
-    """A Flax NNX module -> ``SegNet`` (``nnx.split``), ready to pass into jitted programs.
-
-    ``meta["input_size"]`` = (width, height) of a camera net's input; BEV nets take the grid,
-    as the input ``meta["bev_input"]`` names (``irujax.stages.bev.BEV_INPUTS``; networks trained
-    before that key existed took ``"intensity"``).
-    """
-    from flax import nnx
-
-    graphdef, state = nnx.split(model)
-    size = meta.get("input_size") or (0, 0)
-    kind = meta.get("bev_input") or "intensity"
-    if meta.get("modality") == "bev" and kind not in bev.BEV_INPUTS:
-        raise ConfigError(f"unknown BEV network input {kind!r}; expected one of "
-                          f"{', '.join(bev.BEV_INPUTS)}", field="meta.bev_input")
-    return SegNet(graphdef, state, (int(size[0]), int(size[1])), meta, input_kind=kind)
-
-
-def _apply(net: SegNet, x: jax.Array) -> jax.Array:
-    from flax import nnx
-
-    return nnx.merge(net.graphdef, net.state)(x)
-
-
-def _classes_and_confidence(logits: jax.Array, min_confidence: float) -> jax.Array:
-    """Argmax class per pixel, -1 where the top softmax probability is below the threshold."""
-    prob = jax.nn.softmax(logits.astype(jnp.float32), axis=-1)
-    cls = jnp.argmax(prob, axis=-1).astype(jnp.int32)
-    conf = jnp.max(prob, axis=-1)
-    return jnp.where(conf >= jnp.float32(min_confidence), cls, -1)
-
-
-def segment_camera(
-    net: SegNet, images: Any, *, min_confidence: float
-) -> Int[Array, "b h w"]:
-    """Camera class maps at the network's input size, -1 where unsure.
-
-    Args:
-      net: the camera network.
-      images: (B, H, W, 3) uint8 RGB at any size (resized to the network's input size here).
-      min_confidence: see ``CameraParams``.
-    """
-    from irujax.models import preprocess_camera
-
-    x = preprocess_camera(images, size=net.input_size)
-    return _classes_and_confidence(_apply(net, x), min_confidence)
-
-
-def _pad_to(x: jax.Array, multiple: int) -> jax.Array:
-    nx, ny = x.shape[-3], x.shape[-2]
-    px, py = (-nx) % multiple, (-ny) % multiple
-    return jnp.pad(x, ((0, 0), (0, px), (0, py), (0, 0)))
-
-
-def segment_bev(
-    net: SegNet, image: Float[Array, "nx ny c"], *, min_confidence: float
-) -> Int[Array, "nx ny"]:
-    """BEV class per cell from the network's input image (``irujax.stages.bev.network_input`` of the
-    net's ``input_kind``; padded to a multiple of 32 for the net)."""
-    nx, ny = image.shape[:2]
-    logits = _apply(net, _pad_to(image[None], 32))[0, :nx, :ny]
-    return jnp.maximum(_classes_and_confidence(logits, min_confidence), 0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -320,9 +176,9 @@ def ground_stage(chunk: Chunk, *, cfg: PipelineConfig) -> tuple[Float[Array, "b 
     return ground.fit_ground_plane_batch(chunk.points, chunk.valid, params=cfg.ground)
 
 
-def camera_stage(chunk: Chunk, camera: SegNet, *, cfg: PipelineConfig) -> Int[Array, "b h w"]:
+def camera_stage(chunk: Chunk, camera: segment.SegNet, *, cfg: PipelineConfig) -> Int[Array, "b h w"]:
     """Camera class maps of the chunk's frames at the network's resolution (-1 = unsure)."""
-    return segment_camera(camera, chunk.images, min_confidence=cfg.camera.min_confidence)
+    return segment.segment_camera(camera, chunk.images, min_confidence=cfg.camera.min_confidence)
 
 
 def lookup_stage(
@@ -385,7 +241,7 @@ def geometry_update(
 def chunk_update(
     state: bev.BevState,
     chunk: Chunk,
-    camera: SegNet | None,
+    camera: segment.SegNet | None,
     *,
     cfg: PipelineConfig,
 ) -> tuple[bev.BevState, ChunkOutput]:
@@ -400,7 +256,7 @@ def chunk_update(
 def ipm_update(
     state: bev.BevState,
     chunk: Chunk,
-    camera: SegNet,
+    camera: segment.SegNet,
     plane: Float[Array, " 4"],
     lidar_frames: Int[Array, ""],
     *,
@@ -512,108 +368,28 @@ def ipm_plane(
 # --------------------------------------------------------------------------------------------
 
 
-class CellLabels(NamedTuple):
-    """Per-cell results of the two branches and their fusion.
-
-    Attributes:
-      bev_image: (nx, ny, 2) the BEV net's input (mean intensity, occupancy).
-      camera: (nx, ny) int32 class from the camera votes (0 = none).
-      lidar: (nx, ny) int32 class from the BEV net on occupied cells (0 = none).
-      selected: (3, nx, ny) bool, per map class, the cells the configured modality keeps.
-      support: (3, nx, ny) float32 evidence per map class (camera votes + 1 for a LiDAR label).
-      centroid: (nx, ny, 3) float32 mean position of the ground points of each cell.
-      counts: (3,) int32 number of selected cells per map class.
-      height: (nx, ny) float32 ground height above the fitted plane, metres, 0 where empty
-        (``irujax.stages.ring_contrast.ground_residual``; kerbs for ``irujax.vectorize.structure``).
-    """
-
-    bev_image: Float[Array, "nx ny 2"]
-    camera: Int[Array, "nx ny"]
-    lidar: Int[Array, "nx ny"]
-    selected: Bool[Array, "3 nx ny"]
-    support: Float[Array, "3 nx ny"]
-    centroid: Float[Array, "nx ny 3"]
-    counts: Int[Array, " 3"]
-    height: Float[Array, "nx ny"]
-
-
-def camera_cell_classes(votes: Int[Array | np.ndarray, "nx ny c"], params: CameraParams) -> Int[Array, "nx ny"]:
-    """The camera branch's class per cell from accumulated votes (0 = no decision).
-
-    The winning map class (ties -> the lower class id) must have at least ``min_votes``
-    votes and at least ``min_fraction`` of all the cell's votes, background votes included.
-    """
-    votes = jnp.asarray(votes, jnp.int32)
-    total = jnp.sum(votes, axis=-1)
-    best = jnp.argmax(votes[..., 1:], axis=-1).astype(jnp.int32) + 1
-    best_votes = jnp.take_along_axis(votes, best[..., None], axis=-1)[..., 0]
-    ok = (best_votes >= params.min_votes) & (
-        best_votes.astype(jnp.float32) >= jnp.float32(params.min_fraction) * total.astype(jnp.float32)
-    )
-    return jnp.where(ok, best, 0)
-
-
-def intensity_contrast(
-    image: Float[Array, "nx ny 2"], window: int
-) -> tuple[Float[Array, "nx ny"], Bool[Array, "nx ny"]]:
-    """Each occupied cell's mean intensity over the mean of the occupied cells in the
-    ``window`` x ``window`` square around it; and where that background is defined."""
-    inten, occ = image[..., 0], image[..., 1]
-
-    def box(a: jax.Array) -> jax.Array:
-        # separable: a column pass then a row pass, 2 * window adds a cell (XLA's CPU
-        # reduce_window does the window x window square literally: ~10x slower at 21)
-        a = jax.lax.reduce_window(a, 0.0, jax.lax.add, (window, 1), (1, 1), padding="SAME")
-        return jax.lax.reduce_window(a, 0.0, jax.lax.add, (1, window), (1, 1), padding="SAME")
-
-    n = box(occ)
-    background = box(inten * occ) / jnp.maximum(n, 1.0)
-    ok = (n > 0) & (background > 0)
-    return jnp.where(ok, inten / jnp.where(ok, background, 1.0), 0.0), ok
-
-
 def lidar_stage(
-    state: bev.BevState, bev_net: SegNet, *, cfg: PipelineConfig
+    state: bev.BevState, bev_net: segment.SegNet, *, cfg: PipelineConfig
 ) -> Int[Array, "nx ny"]:
     """The LiDAR branch: the BEV net's class per occupied cell (0 = none)."""
     stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
     image = bev.network_input(stats, kind=bev_net.input_kind, grid=cfg.grid)
-    cls = segment_bev(bev_net, image, min_confidence=cfg.lidar.min_confidence)
+    cls = segment.segment_bev(bev_net, image, min_confidence=cfg.lidar.min_confidence)
     return jnp.where(state.count > 0, cls, 0)
 
 
 def fuse_stage(
     state: bev.BevState, lidar: Int[Array, "nx ny"] | None, *, cfg: PipelineConfig
-) -> CellLabels:
-    """The camera branch's cells from the votes, and the union with the LiDAR branch's."""
-    image = bev.bev_image(state.sum_intensity, state.count)
-    occupied = state.count > 0
-    if cfg.uses_camera:
-        cam = jnp.where(occupied, camera_cell_classes(state.votes, cfg.camera), 0)
-        if cfg.camera.min_intensity_contrast > 0:
-            # LiDAR gate: the camera may not call a cell paint that the LiDAR sees as asphalt
-            contrast, defined = intensity_contrast(image, cfg.camera.contrast_window)
-            bright = contrast >= jnp.float32(cfg.camera.min_intensity_contrast)
-            cam = jnp.where(defined & ~bright, 0, cam)
-    else:
-        cam = jnp.zeros(cfg.grid.shape, jnp.int32)
-    lid = lidar if lidar is not None and cfg.uses_lidar else jnp.zeros(cfg.grid.shape, jnp.int32)
-    classes = jnp.arange(1, NUM_CLASSES, dtype=jnp.int32)[:, None, None]
-    cam_c = cam[None] == classes
-    lid_c = lid[None] == classes
-    # result-level fusion: the union of both branches' labelled cells, per class
-    selected = cam_c | lid_c
-    votes = jnp.moveaxis(state.votes[..., 1:], -1, 0).astype(jnp.float32)
-    support = jnp.where(cam_c, votes, 0.0) + lid_c.astype(jnp.float32)
-    centroid, _ = bev.cell_centroids(state, grid=cfg.grid)
-    counts = jnp.sum(selected, axis=(1, 2), dtype=jnp.int32)
-    height = ring_contrast.ground_residual(centroid[..., 2], occupied, grid=cfg.grid)
-    return CellLabels(image, cam, lid, selected, support, centroid, counts, height)
+) -> fusion.CellLabels:
+    """The camera branch's cells from the votes, and the union with the LiDAR branch's
+    (``irujax.fusion.fuse_cells`` with the modality's branches)."""
+    return fusion.fuse_cells(state, lidar if cfg.uses_lidar else None,
+                             camera=cfg.camera if cfg.uses_camera else None, grid=cfg.grid)
 
 
 def finish(
-    state: bev.BevState, bev_net: SegNet | None, *, cfg: PipelineConfig
-) -> CellLabels:
+    state: bev.BevState, bev_net: segment.SegNet | None, *, cfg: PipelineConfig
+) -> fusion.CellLabels:
     """The two branches on the accumulated grid and their union (result-level fusion)."""
     lidar = lidar_stage(state, bev_net, cfg=cfg) if bev_net is not None and cfg.uses_lidar else None
     return fuse_stage(state, lidar, cfg=cfg)
@@ -636,7 +412,7 @@ class LabelledPoints(NamedTuple):
 
 
 def select_points(
-    labels: CellLabels, *, capacity: int
+    labels: fusion.CellLabels, *, capacity: int
 ) -> tuple[Float[Array, "3 m 3"], Bool[Array, "3 m"], Float[Array, "3 m"]]:
     """Each map class's selected cells as a padded point set (centroids, valid, support)."""
     flat_centroid = labels.centroid.reshape(-1, 3)
@@ -669,7 +445,7 @@ def cluster_stage(
     ])  # fmt: skip
 
 
-def denoise_and_cluster(labels: CellLabels, *, capacity: int, cfg: PipelineConfig) -> LabelledPoints:
+def denoise_and_cluster(labels: fusion.CellLabels, *, capacity: int, cfg: PipelineConfig) -> LabelledPoints:
     """SOR and Euclidean clustering of each map class's selected cells (one program)."""
     points, valid, support = select_points(labels, capacity=capacity)
     keep = outlier_stage(points, valid, cfg=cfg)
@@ -695,7 +471,7 @@ def labelled_capacity(counts: np.ndarray, cfg: PipelineConfig) -> int:
 # --------------------------------------------------------------------------------------------
 
 
-def observation(labels: CellLabels, grid: GridSpec) -> structure.Observation:
+def observation(labels: fusion.CellLabels, grid: GridSpec) -> structure.Observation:
     """What the LiDAR observed on the grid, on the host (for ``irujax.vectorize.structure``)."""
     occupied, height = jax.device_get((labels.bev_image[..., 1] > 0, labels.height))
     return structure.Observation(grid, np.asarray(occupied), np.asarray(height))
@@ -731,7 +507,7 @@ def _vectorize_points(
     )
 
 
-def _branch_labels(labels: CellLabels, branch: str) -> CellLabels:
+def _branch_labels(labels: fusion.CellLabels, branch: str) -> fusion.CellLabels:
     """The cell labels restricted to one branch (for vector-level fusion)."""
     classes = jnp.arange(1, NUM_CLASSES, dtype=jnp.int32)[:, None, None]
     own = (labels.camera if branch == "camera" else labels.lidar)[None] == classes
@@ -764,7 +540,7 @@ class MapResult:
     """
 
     vector_map: VectorMap
-    labels: CellLabels
+    labels: fusion.CellLabels
     state: bev.BevState
     frames_used: int
     frames_without_image: int
@@ -793,8 +569,8 @@ def map_chunks(
     chunks: Iterable[tuple[Chunk, int]],
     *,
     cfg: PipelineConfig,
-    camera: SegNet | None,
-    bev_net: SegNet | None,
+    camera: segment.SegNet | None,
+    bev_net: segment.SegNet | None,
     timer: StageTimer | None = None,
     on_chunk: Callable[[int], None] | None = None,
     counts: tuple[int, int] = (0, 0),
