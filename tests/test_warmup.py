@@ -8,6 +8,7 @@ temporary cache: ``irujax warmup`` fills it, then ``irujax map`` finds every pro
 
 import dataclasses
 import json
+import logging
 import os
 import re
 import subprocess
@@ -67,6 +68,8 @@ def test_a_cache_the_process_configured_is_kept(clean_env, tmp_path):
 
 
 def test_uncreatable_cache_dir_leaves_the_cache_off(clean_env, tmp_path, caplog):
+    # a CLI run earlier in this process may have left the root logger at ERROR (-q)
+    caplog.set_level(logging.WARNING)
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     before = jax.config.jax_compilation_cache_dir
