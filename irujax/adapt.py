@@ -314,3 +314,104 @@ Agreement is measured on the frames it was trained on: it says the camera now se
 paint where the LiDAR does, not that the map is better. Compare maps with `irujax map
 --camera-model <this directory>` against the shipped network before relying on it.
 """
+
+
+def adapt_site(seq, data_dir: Path, *, camera_model: str, bev_model: str, frames: int,
+               steps: int, batch_size: int, lr: float, paint_weight: float, seed: int,
+               checkpoint_every: int, time_budget: float | None, workdir: Path, resume: bool,
+               command: str, on_step=None) -> tuple[Any, dict]:
+    """Fine-tunes the camera network ``camera_model`` on one sequence's LiDAR paint
+    pseudo-labels (see the module docstring); returns ``(the tuned NNX model, its meta.json
+    content)``, the meta with an ``adaptation`` record (site, frames, steps, agreement before
+    and after). The train state is kept in ``workdir``; ``on_step(step, steps, terms)`` is
+    called after every optimizer step."""
+    from irujax import atomic, mapping, models
+    from irujax.config import to_dict
+    from irujax.errors import ConfigError, IrujaxError
+
+    cfg = pipeline.PipelineConfig()
+    if camera_model == mapping.DEFAULT_MODEL:
+        model, meta = models.load_default("camera")
+        init_from = "default"
+    else:
+        model, meta = models.load(camera_model)
+        init_from = str(camera_model)
+    if meta.get("modality") != "camera":
+        raise ConfigError(f"checkpoint is a {meta.get('modality')} network, not a camera one",
+                          path=camera_model, field="--camera-model")  # fmt: skip
+    camera = segment.split_network(model, meta)
+    bev_net = mapping.load_network(bev_model, "bev")
+    site = collect(seq.records, cfg, camera, bev_net, frames=frames)
+    if len(site.images) == 0:
+        raise IrujaxError("no paired frame could be read", path=seq.side_root, field="frames")
+    stats = label_stats(site.labels)
+    if stats["lane_divider"] + stats["stop_line"] + stats["ped_crossing"] == 0:
+        raise IrujaxError("the LiDAR found no paint to learn from (no ground return "
+                          "brighter than 4x its range ring's median lands in the images)",
+                          path=seq.side_root, field="frames")  # fmt: skip
+    log.info("pseudo-labels over %d frames: %s", len(site.images), stats)
+    paint_px = stats["lane_divider"] + stats["stop_line"] + stats["ped_crossing"]
+    if paint_px < 0.01 * (paint_px + stats["background"]):
+        log.warning("only %d of %d pseudo-labelled pixels are paint: the LiDAR sees little "
+                    "paint here (its intensity saturates or compresses the contrast), so the "
+                    "network will mostly learn background; compare the maps before using it",
+                    paint_px, paint_px + stats["background"])  # fmt: skip
+    before = agreement_of(camera, site, min_confidence=cfg.camera.min_confidence)
+    tcfg = segnet_config(meta, init_from=init_from, steps=steps,
+                               batch_size=min(batch_size, len(site.images)), lr=lr,
+                               seed=seed, paint_weight=paint_weight)  # fmt: skip
+    tcfg = dataclasses.replace(tcfg, checkpoint_every=min(checkpoint_every, steps))
+    workdir.mkdir(parents=True, exist_ok=True)
+    run_cfg = {"segnet": to_dict(tcfg), "frames": list(site.frames),
+               "data_dir": str(data_dir), "sequence_id": seq.sequence_id}  # fmt: skip
+    if resume and (workdir / "config.json").exists():
+        old = json.loads((workdir / "config.json").read_text())
+        if old != run_cfg:
+            raise ConfigError("this run's settings differ from the run in --workdir",
+                              path=workdir / "config.json", field="--resume")  # fmt: skip
+    atomic.write_json(workdir / "config.json", run_cfg)
+
+    def progress(step, terms):
+        if on_step is not None:
+            on_step(step, tcfg.steps, terms)
+
+    tuned, steps_done, wall = fine_tune(model, tcfg, site, workdir, resume=resume,
+                                        time_budget_s=time_budget, on_step=progress)
+    after_net = segment.split_network(tuned, meta)
+    after = agreement_of(after_net, site, min_confidence=cfg.camera.min_confidence)
+    new_meta = {k: v for k, v in meta.items() if k not in ("format", "stored_dtype")}
+    new_meta["adaptation"] = {
+        "command": command, "init_from": init_from, "data_dir": str(data_dir),
+        "intersection": seq.intersection, "sequence_id": seq.sequence_id,
+        "frames": list(site.frames), "steps": steps_done, "planned_steps": tcfg.steps,
+        "batch_size": tcfg.batch_size, "lr": tcfg.lr, "seed": tcfg.seed,
+        "wall_time_s": round(wall, 1), "device": str(jax.devices()[0].platform),
+        "label_pixels": stats, "agreement_before": before, "agreement_after": after,
+    }  # fmt: skip
+    return tuned, new_meta
+
+
+def write_checkpoint(directory: Path, tuned: Any, meta: dict) -> None:
+    """Writes the adapted network as a checkpoint directory's files into ``directory`` (an
+    existing, staged output directory), with its model card."""
+    import os
+
+    from irujax import models
+
+    staged = models.save(directory / ".checkpoint", tuned, meta, store_dtype="float32",
+                         files={"MODEL_CARD.md": model_card(meta)})  # fmt: skip
+    for child in staged.iterdir():
+        os.replace(child, directory / child.name)
+    staged.rmdir()
+
+
+def describe(meta: dict) -> str:
+    """One line: where, how long, and the agreement before and after."""
+    a = meta["adaptation"]
+    before, after = a["agreement_before"], a["agreement_after"]
+    pct = lambda v: "-" if v is None else f"{100 * v:.1f} %"  # noqa: E731
+    return (f"adapted at {a['intersection'] or '-'} sequence {a['sequence_id'] or '-'}: "
+            f"{a['steps']} steps on {len(a['frames'])} frames in {a['wall_time_s']:.0f} s; "
+            f"agreement camera->LiDAR {pct(before['camera_supported'])} -> "
+            f"{pct(after['camera_supported'])}, LiDAR->camera "
+            f"{pct(before['lidar_supported'])} -> {pct(after['lidar_supported'])}")

@@ -9,8 +9,10 @@ import json
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pytest
+from flax import nnx
 from PIL import Image
 
 from irujax import geometry, mapping, pipeline
@@ -204,3 +206,46 @@ def test_unreadable_images_map_with_lidar_alone(dataset, tmp_path):
     assert smap.modality_used == "lidar"
     assert any("LiDAR branch alone" in n for n in smap.notes)
     assert len(smap.vector_map.of_class(2)) == 1
+
+
+@pytest.mark.parametrize("extra,field", [(["--modality", "lidar"], "--adapt"),
+                                         (["--adapt-steps", "0"], "--adapt-steps"),
+                                         (["--adapt-time-budget", "-1"], "--adapt-time-budget")])
+def test_cli_adapt_flags_bad_input_is_one_line(dataset, tmp_path, capsys, extra, field):
+    from irujax.cli import main
+
+    out = tmp_path / "o"
+    assert main(["map", str(dataset), "--out", str(out), "--adapt", *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0] and not out.exists()
+
+
+@pytest.mark.slow
+def test_cli_map_adapt_writes_and_maps_with_the_adapted_network(dataset, tmp_path):
+    """``map --adapt``: the camera network is fine-tuned on the site's frames first, written
+    as OUT/adapted-camera/ (a checkpoint ``--camera-model`` takes, with its adaptation
+    record), and the map is the map of that network: the same as mapping with
+    ``--camera-model OUT/adapted-camera``."""
+    from irujax import models
+    from irujax.cli import main
+
+    ck = _tiny_checkpoints(tmp_path)
+    common = ["--bev-model", str(ck["bev"]), "-q", "--no-view", "--no-pictures",
+              "--set", "grid.nx=400", "--set", "grid.ny=160", "--set", "grid.y_min=-8.0"]
+    out = tmp_path / "adapted"
+    assert main(["map", str(dataset), "--out", str(out), "--camera-model", str(ck["camera"]),
+                 "--adapt", "--adapt-steps", "3", "--adapt-frames", "3", *common]) == 0
+    model, meta = models.load(out / "adapted-camera")
+    a = meta["adaptation"]
+    assert a["steps"] == 3 and len(a["frames"]) == 3 and a["init_from"] == str(ck["camera"])
+    base, _ = models.load(ck["camera"])
+    changed = [not np.array_equal(np.asarray(x), np.asarray(y)) for x, y in
+               zip(jax.tree.leaves(nnx.state(model)), jax.tree.leaves(nnx.state(base)))]
+    assert any(changed)  # it was trained
+    summ = json.loads((out / "summary.json").read_text())
+    assert any(n.startswith("camera network: adapted at") for n in summ["notes"])
+    assert not [p for p in out.iterdir() if p.name.startswith(".adapt-")]  # no train state left
+    again = tmp_path / "again"
+    assert main(["map", str(dataset), "--out", str(again), "--camera-model",
+                 str(out / "adapted-camera"), *common]) == 0
+    assert (again / "map.geojson").read_bytes() == (out / "map.geojson").read_bytes()

@@ -63,17 +63,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
-    import json
     import shlex
     import sys
 
-    import jax
-
-    from irujax import adapt, atomic, mapping, models, pipeline, segment
+    from irujax import adapt, atomic, mapping
     from irujax.commands.map import open_sequences, setup_runtime
-    from irujax.config import to_dict
-    from irujax.errors import ConfigError, IrujaxError, OutputExistsError
+    from irujax.errors import ConfigError, OutputExistsError
 
     if args.branch != "camera":
         raise ConfigError("only the camera network can be adapted so far; use --camera",
@@ -103,81 +98,30 @@ def run(args: argparse.Namespace) -> int:
         raise OutputExistsError("exists and is not empty (use --force)", path=args.out,
                                 field="--out")  # fmt: skip
     setup_runtime(args.device)
-    cfg = pipeline.PipelineConfig()
-    if args.camera_model == mapping.DEFAULT_MODEL:
-        model, meta = models.load_default("camera")
-        init_from = "default"
-    else:
-        model, meta = models.load(args.camera_model)
-        init_from = str(args.camera_model)
-    if meta.get("modality") != "camera":
-        raise ConfigError(f"checkpoint is a {meta.get('modality')} network, not a camera one",
-                          path=args.camera_model, field="--camera-model")  # fmt: skip
-    camera = segment.split_network(model, meta)
-    bev_net = mapping.load_network(args.bev_model, "bev")
-    site = adapt.collect(seq.records, cfg, camera, bev_net, frames=args.frames)
-    if len(site.images) == 0:
-        raise IrujaxError("no paired frame could be read", path=seq.side_root, field="frames")
-    stats = adapt.label_stats(site.labels)
-    if stats["lane_divider"] + stats["stop_line"] + stats["ped_crossing"] == 0:
-        raise IrujaxError("the LiDAR found no paint to learn from (no ground return "
-                          "brighter than 4x its range ring's median lands in the images)",
-                          path=seq.side_root, field="frames")  # fmt: skip
-    log.info("pseudo-labels over %d frames: %s", len(site.images), stats)
-    paint_px = stats["lane_divider"] + stats["stop_line"] + stats["ped_crossing"]
-    if paint_px < 0.01 * (paint_px + stats["background"]):
-        log.warning("only %d of %d pseudo-labelled pixels are paint: the LiDAR sees little "
-                    "paint here (its intensity saturates or compresses the contrast), so the "
-                    "network will mostly learn background; compare the maps before using it",
-                    paint_px, paint_px + stats["background"])  # fmt: skip
-    before = adapt.agreement_of(camera, site, min_confidence=cfg.camera.min_confidence)
-    tcfg = adapt.segnet_config(meta, init_from=init_from, steps=args.steps,
-                               batch_size=min(args.batch_size, len(site.images)), lr=args.lr,
-                               seed=args.seed, paint_weight=args.paint_weight)  # fmt: skip
-    tcfg = dataclasses.replace(tcfg, checkpoint_every=min(args.checkpoint_every, args.steps))
-    workdir.mkdir(parents=True, exist_ok=True)
-    run_cfg = {"segnet": to_dict(tcfg), "frames": list(site.frames),
-               "data_dir": str(args.data_dir), "sequence_id": seq.sequence_id}  # fmt: skip
-    if args.resume and (workdir / "config.json").exists():
-        old = json.loads((workdir / "config.json").read_text())
-        if old != run_cfg:
-            raise ConfigError("this run's settings differ from the run in --workdir",
-                              path=workdir / "config.json", field="--resume")  # fmt: skip
-    atomic.write_json(workdir / "config.json", run_cfg)
-
-    def progress(step, terms):
-        atomic.raise_if_interrupted()
-        if step % 10 == 0 and not args.quiet:
-            print(f"  step {step}/{tcfg.steps}: loss {float(terms['loss']):.4f}", flush=True)
-
-    tuned, steps_done, wall = adapt.fine_tune(model, tcfg, site, workdir, resume=args.resume,
-                                              time_budget_s=args.time_budget,
-                                              on_step=progress)  # fmt: skip
-    after_net = segment.split_network(tuned, meta)
-    after = adapt.agreement_of(after_net, site, min_confidence=cfg.camera.min_confidence)
     command = "irujax " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
         if sys.argv and "adapt" in sys.argv else "irujax adapt"
-    new_meta = {k: v for k, v in meta.items() if k not in ("format", "stored_dtype")}
-    new_meta["adaptation"] = {
-        "command": command, "init_from": init_from, "data_dir": str(args.data_dir),
-        "intersection": seq.intersection, "sequence_id": seq.sequence_id,
-        "frames": list(site.frames), "steps": steps_done, "planned_steps": tcfg.steps,
-        "batch_size": tcfg.batch_size, "lr": tcfg.lr, "seed": tcfg.seed,
-        "wall_time_s": round(wall, 1), "device": str(jax.devices()[0].platform),
-        "label_pixels": stats, "agreement_before": before, "agreement_after": after,
-    }  # fmt: skip
+    tuned, new_meta = adapt.adapt_site(
+        seq, args.data_dir, camera_model=args.camera_model, bev_model=args.bev_model,
+        frames=args.frames, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+        paint_weight=args.paint_weight, seed=args.seed, checkpoint_every=args.checkpoint_every,
+        time_budget=args.time_budget, workdir=workdir, resume=args.resume, command=command,
+        on_step=progress_printer(args.quiet))
     with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
-        staged = models.save(Path(tmp) / ".checkpoint", tuned, new_meta, store_dtype="float32",
-                             files={"MODEL_CARD.md": adapt.model_card(new_meta)})  # fmt: skip
-        for child in staged.iterdir():
-            os.replace(child, Path(tmp) / child.name)
-        staged.rmdir()
+        adapt.write_checkpoint(Path(tmp), tuned, new_meta)
     if not args.quiet:
-        pct = lambda v: "-" if v is None else f"{100 * v:.1f} %"  # noqa: E731
-        print(f"adapted at {seq.intersection or '-'} sequence {seq.sequence_id or '-'}: "
-              f"{steps_done} steps on {len(site.images)} frames in {wall:.0f} s; agreement "
-              f"camera->LiDAR {pct(before['camera_supported'])} -> "
-              f"{pct(after['camera_supported'])}, LiDAR->camera "
-              f"{pct(before['lidar_supported'])} -> {pct(after['lidar_supported'])}")
+        print(adapt.describe(new_meta))
         print(f"wrote {args.out}")
     return 0
+
+
+def progress_printer(quiet: bool):
+    """``on_step`` for ``irujax.adapt.adapt_site``: stops on a signal, prints every 10th
+    step's loss unless ``quiet``."""
+    from irujax import atomic
+
+    def on_step(step: int, steps: int, terms) -> None:
+        atomic.raise_if_interrupted()
+        if step % 10 == 0 and not quiet:
+            print(f"  step {step}/{steps}: loss {float(terms['loss']):.4f}", flush=True)
+
+    return on_step

@@ -13,6 +13,13 @@ examples:
   irujax map sim/yizhuang-a --out out/a --modality lidar --frames 50
   irujax map sim/yizhuang-a --out out/a --set camera.min_intensity_contrast=0 --force
   irujax map sim/yizhuang-a --out out/a --origin 39.79,116.49   # lon/lat GeoJSON + Lanelet2
+  irujax map sim/yizhuang-a --out out/a --adapt --adapt-time-budget 600
+
+--adapt runs 'irujax adapt' (camera network, default settings) on each sequence before
+mapping it, writes the adapted network to the sequence's output folder as adapted-camera/ and
+maps with it; summary.json notes the agreement before and after. Compare with a map of the
+shipped network before relying on it: adaptation raises the cross-modal agreement, not
+necessarily the map.
 
 With several sequences in DATA_DIR, each goes to OUT/<intersection>_<sequence>/ unless
 --sequence picks one (which then goes to OUT directly); a name that is not a plain portable
@@ -111,6 +118,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(stop lines dropped; default) or those plus stop_line as class 3")  # fmt: skip
     p.add_argument("--no-view", action="store_true",
                    help="skip view.html (the page to inspect the map: irujax view)")  # fmt: skip
+    p.add_argument("--adapt", action="store_true",
+                   help="first fine-tune the camera network at each sequence's site from its "
+                        "LiDAR paint (irujax adapt), write it to OUT/adapted-camera/ and map "
+                        "with it")  # fmt: skip
+    p.add_argument("--adapt-frames", type=int, default=20,
+                   help="paired frames the adaptation uses (default 20)")
+    p.add_argument("--adapt-steps", type=int, default=300,
+                   help="adaptation optimizer steps (default 300)")
+    p.add_argument("--adapt-time-budget", type=float, default=None, metavar="S",
+                   help="stop each adaptation after S seconds")
     p.add_argument("--force", action="store_true", help="replace an existing output directory")
 
 
@@ -263,6 +280,37 @@ def run_inputs(args: argparse.Namespace, seqs) -> list[Path]:
     return paths
 
 
+def _adapted_networks(args: argparse.Namespace, seq, target: Path, nets, notes: list[str]):
+    """``irujax map --adapt``: the camera network fine-tuned at ``seq``'s site (written to
+    ``target/adapted-camera/`` with its model card), in place of ``nets.camera``."""
+    import dataclasses
+    import shlex
+    import sys
+    import tempfile
+
+    from irujax import adapt, atomic, models, segment
+
+    command = "irujax " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
+        if sys.argv and "map" in sys.argv else "irujax map --adapt"
+    target.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".adapt-", dir=target) as work:
+        tuned, meta = adapt.adapt_site(
+            seq, args.data_dir, camera_model=args.camera_model, bev_model=args.bev_model,
+            frames=args.adapt_frames, steps=args.adapt_steps, batch_size=4, lr=5e-5,
+            paint_weight=1.0, seed=0, checkpoint_every=max(args.adapt_steps, 1),
+            time_budget=args.adapt_time_budget, workdir=Path(work), resume=False,
+            command=command, on_step=lambda *_: atomic.raise_if_interrupted())  # fmt: skip
+    out = target / "adapted-camera"
+    out.mkdir(parents=True)
+    adapt.write_checkpoint(out, tuned, meta)
+    line = adapt.describe(meta)
+    notes.append(f"camera network: {line} (adapted-camera/)")
+    if not args.quiet:
+        print(line)
+    model, meta = models.load(out)  # as irujax map --camera-model would read it
+    return dataclasses.replace(nets, camera=segment.split_network(model, meta))
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -273,6 +321,17 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = build_config(args)
     origin = parse_origin(args.origin)
+    if args.adapt:
+        if not cfg.uses_camera:
+            raise ConfigError(f"--modality {cfg.modality} maps without the camera network, "
+                              f"so there is nothing to adapt", field="--adapt")  # fmt: skip
+        for name in ("adapt_frames", "adapt_steps"):
+            if getattr(args, name) < 1:
+                raise ConfigError(f"must be >= 1, got {getattr(args, name)}",
+                                  field="--" + name.replace("_", "-"))  # fmt: skip
+        if args.adapt_time_budget is not None and not args.adapt_time_budget > 0:
+            raise ConfigError(f"must be > 0, got {args.adapt_time_budget}",
+                              field="--adapt-time-budget")  # fmt: skip
     atomic.check_writable(args.out)  # before the dataset is read
     root, seqs = open_sequences(args.data_dir, args.sequence, args.tolerance_ms, args.unpaired,
                                 ignore_distortion=args.ignore_distortion)
@@ -287,6 +346,10 @@ def run(args: argparse.Namespace) -> int:
         for seq, name in zip(seqs, names):
             target = tmp if len(seqs) == 1 else tmp / name
             notes = []
+            if args.adapt:
+                seq_nets = _adapted_networks(args, seq, target, nets, notes)
+            else:
+                seq_nets = nets
             raw = "_".join(p for p in (seq.intersection, seq.sequence_id) if p)
             if len(seqs) > 1 and name != raw:
                 notes.append(f"written to the folder {name!r}: {raw!r} is not a portable folder "
@@ -300,7 +363,7 @@ def run(args: argparse.Namespace) -> int:
                         first_frame.append(time.perf_counter() - cli.STARTED)
                     bar.update(k)
 
-                smap = mapping.map_sequence(seq, cfg, nets, on_frames=progress)
+                smap = mapping.map_sequence(seq, cfg, seq_nets, on_frames=progress)
             startup = {"seconds_to_first_frame": round(first_frame[0], 3) if first_frame
                        else None, "compilation_cache": compiles.to_json()}  # fmt: skip
             summ = mapping.write_outputs(target, smap, origin_latlon=origin,
