@@ -17,11 +17,12 @@ Projected into each image (at the network's resolution), they give sparse pseudo
 - anything else (no point, paint outnumbered by asphalt, a return between the two levels)
   -> ignored (``train.losses.IGNORE``).
 
-``adapt_camera`` then fine-tunes the network on the site's images and these labels with
-``train.trainer``'s jitted step (AdamW via optax, the training losses, camera augmentation),
-saving the train state with orbax every ``checkpoint_every`` steps (``--resume`` continues a
-run exactly), and exports a checkpoint directory ``irujax map --camera-model`` takes, with a
-model card naming the site, frames, steps and the cross-modal agreement before and after.
+``adapt_site`` (what ``irujax adapt`` and ``irujax map --adapt`` run) then fine-tunes the
+network on the site's images and these labels with ``train.trainer``'s jitted step (AdamW via
+optax, the training losses, camera augmentation), saving the train state with orbax every
+``checkpoint_every`` steps (``--resume`` continues a run exactly); ``write_checkpoint``
+writes a checkpoint directory ``irujax map --camera-model`` takes, with a model card naming
+the site, frames, steps and the cross-modal agreement before and after.
 """
 
 import dataclasses
