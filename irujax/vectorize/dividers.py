@@ -63,38 +63,49 @@ def _cluster_pieces(
             return []
         t = (pts - f.center) @ f.direction
         half = t <= np.median(t)
-        out = []
-        for side in (half, ~half):
-            sub = pts[side]
-            lab = euclidean_clusters(sub, eps=params.eps, min_cluster_size=params.min_cluster_size)
-            for c in range(int(lab.max()) + 1 if len(lab) else 0):
-                m = lab == c
-                out += _cluster_pieces(
-                    sub[m], index[side][m], params, straight=straight, max_width=max_width,
-                    dropped=dropped, depth=depth + 1,
-                )  # fmt: skip
-        return out
+        return _recluster_sides(
+            pts, index, (half, ~half), params, straight=straight, max_width=max_width,
+            dropped=dropped, depth=depth,
+        )  # fmt: skip
     if not straight and depth < 4:
         sides = _parallel_split(pts, verts, params)
         if sides is not None:
-            out = []
-            for side in sides:
-                sub = pts[side]
-                lab = euclidean_clusters(
-                    sub, eps=params.eps, min_cluster_size=params.min_cluster_size
-                )
-                for c in range(int(lab.max()) + 1 if len(lab) else 0):
-                    m = lab == c
-                    out += _cluster_pieces(
-                        sub[m], index[side][m], params, straight=straight, max_width=max_width,
-                        dropped=dropped, depth=depth + 1,
-                    )  # fmt: skip
-            return out
+            return _recluster_sides(
+                pts, index, sides, params, straight=straight, max_width=max_width,
+                dropped=dropped, depth=depth,
+            )  # fmt: skip
     length = lines.polyline_length(verts)
     if length / max(width, params.point_spacing) < params.line_min_elongation:
         dropped["not_elongated"] = dropped.get("not_elongated", 0) + 1
         return []
     return [_Piece(index, verts)]
+
+
+def _recluster_sides(
+    pts: np.ndarray,
+    index: np.ndarray,
+    sides: "tuple[np.ndarray, np.ndarray]",
+    params: VectorizeParams,
+    *,
+    straight: bool,
+    max_width: float,
+    dropped: dict[str, int],
+    depth: int,
+) -> list[_Piece]:
+    """The pieces of a cluster cut in two: each side (a boolean mask over ``pts``) is
+    re-clustered and every sub-cluster goes back through ``_cluster_pieces`` one level deeper.
+    """
+    out: list[_Piece] = []
+    for side in sides:
+        sub = pts[side]
+        lab = euclidean_clusters(sub, eps=params.eps, min_cluster_size=params.min_cluster_size)
+        for c in range(int(lab.max()) + 1 if len(lab) else 0):
+            m = lab == c
+            out += _cluster_pieces(
+                sub[m], index[side][m], params, straight=straight, max_width=max_width,
+                dropped=dropped, depth=depth + 1,
+            )  # fmt: skip
+    return out
 
 
 def _parallel_split(
