@@ -723,7 +723,7 @@ def render_diff(path: str | Path, old: VectorMap, new: VectorMap, diff: MapDiff,
     from matplotlib.lines import Line2D
     from matplotlib.patches import Circle
 
-    from irujax.export.pictures import bev_layout
+    from irujax.export.pictures import bev_layout, finish_bev_panel
 
     p = diff.params
     x0, y0, x1, y1 = p.patch.bounds
@@ -743,8 +743,7 @@ def render_diff(path: str | Path, old: VectorMap, new: VectorMap, diff: MapDiff,
             highlight[1][c.new_index] = c.kind
     counts = diff.counts()
     for k, (name, vmap) in enumerate((("old", old), ("new", new))):
-        left = lay.left + k * (lay.panel_width + lay.gap)
-        ax = fig.add_axes([left / W, lay.bottom / H, lay.panel_width / W, lay.panel_height / H])
+        ax = lay.add_panel_axes(fig, k)
         ax.set_facecolor((0.93, 0.93, 0.93))
         if k == 1:  # where the moved elements were
             for c in diff.of_kind("moved"):
@@ -763,13 +762,7 @@ def render_diff(path: str | Path, old: VectorMap, new: VectorMap, diff: MapDiff,
                     ax.add_patch(Circle((cy, cx), 0.5 * extent + 1.5, fill=False, linewidth=lw,
                                         edgecolor=_KIND_COLORS[kind], zorder=5))  # fmt: skip
             ax.plot(xy[:, 1], xy[:, 0], color=_rgb(int(e.cls)), linewidth=lw, zorder=4)
-        ax.set_xlim(grid.y_max, grid.y_min)
-        ax.set_ylim(grid.x_min, grid.x_max)
-        ax.set_xlabel("y [m]  (sensor left <-)", fontsize=8)
-        ax.set_ylabel("x [m]  (sensor forward, up; not north)", fontsize=8)
-        ax.tick_params(labelsize=7)
-        n = ", ".join(f"{len(vmap.of_class(c))} {CLASS_NAMES[c]}" for c in MAP_CLASSES)
-        ax.set_title(f"{name}: {n}", fontsize=8)
+        finish_bev_panel(ax, grid, name, vmap)
     handles = [Line2D([0], [0], color=_rgb(int(c)), linewidth=2) for c in MAP_CLASSES]
     labels = [CLASS_NAMES[c] for c in MAP_CLASSES]
     for kind in ("removed", "moved", "changed_class", "unobserved"):

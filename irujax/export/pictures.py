@@ -94,6 +94,28 @@ class BevLayout:
         row = self.top + (self.grid.x_max - x) * self.px_per_m
         return np.asarray(col), np.asarray(row)
 
+    def add_panel_axes(self, fig, panel: int):
+        """The matplotlib axes of ``panel`` on ``fig`` (a figure of ``width`` x ``height``
+        pixels), placed in figure fractions at the panel's pixel rectangle."""
+        W, H = self.width, self.height
+        left = self.left + panel * (self.panel_width + self.gap)
+        return fig.add_axes(
+            [left / W, self.bottom / H, self.panel_width / W, self.panel_height / H]
+        )
+
+
+def finish_bev_panel(ax, grid: GridSpec, name: str, vmap: VectorMap) -> None:
+    """Sets a BEV panel's view and labels: limits to ``grid`` with sensor x up and y left
+    (the ``BevLayout`` orientation), axis labels saying so, and the title ``name`` with the
+    element count of each class of ``vmap``."""
+    ax.set_xlim(grid.y_max, grid.y_min)
+    ax.set_ylim(grid.x_min, grid.x_max)
+    ax.set_xlabel("y [m]  (sensor left <-)", fontsize=8)
+    ax.set_ylabel("x [m]  (sensor forward, up; not north)", fontsize=8)
+    ax.tick_params(labelsize=7)
+    counts = ", ".join(f"{len(vmap.of_class(c))} {CLASS_NAMES[c]}" for c in MAP_CLASSES)
+    ax.set_title(f"{name}: {counts}", fontsize=8)
+
 
 def bev_layout(grid: GridSpec, *, panels: int = 1, px_per_m: float | None = None) -> BevLayout:
     """The layout ``render_bev`` uses (default scale: one pixel per grid cell)."""
@@ -177,20 +199,13 @@ def render_bev(
     shown = np.clip(np.nan_to_num(img[::-1, ::-1], nan=0.0), 0.0, 1.0)
     maps = [("prediction", pred)] + ([("ground truth", gt)] if gt is not None else [])
     for k, (name, vmap) in enumerate(maps):
-        x0 = lay.left + k * (lay.panel_width + lay.gap)
-        ax = fig.add_axes([x0 / W, lay.bottom / H, lay.panel_width / W, lay.panel_height / H])
+        ax = lay.add_panel_axes(fig, k)
         ax.imshow(
             shown, cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest", origin="upper",
             extent=(grid.y_max, grid.y_min, grid.x_min, grid.x_max), aspect="auto", zorder=1,
         )  # fmt: skip
         _draw_map(ax, vmap, line_px, lay.dpi)
-        ax.set_xlim(grid.y_max, grid.y_min)
-        ax.set_ylim(grid.x_min, grid.x_max)
-        ax.set_xlabel("y [m]  (sensor left <-)", fontsize=8)
-        ax.set_ylabel("x [m]  (sensor forward, up; not north)", fontsize=8)
-        ax.tick_params(labelsize=7)
-        counts = ", ".join(f"{len(vmap.of_class(c))} {CLASS_NAMES[c]}" for c in MAP_CLASSES)
-        ax.set_title(f"{name}: {counts}", fontsize=8)
+        finish_bev_panel(ax, grid, name, vmap)
     handles = [Line2D([0], [0], color=_rgb(int(c)), linewidth=3) for c in MAP_CLASSES]
     fig.legend(
         handles, [CLASS_NAMES[c] for c in MAP_CLASSES], loc="upper right", ncol=3, fontsize=7,
