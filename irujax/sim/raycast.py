@@ -120,17 +120,27 @@ def _pad(a, n: int, fill: float = 0.0):
     return out
 
 
+def _slots(n: int, capacity: int | None, kind: str):
+    """The capacity ``n`` items of ``kind`` are padded to (``capacity``, default ``n``, at
+    least 1) and the (capacity,) bool mask of the filled slots; more items than the capacity
+    is an error."""
+    import numpy as np
+
+    cap = max(n if capacity is None else capacity, 1)
+    if n > cap:
+        raise ValueError(f"{n} {kind} exceed capacity {cap}")
+    valid = np.zeros(cap, bool)
+    valid[:n] = True
+    return cap, valid
+
+
 def make_boxes(center, half, yaw, capacity: int | None = None) -> Boxes:
     """Boxes from (n, 3) centres, (n, 3) half extents and (n,) yaws, padded to ``capacity``."""
     import numpy as np
 
     center = np.asarray(center, np.float32).reshape(-1, 3)
     n = len(center)
-    cap = max(n if capacity is None else capacity, 1)
-    if n > cap:
-        raise ValueError(f"{n} boxes exceed capacity {cap}")
-    valid = np.zeros(cap, bool)
-    valid[:n] = True
+    cap, valid = _slots(n, capacity, "boxes")
     return Boxes(
         jnp.asarray(_pad(center, cap)),
         jnp.asarray(_pad(np.asarray(half, np.float32).reshape(-1, 3), cap, 1.0)),
@@ -145,11 +155,7 @@ def make_cylinders(center_xy, z_range, radius, capacity: int | None = None) -> C
 
     center_xy = np.asarray(center_xy, np.float32).reshape(-1, 2)
     n = len(center_xy)
-    cap = max(n if capacity is None else capacity, 1)
-    if n > cap:
-        raise ValueError(f"{n} cylinders exceed capacity {cap}")
-    valid = np.zeros(cap, bool)
-    valid[:n] = True
+    cap, valid = _slots(n, capacity, "cylinders")
     zr = _pad(np.asarray(z_range, np.float32).reshape(-1, 2), cap)
     zr[n:, 1] = 1.0
     return Cylinders(
@@ -166,11 +172,7 @@ def make_spheres(center, radius, capacity: int | None = None) -> Spheres:
 
     center = np.asarray(center, np.float32).reshape(-1, 3)
     n = len(center)
-    cap = max(n if capacity is None else capacity, 1)
-    if n > cap:
-        raise ValueError(f"{n} spheres exceed capacity {cap}")
-    valid = np.zeros(cap, bool)
-    valid[:n] = True
+    cap, valid = _slots(n, capacity, "spheres")
     return Spheres(
         jnp.asarray(_pad(center, cap)),
         jnp.asarray(_pad(np.asarray(radius, np.float32).reshape(-1), cap, 1.0)),
