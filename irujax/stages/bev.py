@@ -64,6 +64,14 @@ def _points(points: _In, name: str = "points") -> jax.Array:
     return p
 
 
+def _frame_points(points: _In) -> jax.Array:
+    """``points`` of one frame, (N, 3) float32 (the per-frame entries take no batch axis)."""
+    p = _points(points)
+    if p.ndim != 2:
+        raise ValueError(f"points: expected (N, 3), got {p.shape}; vmap for batches")
+    return p
+
+
 def _mask(valid: _In, shape: tuple[int, ...], name: str = "valid") -> jax.Array:
     v = jnp.asarray(valid)
     if v.dtype != jnp.bool_:
@@ -127,9 +135,7 @@ def scatter_sum(
       ``(sum, count)``: (nx, ny) float32 and (nx, ny) int32.
     """
     _check_backend(backend)
-    p = _points(points)
-    if p.ndim != 2:
-        raise ValueError(f"points: expected (N, 3), got {p.shape}; vmap for batches")
+    p = _frame_points(points)
     val = jnp.asarray(values, dtype=jnp.float32)
     if val.shape != p.shape[:1]:
         raise ValueError(f"values: expected shape {p.shape[:1]}, got {val.shape}")
@@ -271,9 +277,7 @@ def lookup_cells(
     m = jnp.asarray(cell_map, dtype=jnp.int32)
     if m.shape != grid.shape:
         raise ValueError(f"cell_map: expected grid shape {grid.shape}, got {m.shape}")
-    p = _points(points)
-    if p.ndim != 2:
-        raise ValueError(f"points: expected (N, 3), got {p.shape}; vmap for batches")
+    p = _frame_points(points)
     v = _mask(valid, p.shape[:1])
     if backend == "warp":
         (out,) = _kbev().gather_cells(
