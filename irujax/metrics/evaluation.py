@@ -241,7 +241,7 @@ def _compat_instances(
 
 
 # --------------------------------------------------------------------------------------------
-# evaluate
+# Argument checks
 # --------------------------------------------------------------------------------------------
 
 
@@ -254,6 +254,359 @@ def _check_maps(maps: Sequence[VectorMap], what: str) -> None:
                 f"{what}[{k}]: the map is in frame {vm.frame!r}; metrics need the sensor frame "
                 f"{FRAME_LIDAR!r} (transform it with VectorMap.transformed first)"
             )
+
+
+def _checked_samples(
+    preds: Sequence[VectorMap], gts: Sequence[VectorMap]
+) -> tuple[list[VectorMap], list[VectorMap]]:
+    """``preds`` and ``gts`` as lists, checked to pair up and to be sensor-frame maps."""
+    preds, gts = list(preds), list(gts)
+    if len(preds) != len(gts):
+        raise ValueError(f"got {len(preds)} predictions but {len(gts)} ground truths")
+    _check_maps(preds, "preds")
+    _check_maps(gts, "gts")
+    return preds, gts
+
+
+# --------------------------------------------------------------------------------------------
+# One sample: clipped elements and their rasters
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _SampleRasters:
+    """One (prediction, GT) sample clipped to the patch and rasterised.
+
+    ``pred_pixels`` / ``gt_pixels`` hold the flat pixel indices of each element drawn alone,
+    ``pred_masks`` / ``gt_masks`` the (classes, rows * cols) semantic masks, and, in
+    ``hdmapnet_compat`` only, ``*_ids`` / ``*_id_conf`` HDMapNet's shared id rasters and the
+    confidence of each id.
+    """
+
+    pred: list
+    gt: list
+    pred_pixels: list
+    gt_pixels: list
+    pred_masks: np.ndarray
+    gt_masks: np.ndarray
+    pred_ids: np.ndarray | None
+    pred_id_conf: list[float] | None
+    gt_ids: np.ndarray | None
+    gt_id_conf: list[float] | None
+
+    def members(self, c: int) -> tuple[list[int], list[int]]:
+        """Indices of the class-``c`` elements of the prediction and of the GT."""
+        return (
+            [k for k, e in enumerate(self.pred) if e.cls_index == c],
+            [k for k, e in enumerate(self.gt) if e.cls_index == c],
+        )
+
+
+def _rasterize_sample(pred: VectorMap, gt: VectorMap, p: MetricParams) -> _SampleRasters:
+    shape = p.canvas
+    num_cls = len(METRIC_CLASSES)
+    pe = clip_map(pred, p.patch, with_areas=p.fill_polygons)
+    ge = clip_map(gt, p.patch, with_areas=p.fill_polygons)
+    ppx = rasterize_instances(pe, p.patch, shape, thickness=p.thickness, fill=p.fill_polygons)
+    gpx = rasterize_instances(ge, p.patch, shape, thickness=p.thickness, fill=p.fill_polygons)
+    pmask = semantic_masks(ppx, [e.cls_index for e in pe], shape).reshape(num_cls, -1)
+    gmask = semantic_masks(gpx, [e.cls_index for e in ge], shape).reshape(num_cls, -1)
+    pid = pconf = gid = gconf = None
+    if p.mode == "hdmapnet_compat":
+        pid, pconf, _ = hdmapnet_id_rasters(pe, p.patch, shape, thickness=p.thickness)
+        gid, gconf, _ = hdmapnet_id_rasters(ge, p.patch, shape, thickness=p.thickness)
+    return _SampleRasters(pe, ge, ppx, gpx, pmask, gmask, pid, pconf, gid, gconf)
+
+
+# --------------------------------------------------------------------------------------------
+# Dataset accumulators, one per metric; each is fed one (sample, class) at a time
+# --------------------------------------------------------------------------------------------
+
+
+class _PixelTotals:
+    """Semantic-mask pixel counts per class, over the whole patch and per distance band."""
+
+    def __init__(self, band_raster: np.ndarray, num_bands: int):
+        num_cls = len(METRIC_CLASSES)
+        self.band_raster = band_raster
+        self.num_bands = num_bands
+        self.inter = np.zeros(num_cls, np.int64)
+        self.union = np.zeros(num_cls, np.int64)
+        self.pred_px = np.zeros(num_cls, np.int64)
+        self.gt_px = np.zeros(num_cls, np.int64)
+        self.band_inter = np.zeros((num_bands, num_cls), np.int64)
+        self.band_union = np.zeros((num_bands, num_cls), np.int64)
+
+    def add(self, c: int, a: np.ndarray, b: np.ndarray) -> None:
+        both, either = a & b, a | b
+        self.inter[c] += int(np.count_nonzero(both))
+        self.union[c] += int(np.count_nonzero(either))
+        self.pred_px[c] += int(np.count_nonzero(a))
+        self.gt_px[c] += int(np.count_nonzero(b))
+        ok = self.band_raster >= 0
+        self.band_inter[:, c] += np.bincount(self.band_raster[both & ok], minlength=self.num_bands)
+        self.band_union[:, c] += np.bincount(
+            self.band_raster[either & ok], minlength=self.num_bands
+        )
+
+    def row(self, c: int) -> dict:
+        return {
+            "intersect_pixels": int(self.inter[c]),
+            "union_pixels": int(self.union[c]),
+            "pred_pixels": int(self.pred_px[c]),
+            "gt_pixels": int(self.gt_px[c]),
+            "iou": _ratio(self.inter[c], self.union[c]),
+        }
+
+    def bands_block(self, distance_bands: Sequence[tuple[float, float]]) -> dict:
+        """IoU per class and mIoU in each distance band."""
+        bands = {}
+        for k, band in enumerate(distance_bands):
+            cls_rows = {
+                name: {
+                    "intersect_pixels": int(self.band_inter[k, c]),
+                    "union_pixels": int(self.band_union[k, c]),
+                    "iou": _ratio(self.band_inter[k, c], self.band_union[k, c]),
+                }
+                for c, name in enumerate(CLASS_KEYS)
+            }
+            bands[bands_lib.band_key(band)] = {
+                "range_m": list(band),
+                "per_class": cls_rows,
+                "mIoU": _mean_defined(r["iou"] for r in cls_rows.values()),
+                "pixels_in_band": int(np.count_nonzero(self.band_raster == k)),
+            }
+        return bands
+
+
+class _ChamferTotals:
+    """Semantic Chamfer sums (metres) and pixel counts per class, both directions."""
+
+    def __init__(self, width: int, resolution: float, cap: float):
+        num_cls = len(METRIC_CLASSES)
+        self.width, self.resolution, self.cap = width, resolution, cap
+        self.s_pg = np.zeros(num_cls)
+        self.n_pg = np.zeros(num_cls, np.int64)
+        self.s_gp = np.zeros(num_cls)
+        self.n_gp = np.zeros(num_cls, np.int64)
+
+    def add(self, c: int, a: np.ndarray, b: np.ndarray) -> None:
+        """Adds one sample's class-``c`` masks; a side facing nothing costs the cap per pixel."""
+        ca = PixelCloud(np.flatnonzero(a), self.width)
+        cb = PixelCloud(np.flatnonzero(b), self.width)
+        if len(ca) and not len(cb):
+            self.s_pg[c] += len(ca) * self.cap
+            self.n_pg[c] += len(ca)
+        elif len(cb) and not len(ca):
+            self.s_gp[c] += len(cb) * self.cap
+            self.n_gp[c] += len(cb)
+        elif len(ca) and len(cb):
+            self.s_pg[c] += float(np.sum(cb.distances_from(ca))) * self.resolution
+            self.n_pg[c] += len(ca)
+            self.s_gp[c] += float(np.sum(ca.distances_from(cb))) * self.resolution
+            self.n_gp[c] += len(cb)
+
+    def row(self, c: int) -> dict:
+        s_pg, n_pg, s_gp, n_gp = self.s_pg[c], self.n_pg[c], self.s_gp[c], self.n_gp[c]
+        return {
+            "cd_pred_sum_m": float(s_pg),
+            "cd_pred_num_pixels": int(n_pg),
+            "cd_label_sum_m": float(s_gp),
+            "cd_label_num_pixels": int(n_gp),
+            "CD_pred": _capped(s_pg, n_pg, self.cap),
+            "CD_label": _capped(s_gp, n_gp, self.cap),
+            "CD": _capped(s_pg + s_gp, n_pg + n_gp, self.cap),
+        }
+
+
+class _InstanceCounts:
+    """Element counts per class (after clipping)."""
+
+    def __init__(self):
+        num_cls = len(METRIC_CLASSES)
+        self.num_gt = np.zeros(num_cls, np.int64)
+        self.num_pred = np.zeros(num_cls, np.int64)
+
+    def add(self, c: int, pred_members: list[int], gt_members: list[int]) -> None:
+        self.num_pred[c] += len(pred_members)
+        self.num_gt[c] += len(gt_members)
+
+    def row(self, c: int) -> dict:
+        return {"num_gt": int(self.num_gt[c]), "num_pred": int(self.num_pred[c])}
+
+
+class _PooledAP:
+    """Default-mode instance AP: matches per sample, one dataset-pooled curve per class."""
+
+    def __init__(self, p: MetricParams):
+        num_cls = len(METRIC_CLASSES)
+        self.p = p
+        self.thresholds = p.ap_thresholds
+        self.prune_at = max(self.thresholds)
+        self.width = p.canvas[1]
+        self.conf: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
+        self.sample: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
+        self.index: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
+        self.tp: list[dict[float, list[np.ndarray]]] = [
+            {t: [] for t in self.thresholds} for _ in range(num_cls)
+        ]
+
+    def add(self, c: int, s: int, sample: _SampleRasters, pi: list[int], gi: list[int]) -> None:
+        p = self.p
+        pc = [PixelCloud(sample.pred_pixels[k], self.width) for k in pi]
+        gc = [PixelCloud(sample.gt_pixels[k], self.width) for k in gi]
+        d_pg, d_gp, iou = _pair_matrices(
+            pc, gc, resolution=p.resolution, prune_at=self.prune_at, iou_gate=p.iou_threshold
+        )
+        cd = d_pg if p.instance_cd == "one_way" else 0.5 * (d_pg + d_gp)
+        conf = np.array([sample.pred[k].confidence for k in pi], np.float64)
+        self.conf[c].append(conf)
+        self.sample[c].append(np.full(len(pi), s, np.int64))
+        self.index[c].append(np.arange(len(pi), dtype=np.int64))
+        for t in self.thresholds:
+            matched = ap_lib.match_by_confidence(
+                conf, cd, iou, cd_threshold=t, iou_threshold=p.iou_threshold
+            )
+            self.tp[c][t].append(matched >= 0)
+
+    def row(self, c: int, num_gt: int) -> dict:
+        conf = np.concatenate(self.conf[c]) if self.conf[c] else np.zeros(0)
+        smp = np.concatenate(self.sample[c]) if self.sample[c] else np.zeros(0, np.int64)
+        idx = np.concatenate(self.index[c]) if self.index[c] else np.zeros(0, np.int64)
+        aps, tps = {}, {}
+        for t in self.thresholds:
+            flags = np.concatenate(self.tp[c][t]) if self.tp[c][t] else np.zeros(0, bool)
+            aps[key(t)] = ap_lib.ten_point_ap(conf, flags, smp, idx, num_gt)
+            tps[key(t)] = int(np.count_nonzero(flags))
+        head = key(self.p.cd_threshold)
+        return {
+            "num_tp": tps[head],
+            "AP": aps[head],
+            "AP_by_threshold": aps,
+            "num_tp_by_threshold": tps,
+        }
+
+
+class _CompatAP:
+    """``hdmapnet_compat`` instance AP: float32 sum of per-sample APs and their count."""
+
+    def __init__(self, p: MetricParams):
+        num_cls = len(METRIC_CLASSES)
+        self.p = p
+        self.thresholds = p.ap_thresholds
+        self.prune_at = max(self.thresholds)
+        self.width = p.canvas[1]
+        self.sum = np.zeros((num_cls, len(self.thresholds)), np.float32)
+        self.count = np.zeros(num_cls, np.int64)
+
+    def add(self, c: int, s: int, sample: _SampleRasters, pi: list[int], gi: list[int]) -> None:
+        """Adds one sample's class-``c`` AP; instances are the ids of the shared raster, so the
+        sample number and the element members (kept for ``_PooledAP.add``'s signature) are unused.
+        """
+        _, pcl, pconf = _compat_instances(sample.pred_ids, sample.pred_id_conf, c, self.width)
+        _, gcl, _ = _compat_instances(sample.gt_ids, sample.gt_id_conf, c, self.width)
+        if not (pcl or gcl):
+            return
+        d_pg, d_gp, _ = _pair_matrices(
+            pcl, gcl, resolution=self.p.resolution, prune_at=self.prune_at, iou_gate=None
+        )
+        cd = 0.5 * (d_pg + d_gp)
+        for t_i, t in enumerate(self.thresholds):
+            sample_ap = ap_lib.hdmapnet_sample_ap(cd, pconf, t)
+            self.sum[c, t_i] = np.float32(self.sum[c, t_i] + sample_ap)
+        self.count[c] += 1
+
+    def row(self, c: int, num_gt: int) -> dict:
+        aps = {
+            key(t): (
+                float(np.float32(self.sum[c, t_i] / np.float32(self.count[c])))
+                if self.count[c]
+                else None
+            )
+            for t_i, t in enumerate(self.thresholds)
+        }
+        return {
+            "AP": aps[key(self.p.cd_threshold)],
+            "AP_by_threshold": aps,
+            "AP_count": int(self.count[c]),
+        }
+
+
+def _maptr_sample(sample: _SampleRasters, pi: list[int], gi: list[int]) -> tuple:
+    """(prediction lines, their scores, GT lines) of one sample's class for MapTR's AP."""
+    plines, pscores = [], []
+    for k in pi:
+        for line in maptr_lib.instance_lines(sample.pred[k].parts):
+            plines.append(line)
+            pscores.append(sample.pred[k].confidence)
+    glines = [line for k in gi for line in maptr_lib.instance_lines(sample.gt[k].parts)]
+    return plines, np.array(pscores, np.float64), glines
+
+
+# --------------------------------------------------------------------------------------------
+# Result blocks
+# --------------------------------------------------------------------------------------------
+
+
+def _sweep_mean(by_threshold: dict, sweep_thresholds: Sequence[float]) -> float | None:
+    sweep = [by_threshold[key(t)] for t in sweep_thresholds]
+    return None if any(v is None for v in sweep) else float(np.mean(sweep))
+
+
+def _per_class_block(
+    p: MetricParams,
+    pixels: _PixelTotals,
+    chamfer: _ChamferTotals,
+    counts: _InstanceCounts,
+    instances: "_PooledAP | _CompatAP",
+) -> dict[str, dict]:
+    per_class: dict[str, dict] = {}
+    for c, name in enumerate(CLASS_KEYS):
+        row = {
+            **pixels.row(c),
+            **chamfer.row(c),
+            **counts.row(c),
+            **instances.row(c, int(counts.num_gt[c])),
+        }
+        if p.sweep_thresholds:
+            row["AP_sweep_mean"] = _sweep_mean(row["AP_by_threshold"], p.sweep_thresholds)
+        per_class[name] = row
+    return per_class
+
+
+def _mean_block(p: MetricParams, per_class: dict[str, dict]) -> dict:
+    mean = {
+        "mIoU": _mean_defined(r["iou"] for r in per_class.values()),
+        "mAP": _mean_defined(r["AP"] for r in per_class.values()),
+        "mAP_by_threshold": {
+            key(t): _mean_defined(r["AP_by_threshold"][key(t)] for r in per_class.values())
+            for t in p.ap_thresholds
+        },
+    }
+    if p.sweep_thresholds:
+        mean["mAP_sweep_mean"] = _sweep_mean(mean["mAP_by_threshold"], p.sweep_thresholds)
+    return mean
+
+
+def _ground_density_block(
+    p: MetricParams,
+    ground_points: Sequence[np.ndarray],
+    density_area: "bands_lib.SectorArea | bands_lib.CellArea | None",
+    num_frames: int,
+) -> dict:
+    area = density_area if density_area is not None else bands_lib.SectorArea(patch=p.patch)
+    return {
+        "area": _describe_area(area),
+        "num_frames": int(num_frames),
+        "per_band": bands_lib.ground_point_density(
+            list(ground_points), area=area, bands=p.distance_bands, num_frames=num_frames
+        ),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# evaluate
+# --------------------------------------------------------------------------------------------
 
 
 def evaluate(
@@ -283,223 +636,41 @@ def evaluate(
       ``maptr`` (unless switched off) and ``ground_density`` (when points are given).
       Undefined values are None.
     """
-    preds, gts = list(preds), list(gts)
-    if len(preds) != len(gts):
-        raise ValueError(f"got {len(preds)} predictions but {len(gts)} ground truths")
-    _check_maps(preds, "preds")
-    _check_maps(gts, "gts")
+    preds, gts = _checked_samples(preds, gts)
     p = params
-    shape = p.canvas
-    width = shape[1]
-    num_cls = len(METRIC_CLASSES)
-    thresholds = p.ap_thresholds
-    prune_at = max(thresholds)
-    band_raster = bands_lib.band_index_raster(
-        p.patch, p.resolution, shape, p.distance_bands
-    ).reshape(-1)
-    num_bands = len(p.distance_bands)
-
-    inter = np.zeros(num_cls, np.int64)
-    union = np.zeros(num_cls, np.int64)
-    pred_px = np.zeros(num_cls, np.int64)
-    gt_px = np.zeros(num_cls, np.int64)
-    s_pg = np.zeros(num_cls)
-    n_pg = np.zeros(num_cls, np.int64)
-    s_gp = np.zeros(num_cls)
-    n_gp = np.zeros(num_cls, np.int64)
-    band_inter = np.zeros((num_bands, num_cls), np.int64)
-    band_union = np.zeros((num_bands, num_cls), np.int64)
-    num_gt = np.zeros(num_cls, np.int64)
-    num_pred = np.zeros(num_cls, np.int64)
-    # default mode: pooled predictions per class
-    pool_conf: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
-    pool_sample: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
-    pool_index: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
-    pool_tp: list[dict[float, list[np.ndarray]]] = [
-        {t: [] for t in thresholds} for _ in range(num_cls)
-    ]
-    # compat mode: float32 sums of per-sample APs, and counts
-    compat_sum = np.zeros((num_cls, len(thresholds)), np.float32)
-    compat_count = np.zeros(num_cls, np.int64)
-    maptr_samples: list[list] = [[] for _ in range(num_cls)]
+    band_raster = bands_lib.band_index_raster(p.patch, p.resolution, p.canvas, p.distance_bands)
+    band_raster = band_raster.reshape(-1)
+    pixels = _PixelTotals(band_raster, len(p.distance_bands))
+    chamfer = _ChamferTotals(p.canvas[1], p.resolution, p.cd_cap)
+    counts = _InstanceCounts()
+    instances = _PooledAP(p) if p.mode == "default" else _CompatAP(p)
+    maptr_samples: list[list] = [[] for _ in METRIC_CLASSES]
 
     for s, (pm, gm) in enumerate(zip(preds, gts, strict=True)):
-        pe = clip_map(pm, p.patch, with_areas=p.fill_polygons)
-        ge = clip_map(gm, p.patch, with_areas=p.fill_polygons)
-        ppx = rasterize_instances(pe, p.patch, shape, thickness=p.thickness, fill=p.fill_polygons)
-        gpx = rasterize_instances(ge, p.patch, shape, thickness=p.thickness, fill=p.fill_polygons)
-        pmask = semantic_masks(ppx, [e.cls_index for e in pe], shape).reshape(num_cls, -1)
-        gmask = semantic_masks(gpx, [e.cls_index for e in ge], shape).reshape(num_cls, -1)
-        if p.mode == "hdmapnet_compat":
-            pid, pconf_list, _ = hdmapnet_id_rasters(pe, p.patch, shape, thickness=p.thickness)
-            gid, gconf_list, _ = hdmapnet_id_rasters(ge, p.patch, shape, thickness=p.thickness)
-
-        for c in range(num_cls):
-            a, b = pmask[c], gmask[c]
-            both, either = a & b, a | b
-            inter[c] += int(np.count_nonzero(both))
-            union[c] += int(np.count_nonzero(either))
-            pred_px[c] += int(np.count_nonzero(a))
-            gt_px[c] += int(np.count_nonzero(b))
-            ok = band_raster >= 0
-            band_inter[:, c] += np.bincount(band_raster[both & ok], minlength=num_bands)
-            band_union[:, c] += np.bincount(band_raster[either & ok], minlength=num_bands)
-            # semantic CD
-            ca, cb = PixelCloud(np.flatnonzero(a), width), PixelCloud(np.flatnonzero(b), width)
-            if len(ca) and not len(cb):
-                s_pg[c] += len(ca) * p.cd_cap
-                n_pg[c] += len(ca)
-            elif len(cb) and not len(ca):
-                s_gp[c] += len(cb) * p.cd_cap
-                n_gp[c] += len(cb)
-            elif len(ca) and len(cb):
-                s_pg[c] += float(np.sum(cb.distances_from(ca))) * p.resolution
-                n_pg[c] += len(ca)
-                s_gp[c] += float(np.sum(ca.distances_from(cb))) * p.resolution
-                n_gp[c] += len(cb)
-
-            pi = [k for k, e in enumerate(pe) if e.cls_index == c]
-            gi = [k for k, e in enumerate(ge) if e.cls_index == c]
-            num_pred[c] += len(pi)
-            num_gt[c] += len(gi)
-
-            if p.mode == "default":
-                pc = [PixelCloud(ppx[k], width) for k in pi]
-                gc = [PixelCloud(gpx[k], width) for k in gi]
-                d_pg, d_gp, iou = _pair_matrices(
-                    pc, gc, resolution=p.resolution, prune_at=prune_at, iou_gate=p.iou_threshold
-                )
-                cd = d_pg if p.instance_cd == "one_way" else 0.5 * (d_pg + d_gp)
-                conf = np.array([pe[k].confidence for k in pi], np.float64)
-                pool_conf[c].append(conf)
-                pool_sample[c].append(np.full(len(pi), s, np.int64))
-                pool_index[c].append(np.arange(len(pi), dtype=np.int64))
-                for t in thresholds:
-                    matched = ap_lib.match_by_confidence(
-                        conf, cd, iou, cd_threshold=t, iou_threshold=p.iou_threshold
-                    )
-                    pool_tp[c][t].append(matched >= 0)
-            else:
-                _, pcl, pconf = _compat_instances(pid, pconf_list, c, width)
-                _, gcl, _ = _compat_instances(gid, gconf_list, c, width)
-                if pcl or gcl:
-                    d_pg, d_gp, _ = _pair_matrices(
-                        pcl, gcl, resolution=p.resolution, prune_at=prune_at, iou_gate=None
-                    )
-                    cd = 0.5 * (d_pg + d_gp)
-                    for t_i, t in enumerate(thresholds):
-                        compat_sum[c, t_i] = np.float32(
-                            compat_sum[c, t_i] + ap_lib.hdmapnet_sample_ap(cd, pconf, t)
-                        )
-                    compat_count[c] += 1
-
+        sample = _rasterize_sample(pm, gm, p)
+        for c in range(len(METRIC_CLASSES)):
+            pi, gi = sample.members(c)
+            pixels.add(c, sample.pred_masks[c], sample.gt_masks[c])
+            chamfer.add(c, sample.pred_masks[c], sample.gt_masks[c])
+            counts.add(c, pi, gi)
+            instances.add(c, s, sample, pi, gi)
             if p.maptr_thresholds:
-                plines, pscores = [], []
-                for k in pi:
-                    for line in maptr_lib.instance_lines(pe[k].parts):
-                        plines.append(line)
-                        pscores.append(pe[k].confidence)
-                glines = [line for k in gi for line in maptr_lib.instance_lines(ge[k].parts)]
-                maptr_samples[c].append((plines, np.array(pscores, np.float64), glines))
+                maptr_samples[c].append(_maptr_sample(sample, pi, gi))
 
-    # ---------------------------------------------------------------------------- results
-    per_class: dict[str, dict] = {}
-    for c, name in enumerate(CLASS_KEYS):
-        row = {
-            "intersect_pixels": int(inter[c]),
-            "union_pixels": int(union[c]),
-            "pred_pixels": int(pred_px[c]),
-            "gt_pixels": int(gt_px[c]),
-            "iou": _ratio(inter[c], union[c]),
-            "cd_pred_sum_m": float(s_pg[c]),
-            "cd_pred_num_pixels": int(n_pg[c]),
-            "cd_label_sum_m": float(s_gp[c]),
-            "cd_label_num_pixels": int(n_gp[c]),
-            "CD_pred": _capped(s_pg[c], n_pg[c], p.cd_cap),
-            "CD_label": _capped(s_gp[c], n_gp[c], p.cd_cap),
-            "CD": _capped(s_pg[c] + s_gp[c], n_pg[c] + n_gp[c], p.cd_cap),
-            "num_gt": int(num_gt[c]),
-            "num_pred": int(num_pred[c]),
-        }
-        if p.mode == "default":
-            conf = np.concatenate(pool_conf[c]) if pool_conf[c] else np.zeros(0)
-            smp = np.concatenate(pool_sample[c]) if pool_sample[c] else np.zeros(0, np.int64)
-            idx = np.concatenate(pool_index[c]) if pool_index[c] else np.zeros(0, np.int64)
-            aps, tps = {}, {}
-            for t in thresholds:
-                flags = np.concatenate(pool_tp[c][t]) if pool_tp[c][t] else np.zeros(0, bool)
-                aps[key(t)] = ap_lib.ten_point_ap(conf, flags, smp, idx, int(num_gt[c]))
-                tps[key(t)] = int(np.count_nonzero(flags))
-            row["num_tp"] = tps[key(p.cd_threshold)]
-            row["AP"] = aps[key(p.cd_threshold)]
-            row["AP_by_threshold"] = aps
-            row["num_tp_by_threshold"] = tps
-        else:
-            aps = {
-                key(t): (
-                    float(np.float32(compat_sum[c, t_i] / np.float32(compat_count[c])))
-                    if compat_count[c]
-                    else None
-                )
-                for t_i, t in enumerate(thresholds)
-            }
-            row["AP"] = aps[key(p.cd_threshold)]
-            row["AP_by_threshold"] = aps
-            row["AP_count"] = int(compat_count[c])
-        if p.sweep_thresholds:
-            sweep = [row["AP_by_threshold"][key(t)] for t in p.sweep_thresholds]
-            row["AP_sweep_mean"] = None if any(v is None for v in sweep) else float(np.mean(sweep))
-        per_class[name] = row
-
-    mean = {
-        "mIoU": _mean_defined(r["iou"] for r in per_class.values()),
-        "mAP": _mean_defined(r["AP"] for r in per_class.values()),
-        "mAP_by_threshold": {
-            key(t): _mean_defined(r["AP_by_threshold"][key(t)] for r in per_class.values())
-            for t in thresholds
-        },
-    }
-    if p.sweep_thresholds:
-        sweep = [mean["mAP_by_threshold"][key(t)] for t in p.sweep_thresholds]
-        mean["mAP_sweep_mean"] = None if any(v is None for v in sweep) else float(np.mean(sweep))
-
-    bands = {}
-    for k, band in enumerate(p.distance_bands):
-        cls_rows = {
-            name: {
-                "intersect_pixels": int(band_inter[k, c]),
-                "union_pixels": int(band_union[k, c]),
-                "iou": _ratio(band_inter[k, c], band_union[k, c]),
-            }
-            for c, name in enumerate(CLASS_KEYS)
-        }
-        bands[bands_lib.band_key(band)] = {
-            "range_m": list(band),
-            "per_class": cls_rows,
-            "mIoU": _mean_defined(r["iou"] for r in cls_rows.values()),
-            "pixels_in_band": int(np.count_nonzero(band_raster == k)),
-        }
-
+    per_class = _per_class_block(p, pixels, chamfer, counts, instances)
     result = {
         "mode": p.mode,
         "params": p.to_dict(),
         "tp_rule": _tp_rule(p),
         "num_samples": len(preds),
         "per_class": per_class,
-        "mean": mean,
-        "distance_bands": bands,
+        "mean": _mean_block(p, per_class),
+        "distance_bands": pixels.bands_block(p.distance_bands),
     }
     if p.maptr_thresholds:
         result["maptr"] = _maptr_block(maptr_samples, p.maptr_thresholds)
     if ground_points is not None:
-        area = density_area if density_area is not None else bands_lib.SectorArea(patch=p.patch)
-        result["ground_density"] = {
-            "area": _describe_area(area),
-            "num_frames": int(num_frames),
-            "per_band": bands_lib.ground_point_density(
-                list(ground_points), area=area, bands=p.distance_bands, num_frames=num_frames
-            ),
-        }
+        result["ground_density"] = _ground_density_block(p, ground_points, density_area, num_frames)
     return result
 
 
