@@ -9,6 +9,7 @@ and exit 2 without a traceback; SIGINT (Ctrl-C) exits 130 and SIGTERM 143, with 
 import argparse
 import importlib
 import logging
+import shlex
 import sys
 import time
 
@@ -90,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
         try:
             parser = build_parser()
             args = parser.parse_args(argv)
+            # the command as the user typed it, for provenance records (model cards)
+            typed = sys.argv[1:] if argv is None else argv
+            args.command_line = shlex.join(["irujax", *map(str, typed)])
             if getattr(args, "_module", None) is None:
                 parser.print_help()
                 return 2

@@ -238,6 +238,7 @@ def test_cli_map_adapt_writes_and_maps_with_the_adapted_network(dataset, tmp_pat
     model, meta = models.load(out / "adapted-camera")
     a = meta["adaptation"]
     assert a["steps"] == 3 and len(a["frames"]) == 3 and a["init_from"] == str(ck["camera"])
+    assert a["command"].startswith(f"irujax map {dataset} --out {out}") and "--adapt" in a["command"]
     base, _ = models.load(ck["camera"])
     changed = [not np.array_equal(np.asarray(x), np.asarray(y)) for x, y in
                zip(jax.tree.leaves(nnx.state(model)), jax.tree.leaves(nnx.state(base)))]

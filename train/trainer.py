@@ -88,6 +88,13 @@ def make_model(cfg: SegNetConfig) -> nnx.Module:
                         rngs=nnx.Rngs(cfg.seed), **cfg.sizes)
 
 
+def init_path(cfg: SegNetConfig) -> Path:
+    """The checkpoint directory ``cfg.init_from`` names (``default``: the shipped network of
+    the run's modality)."""
+    branch = "camera" if cfg.modality == "camera" else "bev"
+    return checkpoint.default_path(branch) if cfg.init_from == "default" else Path(cfg.init_from)
+
+
 def initial_model(cfg: SegNetConfig) -> nnx.Module:
     """The network a fresh run starts from: ``make_model``'s random init, or with
     ``cfg.init_from`` the weights (float32) of that exported network.
@@ -100,8 +107,7 @@ def initial_model(cfg: SegNetConfig) -> nnx.Module:
     if not cfg.init_from:
         return model
     branch = "camera" if cfg.modality == "camera" else "bev"
-    path = (checkpoint.default_path(branch) if cfg.init_from == "default"
-            else Path(cfg.init_from))
+    path = init_path(cfg)
     loaded, meta = models.load(path)
     want = {"architecture": cfg.model, "modality": branch, "sizes": cfg.sizes}
     have = {"architecture": meta.get("architecture"), "modality": meta.get("modality"),
@@ -542,11 +548,8 @@ def init_provenance(cfg: SegNetConfig) -> dict[str, Any] | None:
     network's card says which network it started from even after ``default`` has changed."""
     if not cfg.init_from:
         return None
-    branch = "camera" if cfg.modality == "camera" else "bev"
-    path = (checkpoint.default_path(branch) if cfg.init_from == "default"
-            else Path(cfg.init_from))
     try:
-        tr = json.loads((path / "meta.json").read_text()).get("training", {})
+        tr = json.loads((init_path(cfg) / "meta.json").read_text()).get("training", {})
     except (OSError, ValueError):
         tr = {}
     return {"from": cfg.init_from, **{k: tr.get(k) for k in

@@ -63,9 +63,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import shlex
-    import sys
-
     from irujax import adapt, atomic, mapping
     from irujax.commands.map import open_sequences, setup_runtime
     from irujax.errors import ConfigError, OutputExistsError
@@ -98,8 +95,7 @@ def run(args: argparse.Namespace) -> int:
         raise OutputExistsError("exists and is not empty (use --force)", path=args.out,
                                 field="--out")  # fmt: skip
     setup_runtime(args.device)
-    command = "irujax " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
-        if sys.argv and "adapt" in sys.argv else "irujax adapt"
+    command = getattr(args, "command_line", "irujax adapt")
     tuned, new_meta = adapt.adapt_site(
         seq, args.data_dir, camera_model=args.camera_model, bev_model=args.bev_model,
         frames=args.frames, steps=args.steps, batch_size=args.batch_size, lr=args.lr,

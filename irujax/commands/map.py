@@ -284,14 +284,11 @@ def _adapted_networks(args: argparse.Namespace, seq, target: Path, nets, notes: 
     """``irujax map --adapt``: the camera network fine-tuned at ``seq``'s site (written to
     ``target/adapted-camera/`` with its model card), in place of ``nets.camera``."""
     import dataclasses
-    import shlex
-    import sys
     import tempfile
 
-    from irujax import adapt, atomic, models, segment
+    from irujax import adapt, atomic, segment
 
-    command = "irujax " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
-        if sys.argv and "map" in sys.argv else "irujax map --adapt"
+    command = getattr(args, "command_line", "irujax map --adapt")
     target.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=".adapt-", dir=target) as work:
         tuned, meta = adapt.adapt_site(
@@ -307,8 +304,8 @@ def _adapted_networks(args: argparse.Namespace, seq, target: Path, nets, notes: 
     notes.append(f"camera network: {line} (adapted-camera/)")
     if not args.quiet:
         print(line)
-    model, meta = models.load(out)  # as irujax map --camera-model would read it
-    return dataclasses.replace(nets, camera=segment.split_network(model, meta))
+    # stored as float32: the network in memory is the one --camera-model would read back
+    return dataclasses.replace(nets, camera=segment.split_network(tuned, meta))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -435,15 +435,23 @@ class _InstanceCounts:
         return {"num_gt": int(self.num_gt[c]), "num_pred": int(self.num_pred[c])}
 
 
-class _PooledAP:
-    """Default-mode instance AP: matches per sample, one dataset-pooled curve per class."""
+class _APAccumulator:
+    """What both instance-AP accumulators keep: the parameters, the CD thresholds, the pruning
+    distance of the pair matrices and the canvas width of the pixel clouds."""
 
     def __init__(self, p: MetricParams):
-        num_cls = len(METRIC_CLASSES)
         self.p = p
         self.thresholds = p.ap_thresholds
         self.prune_at = max(self.thresholds)
         self.width = p.canvas[1]
+
+
+class _PooledAP(_APAccumulator):
+    """Default-mode instance AP: matches per sample, one dataset-pooled curve per class."""
+
+    def __init__(self, p: MetricParams):
+        super().__init__(p)
+        num_cls = len(METRIC_CLASSES)
         self.conf: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
         self.sample: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
         self.index: list[list[np.ndarray]] = [[] for _ in range(num_cls)]
@@ -487,15 +495,12 @@ class _PooledAP:
         }
 
 
-class _CompatAP:
+class _CompatAP(_APAccumulator):
     """``hdmapnet_compat`` instance AP: float32 sum of per-sample APs and their count."""
 
     def __init__(self, p: MetricParams):
+        super().__init__(p)
         num_cls = len(METRIC_CLASSES)
-        self.p = p
-        self.thresholds = p.ap_thresholds
-        self.prune_at = max(self.thresholds)
-        self.width = p.canvas[1]
         self.sum = np.zeros((num_cls, len(self.thresholds)), np.float32)
         self.count = np.zeros(num_cls, np.int64)
 
