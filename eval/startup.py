@@ -15,8 +15,9 @@ networks, mapping, every output written), the time to the first frame as ``iruja
 reports it in ``summary.json`` (``startup.seconds_to_first_frame``: from the CLI's start to the
 first chunk mapped), and how the compilation cache was found (programs loaded / compiled).
 Then, in one more fresh process with run 1's warm cache, where a warm start's time goes:
-imports, loading the networks, reading the first chunk, tracing, lowering and loading the
-chunk program from the cache, and running it (``phases``). Prints Markdown tables; ``--out``
+imports, loading the networks, reading the first chunk, loading the serialized chunk program
+(``irujax.programs``; or tracing it where it is not serialized), lowering its call, loading
+its compiled code from the cache, and running it (``phases``). Prints Markdown tables; ``--out``
 also writes the rows as JSON.
 """
 
@@ -98,14 +99,23 @@ def _phases_child(data_dir: str, modality: str, sets: list[str]) -> None:
     lap("index the dataset, read the first chunk")
     state = pipeline.initial_state(cfg)
     camera = nets.camera if cfg.uses_camera else None
-    traced = pipeline.chunk_update_jit.trace(state, chunk, camera, cfg=cfg)
-    lap("trace the chunk program")
-    lowered = traced.lower()
-    lap("lower it")
+    prog = pipeline.chunk_update_program
+    entry = prog.specialize(state, chunk, camera, cfg=cfg)
+    args = (state, chunk, camera)
+    if entry is not None:
+        n = prog.loaded
+        lap("load the serialized chunk program" if n else "trace and export the chunk program")
+        call, _ = entry
+        args = tuple(jax.tree_util.tree_leaves(args))
+        lowered = call.lower(*args)
+        lap("lower its call")
+    else:
+        lowered = prog.jitted.trace(state, chunk, camera, cfg=cfg).lower()
+        lap("trace and lower the chunk program (not serialized)")
     with runtime.count_compiles() as cc:
         compiled = lowered.compile()
     lap(f"compile it ({cc.state} cache)")
-    jax.block_until_ready(compiled(state, chunk, camera))
+    jax.block_until_ready(compiled(*args))
     lap(f"run it ({chunk.points.shape[0]} frames)")
     print(json.dumps(out))
 

@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from irujax import agreement, fusion, segment
+from irujax import agreement, fusion, programs, segment
 from irujax.stages import bev, cluster, ground, outliers, project
 from irujax.vectorize import structure
 from irujax import vectorize
@@ -452,10 +452,15 @@ def denoise_and_cluster(labels: fusion.CellLabels, *, capacity: int, cfg: Pipeli
     return LabelledPoints(points, keep, support, cluster_stage(points, keep, cfg=cfg))
 
 
-# module-level jitted entries (one per use case)
-chunk_update_jit = jax.jit(chunk_update, static_argnames=("cfg",))
-ipm_update_jit = jax.jit(ipm_update, static_argnames=("cfg",))
-finish_jit = jax.jit(finish, static_argnames=("cfg",))
+# module-level jitted entries (one per use case). The three that map_chunks runs once per map
+# are Programs: with the compilation cache on, a new process loads them serialized instead of
+# tracing and lowering them again (``irujax.programs``); ``*_jit`` are their plain jits
+chunk_update_program = programs.Program("chunk_update", chunk_update, ("cfg",))
+ipm_update_program = programs.Program("ipm_update", ipm_update, ("cfg",))
+finish_program = programs.Program("finish", finish, ("cfg",))
+chunk_update_jit = chunk_update_program.jitted
+ipm_update_jit = ipm_update_program.jitted
+finish_jit = finish_program.jitted
 denoise_and_cluster_jit = jax.jit(denoise_and_cluster, static_argnames=("capacity", "cfg"))
 
 
@@ -613,7 +618,7 @@ def map_chunks(
             except StopIteration:
                 break
         with timer.stage("chunk"):
-            state, out = chunk_update_jit(state, chunk, camera, cfg=cfg)
+            state, out = chunk_update_program(state, chunk, camera, cfg=cfg)
             timer.mark(state)
         planes.append(np.asarray(out.planes)[:real])
         ground_points.append(np.asarray(out.ground_points)[:real])
@@ -639,7 +644,7 @@ def map_chunks(
                 except StopIteration:
                     break
             with timer.stage("ipm"):
-                state, out = ipm_update_jit(state, chunk, camera, plane_dev, lidar_dev, cfg=cfg)
+                state, out = ipm_update_program(state, chunk, camera, plane_dev, lidar_dev, cfg=cfg)
                 timer.mark(state)
             planes.append(np.asarray(out.planes)[:real])
             ipm_frames += real
@@ -655,7 +660,7 @@ def map_chunks(
         note = ("no LiDAR ground: mapped from the camera alone by inverse perspective mapping "
                 f"onto the plane z = {cfg.ipm_ground_z} m (ipm_ground_z)")
     with timer.stage("branches"):
-        labels = finish_jit(state, bev_net, cfg=cfg)
+        labels = finish_program(state, bev_net, cfg=cfg)
         timer.mark(labels)
     counts_host = np.asarray(labels.counts)
     capacity = labelled_capacity(counts_host, cfg)

@@ -171,8 +171,8 @@ def warm(
     for s in shapes:
         if s == first:
             continue
-        step("chunk_update", label(s), lambda s=s: pipeline.chunk_update_jit.lower(
-            state, zero_chunk(s, size), camera, cfg=cfg).compile())
+        step("chunk_update", label(s), lambda s=s: pipeline.chunk_update_program.compile(
+            state, zero_chunk(s, size), camera, cfg=cfg))
     labels = result[0].labels
     ran = pipeline.labelled_capacity(np.asarray(labels.counts), cfg)
     for c in sorted(set(labelled_capacities) - {ran}):

@@ -4,6 +4,10 @@
   second run (and CI's second process) skips most compiles.
 - The suite runs in two processes (pytest-xdist, whole files per process: module fixtures
   are built once); ``-n 0`` runs it in this one.
+- Serialized programs (``irujax.programs``) are off by default (``IRUJAX_EXPORTED_PROGRAMS``,
+  inherited by the CLI subprocesses): exporting each of the suite's hundreds of program
+  shapes would only add time; ``tests/test_programs.py`` and the pipeline's serialized-program
+  test turn them on where they are checked.
 - Strict dtype promotion and rank promotion errors catch silent float64 and broadcasting bugs.
 - ``device``: every device-parametrised test runs on each JAX device present (CPU in CI; the
   GPU too on a CUDA host). Its GPU cases carry the ``gpu`` marker (added in
@@ -22,6 +26,7 @@ jax.config.update("jax_compilation_cache_dir", str(_CACHE / "jax-cc-tests"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
+os.environ.setdefault("IRUJAX_EXPORTED_PROGRAMS", "off")
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 REPO_ROOT = Path(__file__).resolve().parent.parent

@@ -194,3 +194,34 @@ def test_intensity_contrast_matches_reference(window, jit):
     np.testing.assert_array_equal(np.asarray(defined), want_defined)
     assert not want_defined.all() and want_defined.any()
     np.testing.assert_allclose(np.asarray(got), want, rtol=2e-5, atol=1e-6)
+
+
+def test_serialized_programs_map_exactly_what_jit_maps(frames, nets, tmp_path, monkeypatch):
+    """map_chunks' chunk and finish programs exported by one process and loaded by a fresh
+    one (irujax.programs) give the same grid, labels and map as the plain jit."""
+    from irujax import programs
+
+    cfg = _cfg()
+    monkeypatch.setattr(programs, "exported_dir", lambda: None)
+    ref = pipeline.map_chunks(_chunks(frames, cfg), cfg=cfg, camera=nets[0], bev_net=nets[1])
+    monkeypatch.setattr(programs, "exported_dir", lambda: tmp_path / "exported")
+    results, loaded = [], []
+    for _ in range(2):  # the first exports, the second (a "new process") loads
+        progs = {name: programs.Program(name, getattr(pipeline, name), ("cfg",))
+                 for name in ("chunk_update", "finish")}  # fmt: skip
+        monkeypatch.setattr(pipeline, "chunk_update_program", progs["chunk_update"])
+        monkeypatch.setattr(pipeline, "finish_program", progs["finish"])
+        results.append(pipeline.map_chunks(_chunks(frames, cfg), cfg=cfg, camera=nets[0],
+                                           bev_net=nets[1]))  # fmt: skip
+        loaded.append({k: (p.exported, p.loaded) for k, p in progs.items()})
+    # one chunk program per chunk shape (a short last chunk has its own), one finish
+    assert loaded[0]["finish"] == (1, 0) and loaded[0]["chunk_update"][0] >= 1
+    assert loaded[1] == {k: (0, n) for k, (n, _) in loaded[0].items()}
+    for res in results:
+        for x, y in zip(jax.tree.leaves((res.state, res.labels)),
+                        jax.tree.leaves((ref.state, ref.labels)), strict=True):  # fmt: skip
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        assert [e.element_id for e in res.vector_map.elements] == \
+            [e.element_id for e in ref.vector_map.elements]
+        for a, b in zip(res.vector_map.elements, ref.vector_map.elements, strict=True):
+            np.testing.assert_array_equal(a.points, b.points)

@@ -24,6 +24,13 @@ directory, keyed by everything it depends on: architecture, sizes, channels, cla
 flax and jax versions and the source of ``irujax/models/``. A later process reads it in
 milliseconds. A cache entry that cannot be read or written is ignored (the model is traced
 as without a cache); the restored variables are checked against it as always.
+
+Restoring the variables with orbax then costs another 1.5-2 s of a new process (importing
+orbax, reading the tree's metadata, its asynchronous restore). With the cache on, the restored
+network (graph and float32 variables) is also kept in ``networks/`` beside the compilation
+cache, keyed by the structure key above and a sha256 of ``meta.json`` and every file under
+``params/``: a later load of the same checkpoint reads that one file. A checkpoint changed in
+place gets a new key; the orbax checkpoint stays the source of every entry.
 """
 
 import hashlib
@@ -215,6 +222,9 @@ def load(path: str | Path) -> tuple[nnx.Module, dict[str, Any]]:
     check_meta(meta, meta_path)
     if not (path / "params").is_dir():
         raise MissingDataError("missing", path=path / "params")
+    entry = _restored_entry(path, meta)
+    if entry is not None and (model := _cached_network(entry)) is not None:
+        return model, meta
     abstract = _abstract_model(meta, meta_path)
     graphdef, abs_state = nnx.split(abstract)
     import jax.numpy as jnp
@@ -249,7 +259,54 @@ def load(path: str | Path) -> tuple[nnx.Module, dict[str, Any]]:
     restored = jax.tree.map(lambda a, s: a if a.dtype == s.dtype else jax.device_put(
         np.asarray(a).astype(s.dtype), a.sharding), restored, abs_pure)
     nnx.replace_by_pure_dict(abs_state, restored)
-    return nnx.merge(graphdef, abs_state), meta
+    model = nnx.merge(graphdef, abs_state)
+    if entry is not None:
+        _store_network(entry, model)
+    return model, meta
+
+
+def _restored_entry(path: Path, meta: dict[str, Any]) -> Path | None:
+    """The restored-network cache entry of checkpoint ``path`` (module docstring), or None
+    when the compilation cache is off: keyed by the network's structure key and a digest of
+    ``meta.json`` and every file under ``params/``, so a checkpoint rewritten in place gets a
+    new entry."""
+    cache = structure_cache_dir()
+    if cache is None:
+        return None
+    h = hashlib.sha256(structure_cache_key(meta).encode())
+    for f in [path / "meta.json", *sorted(p for p in (path / "params").rglob("*") if p.is_file())]:
+        h.update(str(f.relative_to(path)).encode() + b"\0" + f.read_bytes())
+    return cache.parent / "networks" / f"{meta['architecture']}-{h.hexdigest()[:32]}.pkl"
+
+
+def _cached_network(entry: Path) -> nnx.Module | None:
+    import jax
+
+    try:
+        graphdef, state = pickle.loads(entry.read_bytes())
+    except FileNotFoundError:
+        return None
+    except Exception as e:  # a truncated or foreign file: restore with orbax instead
+        log.debug("ignoring the restored-network cache entry %s (%s)", entry, e)
+        return None
+    device = jax.devices()[0]
+    return nnx.merge(graphdef, jax.tree.map(lambda a: jax.device_put(a, device), state))
+
+
+def _store_network(entry: Path, model: nnx.Module) -> None:
+    import jax
+    import numpy as np
+
+    graphdef, state = nnx.split(model)
+    tmp = entry.with_name(f".{entry.name}.{os.getpid()}.tmp")
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(pickle.dumps((graphdef, jax.tree.map(np.asarray, state)),
+                                     protocol=pickle.HIGHEST_PROTOCOL))  # fmt: skip
+        os.replace(tmp, entry)  # atomic: a reader sees the whole entry or none
+    except Exception as e:  # a read-only or full cache must not stop the load
+        log.debug("cannot write the restored-network cache entry %s (%s)", entry, e)
+        tmp.unlink(missing_ok=True)
 
 
 def _shapes(tree) -> dict[str, tuple[int, ...]]:

@@ -140,6 +140,7 @@ def test_structure_cache_gives_the_same_network_without_tracing(tiny_models, tmp
     other sizes get another key."""
     cache = tmp_path / "cc"
     monkeypatch.setattr(checkpoint, "structure_cache_dir", lambda: cache)
+    monkeypatch.setattr(checkpoint, "_restored_entry", lambda path, meta: None)  # next test's
     models.save(tmp_path / "ck", tiny_models["unet"], META)
     x = jax.random.normal(jax.random.key(0), (2, 24, 32, 3))
 
@@ -170,3 +171,59 @@ def test_structure_cache_gives_the_same_network_without_tracing(tiny_models, tmp
     wider = dict(META, sizes={**META["sizes"], "base": META["sizes"]["base"] * 2})
     assert checkpoint.structure_cache_key(wider) != checkpoint.structure_cache_key(META)
     assert checkpoint.structure_cache_key(dict(META)) == checkpoint.structure_cache_key(META)
+
+
+def test_restored_network_cache_skips_orbax_and_gives_the_same_network(tiny_models, tmp_path,
+                                                                      monkeypatch):
+    """With the cache on, the first load keeps the restored network; a later load of the same
+    checkpoint reads it without orbax, and gives the same variables bit for bit and the same
+    outputs as an uncached load. A corrupt entry is ignored and rewritten; a changed
+    checkpoint (meta or any params file) gets another entry."""
+    import shutil
+
+    import orbax.checkpoint as ocp
+
+    structures = tmp_path / "cc" / "network-structures"
+    monkeypatch.setattr(checkpoint, "structure_cache_dir", lambda: structures)
+    models.save(tmp_path / "ck", tiny_models["pidnet"],
+                dict(META, architecture="pidnet", sizes=TINY_SIZES["pidnet"]))
+    x = jax.random.normal(jax.random.key(1), (1, 24, 32, 3))
+
+    def run(model):
+        g, s = nnx.split(model)
+        return np.asarray(jax.jit(lambda s, x: nnx.merge(g, s)(x))(s, x))
+
+    first, meta = models.load(tmp_path / "ck")
+    entry = checkpoint._restored_entry((tmp_path / "ck").absolute(), meta)
+    assert entry.parent == tmp_path / "cc" / "networks" and entry.is_file()
+
+    class NoOrbax:
+        def __init__(self, *a, **k):
+            raise AssertionError("restored with orbax although the network is cached")
+
+    monkeypatch.setattr(ocp, "StandardCheckpointer", NoOrbax)
+    cached, _ = models.load(tmp_path / "ck")
+    monkeypatch.undo()
+    monkeypatch.setattr(checkpoint, "structure_cache_dir", lambda: None)
+    uncached, _ = models.load(tmp_path / "ck")
+    for a, b in zip(_leaves(cached), _leaves(uncached), strict=True):
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(run(cached), run(uncached))
+    np.testing.assert_array_equal(run(first), run(uncached))
+
+    monkeypatch.setattr(checkpoint, "structure_cache_dir", lambda: structures)
+    entry.write_bytes(b"not a pickle")
+    again, _ = models.load(tmp_path / "ck")
+    np.testing.assert_array_equal(run(again), run(uncached))
+    assert entry.read_bytes() != b"not a pickle"  # rewritten
+
+    shutil.copytree(tmp_path / "ck", tmp_path / "ck2")
+    edited = json.loads((tmp_path / "ck2" / "meta.json").read_text())
+    (tmp_path / "ck2" / "meta.json").write_text(json.dumps(dict(edited, note="retrained")))
+    assert checkpoint._restored_entry(tmp_path / "ck2", edited) != entry
+    shutil.copytree(tmp_path / "ck", tmp_path / "ck3")
+    f = next(p for p in sorted((tmp_path / "ck3" / "params").rglob("*")) if p.is_file())
+    f.write_bytes(f.read_bytes() + b"\0")
+    assert checkpoint._restored_entry(tmp_path / "ck3", meta) != entry
+    assert checkpoint._restored_entry(tmp_path / "ck", meta) == entry
