@@ -205,11 +205,9 @@ class Program:
 def _write(path: Path, data: bytes) -> None:
     """Writes a cache entry atomically (a reader sees all of it or none); a read-only or full
     cache is logged and otherwise ignored: it must not stop a map."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    from irujax import atomic
+
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
+        atomic.write_bytes(path, data)
     except OSError as e:
         log.debug("cannot write %s (%s)", path, e)
-        tmp.unlink(missing_ok=True)

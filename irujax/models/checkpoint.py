@@ -36,7 +36,6 @@ place gets a new key; the orbax checkpoint stays the source of every entry.
 import hashlib
 import json
 import logging
-import os
 import pickle
 from importlib import resources
 from pathlib import Path
@@ -85,26 +84,36 @@ def structure_cache_dir() -> Path | None:
     return Path(root) / "network-structures" if root else None
 
 
-def _cached_structure(path: Path) -> nnx.Module | None:
+def _read_entry(entry: Path, what: str) -> Any:
+    """A pickled cache entry, or None when it is absent or unreadable (then the caller builds
+    it as without a cache)."""
     try:
-        graphdef, state = pickle.loads(path.read_bytes())
-        return nnx.merge(graphdef, state)
+        return pickle.loads(entry.read_bytes())
     except FileNotFoundError:
         return None
-    except Exception as e:  # a truncated or foreign file: trace instead
-        log.debug("ignoring the network structure cache entry %s (%s)", path, e)
+    except Exception as e:  # a truncated or foreign file
+        log.debug("ignoring the %s cache entry %s (%s)", what, entry, e)
         return None
+
+
+def _store_entry(entry: Path, obj: Any, what: str) -> None:
+    """Pickles ``obj`` into ``entry`` atomically; a read-only or full cache must not stop the
+    load, so failing is only logged."""
+    from irujax import atomic
+
+    try:
+        atomic.write_bytes(entry, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+    except Exception as e:
+        log.debug("cannot write the %s cache entry %s (%s)", what, entry, e)
+
+
+def _cached_structure(path: Path) -> nnx.Module | None:
+    got = _read_entry(path, "network structure")
+    return None if got is None else nnx.merge(*got)
 
 
 def _store_structure(path: Path, model: nnx.Module) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(pickle.dumps(nnx.split(model), protocol=pickle.HIGHEST_PROTOCOL))
-        os.replace(tmp, path)  # atomic: a reader sees the whole entry or none
-    except Exception as e:  # a read-only or full cache must not stop the load
-        log.debug("cannot write the network structure cache entry %s (%s)", path, e)
-        tmp.unlink(missing_ok=True)
+    _store_entry(path, nnx.split(model), "network structure")
 
 
 def _abstract_model(meta: dict[str, Any], where: Path) -> nnx.Module:
@@ -282,13 +291,10 @@ def _restored_entry(path: Path, meta: dict[str, Any]) -> Path | None:
 def _cached_network(entry: Path) -> nnx.Module | None:
     import jax
 
-    try:
-        graphdef, state = pickle.loads(entry.read_bytes())
-    except FileNotFoundError:
+    got = _read_entry(entry, "restored-network")
+    if got is None:
         return None
-    except Exception as e:  # a truncated or foreign file: restore with orbax instead
-        log.debug("ignoring the restored-network cache entry %s (%s)", entry, e)
-        return None
+    graphdef, state = got
     device = jax.devices()[0]
     return nnx.merge(graphdef, jax.tree.map(lambda a: jax.device_put(a, device), state))
 
@@ -298,15 +304,7 @@ def _store_network(entry: Path, model: nnx.Module) -> None:
     import numpy as np
 
     graphdef, state = nnx.split(model)
-    tmp = entry.with_name(f".{entry.name}.{os.getpid()}.tmp")
-    try:
-        entry.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(pickle.dumps((graphdef, jax.tree.map(np.asarray, state)),
-                                     protocol=pickle.HIGHEST_PROTOCOL))  # fmt: skip
-        os.replace(tmp, entry)  # atomic: a reader sees the whole entry or none
-    except Exception as e:  # a read-only or full cache must not stop the load
-        log.debug("cannot write the restored-network cache entry %s (%s)", entry, e)
-        tmp.unlink(missing_ok=True)
+    _store_entry(entry, (graphdef, jax.tree.map(np.asarray, state)), "restored-network")
 
 
 def _shapes(tree) -> dict[str, tuple[int, ...]]:
