@@ -1,15 +1,17 @@
-"""Calibration check: the LiDAR-camera rotation under which the two sensors' paint agrees best.
+"""Calibration check: the LiDAR-camera rotation and translation under which the two sensors'
+paint agrees best.
 
 A roadside camera drifts (wind, maintenance, a repainted pole) while its stored
 ``virtuallidar_to_camera`` stays put. The LiDAR's paint returns (``irujax.agreement``: ground
 points brighter than ``PAINT_CONTRAST`` x their range ring's median) must land on the pixels
 the camera network calls paint; when the stored extrinsic is off, they land beside them. So
-the check scores small rotations of the extrinsic and reports the best one.
+the check scores small rotations and translations of the extrinsic and reports the best one.
 
-A perturbation ``delta = (yaw, pitch, roll)`` (degrees) rotates the LiDAR frame before the
-stored transform: ``T'(delta) = T_cam_lidar @ D(delta)`` with ``D = Rz(yaw) Ry(pitch) Rx(roll)``
-(yaw about the LiDAR's vertical z axis, pitch about y, roll about x), so the projection into
-the network-resolution class map is ``P'(delta) = P @ D(delta)``. The score of ``delta`` is
+A perturbation ``delta = (yaw, pitch, roll, tx, ty, tz)`` (degrees, metres) moves the LiDAR
+frame before the stored transform: ``T'(delta) = T_cam_lidar @ D(delta)`` with ``D`` rotating
+by ``Rz(yaw) Ry(pitch) Rx(roll)`` (yaw about the LiDAR's vertical z axis, pitch about y, roll
+about x) and then translating by ``t`` (LiDAR axes), so the projection into the
+network-resolution class map is ``P'(delta) = P @ D(delta)``. The score of ``delta`` is
 
     s(delta) = mean q(paint points) - mean q(asphalt points)
 
@@ -18,11 +20,16 @@ paint probability (``1 - p(background)``), blurred by a Gaussian of ``BLUR_PX`` 
 and sampled bilinearly (so that ``s`` varies smoothly with ``delta``), and *asphalt* the ground
 points darker than ``ASPHALT_CONTRAST`` x their ring's median. Subtracting the asphalt term
 keeps a rotation from winning by pointing the whole cloud at a region the camera finds paint
-everywhere. The search is a grid over ``[-range, range]^3`` then finer grids around the best.
+everywhere. The search is a grid over the three angles (``[-range_deg, range_deg]^3``) then
+finer grids around the best; then, with that rotation, the same over the three translations
+(``[-range_m, range_m]^3``); then one finer rotation grid at that translation. For points tens
+of metres away a small translation looks much like a small rotation, so the rotation absorbs
+what it can first and the translation is what the near paint still asks for; ``range_m = 0``
+searches rotations only.
 
 The stored calibration is flagged when the best rotation is larger than ``threshold_deg``
-(L2 over the three angles) and scores at least ``min_gain`` (relative) better than the
-stored one; but only when the evidence is conclusive: at least ``MIN_VISIBLE_PAINT`` LiDAR
+(L2 over the three angles) or its translation larger than ``threshold_m`` (L2), and it scores
+at least ``min_gain`` (relative) better than the stored one; but only when the evidence is conclusive: at least ``MIN_VISIBLE_PAINT`` LiDAR
 paint points project into the image and the best score is at least ``MIN_SCORE`` (the camera
 does find more paint under the LiDAR's paint than under its asphalt). A LiDAR whose near
 returns saturate on asphalt, or a camera network that misses the site's paint, gives no
@@ -58,6 +65,9 @@ class CheckParams:
       refine_levels: finer grids around the best, each ``refine_factor`` times narrower.
       refine_factor: shrink of the grid's half-width per level (the steps per angle stay).
       threshold_deg: a best rotation larger than this is a drift worth a warning.
+      range_m: the translation grid spans ``[-range_m, range_m]`` on each axis (0: rotations
+        only).
+      threshold_m: a best translation larger than this (L2, metres) is a drift worth a warning.
       min_gain: ... when its score beats the stored calibration's by this fraction.
     """
 
@@ -66,6 +76,8 @@ class CheckParams:
     refine_levels: int = 3
     refine_factor: float = 4.0
     threshold_deg: float = 0.3
+    range_m: float = 0.3
+    threshold_m: float = 0.1
     min_gain: float = 0.05
 
     def __post_init__(self):
@@ -77,6 +89,8 @@ class CheckParams:
             raise ValueError("refine_levels must be >= 0 and refine_factor > 1")
         if not self.threshold_deg >= 0 or not self.min_gain >= 0:
             raise ValueError("threshold_deg and min_gain must be >= 0")
+        if not (self.range_m >= 0 and math.isfinite(self.range_m)) or not self.threshold_m >= 0:
+            raise ValueError("range_m must be finite and >= 0, threshold_m >= 0")
 
 
 class Evidence(NamedTuple):
@@ -112,6 +126,17 @@ def rotation(delta_deg: Float[Array | np.ndarray, "... 3"]) -> Float[Array, "...
     return R
 
 
+def transform(delta: Float[Array | np.ndarray, "... d"]) -> Float[Array, "... 4 4"]:
+    """``D(delta)`` for ``delta = (yaw, pitch, roll, tx, ty, tz)`` (degrees, metres): the
+    rotation of ``rotation`` followed by the translation (module docstring). Three columns
+    are a rotation alone."""
+    d = jnp.asarray(delta, jnp.float32)
+    D = rotation(d[..., :3])
+    if d.shape[-1] == 3:
+        return D
+    return D.at[..., :3, 3].set(d[..., 3:6])
+
+
 def _bilinear(img: Float[Array, "h w"], uv: Float[Array, "n 2"]) -> Float[Array, " n"]:
     """``img`` at pixel coordinates ``uv`` (pixel centres at ``+0.5``), edges clamped."""
     h, w = img.shape
@@ -138,11 +163,12 @@ def _sample(prob, P, pts, valid):
     return jnp.sum(jnp.where(vis, val, 0.0)), jnp.sum(vis)
 
 
-def scores(ev: Evidence, deltas: Float[Array, "k 3"]) -> Float[Array, " k"]:
-    """``s(delta)`` for each row of ``deltas`` (degrees), over all the evidence's frames."""
+def scores(ev: Evidence, deltas: Float[Array | np.ndarray, "k d"]) -> Float[Array, " k"]:
+    """``s(delta)`` for each row of ``deltas`` (3 angles in degrees, or those and 3
+    translations in metres: ``transform``), over all the evidence's frames."""
 
     def one(delta):
-        D = rotation(delta)
+        D = transform(delta)
 
         def frame(prob, P, paint, pv, asph, av):
             Pd = P @ D
@@ -232,10 +258,11 @@ class CheckResult:
     """The outcome of the check.
 
     Attributes:
-      best_deg: (yaw, pitch, roll) the rotation of the LiDAR frame (degrees) that maximizes
-        agreement; ``T_cam_lidar @ D(best_deg)`` is the corrected extrinsic.
-      score_stored / score_best: ``s`` at zero and at ``best_deg``.
-      offset_deg: L2 norm of ``best_deg``.
+      best_deg: (yaw, pitch, roll) the rotation of the LiDAR frame (degrees) and
+      best_m: (tx, ty, tz) its translation (metres) that maximize agreement;
+        ``T_cam_lidar @ D(best_deg, best_m)`` is the corrected extrinsic.
+      score_stored / score_best: ``s`` at zero and at the best.
+      offset_deg / offset_m: L2 norms of ``best_deg`` and ``best_m``.
       warn: whether the stored calibration looks off (module docstring).
       paint_points / asphalt_points: evidence used, over all frames.
       paint_visible: LiDAR paint points inside the image under the stored calibration.
@@ -251,6 +278,13 @@ class CheckResult:
     asphalt_points: int
     paint_visible: int = 0
     conclusive: bool = True
+    best_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    offset_m: float = 0.0
+
+    @property
+    def delta(self) -> np.ndarray:
+        """The best ``(yaw, pitch, roll, tx, ty, tz)``."""
+        return np.array([*self.best_deg, *self.best_m], np.float64)
 
 
 def visible_paint(ev: Evidence) -> int:
@@ -261,28 +295,47 @@ def visible_paint(ev: Evidence) -> int:
     return int(jnp.sum(jax.vmap(frame)(ev.paint_prob, ev.P, ev.paint, ev.paint_valid)))
 
 
-def search(ev: Evidence, params: CheckParams = CheckParams()) -> CheckResult:
-    """Coarse-to-fine grid search of the rotation maximizing ``scores`` (module docstring)."""
-    center = np.zeros(3)
-    half = params.range_deg
-    s0 = float(scores_jit(ev, jnp.zeros((1, 3)))[0])
-    best, best_s = center, s0
-    for _ in range(params.refine_levels + 1):
-        cand = _grid(center, half, params.coarse_steps)
+def _refine(ev: Evidence, best: np.ndarray, best_s: float, axes: slice, half: float,
+            levels: int, params: CheckParams) -> tuple[np.ndarray, float]:
+    """Coarse-to-fine grids over the three coordinates ``axes`` of the 6-vector ``best``
+    (the others held), ``levels + 1`` grids from half-width ``half``."""
+    center = best.copy()
+    for _ in range(levels + 1):
+        cand = np.repeat(best[None], params.coarse_steps ** 3, axis=0)
+        cand[:, axes] = _grid(center[axes], half, params.coarse_steps)
         s = np.asarray(scores_jit(ev, jnp.asarray(cand, jnp.float32)))
         i = int(np.argmax(s))
         if s[i] > best_s:
             best, best_s = cand[i], float(s[i])
         center = best
         half = half / params.refine_factor
-    offset = float(np.linalg.norm(best))
+    return best, best_s
+
+
+def search(ev: Evidence, params: CheckParams = CheckParams()) -> CheckResult:
+    """Coarse-to-fine grid search of the rotation, then the translation, maximizing
+    ``scores`` (module docstring)."""
+    rot, trans = slice(0, 3), slice(3, 6)
+    s0 = float(scores_jit(ev, jnp.zeros((1, 6)))[0])
+    best, best_s = _refine(ev, np.zeros(6), s0, rot, params.range_deg, params.refine_levels,
+                           params)  # fmt: skip
+    if params.range_m > 0:
+        best, best_s = _refine(ev, best, best_s, trans, params.range_m, params.refine_levels,
+                               params)  # fmt: skip
+        last = params.range_deg / params.refine_factor ** params.refine_levels
+        best, best_s = _refine(ev, best, best_s, rot, last, 0, params)
+    offset = float(np.linalg.norm(best[rot]))
+    offset_m = float(np.linalg.norm(best[trans]))
     gain = (best_s - s0) / max(abs(s0), 1e-6)
     seen = visible_paint(ev)
     conclusive = seen >= MIN_VISIBLE_PAINT and best_s >= MIN_SCORE
-    warn = conclusive and offset > params.threshold_deg and gain >= params.min_gain
-    return CheckResult(tuple(round(float(v), 4) for v in best), round(s0, 5), round(best_s, 5),
-                       round(offset, 4), bool(warn), int(np.sum(np.asarray(ev.paint_valid))),
-                       int(np.sum(np.asarray(ev.asphalt_valid))), seen, bool(conclusive))  # fmt: skip
+    moved = offset > params.threshold_deg or offset_m > params.threshold_m
+    warn = conclusive and moved and gain >= params.min_gain
+    return CheckResult(tuple(round(float(v), 4) for v in best[rot]), round(s0, 5),
+                       round(best_s, 5), round(offset, 4), bool(warn),
+                       int(np.sum(np.asarray(ev.paint_valid))),
+                       int(np.sum(np.asarray(ev.asphalt_valid))), seen, bool(conclusive),
+                       tuple(round(float(v), 4) for v in best[trans]), round(offset_m, 4))
 
 
 def _paint_probability(net, images: jax.Array) -> jax.Array:
@@ -326,10 +379,11 @@ def sequence_evidence(records, cfg, camera, *, frames: int) -> tuple[Evidence, i
     return (stack_evidence(got) if got else None), len(got)
 
 
-def paint_hits(ev: Evidence, delta_deg) -> float | None:
+def paint_hits(ev: Evidence, delta) -> float | None:
     """Fraction of the visible LiDAR paint points whose (blurred) camera paint probability is
-    at least 0.5 under the rotation ``delta_deg``: the agreement, in plain terms."""
-    D = rotation(jnp.asarray(delta_deg, jnp.float32))
+    at least 0.5 under the perturbation ``delta`` (``transform``: 3 angles, or 3 angles and 3
+    translations): the agreement, in plain terms."""
+    D = transform(jnp.asarray(delta, jnp.float32))
 
     def frame(prob, P, paint, pv):
         hit, n = _sample(jnp.where(prob >= 0.5, 1.0, 0.0), P @ D, paint, pv)
@@ -340,15 +394,17 @@ def paint_hits(ev: Evidence, delta_deg) -> float | None:
 
 
 def result_dict(res: CheckResult, calibration, ev: Evidence | None = None) -> dict:
-    """``res`` as JSON: angles, scores, warning and the corrected extrinsic of
-    ``calibration`` (``T_cam_lidar @ D(best_deg)``); with ``ev``, ``paint_hits`` before and
+    """``res`` as JSON: angles, translation, scores, warning and the corrected extrinsic of
+    ``calibration`` (``T_cam_lidar @ D(best)``); with ``ev``, ``paint_hits`` before and
     after."""
     corrected = np.asarray(calibration.T_cam_lidar, np.float64) @ np.asarray(
-        rotation(np.asarray(res.best_deg)), np.float64)
+        transform(res.delta), np.float64)
     out = {
         "best_rotation_deg": {"yaw": res.best_deg[0], "pitch": res.best_deg[1],
                               "roll": res.best_deg[2]},
+        "best_translation_m": {"x": res.best_m[0], "y": res.best_m[1], "z": res.best_m[2]},
         "offset_deg": res.offset_deg,
+        "offset_m": res.offset_m,
         "score_stored": res.score_stored,
         "score_best": res.score_best,
         "warn": res.warn,
@@ -360,5 +416,5 @@ def result_dict(res: CheckResult, calibration, ev: Evidence | None = None) -> di
     }
     if ev is not None:
         out["paint_hits_stored"] = paint_hits(ev, np.zeros(3))
-        out["paint_hits_best"] = paint_hits(ev, np.asarray(res.best_deg))
+        out["paint_hits_best"] = paint_hits(ev, res.delta)
     return out

@@ -1,6 +1,8 @@
 """Cross-modal agreement and the calibration check, against float64 NumPy references and on
 the analytic scene (known paint, known calibration)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -133,13 +135,68 @@ def test_check_recovers_a_one_degree_yaw(scene_frame):
     assert not ok.warn and ok.offset_deg < 0.3
 
 
+def _transform_reference(d):
+    D = np.eye(4)
+    D[:3, :3] = Rotation.from_euler("ZYX", d[:3], degrees=True).as_matrix()
+    D[:3, 3] = d[3:6] if len(d) == 6 else 0.0
+    return D
+
+
+def test_transform_rotates_then_translates():
+    rng = np.random.default_rng(14)
+    p = rng.normal(size=(20, 3)) * 10
+    for d in np.c_[rng.uniform(-3, 3, (4, 3)), rng.uniform(-0.5, 0.5, (4, 3))]:
+        D = np.asarray(calibcheck.transform(d), np.float64)
+        np.testing.assert_allclose(D, _transform_reference(d), atol=1e-6)
+        want = p @ Rotation.from_euler("ZYX", d[:3], degrees=True).as_matrix().T + d[3:]
+        np.testing.assert_allclose((np.c_[p, np.ones(20)] @ D.T)[:, :3], want, atol=1e-4)
+    np.testing.assert_array_equal(np.asarray(calibcheck.transform(d[:3])),
+                                  np.asarray(calibcheck.rotation(d[:3])))
+
+
+def test_check_corrects_a_translated_extrinsic(scene_frame):
+    """The stored extrinsic moved 0.3 m sideways and 0.2 m down: the check warns, and its
+    corrected extrinsic puts the LiDAR's paint points back where the true one does (a small
+    translation and a small rotation look alike for far points, so the test judges the
+    correction by the reprojection, not by the split between the two)."""
+    cal, img, pts, inten, g = scene_frame
+    net = segment.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal)),
+                                 {"input_size": list(cal.image_size)})  # fmt: skip
+    prob = np.asarray(calibcheck._paint_probability_jit(net, img[None]))[0]
+    err = _transform_reference(np.array([0, 0, 0, 0.0, 0.3, -0.2]))
+    stored = Calibration(K=cal.K, image_size=cal.image_size, T_cam_lidar=cal.T_cam_lidar @ err)
+    ev = calibcheck.stack_evidence([calibcheck.frame_evidence(pts, inten, g, prob,
+                                                              stored.projection)])
+    params = calibcheck.CheckParams(range_deg=1.0, coarse_steps=7, refine_levels=2, range_m=0.4)
+    res = calibcheck.search(ev, params)
+    assert res.warn and res.score_best > res.score_stored
+
+    paint = np.asarray(agreement.lidar_paint(pts, inten, g))
+    hom = np.c_[pts[paint], np.ones(int(paint.sum()))].astype(np.float64)
+
+    def pixels(P):
+        q = hom @ np.asarray(P, np.float64).T
+        return q[:, :2] / q[:, 2:3]
+
+    truth = pixels(cal.projection)
+    front = (hom @ np.asarray(cal.projection, np.float64).T)[:, 2] > 0.1
+    fixed = np.asarray(stored.projection, np.float64) @ _transform_reference(res.delta)
+    before = np.median(np.linalg.norm(pixels(stored.projection) - truth, axis=1)[front])
+    after = np.median(np.linalg.norm(pixels(fixed) - truth, axis=1)[front])
+    assert before > 2.0 and after < 0.35 * before
+    # rotations only absorb most of it here (3.2 -> 0.79 px against 0.75 px with the
+    # translation, at the time of writing), but agree measurably less
+    rot_only = calibcheck.search(ev, dataclasses.replace(params, range_m=0.0))
+    assert rot_only.best_m == (0.0, 0.0, 0.0)
+    assert rot_only.score_best < res.score_best - 0.005
+
+
 def _scores_reference(ev, deltas):
     """float64 NumPy: project, keep visible points, bilinear sample (centres at +0.5, edges
     clamped), paint mean minus asphalt mean, summed over frames."""
     out = []
     for d in deltas:
-        D = np.eye(4)
-        D[:3, :3] = Rotation.from_euler("ZYX", d, degrees=True).as_matrix()
+        D = _transform_reference(np.asarray(d, np.float64))
         tot = np.zeros(4)
         for f in range(ev.P.shape[0]):
             img = np.asarray(ev.paint_prob[f], np.float64)
@@ -178,3 +235,6 @@ def test_calibration_scores_match_reference():
     deltas = np.r_[np.zeros((1, 3)), rng.uniform(-2, 2, (4, 3))]
     got = np.asarray(calibcheck.scores_jit(ev, deltas))
     np.testing.assert_allclose(got, _scores_reference(ev, deltas), atol=2e-4)
+    six = np.c_[rng.uniform(-2, 2, (4, 3)), rng.uniform(-0.4, 0.4, (4, 3))]
+    got = np.asarray(calibcheck.scores(ev, six))  # not jitted
+    np.testing.assert_allclose(got, _scores_reference(ev, six), atol=2e-4)
