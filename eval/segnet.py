@@ -36,7 +36,7 @@ import numpy as np
 
 from irujax.errors import ConfigError, IrujaxError
 from train.data import observed_labels
-from train.losses import IGNORE
+from irujax.training.losses import IGNORE
 
 PROG = "python -m eval.segnet"
 log = logging.getLogger(__name__)
@@ -133,7 +133,7 @@ def bev_confusions(inputs: np.ndarray, labels: np.ndarray, preds: np.ndarray
 
 
 def _scores(cm: np.ndarray) -> dict[str, Any]:
-    from train.losses import map_class_miou
+    from irujax.training.losses import map_class_miou
 
     out = map_class_miou(cm)
     out["confusion"] = cm.tolist()

@@ -15,7 +15,7 @@ Projected into each image (at the network's resolution), they give sparse pseudo
 - asphalt points only (ground points below ``ASPHALT_CONTRAST`` x their ring's median) ->
   background;
 - anything else (no point, paint outnumbered by asphalt, a return between the two levels)
-  -> ignored (``train.losses.IGNORE``).
+  -> ignored (``irujax.training.losses.IGNORE``).
 
 ``adapt_site`` (what ``irujax adapt`` and ``irujax map --adapt`` run) then fine-tunes the
 network on the site's images and these labels with ``train.trainer``'s jitted step (AdamW via
@@ -42,7 +42,7 @@ from irujax.types import NUM_CLASSES
 log = logging.getLogger(__name__)
 
 IGNORE = 255
-"""The ignore label (``train.losses.IGNORE``)."""
+"""The ignore label (``irujax.training.losses.IGNORE``)."""
 ASPHALT_CONTRAST = 1.5
 CAMERA_CLASS_MIN_PROB = 0.3
 
@@ -213,11 +213,11 @@ def label_stats(labels: np.ndarray) -> dict:
 
 def segnet_config(meta: dict, *, init_from: str, steps: int, batch_size: int, lr: float,
                   seed: int, paint_weight: float = 1.0) -> Any:  # fmt: skip
-    """The ``train.config.SegNetConfig`` of a fine-tuning run of the network ``meta``
+    """The ``irujax.training.config.SegNetConfig`` of a fine-tuning run of the network ``meta``
     describes (its own training config when it has one); ``paint_weight`` multiplies the
     cross-entropy weight of the three paint classes (pseudo-labelled paint pixels are few)."""
     from irujax import config as cfglib
-    from train.config import SegNetConfig
+    from irujax.training.config import SegNetConfig
 
     base = (meta.get("training") or {}).get("config")
     if base:
@@ -239,32 +239,32 @@ def fine_tune(model, cfg, site: SiteData, workdir: Path, *, resume: bool,
               time_budget_s: float | None, on_step=None) -> tuple[Any, int, float]:  # fmt: skip
     """Trains ``model`` (an NNX module) on the site's pseudo-labels for ``cfg.steps`` steps
     (fewer when ``time_budget_s`` runs out: the run then stops with its state saved);
-    returns ``(model, steps done, wall seconds)``. Batches are ``train.data.batch_indices``
-    of the frames, as in ``train.trainer``; the state is saved by its orbax manager."""
+    returns ``(model, steps done, wall seconds)``. Batches are
+    ``irujax.training.steps.batch_indices`` of the frames, as in ``python -m train.segnet``; the state is saved by its orbax manager."""
     from flax import nnx
 
-    from train import data, trainer
+    from irujax.training import steps as training
 
     t0 = time.time()
-    tx = trainer.make_optimizer(cfg)
+    tx = training.make_optimizer(cfg)
     opt = nnx.Optimizer(model, tx, wrt=nnx.Param)
     model_def, model_state = nnx.split(model)
     opt_def, opt_state = nnx.split(opt)
     devices = jax.devices()[:1]
-    steps = trainer.make_steps(cfg, model_def, opt_def, devices)
-    mngr = trainer._manager(workdir, cfg)
+    steps = training.make_steps(cfg, model_def, opt_def, devices)
+    mngr = training.checkpoint_manager(workdir, cfg)
     start, wall_before = 0, 0.0
     latest = mngr.latest_step() if resume else None
     if latest is not None:
-        model_state, opt_state, meta = trainer._restore(mngr, latest, model_state, opt_state,
-                                                        steps.replicated)  # fmt: skip
+        model_state, opt_state, meta = training.restore_state(
+            mngr, latest, model_state, opt_state, steps.replicated)
         start, wall_before = int(meta["step"]), float(meta["wall_time_s"])
         log.info("resumed at step %d", start)
     model_state = jax.device_put(model_state, steps.replicated)
     opt_state = jax.device_put(opt_state, steps.replicated)
     step = start
     for step in range(start + 1, cfg.steps + 1):
-        idx = data.batch_indices(len(site.images), cfg.batch_size, cfg.seed, step - 1)
+        idx = training.batch_indices(len(site.images), cfg.batch_size, cfg.seed, step - 1)
         x = jax.device_put(site.images[idx], steps.batch)
         y = jax.device_put(site.labels[idx], steps.batch)
         model_state, opt_state, terms = steps.train(
@@ -274,7 +274,7 @@ def fine_tune(model, cfg, site: SiteData, workdir: Path, *, resume: bool,
         done = step == cfg.steps
         out_of_time = time_budget_s is not None and time.time() - t0 >= time_budget_s
         if step % cfg.checkpoint_every == 0 or done or out_of_time:
-            trainer._save(mngr, step, model_state, opt_state,
+            training.save_state(mngr, step, model_state, opt_state,
                           {"step": step, "wall_time_s": wall_before + time.time() - t0,
                            "data_position": step, "seed": cfg.seed})  # fmt: skip
         if out_of_time:

@@ -11,9 +11,9 @@ from pathlib import Path
 
 from tests.conftest import REPO_ROOT
 
-# the one arrow into train/ left: irujax adapt fine-tunes with train/'s optimizer and step,
-# as issue 19 asked; moving that core into the library is part of the layout work (issue 23)
-KNOWN = {("irujax.adapt", "train")}  # (module, top-level package it may import)
+# (module, top-level package it may import): none left; the training core irujax adapt uses
+# lives in irujax.training
+KNOWN: set[tuple[str, str]] = set()
 ENTRY_POINTS = ("irujax.cli", "irujax.__main__", "irujax.commands")
 
 

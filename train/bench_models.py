@@ -9,7 +9,7 @@ Forward: weights are random (drawn on the host into ``nnx.eval_shape`` shapes, s
 init cost); the time is the median of ``--repeat`` jitted forward passes after one warm-up
 call (compile excluded), per image, on JAX's default device.
 
-Training (``--train``): the jitted step of ``train.trainer.make_steps`` (augmentation, forward,
+Training (``--train``): the jitted step of ``irujax.training.steps.make_steps`` (augmentation, forward,
 loss, backward, AdamW update, on all visible devices) of the modality's default config
 (``train/configs/<modality>_default.py``) with the architecture and batch size replaced, on
 random inputs and labels of the stored dtypes; the median of ``--repeat`` steps after two
@@ -63,17 +63,18 @@ def bench_train(name: str, modality: str, *, batch: int, repeat: int) -> dict:
     from flax import nnx
 
     from irujax import models
-    from train import segnet, trainer
+    from irujax.training import steps as training_steps
+    from train import segnet
 
     config = Path(__file__).parent / "configs" / f"{modality}_default.py"
     cfg = dataclasses.replace(segnet.load_config_file(str(config)), model=name,
                               batch_size=batch)
     devices = jax.devices()
-    model = trainer.make_model(cfg)
-    opt = nnx.Optimizer(model, trainer.make_optimizer(cfg), wrt=nnx.Param)
+    model = training_steps.make_model(cfg)
+    opt = nnx.Optimizer(model, training_steps.make_optimizer(cfg), wrt=nnx.Param)
     model_def, model_state = nnx.split(model)
     opt_def, opt_state = nnx.split(opt)
-    steps = trainer.make_steps(cfg, model_def, opt_def, devices)
+    steps = training_steps.make_steps(cfg, model_def, opt_def, devices)
     model_state = jax.device_put(model_state, steps.replicated)
     opt_state = jax.device_put(opt_state, steps.replicated)
     d, rng = cfg.data, np.random.default_rng(0)

@@ -37,9 +37,11 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from irujax.atomic import write_bytes
-from irujax.errors import ConfigError, MissingDataError
+from irujax.errors import MissingDataError
 from irujax.types import GridSpec
-from train.losses import IGNORE
+from irujax.training.losses import IGNORE
+
+from irujax.training.steps import batch_indices  # noqa: F401  (part of this module's API)
 
 log = logging.getLogger(__name__)
 
@@ -431,28 +433,6 @@ def observed_labels(inputs: np.ndarray, labels: np.ndarray) -> np.ndarray:
     zero) ignored: the mapping pipeline takes the BEV network's class only where there are
     returns."""
     return np.where(np.asarray(inputs)[..., 1] > 0, labels, IGNORE).astype(np.uint8)
-
-
-def batch_indices(n: int, batch_size: int, seed: int, step: int) -> np.ndarray:
-    """Sample indices of training step ``step``: consecutive slices of epoch permutations.
-
-    Epoch ``e`` is ``default_rng([seed, e]).permutation(n)``; step ``s`` takes positions
-    ``[s * B, (s + 1) * B)`` of their concatenation. Every sample is seen once per epoch, and
-    the result depends only on the arguments (a resumed run reads what an uninterrupted one
-    would).
-    """
-    if n < 1:
-        raise ConfigError("the training split is empty", field="data")
-    start = step * batch_size
-    out = []
-    pos = start
-    while len(out) < batch_size:
-        epoch, off = divmod(pos, n)
-        perm = np.random.default_rng([seed, epoch]).permutation(n)
-        take = perm[off: off + batch_size - len(out)]
-        out.extend(take.tolist())
-        pos += len(take)
-    return np.asarray(out, np.int64)
 
 
 def pad_batches(n: int, batch_size: int) -> Sequence[np.ndarray]:

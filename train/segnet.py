@@ -69,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def load_config_file(path: str):
     """``get_config()`` of a Python config file."""
-    from train.config import SegNetConfig
+    from irujax.training.config import SegNetConfig
 
     file = Path(path)
     if not file.is_file():
@@ -93,7 +93,7 @@ def resolve_config(args):
     """The run's ``SegNetConfig`` from the parsed arguments (see the module docstring)."""
     import dataclasses
 
-    from train.config import SegNetConfig
+    from irujax.training.config import SegNetConfig
 
     cfg_path = Path(args.workdir) / "config.json"
     if args.config:

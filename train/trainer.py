@@ -32,186 +32,21 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from flax import nnx
-from jax.sharding import Mesh, NamedSharding
-from jax.sharding import PartitionSpec as P
 
 from irujax import models
-from irujax.stages import bev
 from irujax import config as cfglib
 from irujax.atomic import write_json, write_text
 from irujax.errors import ConfigError, MissingDataError, OutputExistsError
-from irujax.models import checkpoint, normalize_camera
 from irujax.types import CLASS_NAMES, NUM_CLASSES
-from train import augment, data, losses
-from train.config import SegNetConfig
+from irujax.training import losses
+from irujax.training.config import SegNetConfig
+from irujax.training.steps import (Steps, checkpoint_manager, init_path, initial_model,
+                                  make_model, make_optimizer, make_steps, restore_state,
+                                  save_state)
+from train import data
 
 log = logging.getLogger(__name__)
-
-
-# --------------------------------------------------------------------------------------------
-# Optimiser
-# --------------------------------------------------------------------------------------------
-
-
-def decay_boundaries(cfg: SegNetConfig) -> list[int]:
-    """Update indices at which the learning rate drops: ``round(f * steps)`` per fraction."""
-    return [int(round(f * cfg.steps)) for f in cfg.lr_decay_at]
-
-
-def lr_schedule(cfg: SegNetConfig) -> optax.Schedule:
-    """The paper's step schedule: ``lr * lr_decay ** (number of boundaries <= count)``.
-
-    ``count`` is the number of updates already applied, so update ``k`` (0-based) uses
-    ``lr(k)``; with 100 steps and decays at 0.6 and 0.9, updates 0-59 use lr, 60-89 lr/10 and
-    90-99 lr/100 (the paper's epochs 60 and 90 of 100).
-    """
-    bounds = decay_boundaries(cfg)
-
-    def schedule(count):
-        factor = jnp.ones((), jnp.float32)
-        for b in bounds:
-            factor = factor * jnp.where(count >= b, jnp.float32(cfg.lr_decay), jnp.float32(1.0))
-        return jnp.float32(cfg.lr) * factor
-
-    return schedule
-
-
-def make_optimizer(cfg: SegNetConfig) -> optax.GradientTransformation:
-    """AdamW (decoupled weight decay scaled by the learning rate, as PyTorch's AdamW)."""
-    return optax.adamw(lr_schedule(cfg), b1=cfg.b1, b2=cfg.b2, weight_decay=cfg.weight_decay)
-
-
-def make_model(cfg: SegNetConfig) -> nnx.Module:
-    return models.build(cfg.model, in_channels=cfg.in_channels, num_classes=NUM_CLASSES,
-                        rngs=nnx.Rngs(cfg.seed), **cfg.sizes)
-
-
-def init_path(cfg: SegNetConfig) -> Path:
-    """The checkpoint directory ``cfg.init_from`` names (``default``: the shipped network of
-    the run's modality)."""
-    branch = "camera" if cfg.modality == "camera" else "bev"
-    return checkpoint.default_path(branch) if cfg.init_from == "default" else Path(cfg.init_from)
-
-
-def initial_model(cfg: SegNetConfig) -> nnx.Module:
-    """The network a fresh run starts from: ``make_model``'s random init, or with
-    ``cfg.init_from`` the weights (float32) of that exported network.
-
-    Raises:
-      ConfigError: ``init_from`` is another architecture, size or input than ``cfg``'s.
-      MissingDataError / DataFormatError: it is not a readable checkpoint directory.
-    """
-    model = make_model(cfg)
-    if not cfg.init_from:
-        return model
-    branch = "camera" if cfg.modality == "camera" else "bev"
-    path = init_path(cfg)
-    loaded, meta = models.load(path)
-    want = {"architecture": cfg.model, "modality": branch, "sizes": cfg.sizes}
-    have = {"architecture": meta.get("architecture"), "modality": meta.get("modality"),
-            "sizes": meta.get("sizes")}
-    if branch == "bev":  # networks from before the ring-contrast input have no bev_input
-        want["bev_input"] = cfg.bev_input
-        have["bev_input"] = meta.get("bev_input") or "intensity"
-    for key, value in want.items():
-        if have[key] != value:
-            raise ConfigError(f"{path} is a network with {key} {have[key]!r}; this run needs "
-                              f"{value!r}", field="init_from")
-    state = nnx.to_pure_dict(nnx.state(loaded))
-    shapes = jax.tree.map(lambda a: (a.shape, a.dtype), nnx.to_pure_dict(nnx.state(model)))
-    if jax.tree.map(lambda a: (a.shape, a.dtype), state) != shapes:
-        raise ConfigError(f"{path}: its variables do not fit this run's network",
-                          field="init_from")
-    graphdef, target = nnx.split(model)
-    nnx.replace_by_pure_dict(target, state)
-    log.info("initialised from %s (trained %s steps)", path,
-             meta.get("training", {}).get("steps", "?"))
-    return nnx.merge(graphdef, target)
-
-
-# --------------------------------------------------------------------------------------------
-# Jitted steps
-# --------------------------------------------------------------------------------------------
-
-
-def prepare_batch(cfg: SegNetConfig, inputs, labels, key, *, train: bool):
-    """Stored arrays -> network inputs and int32 labels (augmented when ``train`` and
-    ``cfg.data.augment``); inside jit."""
-    labels = labels.astype(jnp.int32)
-    if cfg.modality == "camera":
-        if train and cfg.data.augment:
-            keys = jax.random.split(key, inputs.shape[0])
-            x01, labels = jax.vmap(augment.augment_camera)(keys, inputs, labels)
-        else:
-            x01 = inputs.astype(jnp.float32) * (1.0 / 255.0)
-        return normalize_camera(x01), labels
-    stats = inputs.astype(jnp.float32)  # irujax.stages.bev.cell_stats per sample
-    if train and cfg.data.augment:
-        keys = jax.random.split(key, inputs.shape[0])
-        stats, labels = jax.vmap(functools.partial(augment.augment_bev, grid=cfg.data.grid))(
-            keys, stats, labels)
-    to_input = functools.partial(bev.network_input, kind=cfg.bev_input, grid=cfg.data.grid)
-    x = jax.vmap(to_input)(stats)
-    crop = cfg.data.bev_train_crop
-    if train and crop:
-        keys = jax.random.split(jax.random.fold_in(key, 7), inputs.shape[0])
-        x, labels = jax.vmap(functools.partial(_random_crop, size=crop))(keys, x, labels)
-    return x, labels
-
-
-def _random_crop(key, x, labels, *, size: int):
-    """A random ``size`` x ``size`` window of a (nx, ny, c) input and its (nx, ny) labels."""
-    nx, ny = labels.shape
-    ki, kj = jax.random.split(key)
-    i = jax.random.randint(ki, (), 0, nx - size + 1)
-    j = jax.random.randint(kj, (), 0, ny - size + 1)
-    return (jax.lax.dynamic_slice(x, (i, j, 0), (size, size, x.shape[-1])),
-            jax.lax.dynamic_slice(labels, (i, j), (size, size)))
-
-
-@dataclasses.dataclass
-class Steps:
-    """The jitted train and eval steps of one run, with their shardings."""
-
-    mesh: Mesh
-    replicated: NamedSharding
-    batch: NamedSharding
-    train: Callable
-    evaluate: Callable
-
-
-def make_steps(cfg: SegNetConfig, model_def, opt_def, devices) -> Steps:
-    mesh = Mesh(np.asarray(devices), ("data",))
-    repl = NamedSharding(mesh, P())
-    batch = NamedSharding(mesh, P("data"))
-    aug_key = jax.random.fold_in(jax.random.key(cfg.seed), 1)
-
-    def train_fn(model_state, opt_state, inputs, labels, step):
-        model = nnx.merge(model_def, model_state)
-        opt = nnx.merge(opt_def, opt_state)
-        x, y = prepare_batch(cfg, inputs, labels, jax.random.fold_in(aug_key, step), train=True)
-
-        def loss_fn(m):
-            return losses.segmentation_loss(m.heads(x, train=True), y, cfg=cfg.loss)
-
-        (_, terms), grads = nnx.value_and_grad(loss_fn, has_aux=True)(model)
-        # optax's Adam bias correction computes float ** int32 step; allow that promotion
-        # here even where a caller (the test suite) makes promotion strict
-        with jax.numpy_dtype_promotion("standard"):
-            opt.update(model, grads)
-        return nnx.state(model), nnx.state(opt), terms
-
-    def eval_fn(model_state, inputs, labels):
-        model = nnx.merge(model_def, model_state)
-        x, y = prepare_batch(cfg, inputs, labels, None, train=False)
-        return losses.confusion_matrix(model(x), y)
-
-    train = jax.jit(train_fn, in_shardings=(repl, repl, batch, batch, repl),
-                    out_shardings=(repl, repl, repl), donate_argnums=(0, 1))
-    evaluate = jax.jit(eval_fn, in_shardings=(repl, batch, batch), out_shardings=repl)
-    return Steps(mesh, repl, batch, train, evaluate)
 
 
 def evaluate_split(steps: Steps, model_state, split: data.SampleArrays, batch_size: int
@@ -229,46 +64,6 @@ def evaluate_split(steps: Steps, model_state, split: data.SampleArrays, batch_si
     out["confusion"] = cm.tolist()
     out["samples"] = len(split)
     return out
-
-
-# --------------------------------------------------------------------------------------------
-# Checkpoints
-# --------------------------------------------------------------------------------------------
-
-
-def _target(abs_tree, sharding):
-    return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding),
-                        abs_tree)
-
-
-def _manager(workdir: Path, cfg: SegNetConfig):
-    import orbax.checkpoint as ocp
-
-    return ocp.CheckpointManager(
-        (workdir / "checkpoints").absolute(),
-        options=ocp.CheckpointManagerOptions(max_to_keep=cfg.keep_checkpoints, create=True,
-                                             enable_async_checkpointing=False))
-
-
-def _save(mngr, step: int, model_state, opt_state, meta: dict) -> None:
-    import orbax.checkpoint as ocp
-
-    tree = {"model": nnx.to_pure_dict(model_state), "opt": nnx.to_pure_dict(opt_state)}
-    mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(tree),
-                                            meta=ocp.args.JsonSave(meta)), force=True)
-    mngr.wait_until_finished()
-
-
-def _restore(mngr, step: int, abs_model_state, abs_opt_state, sharding):
-    import orbax.checkpoint as ocp
-
-    target = {"model": _target(nnx.to_pure_dict(abs_model_state), sharding),
-              "opt": _target(nnx.to_pure_dict(abs_opt_state), sharding)}
-    r = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target),
-                                                   meta=ocp.args.JsonRestore()))
-    nnx.replace_by_pure_dict(abs_model_state, r["state"]["model"])
-    nnx.replace_by_pure_dict(abs_opt_state, r["state"]["opt"])
-    return abs_model_state, abs_opt_state, dict(r["meta"])
 
 
 # --------------------------------------------------------------------------------------------
@@ -385,7 +180,7 @@ def train_and_evaluate(
                                    train_set)  # fmt: skip
         write_json(workdir / "config.json", cfglib.to_dict(cfg))
     tx = make_optimizer(cfg)
-    mngr = _manager(workdir, cfg)
+    mngr = checkpoint_manager(workdir, cfg)
     start, wall_before = 0, 0.0
     latest = mngr.latest_step() if resume else None
     if latest is not None:
@@ -394,7 +189,7 @@ def train_and_evaluate(
         model_def, abs_model_state = nnx.split(abs_model)
         opt_def, abs_opt_state = nnx.split(abs_opt)
         steps = make_steps(cfg, model_def, opt_def, devices)
-        model_state, opt_state, meta = _restore(mngr, latest, abs_model_state, abs_opt_state,
+        model_state, opt_state, meta = restore_state(mngr, latest, abs_model_state, abs_opt_state,
                                                 steps.replicated)
         start, wall_before = int(meta["step"]), float(meta["wall_time_s"])
         log.info("resumed at step %d", start)
@@ -415,8 +210,8 @@ def train_and_evaluate(
         return wall_before + (time.time() - t_start)
 
     def checkpoint(step: int) -> None:
-        _save(mngr, step, model_state, opt_state, {"step": step, "wall_time_s": wall(),
-                                                    "data_position": step, "seed": cfg.seed})
+        save_state(mngr, step, model_state, opt_state, {"step": step, "wall_time_s": wall(),
+                                                         "data_position": step, "seed": cfg.seed})
 
     end = cfg.steps if stop_at is None else min(cfg.steps, stop_at)
     if export_now:

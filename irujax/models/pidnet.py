@@ -17,7 +17,7 @@ fused features gives the logits at 1/8, bilinearly up-sampled to the input resol
 
 Training heads (``heads(x, train=True)``): the auxiliary semantic head on P after stage 3 and
 the 1-channel boundary head on D after stage 4, both up-sampled to the input resolution; the
-loss of ``train.losses`` uses them as the paper does (``l0`` auxiliary CE, ``l1`` weighted
+loss of ``irujax.training.losses`` uses them as the paper does (``l0`` auxiliary CE, ``l1`` weighted
 boundary BCE, ``l3`` boundary-aware CE).
 
 Sizes follow PIDNet-S (``m=2, n=3``, light Bag, PAPPM) with ``planes`` (published 32),

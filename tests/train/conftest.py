@@ -4,7 +4,7 @@ import dataclasses
 
 from irujax.types import GridSpec
 from tests.models.conftest import TINY_SIZES
-from train.config import DataConfig, PIDNetSize, SegNetConfig, UNetSize, ViTAdapterSize
+from irujax.training.config import DataConfig, PIDNetSize, SegNetConfig, UNetSize, ViTAdapterSize
 
 _SIZE_CLS = {"unet": UNetSize, "pidnet": PIDNetSize, "vit_adapter": ViTAdapterSize}
 

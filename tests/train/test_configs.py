@@ -7,7 +7,7 @@ import pytest
 
 from tests.conftest import REPO_ROOT
 from train import segnet
-from train.config import SegNetConfig
+from irujax.training.config import SegNetConfig
 
 CONFIGS = sorted(p for p in (REPO_ROOT / "train" / "configs").glob("*.py")
                  if p.name != "__init__.py")

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from irujax.types import GridSpec
-from train import augment, data
-from train.config import DataConfig, SegNetConfig
+from irujax.training import augment
+from train import data
+from irujax.training.config import DataConfig, SegNetConfig
 
 
 def _cfg(**data_kw):

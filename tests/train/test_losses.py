@@ -6,10 +6,11 @@ import numpy as np
 import optax
 import pytest
 
+from irujax.training import steps as training_steps
 from irujax.models import SegOutputs
 from tests.reference import segnet as ref
-from train import losses, trainer
-from train.config import LossConfig, SegNetConfig
+from irujax.training import losses
+from irujax.training.config import LossConfig, SegNetConfig
 
 
 def _batch(rng, b=2, h=9, w=11, c=4, ignore_frac=0.1):
@@ -97,7 +98,7 @@ def test_pidnet_terms_appear_with_the_heads(rng):
 
 def test_lr_schedule_has_the_paper_steps():
     cfg = SegNetConfig(steps=100, lr=1e-4)
-    sched = trainer.lr_schedule(cfg)
+    sched = training_steps.lr_schedule(cfg)
     got = {k: float(sched(k)) for k in (0, 59, 60, 89, 90, 99)}
     assert got[0] == pytest.approx(1e-4) and got[59] == pytest.approx(1e-4)
     assert got[60] == pytest.approx(1e-5) and got[89] == pytest.approx(1e-5)
@@ -107,7 +108,7 @@ def test_lr_schedule_has_the_paper_steps():
 def test_optimizer_applies_the_schedule_and_decoupled_weight_decay():
     """A constant gradient: Adam's normalised step is ~1, so update k = -lr(k) (1 + wd p)."""
     cfg = SegNetConfig(steps=10, lr=1e-2, weight_decay=0.01)
-    tx = trainer.make_optimizer(cfg)
+    tx = training_steps.make_optimizer(cfg)
     p = jnp.ones((), jnp.float32)
     state = tx.init(p)
     deltas = []

@@ -13,25 +13,26 @@ import numpy as np
 import pytest
 from flax import nnx
 
+from irujax.training import steps as training_steps
 from irujax import models
 from irujax.errors import ConfigError, MissingDataError
 from tests.conftest import REPO_ROOT
 from tests.train.conftest import tiny_cfg
 from train import data, segnet, trainer
-from train.config import UNetSize
+from irujax.training.config import UNetSize
 
 
 def _checkpoint_params(workdir, cfg, step=None):
     """The model parameters stored in ``workdir``'s train-state checkpoint (float32)."""
-    mngr = trainer._manager(workdir, cfg)
+    mngr = training_steps.checkpoint_manager(workdir, cfg)
     step = mngr.latest_step() if step is None else step
-    tx = trainer.make_optimizer(cfg)
+    tx = training_steps.make_optimizer(cfg)
     abs_model, abs_opt = nnx.eval_shape(
-        lambda: (lambda m: (m, nnx.Optimizer(m, tx, wrt=nnx.Param)))(trainer.make_model(cfg)))
+        lambda: (lambda m: (m, nnx.Optimizer(m, tx, wrt=nnx.Param)))(training_steps.make_model(cfg)))
     _, ms = nnx.split(abs_model)
     _, os_ = nnx.split(abs_opt)
     sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-    ms, os_, meta = trainer._restore(mngr, step, ms, os_, sharding)
+    ms, os_, meta = training_steps.restore_state(mngr, step, ms, os_, sharding)
     mngr.close()
     return nnx.to_pure_dict(ms), nnx.to_pure_dict(os_), meta
 
@@ -66,7 +67,7 @@ def test_two_steps_save_restore_export(tmp_path, model, modality):
 
     val = data.load_split(cfg, "val", tmp_path / "cache")
     g, s = nnx.split(loaded)
-    steps = trainer.make_steps(cfg, g, None, jax.devices()[:1])
+    steps = training_steps.make_steps(cfg, g, None, jax.devices()[:1])
     again = trainer.evaluate_split(steps, s, val, cfg.batch_size)
     assert again["confusion"] == summary["val"]["confusion"]
     card = (tmp_path / "model" / "MODEL_CARD.md").read_text()
@@ -126,13 +127,13 @@ _SHARDED = textwrap.dedent("""
     assert len(jax.devices()) == 4, jax.devices()
     cfg = tiny_cfg("unet", batch_size=4)
     train = data.load_split(cfg, "train", "{cache}")
-    model = trainer.make_model(cfg)
-    opt = nnx.Optimizer(model, trainer.make_optimizer(cfg), wrt=nnx.Param)
+    model = training_steps.make_model(cfg)
+    opt = nnx.Optimizer(model, training_steps.make_optimizer(cfg), wrt=nnx.Param)
     md, ms0 = nnx.split(model)
     od, os0 = nnx.split(opt)
     ms0, os0 = jax.device_get((ms0, os0))  # host copies: the step donates its inputs
     def run(devices):
-        steps = trainer.make_steps(cfg, md, od, devices)
+        steps = training_steps.make_steps(cfg, md, od, devices)
         ms, os_ = jax.device_put((ms0, os0), steps.replicated)
         losses = []
         for s in range(3):
@@ -267,8 +268,8 @@ def test_bev_crops_are_windows_of_the_whole_grid_input():
                                                             bev_train_crop=16))
     g = cfg.data.grid
     stats, labels = data.synthetic_bev_samples(3, 3, g, 5)
-    full, full_y = trainer.prepare_batch(cfg, stats, labels, None, train=False)
-    crop, crop_y = trainer.prepare_batch(cfg, stats, labels, jax.random.key(0), train=True)
+    full, full_y = training_steps.prepare_batch(cfg, stats, labels, None, train=False)
+    crop, crop_y = training_steps.prepare_batch(cfg, stats, labels, jax.random.key(0), train=True)
     full, full_y, crop, crop_y = (np.asarray(a) for a in (full, full_y, crop, crop_y))
     assert crop.shape == (3, 16, 16, full.shape[-1]) and full.shape[1:3] == g.shape
     offsets = set()
@@ -294,10 +295,10 @@ def test_init_from_starts_a_run_from_an_exported_network(tmp_path):
     exported, _ = models.load(tmp_path / "a" / "model")
     want = _leaves(nnx.to_pure_dict(nnx.state(exported)))
     cfg = dataclasses.replace(first, init_from=str(tmp_path / "a" / "model"), seed=1)
-    got = _leaves(nnx.to_pure_dict(nnx.state(trainer.initial_model(cfg))))
+    got = _leaves(nnx.to_pure_dict(nnx.state(training_steps.initial_model(cfg))))
     assert all(np.array_equal(a, b) and a.dtype == np.float32
                for a, b in zip(got, want, strict=True))
-    fresh = _leaves(nnx.to_pure_dict(nnx.state(trainer.make_model(cfg))))
+    fresh = _leaves(nnx.to_pure_dict(nnx.state(training_steps.make_model(cfg))))
     assert not all(np.array_equal(a, b) for a, b in zip(fresh, want, strict=True))
     for bad in (dataclasses.replace(cfg, unet=UNetSize(**{**dataclasses.asdict(cfg.unet),
                                                          "base": cfg.unet.base * 2})),
@@ -305,7 +306,7 @@ def test_init_from_starts_a_run_from_an_exported_network(tmp_path):
                 dataclasses.replace(cfg, model="pidnet",
                                     pidnet=tiny_cfg("pidnet", "bev").pidnet)):  # fmt: skip
         with pytest.raises(ConfigError, match="init_from"):
-            trainer.initial_model(bad)
+            training_steps.initial_model(bad)
     summary = trainer.train_and_evaluate(cfg, tmp_path / "b", command="test")
     assert summary["finished"] and summary["step"] == 2
     meta = json.loads((tmp_path / "b" / "model" / "meta.json").read_text())
@@ -327,7 +328,7 @@ def test_init_from_default_is_the_shipped_network_of_the_modality():
     from train import segnet as segnet_cli
 
     cfg = segnet_cli.load_config_file(REPO_ROOT / "train" / "configs" / "camera_default.py")
-    model = trainer.initial_model(dataclasses.replace(cfg, init_from="default"))
+    model = training_steps.initial_model(dataclasses.replace(cfg, init_from="default"))
     shipped, _ = models.load_default("camera")
     assert all(np.array_equal(a, b) for a, b in zip(
         _leaves(nnx.to_pure_dict(nnx.state(model))),

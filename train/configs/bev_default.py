@@ -32,7 +32,7 @@ camera_default.py).
 
 import dataclasses
 
-from train.config import DataConfig, SegNetConfig
+from irujax.training.config import DataConfig, SegNetConfig
 
 
 def get_config() -> SegNetConfig:

@@ -4,7 +4,7 @@ The BEV network of issue 18: the U-Net of ``bev_default.py`` on the scale-invari
 ``"ring_contrast"`` input (``irujax.stages.ring_contrast``: log contrast against each 2 m range
 ring's asphalt level, rank in the ring, occupancy, height above the ground plane; 4
 channels), trained on the randomized simulator's scenes with a drawn sensor response per
-sample (``train.augment.augment_bev``: gain, gamma, range fall-off, saturation, noise,
+sample (``irujax.training.augment.augment_bev``: gain, gamma, range fall-off, saturation, noise,
 dropout), from 3, 10 or 30 accumulated frames by shard, on 384 x 384 random crops of the
 600 x 600 grid (``data.bev_train_crop``; the input is computed on the whole grid first).
 
@@ -19,7 +19,7 @@ and generate the shards first (``--data-only``; processes or hosts sharing
 
 import dataclasses
 
-from train.config import DataConfig, SegNetConfig
+from irujax.training.config import DataConfig, SegNetConfig
 
 
 def get_config() -> SegNetConfig:

@@ -26,7 +26,7 @@ x0.1 steps at 60 % and 90 %.
 
 import dataclasses
 
-from train.config import DataConfig, SegNetConfig
+from irujax.training.config import DataConfig, SegNetConfig
 
 
 def get_config() -> SegNetConfig:

@@ -6,7 +6,7 @@ minute on the 2-core CPU. The model it writes is NOT a road model. Expected: los
 validation mIoU around 0.2-0.5 (2 x 64 x 48 synthetic images).
 """
 
-from train.config import DataConfig, SegNetConfig, UNetSize
+from irujax.training.config import DataConfig, SegNetConfig, UNetSize
 
 
 def get_config() -> SegNetConfig:

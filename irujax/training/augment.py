@@ -39,7 +39,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int, Key, UInt8
 
 from irujax.types import GridSpec
-from train.losses import IGNORE
+from irujax.training.losses import IGNORE
 
 # BEV sensor-response ranges (module docstring)
 BEV_LOG_GAIN = (math.log(0.5), math.log(2.0))

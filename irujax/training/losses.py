@@ -14,7 +14,7 @@ from jaxtyping import Array, Float, Int
 
 from irujax.models import SegOutputs
 from irujax.types import MAP_CLASSES
-from train.config import LossConfig
+from irujax.training.config import LossConfig
 
 IGNORE = 255
 
