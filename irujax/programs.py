@@ -10,11 +10,12 @@ compilation cache is on it also keeps each specialisation as a ``jax.export`` ar
 stored module; the compile then comes from the persistent cache as before.
 
 The key of an entry is a digest of everything the program depends on: the program's name,
-the jax, jaxlib and flax versions, the backend and device kind, the static arguments
-(``repr``), the argument tree (its structure, with the addresses of functions a network's
-graph definition holds removed; each leaf's shape and dtype) and the source of the
-``irujax`` and ``kernels`` packages (a code change makes new entries; old ones are never
-read again and go with the versioned cache folder). The output tree's structure is stored
+the jax, jaxlib and flax versions, the platform and kind of the device the arguments live on
+(the export is lowered for that platform, so ``--device cpu`` on a GPU host keeps CPU
+programs apart), the static arguments (``repr``), the argument tree (its structure, with the
+addresses of functions a network's graph definition holds removed; each leaf's shape and
+dtype) and the source of the ``irujax`` and ``kernels`` packages (a code change makes new
+entries; old ones are never read again and go with the versioned cache folder). The output tree's structure is stored
 beside the module (pickled).
 
 A function that cannot be exported (one holding a Warp FFI call or a host callback, which
@@ -78,6 +79,22 @@ def exported_dir() -> Path | None:
         return None
     root = jax.config.jax_compilation_cache_dir
     return Path(root) / "exported" if root else None
+
+
+def _device_of(leaves: list) -> Any:
+    """The device the program will run on: that of the first JAX array among ``leaves``, else
+    the process's default device (``jax_default_device``, set by ``--device``), else the
+    first device of the default backend. The export is lowered for its platform."""
+    for x in leaves:
+        if isinstance(x, jax.Array):
+            try:
+                return next(iter(x.devices()))
+            except Exception:  # an abstract or deleted array: look further
+                continue
+    default = jax.config.jax_default_device
+    if default is not None and not isinstance(default, str):
+        return default
+    return jax.devices()[0]
 
 
 def _leaf_spec(x: Any) -> tuple:
@@ -144,8 +161,8 @@ class Program:
             self.fallbacks += 1
         return entry
 
-    def _key(self, tree: Any, specs: tuple, static: dict) -> str:
-        dev = jax.devices()[0]
+    def _key(self, tree: Any, specs: tuple, static: dict, dev: Any = None) -> str:
+        dev = dev if dev is not None else jax.devices()[0]
         # a network's graph definition prints the functions it holds with their addresses
         tree_text = re.sub(r" at 0x[0-9a-fA-F]+", "", str(tree))
         desc = repr((self.name, jax.__version__, jaxlib.__version__, _flax_version(),
@@ -165,7 +182,8 @@ class Program:
         except ImportError as e:
             log.debug("exported programs off: %s", e)
             return None
-        path = folder / f"{self._key(tree, specs, static)}.bin"
+        dev = _device_of(jax.tree_util.tree_leaves(args))
+        path = folder / f"{self._key(tree, specs, static, dev)}.bin"
         refused = path.with_suffix(".jit")
         if refused.exists():  # an earlier process found it cannot be exported
             return None
@@ -190,7 +208,7 @@ class Program:
 
         try:
             avals = [jax.ShapeDtypeStruct(s, d) for s, d in specs]
-            exp = export.export(jax.jit(flat))(*avals)
+            exp = export.export(jax.jit(flat), platforms=(dev.platform,))(*avals)
             out_tree = traced_tree[-1]
             blob = pickle.dumps((out_tree, bytes(exp.serialize())), protocol=pickle.HIGHEST_PROTOCOL)
         except Exception as e:  # custom calls, callbacks, unpicklable trees: plain jit

@@ -170,3 +170,15 @@ def test_the_environment_switch_turns_serialized_programs_off(monkeypatch):
         assert programs.exported_dir() is None
     monkeypatch.setenv(programs.EXPORT_ENV, "on")
     assert programs.exported_dir() == programs.Path(root) / "exported"
+
+
+def test_the_program_is_exported_for_the_device_its_arguments_live_on(cache):
+    cpu = jax.devices("cpu")[0]
+    on_cpu = jax.device_put(jnp.ones(3), cpu)
+    assert programs._device_of([np.zeros(2), on_cpu]) == cpu
+    with jax.default_device(cpu):  # what --device cpu sets
+        assert programs._device_of([np.zeros(2)]) == cpu
+    p, w = _inputs(9)
+    prog = programs.Program("affine", _affine, ("scale",))
+    _check(prog(Pair(jax.device_put(p.a, cpu), p.b), w, scale=1.0), p, w, 1.0)
+    assert prog.exported == 1

@@ -185,8 +185,7 @@ def test_restored_network_cache_skips_orbax_and_gives_the_same_network(tiny_mode
 
     structures = tmp_path / "cc" / "network-structures"
     monkeypatch.setattr(checkpoint, "structure_cache_dir", lambda: structures)
-    models.save(tmp_path / "ck", tiny_models["pidnet"],
-                dict(META, architecture="pidnet", sizes=TINY_SIZES["pidnet"]))
+    models.save(tmp_path / "ck", tiny_models["unet"], META)
     x = jax.random.normal(jax.random.key(1), (1, 24, 32, 3))
 
     def run(model):
