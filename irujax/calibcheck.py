@@ -29,9 +29,10 @@ searches rotations only.
 
 The stored calibration is flagged when the best rotation is larger than ``threshold_deg``
 (L2 over the three angles) or its translation larger than ``threshold_m`` (L2), and it scores
-at least ``min_gain`` (relative) better than the stored one; but only when the evidence is conclusive: at least ``MIN_VISIBLE_PAINT`` LiDAR
-paint points project into the image and the best score is at least ``MIN_SCORE`` (the camera
-does find more paint under the LiDAR's paint than under its asphalt). A LiDAR whose near
+at least ``min_gain`` (relative) better than the stored one; but only when the evidence is
+conclusive: at least ``MIN_VISIBLE_PAINT`` LiDAR paint points project into the image and the
+best score is at least ``MIN_SCORE`` (the camera does find more paint under the LiDAR's paint
+than under its asphalt). A LiDAR whose near
 returns saturate on asphalt, or a camera network that misses the site's paint, gives no
 evidence, and the check says so instead of guessing.
 """

@@ -15,15 +15,15 @@ the jax, jaxlib and flax versions, the platform and kind of the device the argum
 programs apart), the static arguments (``repr``), the argument tree (its structure, with the
 addresses of functions a network's graph definition holds removed; each leaf's shape and
 dtype) and the source of the ``irujax`` and ``kernels`` packages (a code change makes new
-entries; old ones are never read again and go with the versioned cache folder). The output tree's structure is stored
-beside the module (pickled).
+entries; old ones are never read again and go with the versioned cache folder). The output
+tree's structure is stored beside the module (pickled).
 
 A function that cannot be exported (one holding a Warp FFI call or a host callback, which
 ``jax.export`` refuses or cannot run in another process) is run as a plain ``jax.jit``, and a
 ``.jit`` marker with the reason takes the entry's place so that later processes do not try
-again; so is everything when the cache is off or the
-serializer (``flatbuffers``) is missing, or ``IRUJAX_EXPORTED_PROGRAMS=off``. An entry that cannot be read is ignored and
-written again. Results are those of the jitted function bit for bit (the same StableHLO is
+again; so is everything when the cache is off, the serializer (``flatbuffers``) is missing,
+or ``IRUJAX_EXPORTED_PROGRAMS=off``. An entry that cannot be read is ignored and written
+again. Results are those of the jitted function bit for bit (the same StableHLO is
 compiled; ``tests/test_programs.py``).
 """
 
@@ -149,13 +149,14 @@ class Program:
         if not all(hasattr(x, "shape") and hasattr(x, "dtype") for x in leaves):
             return None  # Python scalars are weakly typed under jit: leave them to it
         specs = tuple(_leaf_spec(x) for x in leaves)
-        memo = (tree, specs, tuple(sorted(static.items())))
+        dev = _device_of(leaves)
+        memo = (tree, specs, tuple(sorted(static.items())), dev)
         try:
             if memo in self._calls:
                 return self._calls[memo]
         except TypeError:  # an unhashable static argument: jax.jit refuses it as well
             return None
-        entry = self._load_or_export(args, static, tree, specs)
+        entry = self._load_or_export(static, tree, specs, dev)
         self._calls[memo] = entry
         if entry is None:
             self.fallbacks += 1
@@ -171,7 +172,7 @@ class Program:
                      source_digest()))
         return f"{self.name}-{hashlib.sha256(desc.encode()).hexdigest()[:32]}"
 
-    def _load_or_export(self, args: tuple, static: dict, tree: Any, specs: tuple
+    def _load_or_export(self, static: dict, tree: Any, specs: tuple, dev: Any
                         ) -> tuple[Callable, Any] | None:  # fmt: skip
         folder = exported_dir()
         if folder is None:
@@ -182,7 +183,6 @@ class Program:
         except ImportError as e:
             log.debug("exported programs off: %s", e)
             return None
-        dev = _device_of(jax.tree_util.tree_leaves(args))
         path = folder / f"{self._key(tree, specs, static, dev)}.bin"
         refused = path.with_suffix(".jit")
         if refused.exists():  # an earlier process found it cannot be exported
@@ -210,7 +210,8 @@ class Program:
             avals = [jax.ShapeDtypeStruct(s, d) for s, d in specs]
             exp = export.export(jax.jit(flat), platforms=(dev.platform,))(*avals)
             out_tree = traced_tree[-1]
-            blob = pickle.dumps((out_tree, bytes(exp.serialize())), protocol=pickle.HIGHEST_PROTOCOL)
+            blob = pickle.dumps((out_tree, bytes(exp.serialize())),
+                                protocol=pickle.HIGHEST_PROTOCOL)
         except Exception as e:  # custom calls, callbacks, unpicklable trees: plain jit
             log.debug("program %s not exported (%s: %s)", self.name, type(e).__name__, e)
             _write(refused, f"{type(e).__name__}: {e}".encode())

@@ -9,8 +9,8 @@ Forward: weights are random (drawn on the host into ``nnx.eval_shape`` shapes, s
 init cost); the time is the median of ``--repeat`` jitted forward passes after one warm-up
 call (compile excluded), per image, on JAX's default device.
 
-Training (``--train``): the jitted step of ``irujax.training.steps.make_steps`` (augmentation, forward,
-loss, backward, AdamW update, on all visible devices) of the modality's default config
+Training (``--train``): the jitted step of ``irujax.training.steps.make_steps`` (augmentation,
+forward, loss, backward, AdamW update, on all visible devices) of the modality's default config
 (``train/configs/<modality>_default.py``) with the architecture and batch size replaced, on
 random inputs and labels of the stored dtypes; the median of ``--repeat`` steps after two
 warm-up steps (the first compiles; compile time reported separately), each blocked on.
