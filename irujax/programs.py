@@ -124,21 +124,22 @@ class Program:
         self.fallbacks = 0
 
     def __call__(self, *args: Any, **static: Any) -> Any:
-        entry = self.specialize(*args, **static)
+        leaves, tree = jax.tree_util.tree_flatten(args)
+        entry = self._specialize(leaves, tree, static)
         if entry is None:
             return self.jitted(*args, **static)
         call, out_tree = entry
-        return jax.tree_util.tree_unflatten(out_tree, call(*jax.tree_util.tree_leaves(args)))
+        return jax.tree_util.tree_unflatten(out_tree, call(*leaves))
 
     def compile(self, *args: Any, **static: Any) -> None:
         """Prepares the specialisation for ``args`` without running it (``irujax warmup``):
         exports or loads it and compiles it, into the caches when they are on."""
-        entry = self.specialize(*args, **static)
+        leaves, tree = jax.tree_util.tree_flatten(args)
+        entry = self._specialize(leaves, tree, static)
         if entry is None:
             self.jitted.lower(*args, **static).compile()
         else:
-            call, _ = entry
-            call.lower(*jax.tree_util.tree_leaves(args)).compile()
+            entry[0].lower(*leaves).compile()
 
     def specialize(self, *args: Any, **static: Any) -> tuple[Callable, Any] | None:
         """The serialized specialisation for ``args``: ``(call, out_tree)`` where ``call``
@@ -146,6 +147,10 @@ class Program:
         leaves; loaded from disk, or traced and exported now. None where the plain jit runs
         instead (module docstring)."""
         leaves, tree = jax.tree_util.tree_flatten(args)
+        return self._specialize(leaves, tree, static)
+
+    def _specialize(self, leaves: list, tree: Any, static: dict
+                    ) -> tuple[Callable, Any] | None:  # fmt: skip
         if not all(hasattr(x, "shape") and hasattr(x, "dtype") for x in leaves):
             return None  # Python scalars are weakly typed under jit: leave them to it
         specs = tuple(_leaf_spec(x) for x in leaves)

@@ -19,8 +19,9 @@ trainer computes the network's input from them after augmentation); labels (N, H
 (255 = ignored). With ``data.bev_ignore_empty`` the BEV labels of cells without a LiDAR return
 are set to 255 as the split loads (``observed_labels``; the cache keeps every label).
 
-Order: ``batch_indices(n, batch_size, seed, step)`` is a pure function of its arguments (an
-epoch-wise permutation drawn from ``(seed, epoch)``), so the data position of a run is its step.
+Order: the trainer draws batch ``s`` as ``irujax.training.steps.batch_indices(n, batch_size,
+seed, s)``, a pure function of its arguments (an epoch-wise permutation drawn from ``(seed,
+epoch)``), so the data position of a run is its step.
 """
 
 import dataclasses
@@ -40,8 +41,6 @@ from irujax.atomic import write_bytes
 from irujax.errors import MissingDataError
 from irujax.types import GridSpec
 from irujax.training.losses import IGNORE
-
-from irujax.training.steps import batch_indices  # noqa: F401  (part of this module's API)
 
 log = logging.getLogger(__name__)
 

@@ -14,7 +14,7 @@ step is one ``jax.jit`` whose reductions XLA turns into cross-device all-reduces
 runs on one device. The batch size must divide by the device count.
 
 Determinism: parameters come from ``nnx.Rngs(seed)``, batch ``s`` from
-``data.batch_indices(n, B, seed, s)``, augmentation from ``fold_in(key(seed), s)`` split per
+``batch_indices(n, B, seed, s)``, augmentation from ``fold_in(key(seed), s)`` split per
 sample of the global batch. Nothing depends on how many steps ran before in this process, so
 a run resumed from a checkpoint repeats exactly the computations of an uninterrupted one.
 """
@@ -41,9 +41,9 @@ from irujax.errors import ConfigError, MissingDataError, OutputExistsError
 from irujax.types import CLASS_NAMES, NUM_CLASSES
 from irujax.training import losses
 from irujax.training.config import SegNetConfig
-from irujax.training.steps import (Steps, checkpoint_manager, init_path, initial_model,
-                                  make_model, make_optimizer, make_steps, restore_state,
-                                  save_state)
+from irujax.training.steps import (Steps, batch_indices, checkpoint_manager, init_path,
+                                  initial_model, make_model, make_optimizer, make_steps,
+                                  restore_state, save_state)
 from train import data
 
 log = logging.getLogger(__name__)
@@ -219,7 +219,7 @@ def train_and_evaluate(
     step = start
     last_val = None
     for step in range(start + 1, end + 1):
-        idx = data.batch_indices(len(train_set), cfg.batch_size, cfg.seed, step - 1)
+        idx = batch_indices(len(train_set), cfg.batch_size, cfg.seed, step - 1)
         x = jax.device_put(train_set.inputs[idx], steps.batch)
         y = jax.device_put(train_set.labels[idx], steps.batch)
         model_state, opt_state, terms = steps.train(
@@ -284,7 +284,7 @@ def _fit_steps_to_budget(cfg: SegNetConfig, devices, budget_s: float, train_set,
         if k == 2:
             jax.block_until_ready(model_state)
             t_timed = time.time()
-        idx = data.batch_indices(len(train_set), cfg.batch_size, cfg.seed, k)
+        idx = batch_indices(len(train_set), cfg.batch_size, cfg.seed, k)
         x = jax.device_put(train_set.inputs[idx], steps.batch)
         y = jax.device_put(train_set.labels[idx], steps.batch)
         model_state, opt_state, _ = steps.train(

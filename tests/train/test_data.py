@@ -11,6 +11,7 @@ import pytest
 
 from irujax.types import GridSpec
 from irujax.training import augment
+from irujax.training import steps as training_steps
 from train import data
 from irujax.training.config import DataConfig, SegNetConfig
 
@@ -25,12 +26,12 @@ def _cfg(**data_kw):
 @pytest.mark.parametrize("n,b", [(7, 3), (5, 5), (4, 6)])
 def test_batch_indices_cover_each_epoch_once_and_are_pure(n, b):
     steps = 4 * n  # 4 * b epochs' worth of samples
-    seq = np.concatenate([data.batch_indices(n, b, 3, s) for s in range(steps)])
+    seq = np.concatenate([training_steps.batch_indices(n, b, 3, s) for s in range(steps)])
     for e in range(len(seq) // n):
         assert sorted(seq[e * n:(e + 1) * n].tolist()) == list(range(n))
-    again = np.concatenate([data.batch_indices(n, b, 3, s) for s in range(steps)])
+    again = np.concatenate([training_steps.batch_indices(n, b, 3, s) for s in range(steps)])
     np.testing.assert_array_equal(seq, again)
-    other = np.concatenate([data.batch_indices(n, b, 4, s) for s in range(steps)])
+    other = np.concatenate([training_steps.batch_indices(n, b, 4, s) for s in range(steps)])
     assert not np.array_equal(seq, other)
 
 

@@ -137,7 +137,7 @@ _SHARDED = textwrap.dedent("""
         ms, os_ = jax.device_put((ms0, os0), steps.replicated)
         losses = []
         for s in range(3):
-            idx = data.batch_indices(len(train), cfg.batch_size, cfg.seed, s)
+            idx = training_steps.batch_indices(len(train), cfg.batch_size, cfg.seed, s)
             x = jax.device_put(train.inputs[idx], steps.batch)
             y = jax.device_put(train.labels[idx], steps.batch)
             ms, os_, terms = steps.train(ms, os_, x, y,
