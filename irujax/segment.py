@@ -140,9 +140,13 @@ def split_network(model: Any, meta: dict) -> SegNet:
     graphdef, state = nnx.split(model)
     size = meta.get("input_size") or (0, 0)
     kind = meta.get("bev_input") or "intensity"
-    if meta.get("modality") == "bev" and kind not in bev.BEV_INPUTS:
-        raise ConfigError(f"unknown BEV network input {kind!r}; expected one of "
-                          f"{', '.join(bev.BEV_INPUTS)}", field="meta.bev_input")
+    if meta.get("modality") == "bev":
+        try:
+            bev.input_parts(kind)
+        except ValueError:
+            raise ConfigError(f"unknown BEV network input {kind!r}; expected one of "
+                              f"{', '.join(bev.BEV_INPUTS)} or several joined by '+'",
+                              field="meta.bev_input") from None
     return SegNet(graphdef, state, (int(size[0]), int(size[1])), meta, input_kind=kind)
 
 

@@ -344,9 +344,16 @@ def init_provenance(cfg: SegNetConfig) -> dict[str, Any] | None:
     if not cfg.init_from:
         return None
     try:
-        tr = json.loads((init_path(cfg) / "meta.json").read_text()).get("training", {})
+        meta = json.loads((init_path(cfg) / "meta.json").read_text())
     except (OSError, ValueError):
-        tr = {}
+        meta = {}
+    if meta.get("architecture") == "ensemble":  # initial_model takes the matching member
+        from irujax.models.ensemble import member_index
+
+        i = member_index(meta, architecture=cfg.model, sizes=cfg.sizes,
+                         bev_input=cfg.bev_input if cfg.modality == "bev" else None)
+        meta = meta["member_meta"][i] if i is not None else {}
+    tr = meta.get("training", {}) if isinstance(meta, dict) else {}
     return {"from": cfg.init_from, **{k: tr.get(k) for k in
                                       ("command", "steps", "batch_size", "train_samples",
                                        "device")}}
@@ -392,7 +399,10 @@ def export_meta(cfg: SegNetConfig, *, step: int, wall_time_s: float, val: dict, 
 
 
 def model_card(meta: dict[str, Any]) -> str:
-    """``MODEL_CARD.md`` text for an exported network."""
+    """``MODEL_CARD.md`` text for an exported network (or an ensemble of them:
+    ``ensemble_card``)."""
+    if meta.get("architecture") == "ensemble":
+        return ensemble_card(meta)
     tr, mt = meta["training"], meta["metrics"]
     c = tr["config"]
     d = c["data"]
@@ -471,3 +481,45 @@ Benchmark numbers (the 7 simulated intersections) come from `python -m eval.segn
 --checkpoint <this directory> --modality {meta['modality']}`, which only evaluates.
 """
 
+
+
+def _miou(meta: dict[str, Any]) -> str:
+    miou = (meta.get("metrics") or {}).get("miou")
+    return "n/a" if miou is None else f"{miou:.3f}"
+
+
+def ensemble_card(meta: dict[str, Any]) -> str:
+    """``MODEL_CARD.md`` text for an ensemble checkpoint (``python -m train.ensemble``): how
+    it combines, then each member's own card, its headings one level down."""
+    members = meta["member_meta"]
+    kinds = [m.get("bev_input") or "intensity" for m in members]
+    rows = "\n".join(
+        f"| {i} | {m['architecture']} | {k} | {m['in_channels']} | "
+        f"{_miou(m)} |" for i, (m, k) in enumerate(zip(members, kinds)))
+    def member_card(i: int, m: dict[str, Any]) -> str:
+        if "training" not in m or "metrics" not in m:
+            return (f"## Member {i}: {m['architecture']} — {m['modality']} network\n\n"
+                    "Its meta.json records no training run.\n")
+        return "\n".join(("#" + line) if line.startswith("#") else line
+                         for line in model_card(m).splitlines()).replace(
+            "# ", f"# Member {i}: ", 1) + "\n"
+
+    cards = "\n".join(member_card(i, m) for i, m in enumerate(members))
+    asm = meta.get("assembled") or {}
+    return f"""# ensemble — {meta['modality']} segmentation network (irujax)
+
+{len(members)} networks read one input, each its own channels of it (the members' inputs
+concatenated in member order: `{meta.get('bev_input') or 'n/a'}`), and the ensemble's class
+probability is the mean of theirs (`irujax.models.ensemble`). Assembled from trained irujax
+networks by `{asm.get('command') or 'python -m train.ensemble'}`; no external pretrained
+weights were used.
+
+| member | architecture | input | channels | validation mIoU (its own split) |
+|---|---|---|---|---|
+{rows}
+
+Stored weights: {meta.get('stored_dtype', 'float32')}. The members' validation splits differ
+when they were trained on different data; the ensemble itself is evaluated by the map suites
+(`python -m eval.benchmark`), not by one split.
+
+{cards}"""

@@ -10,8 +10,12 @@ Inputs: the camera net takes ``preprocess_camera(rgb_uint8)`` (``[0, 1]`` then f
 per-channel normalisation); the BEV net takes ``irujax.stages.bev.bev_image`` (mean intensity in
 [0, 1], occupancy) unchanged. Classes are ``irujax.types.MapClass`` (4, background included).
 
+An ``Ensemble`` of trained networks (``python -m train.ensemble``) reads as one network: its
+logits are the log of the members' mean class probability.
+
 Checkpoints: ``load(path) -> (model, meta)`` restores a model written by ``python -m
-train.segnet``; ``load_default("camera" | "bev")`` the one shipped in ``irujax/checkpoints/``.
+train.segnet`` or ``python -m train.ensemble``; ``load_default("camera" | "bev")`` the one
+shipped in ``irujax/checkpoints/``.
 """
 
 from typing import Any
@@ -20,6 +24,7 @@ from flax import nnx
 
 from irujax.errors import ConfigError
 from irujax.models.checkpoint import MODALITIES, load, load_default, save
+from irujax.models.ensemble import Ensemble
 from irujax.models.layers import SegOutputs
 from irujax.models.pidnet import PIDNet
 from irujax.models.preprocess import (
@@ -31,14 +36,16 @@ from irujax.models.preprocess import (
 from irujax.models.unet import UNet
 from irujax.models.vit_adapter import ViTAdapter
 
-ARCHITECTURES: dict[str, type] = {"unet": UNet, "pidnet": PIDNet, "vit_adapter": ViTAdapter}
+ARCHITECTURES: dict[str, type] = {"unet": UNet, "pidnet": PIDNet, "vit_adapter": ViTAdapter,
+                                  "ensemble": Ensemble}
 """Architecture name -> NNX module class (each takes ``in_channels``, ``num_classes``,
-``rngs`` and its own size keywords)."""
+``rngs`` and its own size keywords; ``ensemble``'s is ``members``, see
+``irujax.models.ensemble``)."""
 
 
 def build(name: str, *, in_channels: int, num_classes: int = 4, rngs: nnx.Rngs,
           **size: Any) -> nnx.Module:
-    """Builds architecture ``name`` (``unet``, ``pidnet``, ``vit_adapter``).
+    """Builds architecture ``name`` (``unet``, ``pidnet``, ``vit_adapter``, ``ensemble``).
 
     Args:
       name: architecture name, a key of ``ARCHITECTURES``.
@@ -76,6 +83,7 @@ __all__ = [
     "ARCHITECTURES",
     "CAMERA_MEAN",
     "CAMERA_STD",
+    "Ensemble",
     "MODALITIES",
     "PIDNet",
     "SegOutputs",

@@ -209,16 +209,33 @@ BEV_INPUTS = ("intensity", "ring_contrast")
 """What a BEV network sees (its checkpoint's ``meta["bev_input"]``): ``"intensity"`` is
 ``bev_image`` (mean intensity, occupancy; networks trained before the sensor-invariant input),
 ``"ring_contrast"`` is ``irujax.stages.ring_contrast.ring_contrast_features`` (contrast against each
-range ring's asphalt, rank, occupancy, height above the ground)."""
+range ring's asphalt, rank, occupancy, height above the ground).
+Several kinds joined by ``+`` (``"intensity+ring_contrast"``) are their inputs concatenated
+along the channel axis in that order: the input of an ensemble whose members read those kinds
+(``irujax.models.ensemble``)."""
+
+
+def input_parts(kind: str) -> tuple[str, ...]:
+    """The ``BEV_INPUTS`` a (possibly ``+``-joined) input ``kind`` is made of, in order.
+
+    Raises:
+      ValueError: a part is not one of ``BEV_INPUTS``.
+    """
+    parts = tuple(str(kind).split("+"))
+    for part in parts:
+        if part not in BEV_INPUTS:
+            raise ValueError(f"BEV input must be one of {BEV_INPUTS} or several joined by '+', "
+                             f"got {kind!r}")
+    return parts
 
 
 def input_channels(kind: str) -> int:
-    """Channels of the BEV network input ``kind`` (one of ``BEV_INPUTS``)."""
+    """Channels of the BEV network input ``kind`` (``BEV_INPUTS``, or several joined by
+    ``+``: the sum of theirs)."""
     from irujax.stages import ring_contrast
 
-    if kind not in BEV_INPUTS:
-        raise ValueError(f"BEV input must be one of {BEV_INPUTS}, got {kind!r}")
-    return 2 if kind == "intensity" else ring_contrast.CHANNELS
+    return sum(2 if part == "intensity" else ring_contrast.CHANNELS
+               for part in input_parts(kind))
 
 
 def cell_stats(
@@ -240,16 +257,18 @@ def cell_stats(
 def network_input(
     stats: Float[_In, "nx ny 3"], *, kind: str, grid: GridSpec
 ) -> Float[Array, "nx ny c"]:
-    """The BEV network input ``kind`` (``BEV_INPUTS``) from ``cell_stats`` output."""
+    """The BEV network input ``kind`` (``BEV_INPUTS``, or several joined by ``+``: their
+    inputs concatenated along the channels) from ``cell_stats`` output."""
     from irujax.stages import ring_contrast
 
-    input_channels(kind)  # validates kind
+    parts = input_parts(kind)
     st = jnp.asarray(stats, jnp.float32)
     occupied = st[..., 1] > 0
     mean = jnp.where(occupied, st[..., 0], 0.0)
-    if kind == "intensity":
-        return jnp.stack([mean, occupied.astype(jnp.float32)], axis=-1)
-    return ring_contrast.ring_contrast_features(mean, occupied, st[..., 2], grid=grid)
+    images = [jnp.stack([mean, occupied.astype(jnp.float32)], axis=-1) if part == "intensity"
+              else ring_contrast.ring_contrast_features(mean, occupied, st[..., 2], grid=grid)
+              for part in parts]
+    return images[0] if len(images) == 1 else jnp.concatenate(images, axis=-1)
 
 
 def lookup_cells(

@@ -86,6 +86,9 @@ def initial_model(cfg: SegNetConfig) -> nnx.Module:
     """The network a fresh run starts from: ``make_model``'s random init, or with
     ``cfg.init_from`` the weights (float32) of that exported network.
 
+    An ensemble checkpoint (``irujax.models.ensemble``) gives the member of ``cfg``'s
+    architecture, sizes and input.
+
     Raises:
       ConfigError: ``init_from`` is another architecture, size or input than ``cfg``'s.
       MissingDataError / DataFormatError: it is not a readable checkpoint directory.
@@ -96,6 +99,17 @@ def initial_model(cfg: SegNetConfig) -> nnx.Module:
     branch = "camera" if cfg.modality == "camera" else "bev"
     path = init_path(cfg)
     loaded, meta = models.load(path)
+    if meta.get("architecture") == "ensemble":  # start from the member this run trains
+        from irujax.models.ensemble import member_index
+
+        i = member_index(meta, architecture=cfg.model, sizes=cfg.sizes,
+                         bev_input=cfg.bev_input if branch == "bev" else None)
+        if i is None:
+            kinds = ", ".join(f"{m.get('architecture')} on {m.get('bev_input') or 'intensity'}"
+                              for m in meta.get("member_meta") or ())
+            raise ConfigError(f"{path} is an ensemble ({kinds}) with no member of this run's "
+                              f"architecture, sizes and input", field="init_from")
+        loaded, meta = loaded.members[i], meta["member_meta"][i]
     want = {"architecture": cfg.model, "modality": branch, "sizes": cfg.sizes}
     have = {"architecture": meta.get("architecture"), "modality": meta.get("modality"),
             "sizes": meta.get("sizes")}

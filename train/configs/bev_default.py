@@ -1,8 +1,10 @@
 """python -m train.segnet --config train/configs/bev_default.py --workdir runs/bev
 
-The BEV (LiDAR intensity image) network shipped as ``irujax/checkpoints/bev``: U-Net (base 8,
-depth 4, 0.49M parameters) on ``irujax.stages.bev.bev_image`` (``bev_input="intensity"``: mean
-intensity and occupancy) of the default 600 x 600 grid (0.1 m cells), from 10 or 30
+The BEV (LiDAR intensity image) network shipped as member 0 of the ensemble in
+``irujax/checkpoints/bev`` (member 1: ``bev_ring_contrast.py``; ``python -m train.ensemble``
+assembles them): U-Net (base 8, depth 4, 0.49M parameters) on
+``irujax.stages.bev.bev_image`` (``bev_input="intensity"``: mean intensity and occupancy) of the
+default 600 x 600 grid (0.1 m cells), from 10 or 30
 accumulated LiDAR frames (alternating by shard), 72 shards x 8 = 576 maps of distinct
 training scenes (2 windows per scene). The samples are now drawn from the randomized
 simulator, so rerunning this config gives a network of the same recipe on wider data; the
@@ -22,7 +24,7 @@ two differ in data as well as architecture; BENCHMARKS.md).
 
 Expected runtime: generation ~40 s per shard on the 2-core CPU with 2 workers (once; cached;
 ``--set data.workers=N``), then ~4 s per batch-4 step on that CPU, 0.165 s per batch-8 step
-on an H100. The shipped network is this config run on an H100 with ``--time-budget 630``
+on an H100. The shipped member is this config run on an H100 with ``--time-budget 630``
 (3052 steps, 542 s): validation mIoU 0.827; its MODEL_CARD.md has the exact command. On a
 CPU, give ``--time-budget`` (the steps are fitted to it, and the lr schedule with them).
 

@@ -8,13 +8,19 @@ sample (``irujax.training.augment.augment_bev``: gain, gamma, range fall-off, sa
 dropout), from 3, 10 or 30 accumulated frames by shard, on 384 x 384 random crops of the
 600 x 600 grid (``data.bev_train_crop``; the input is computed on the whole grid first).
 
-Not shipped: it needs a GPU. On the 2-core CPU, generation took ~1.5 min per shard with 2
-workers (once; cached), then ~2.6 s per batch-8 step on 256-cell crops; a CPU run on 24
-shards (``--set data.train_shards=24 --set data.bev_train_crop=256``) reached validation mIoU
-0.165 after 750 steps, far from usable (BENCHMARKS.md). Expected runtime on an H100 is not
-measured (the shipped network's full-grid step took 0.165 s there); give ``--time-budget``
-and generate the shards first (``--data-only``; processes or hosts sharing
-``data.cache_dir`` split the shards).
+Shipped as member 1 of the BEV ensemble in ``irujax/checkpoints/bev`` (member 0:
+``bev_default.py``). It was made on an H100 from the 74 shards of this config that 15
+processes of the GPU host generated in 443 s (``--data-only --set data.workers=15``), then
+``--steps 20000 --time-budget 415`` (9491 steps fitted, 491 s in all, while a second
+training process shared the GPU): validation mIoU 0.328 on the randomized validation scenes
+(divider 0.117, stop line 0.239, crossing 0.628; the intensity network of ``bev_default.py``
+was validated on the fixed-look scenes, so the two numbers are not comparable); its
+MODEL_CARD.md has the exact command. The validation mIoU was flat from step 6000 on.
+
+Expected runtime: generation ~1.5 min per shard on the 2-core CPU with 2 workers, 443 s for
+all 74 with 15 workers of a 16-core GPU host (once; cached; processes or hosts sharing
+``data.cache_dir`` split the shards); then ~0.04 s per batch-8 step on an H100 (~2.6 s on the
+2-core CPU on 256-cell crops, where a run on 24 shards reached only 0.165 after 750 steps).
 """
 
 import dataclasses
