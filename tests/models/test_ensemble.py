@@ -35,21 +35,29 @@ def _member_meta(i: int) -> dict:
                 metrics={"miou": 0.5 + 0.1 * i, "iou": {}, "samples": 2, "split": "val"})
 
 
-def _randomize(model: nnx.Module, seed: int) -> nnx.Module:
-    """The model with every float variable redrawn (so the members differ markedly)."""
-    rng = np.random.default_rng(seed)
+def _random_unet(i: int) -> nnx.Module:
+    """Member ``i``: its structure without Flax's (slow) initialisation, every variable drawn
+    on the host (scale 0.5, so the members differ markedly)."""
+    rng = np.random.default_rng(10 + i)
+    model = nnx.eval_shape(lambda: models.build(
+        "unet", in_channels=bev.input_channels(KINDS[i]), num_classes=4, rngs=nnx.Rngs(i),
+        **SIZES[i]))
     g, s = nnx.split(model)
-    pure = jax.tree.map(lambda a: jnp.asarray(rng.normal(0, 0.5, a.shape), a.dtype)
-                        if jnp.issubdtype(a.dtype, jnp.floating) else a, nnx.to_pure_dict(s))
+    pure = jax.tree.map(lambda a: jnp.asarray(rng.normal(0, 0.5, a.shape), a.dtype),
+                        nnx.to_pure_dict(s))
     nnx.replace_by_pure_dict(s, pure)
     return nnx.merge(g, s)
 
 
+def _logits(model: nnx.Module, x) -> np.ndarray:
+    """The model's logits, jitted (eager NNX calls compile every op)."""
+    g, s = nnx.split(model)
+    return np.asarray(jax.jit(lambda s, x: nnx.merge(g, s)(x))(s, jnp.asarray(x)))
+
+
 @pytest.fixture(scope="module")
 def members():
-    return [_randomize(models.build("unet", in_channels=bev.input_channels(k), num_classes=4,
-                                    rngs=nnx.Rngs(i), **SIZES[i]), 10 + i)
-            for i, k in enumerate(KINDS)]
+    return [_random_unet(i) for i in range(len(KINDS))]
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +78,7 @@ def _reference_probabilities(members, x: np.ndarray) -> np.ndarray:
     out, start = [], 0
     for m, kind in zip(members, KINDS, strict=True):
         c = bev.input_channels(kind)
-        out.append(_softmax64(np.asarray(m(jnp.asarray(x[..., start:start + c])))))
+        out.append(_softmax64(_logits(m, x[..., start:start + c])))
         start += c
     return np.mean(out, axis=0)
 
@@ -85,22 +93,44 @@ def _ensemble(members) -> Ensemble:
     return ens
 
 
-@pytest.mark.parametrize("jit", [False, True])
-def test_log_of_the_mean_probability_matches_float64(members, jit):
-    ens = _ensemble(members)
-    x = np.random.default_rng(3).normal(size=(2, 16, 16, 6)).astype(np.float32)
-    if jit:
-        g, s = nnx.split(ens)
-        logits = jax.jit(lambda s, x: nnx.merge(g, s)(x))(s, jnp.asarray(x))
-    else:
-        logits = ens(jnp.asarray(x))
+def _check_mean_probability(members, ens, x, logits):
     want = _reference_probabilities(members, x)
     got = _softmax64(np.asarray(logits))
     np.testing.assert_allclose(got, want, atol=2e-6)
     np.testing.assert_allclose(np.exp(np.asarray(logits, np.float64)).sum(-1), 1.0, atol=1e-5)
     # the members really differ, so the mean is not either member's answer
-    p0 = _softmax64(np.asarray(members[0](jnp.asarray(x[..., :2]))))
+    p0 = _softmax64(_logits(members[0], x[..., :2]))
     assert np.abs(p0 - want).max() > 0.05
+
+
+def test_log_of_the_mean_probability_matches_float64_jitted(members):
+    ens = _ensemble(members)
+    x = np.random.default_rng(3).normal(size=(2, 16, 16, 6)).astype(np.float32)
+    g, s = nnx.split(ens)
+    logits = jax.jit(lambda s, x: nnx.merge(g, s)(x))(s, jnp.asarray(x))
+    _check_mean_probability(members, ens, x, logits)
+
+
+def test_log_of_the_mean_probability_matches_float64_eager():
+    """Not jitted: op by op (one-level U-Nets, so that it stays quick)."""
+    small = [dict(base=2, depth=1, max_width=4), dict(base=3, depth=1, max_width=6)]
+    members = []
+    for i, k in enumerate(KINDS):
+        m = nnx.eval_shape(lambda i=i, k=k: models.build(
+            "unet", in_channels=bev.input_channels(k), num_classes=4, rngs=nnx.Rngs(i),
+            **small[i]))
+        g, st = nnx.split(m)
+        rng = np.random.default_rng(20 + i)
+        nnx.replace_by_pure_dict(st, jax.tree.map(
+            lambda a: jnp.asarray(rng.normal(0, 0.5, a.shape), a.dtype), nnx.to_pure_dict(st)))
+        members.append(nnx.merge(g, st))
+    ens = models.build("ensemble", in_channels=6, num_classes=4, rngs=nnx.Rngs(0), members=[
+        {"architecture": "unet", "sizes": small[i], "in_channels": bev.input_channels(k)}
+        for i, k in enumerate(KINDS)])
+    for i, m in enumerate(members):
+        nnx.update(ens.members[i], nnx.state(m))
+    x = np.random.default_rng(4).normal(size=(1, 4, 4, 6)).astype(np.float32)
+    _check_mean_probability(members, ens, x, ens(jnp.asarray(x)))
 
 
 def test_bad_ensembles_are_refused(members):
@@ -144,7 +174,7 @@ def test_assembled_checkpoint_loads_as_one_network(members, member_dirs, tmp_pat
     assert (out / "MODEL_CARD.md").read_text() == model_card(meta)
     assert "## Member 1: unet" in model_card(meta)
     x = np.random.default_rng(7).normal(size=(1, 16, 16, 6)).astype(np.float32)
-    np.testing.assert_allclose(_softmax64(np.asarray(net(jnp.asarray(x)))),
+    np.testing.assert_allclose(_softmax64(_logits(net, x)),
                                _reference_probabilities(members, x), atol=2e-6)
 
 
