@@ -93,7 +93,7 @@ def _ensemble(members) -> Ensemble:
     return ens
 
 
-def _check_mean_probability(members, ens, x, logits):
+def _check_mean_probability(members, x, logits):
     want = _reference_probabilities(members, x)
     got = _softmax64(np.asarray(logits))
     np.testing.assert_allclose(got, want, atol=2e-6)
@@ -108,7 +108,7 @@ def test_log_of_the_mean_probability_matches_float64_jitted(members):
     x = np.random.default_rng(3).normal(size=(2, 16, 16, 6)).astype(np.float32)
     g, s = nnx.split(ens)
     logits = jax.jit(lambda s, x: nnx.merge(g, s)(x))(s, jnp.asarray(x))
-    _check_mean_probability(members, ens, x, logits)
+    _check_mean_probability(members, x, logits)
 
 
 def test_log_of_the_mean_probability_matches_float64_eager():
@@ -130,7 +130,7 @@ def test_log_of_the_mean_probability_matches_float64_eager():
     for i, m in enumerate(members):
         nnx.update(ens.members[i], nnx.state(m))
     x = np.random.default_rng(4).normal(size=(1, 4, 4, 6)).astype(np.float32)
-    _check_mean_probability(members, ens, x, ens(jnp.asarray(x)))
+    _check_mean_probability(members, x, ens(jnp.asarray(x)))
 
 
 def test_bad_ensembles_are_refused(members):
