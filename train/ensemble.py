@@ -69,13 +69,24 @@ def ensemble_meta(members: list[dict[str, Any]], *, paths: list[str],
 
 def assemble(member_dirs: list[str], out: str | Path, *, force: bool = False,
              command: str | None = None) -> Path:
-    """Loads the member checkpoints, writes the ensemble checkpoint ``out``; returns its path."""
+    """Loads the member checkpoints, writes the ensemble checkpoint ``out``; returns its path.
+
+    Raises:
+      ConfigError: ``out`` is, holds or lies in a member (never replaced, even with ``force``),
+        or the members cannot be combined (``ensemble_meta``).
+    """
     from flax import nnx
 
     from irujax import models
     from irujax.models import checkpoint
     from train.trainer import model_card
 
+    target = Path(out).resolve()
+    for p in member_dirs:
+        member = Path(p).resolve()
+        if target == member or target in member.parents or member in target.parents:
+            raise ConfigError("is, holds or lies in a member checkpoint; write the ensemble "
+                              "elsewhere", path=out, field="--out")
     loaded = [models.load(p) for p in member_dirs]
     meta = ensemble_meta([m for _, m in loaded], paths=[str(p) for p in member_dirs],
                          command=command)

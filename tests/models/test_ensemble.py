@@ -4,6 +4,7 @@ LiDAR branch with an ensemble, and the assembler's errors."""
 
 import dataclasses
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -13,7 +14,6 @@ from flax import nnx
 
 from irujax import models, pipeline, segment
 from irujax.errors import ConfigError
-from irujax.models import checkpoint
 from irujax.models.ensemble import Ensemble
 from irujax.stages import bev, ring_contrast
 from irujax.types import CLASS_NAMES, GridSpec
@@ -229,7 +229,7 @@ def test_a_run_starts_from_the_matching_member(members, member_dirs, tmp_path):
 
 
 def test_members_that_cannot_combine_are_named(member_dirs, tmp_path, capsys):
-    meta = [json.loads((checkpoint.Path(d) / "meta.json").read_text()) for d in member_dirs]
+    meta = [json.loads((Path(d) / "meta.json").read_text()) for d in member_dirs]
     other = dict(meta[1], grid=dict(meta[1]["grid"], cell=0.2))
     with pytest.raises(ConfigError, match="grid") as e:
         assembler.ensemble_meta([meta[0], other], paths=["a", "b/m1"], command=None)
@@ -245,3 +245,10 @@ def test_members_that_cannot_combine_are_named(member_dirs, tmp_path, capsys):
     rc = assembler.main(["--member", member_dirs[0], "--member", member_dirs[1],
                          "--out", str(ens)])
     assert rc != 0 and "exists" in capsys.readouterr().err
+    before = sorted(p.name for p in Path(member_dirs[1]).rglob("*"))
+    rc = assembler.main(["--member", member_dirs[0], "--member", member_dirs[1],
+                         "--out", member_dirs[1], "--force"])  # a member is never replaced
+    assert rc != 0 and "member checkpoint" in capsys.readouterr().err
+    assert sorted(p.name for p in Path(member_dirs[1]).rglob("*")) == before
+    assert json.loads((Path(member_dirs[1]) / "meta.json").read_text())[
+        "architecture"] == "unet"
