@@ -41,9 +41,9 @@ from irujax.errors import ConfigError, MissingDataError, OutputExistsError
 from irujax.types import CLASS_NAMES, NUM_CLASSES
 from irujax.training import losses
 from irujax.training.config import SegNetConfig
-from irujax.training.steps import (Steps, batch_indices, checkpoint_manager, init_path,
-                                  initial_model, make_model, make_optimizer, make_steps,
-                                  restore_state, save_state)
+from irujax.training.steps import (Steps, batch_indices, checkpoint_manager, init_member,
+                                  init_path, initial_model, make_model, make_optimizer,
+                                  make_steps, restore_state, save_state)
 from train import data
 
 log = logging.getLogger(__name__)
@@ -348,10 +348,7 @@ def init_provenance(cfg: SegNetConfig) -> dict[str, Any] | None:
     except (OSError, ValueError):
         meta = {}
     if meta.get("architecture") == "ensemble":  # initial_model takes the matching member
-        from irujax.models.ensemble import member_index
-
-        i = member_index(meta, architecture=cfg.model, sizes=cfg.sizes,
-                         bev_input=cfg.bev_input if cfg.modality == "bev" else None)
+        i = init_member(cfg, meta)
         meta = meta["member_meta"][i] if i is not None else {}
     tr = meta.get("training", {}) if isinstance(meta, dict) else {}
     return {"from": cfg.init_from, **{k: tr.get(k) for k in
@@ -482,7 +479,6 @@ Benchmark numbers (the 7 simulated intersections) come from `python -m eval.segn
 """
 
 
-
 def _miou(meta: dict[str, Any]) -> str:
     miou = (meta.get("metrics") or {}).get("miou")
     return "n/a" if miou is None else f"{miou:.3f}"
@@ -496,6 +492,7 @@ def ensemble_card(meta: dict[str, Any]) -> str:
     rows = "\n".join(
         f"| {i} | {m['architecture']} | {k} | {m['in_channels']} | "
         f"{_miou(m)} |" for i, (m, k) in enumerate(zip(members, kinds)))
+
     def member_card(i: int, m: dict[str, Any]) -> str:
         if "training" not in m or "metrics" not in m:
             return (f"## Member {i}: {m['architecture']} — {m['modality']} network\n\n"

@@ -82,6 +82,15 @@ def init_path(cfg: SegNetConfig) -> Path:
     return checkpoint.default_path(branch) if cfg.init_from == "default" else Path(cfg.init_from)
 
 
+def init_member(cfg: SegNetConfig, meta: dict) -> int | None:
+    """The member of ensemble checkpoint ``meta`` that a run of ``cfg`` starts from (its
+    architecture, sizes and, for BEV, input), or None when it has none."""
+    from irujax.models.ensemble import member_index
+
+    return member_index(meta, architecture=cfg.model, sizes=cfg.sizes,
+                        bev_input=cfg.bev_input if cfg.modality == "bev" else None)
+
+
 def initial_model(cfg: SegNetConfig) -> nnx.Module:
     """The network a fresh run starts from: ``make_model``'s random init, or with
     ``cfg.init_from`` the weights (float32) of that exported network.
@@ -100,10 +109,7 @@ def initial_model(cfg: SegNetConfig) -> nnx.Module:
     path = init_path(cfg)
     loaded, meta = models.load(path)
     if meta.get("architecture") == "ensemble":  # start from the member this run trains
-        from irujax.models.ensemble import member_index
-
-        i = member_index(meta, architecture=cfg.model, sizes=cfg.sizes,
-                         bev_input=cfg.bev_input if branch == "bev" else None)
+        i = init_member(cfg, meta)
         if i is None:
             kinds = ", ".join(f"{m.get('architecture')} on {m.get('bev_input') or 'intensity'}"
                               for m in meta.get("member_meta") or ())
