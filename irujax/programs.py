@@ -213,7 +213,7 @@ class Program:
 
         try:
             avals = [jax.ShapeDtypeStruct(s, d) for s, d in specs]
-            exp = export.export(jax.jit(flat), platforms=(dev.platform,))(*avals)
+            exp = export.export(jax.jit(flat), platforms=(lowering_platform(dev),))(*avals)
             out_tree = traced_tree[-1]
             blob = pickle.dumps((out_tree, bytes(exp.serialize())),
                                 protocol=pickle.HIGHEST_PROTOCOL)
@@ -224,6 +224,15 @@ class Program:
         _write(path, blob)
         self.exported += 1
         return jax.jit(exp.call), out_tree
+
+
+def lowering_platform(dev: Any) -> str:
+    """The platform name ``jax.export`` lowers for on ``dev``: a device's own platform name,
+    except that GPUs report "gpu" where the export needs "cuda" or "rocm"."""
+    if dev.platform != "gpu":
+        return dev.platform
+    version = str(getattr(getattr(dev, "client", None), "platform_version", "")).lower()
+    return "rocm" if "rocm" in version else "cuda"
 
 
 def _write(path: Path, data: bytes) -> None:

@@ -182,3 +182,27 @@ def test_the_program_is_exported_for_the_device_its_arguments_live_on(cache):
     prog = programs.Program("affine", _affine, ("scale",))
     _check(prog(Pair(jax.device_put(p.a, cpu), p.b), w, scale=1.0), p, w, 1.0)
     assert prog.exported == 1
+
+
+class _FakeClient(NamedTuple):
+    platform_version: str
+
+
+class _FakeDevice(NamedTuple):
+    platform: str
+    client: _FakeClient
+
+
+@pytest.mark.parametrize("platform, version, expected", [
+    ("cpu", "<unknown>", "cpu"),
+    ("gpu", "PJRT C API\ncuda 12080", "cuda"),
+    ("gpu", "PJRT C API\nrocm 60300", "rocm"),
+    ("tpu", "PJRT C API", "tpu"),
+])
+def test_the_export_names_the_lowering_platform_jax_export_accepts(platform, version, expected):
+    # a CUDA device calls itself "gpu"; jax.export refuses to call a program exported for
+    # "gpu" there (it found the H100 profile broken), so the export must name "cuda"
+    dev = _FakeDevice(platform, _FakeClient(version))
+    assert programs.lowering_platform(dev) == expected
+    assert programs.lowering_platform(jax.devices("cpu")[0]) == "cpu"
+    assert expected in {"cpu", "cuda", "rocm", "tpu"}
