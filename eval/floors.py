@@ -77,7 +77,7 @@ def network_cost(modality: str) -> dict:
         x = jnp.zeros((1, h, w, 3), jnp.float32)
     else:
         g = pipeline.PipelineConfig().grid
-        x = jnp.zeros((1, g.nx, g.ny, 2), jnp.float32)
+        x = jnp.zeros((1, g.nx, g.ny, int(net.meta["in_channels"])), jnp.float32)
     cost = jax.jit(segment._apply).lower(net, x).compile().cost_analysis()
     if isinstance(cost, list):  # older jax: one dict per computation
         cost = cost[0]

@@ -109,6 +109,9 @@ WIDE: dict[str, Spec] = {
                           "optical axis left of the LiDAR's x axis (which looks at the junction "
                           "within ±8°)"),
     "camera_roll": Uniform(-3.0, 3.0, "deg", _R, "roll about the optical axis"),
+    "corner_look": Uniform(-30.0, 30.0, "deg", _R,
+                           "corner pole: the sensors' heading off the junction centre (aimed "
+                           "across the junction; approach poles: within ±8°)"),
     "lidar_mount": Choice(("below", "beside"), (0.6, 0.4), _R, "LiDAR position on the pole"),
     "lidar_below_drop": Uniform(0.2, 1.5, "m", _R, "below mount: LiDAR under the camera"),
     "lidar_below_offset": Uniform(-0.3, 0.3, "m", _R,
@@ -144,8 +147,15 @@ WIDE: dict[str, Spec] = {
                                      "pedestrian refuge island"),
     "median_island": Chance(0.4, _G, "a kerbed island stands inside a painted median"),
     "sidewalk_width": Uniform(1.5, 8.0, "m", _G, "sidewalk width"),
+    "pole_site": Choice(("approach", "corner"), (0.6, 0.4), _G,
+                        "where the pole stands: beside the near approach, well behind its "
+                        "markings, or at a junction corner just behind them"),
     "center_distance_ahead": Uniform(15.0, 35.0, "m", _G,
-                                     "pole to the near crossing's inner edge, along the road"),
+                                     "approach pole: to the near crossing's inner edge, along "
+                                     "the road"),
+    "corner_setback": Uniform(0.5, 6.0, "m", _G,
+                              "corner pole: behind the near arm's outermost entry marking "
+                              "(crossing or stop line), along the road"),
     # --- markings ----------------------------------------------------------------------
     "divider_width": Uniform(0.10, 0.25, "m", _M, "lane-divider line width"),
     "edge_width": Uniform(0.10, 0.25, "m", _M, "edge-line width"),

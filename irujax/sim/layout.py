@@ -671,9 +671,18 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
     # with the near crossing's inner edge 20-32 m ahead: the camera (bottom edge at ~15 m) and
     # the LiDAR (first ground ring at 13-15 m) see the near stop line, the near crossing and the
     # junction, and a compact junction fills the evaluation patch
+    # (randomized scenes: or at the junction corner, just behind the near arm's crossing and
+    # stop line, as many real roadside units stand; the near arm's own markings are then below
+    # or behind the sensors, the side arms' crossings close and oblique in view)
     near = arms_i[0]
-    ahead = S.uniform("center_distance_ahead") if wide else float(rng.uniform(20.0, 32.0))
-    D = params.center_distance or float(near.s_cross0 + ahead)
+    corner = wide and S.choice("pole_site") == "corner"
+    if corner:
+        D = float(max(near.s_cross1 if near.has_crossing else near.s_cross0,
+                      near.s_stop + near.stop_width / 2) + S.uniform("corner_setback"))
+    else:
+        ahead = S.uniform("center_distance_ahead") if wide else float(rng.uniform(20.0, 32.0))
+        D = float(near.s_cross0 + ahead)
+    D = params.center_distance or D
     # mostly on the exit side of the near arm, so the queue at its stop line is across the road
     side = 1.0 if rng.random() < 0.3 else -1.0
     kerb = near.v_left if side > 0 else -near.v_right
@@ -682,6 +691,8 @@ def build_layout(rng: np.random.Generator, params: LayoutParams, *, pole_xy=(0.0
     n0 = np.array([-math.sin(near.heading), math.cos(near.heading)])
     pole_i = D * u0 + v_pole * n0
     look = math.atan2(-pole_i[1], -pole_i[0]) + math.radians(float(rng.uniform(-8.0, 8.0)))
+    if corner:  # aimed across the junction: the ±8° above plus the corner's own offset
+        look += math.radians(S.uniform("corner_look"))
     c, s_ = math.cos(-look), math.sin(-look)
     R = np.array([[c, -s_], [s_, c]])
     center = R @ (-pole_i)

@@ -3,9 +3,12 @@
 import json
 import math
 
+import jax
 import pytest
 
 from eval import floors, memory
+from irujax import mapping
+from irujax.pipeline import PipelineConfig
 from irujax.models.checkpoint import default_path
 
 SHIPPED = all((default_path(b) / "meta.json").is_file() for b in ("camera", "bev"))
@@ -42,6 +45,12 @@ def test_floors_of_a_profile(tmp_path, capsys):
     assert cam4["floor_s"] == pytest.approx(4 * cam1["floor_s"])  # once per frame
     assert rows[(1, "bev_net")]["floor_s"] == pytest.approx(rows[(4, "bev_net")]["floor_s"])
     assert out["networks"]["camera"]["flops"] > 1e6
+    # the shipped BEV network is an ensemble reading its own input channels: costed on them
+    bev = mapping.load_network(mapping.DEFAULT_MODEL, "bev")
+    g = PipelineConfig().grid
+    weights = sum(v.nbytes for v in jax.tree.leaves(bev.state))
+    assert out["networks"]["bev"]["flops"] > 1e6
+    assert out["networks"]["bev"]["bytes"] == g.nx * g.ny * int(bev.meta["in_channels"]) * 4 + weights
     assert "floor_s" not in rows[(1, "vectorization")]
 
 

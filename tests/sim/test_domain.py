@@ -274,6 +274,30 @@ def test_geometry_ranges(layouts):
     assert medians == {"double", "single", "painted", "raised", "none"}
 
 
+def test_pole_sites(layouts):
+    """Approach poles stand 15-35 m behind the near crossing's inner edge, corner poles
+    0.5-6 m behind the near arm's outermost entry marking; both off the road."""
+    sites = set()
+    for lay, drawn in layouts:
+        near = lay.arms[0]
+        D = float(-(lay.center @ near.u))  # the pole is the origin
+        (site,) = drawn["pole_site"]
+        sites.add(site)
+        if site == "corner":
+            back = max(near.s_cross1 if near.has_crossing else near.s_cross0,
+                       near.s_stop + near.stop_width / 2)
+            assert 0.5 - EPS <= D - back <= 6.0 + EPS
+            np.testing.assert_allclose(D - back, drawn["corner_setback"][0], atol=1e-6)
+            # aimed at the centre within 8° plus the drawn corner offset (the LiDAR's +x axis)
+            off = math.degrees(math.atan2(lay.center[1], lay.center[0]))
+            assert abs(off + drawn["corner_look"][0]) <= 8.0 + 1e-6
+        else:
+            assert 15.0 - EPS <= D - near.s_cross0 <= 35.0 + EPS
+            assert abs(math.degrees(math.atan2(lay.center[1], lay.center[0]))) <= 8.0 + 1e-6
+        assert not lay.road_polygon.contains(shapely.Point(0.0, 0.0))
+    assert sites == {"approach", "corner"}
+
+
 def test_marking_ranges(layouts):
     dashes = set()
     colours = set()
@@ -610,7 +634,7 @@ def test_stored_intensity_reads_back_normalised(tmp_path, data, fmt):
 # A randomized sequence on disk
 # ------------------------------------------------------------------------------------------
 
-SEQ_SEED = 128  # a Y junction, clear, uint8 intensities, a burned-in timestamp
+SEQ_SEED = 196  # a Y junction, clear, uint8 intensities, a burned-in timestamp, an approach pole
 SEQ_SIZE = (320, 180)
 
 
