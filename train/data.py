@@ -262,6 +262,9 @@ def _write_shard(cfg, shard: int, count: int, path: Path) -> bool:
     claim = _claim(path)
     if claim is None:
         return False
+    if path.is_file():  # written (and its claim released) between the two checks
+        claim.unlink(missing_ok=True)
+        return True
     try:
         gen, _ = _generator(cfg)
         x, y = _check(*gen(shard, count), cfg, shard)
@@ -321,13 +324,29 @@ def _worker_init() -> None:
     enable_compilation_cache()  # the simulator's programs compile once for all the workers
 
 
+def _device_worker_init() -> None:
+    """A generator process that keeps JAX's default device (the renderer runs on the
+    accelerator; many such processes share it, so none preallocates its memory)."""
+    import os
+
+    os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
+    from irujax.runtime import enable_compilation_cache
+
+    enable_compilation_cache()
+
+
 def _generate_missing(cfg, missing: list[tuple[int, Path]], count: int,
                       done: Callable[[], None]) -> None:
     """Writes the shards of ``missing`` ((shard, path) pairs), ``cfg.data.workers`` at once
-    in spawned processes (or here, when one worker or one shard). Shards that another process
-    sharing the cache directory has claimed are waited for instead."""
+    in spawned CPU processes (or here, when one worker, one shard and no device workers),
+    plus ``cfg.data.device_workers`` spawned processes on the default device. Shards that
+    another process sharing the cache directory has claimed are waited for instead."""
     workers = min(cfg.data.workers, len(missing))
+    device_workers = min(cfg.data.device_workers, len(missing))
     deferred = []
+    if device_workers:
+        _generate_in_pools(cfg, missing, count, done, workers, device_workers)
+        return
     if workers <= 1:
         for shard, path in missing:
             log.info("generating %s shard %d (%d samples)", cfg.modality, shard, count)
@@ -356,6 +375,49 @@ def _generate_missing(cfg, missing: list[tuple[int, Path]], count: int,
                     f.cancel()
                 raise
     for shard, path in deferred:
+        log.info("waiting for %s shard %d (claimed by another process)", cfg.modality, shard)
+        _wait_for(cfg, shard, count, path)
+        done()
+
+
+def _generate_in_pools(cfg, missing: list[tuple[int, Path]], count: int,
+                       done: Callable[[], None], workers: int, device_workers: int) -> None:
+    """Both pools are offered every missing shard in order; the first process to claim a
+    shard writes it and the other pool's task finds it claimed or written, so each shard is
+    generated once and counted once, by whichever pool is free first."""
+    import concurrent.futures
+    import multiprocessing
+
+    log.info("generating %d %s shards in %d CPU + %d device processes", len(missing),
+             cfg.modality, workers, device_workers)
+    ctx = multiprocessing.get_context("spawn")
+    counted: set[int] = set()
+    deferred: dict[int, Path] = {}
+    with (concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx,
+                                                 initializer=_worker_init) as cpu,
+          concurrent.futures.ProcessPoolExecutor(device_workers, mp_context=ctx,
+                                                 initializer=_device_worker_init) as dev):
+        futures = {}
+        for shard, path in missing:
+            for pool in (cpu, dev):
+                futures[pool.submit(_write_shard, cfg, shard, count, path)] = (shard, path)
+        try:
+            for f in concurrent.futures.as_completed(futures):
+                shard, path = futures[f]
+                if f.result() and path.is_file():
+                    if shard not in counted:
+                        counted.add(shard)
+                        done()
+                    deferred.pop(shard, None)
+                elif shard not in counted:
+                    deferred[shard] = path
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    for shard, path in sorted(deferred.items()):
+        if shard in counted:
+            continue
         log.info("waiting for %s shard %d (claimed by another process)", cfg.modality, shard)
         _wait_for(cfg, shard, count, path)
         done()

@@ -69,6 +69,9 @@ class DataConfig:
     augment: bool = True  # photometric + geometric augmentation of training batches
     cache_dir: str = ""  # sample cache (npz); "" = <workdir>/cache
     workers: int = 1  # processes that generate missing shards at once (1 = in this process)
+    # more generating processes whose JAX keeps the default device (the accelerator on a GPU
+    # host: the renderer runs there), beside the ``workers`` CPU processes; 0 = none
+    device_workers: int = 0
 
     def __post_init__(self):
         if self.source not in ("sim", "synthetic"):
@@ -78,6 +81,8 @@ class DataConfig:
                      "camera_supersample", "bev_views_per_scene", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"data.{name} must be >= 1")
+        if self.device_workers < 0:
+            raise ValueError("data.device_workers must be >= 0")
         if self.bev_train_crop < 0 or self.bev_train_crop % 16:
             raise ValueError("data.bev_train_crop: expected 0 or a multiple of 16 cells")
         if self.bev_train_crop > min(self.grid.nx, self.grid.ny):

@@ -107,6 +107,22 @@ def test_worker_processes_write_the_same_cache_as_one_process(tmp_path):
         DataConfig(workers=0)
 
 
+def test_device_worker_processes_share_the_shards_with_the_cpu_pool(tmp_path):
+    """A CPU pool and a pool of device processes (here the CPU is the default device) offered
+    the same shards write the same cache as one process, each shard once, counted once."""
+    one, both = tmp_path / "one", tmp_path / "both"
+    serial = data.load_split(_cfg(train_shards=4), "train", one)
+    ticks = []
+    mixed = data.load_split(_cfg(train_shards=4, workers=1, device_workers=2), "train", both,
+                            progress=lambda d, t: ticks.append((d, t)))
+    assert ticks == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    assert sorted(p.name for p in one.glob("*")) == sorted(p.name for p in both.glob("*"))
+    np.testing.assert_array_equal(serial.inputs, mixed.inputs)
+    np.testing.assert_array_equal(serial.labels, mixed.labels)
+    with pytest.raises(ValueError, match="device_workers"):
+        DataConfig(device_workers=-1)
+
+
 def test_claimed_shards_are_waited_for_not_generated_twice(tmp_path, monkeypatch):
     """Generators sharing a cache split its shards: a shard another process has claimed is
     not generated here but waited for; a claim that disappears without its shard (the other

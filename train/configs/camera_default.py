@@ -8,7 +8,11 @@ Expected runtime on the 2-core CPU: sample generation ~4-10 s per image once the
 programs are compiled (each process compiles them in its first few scenes; cached in
 <workdir>/cache), then ~1.3 s per batch-8 step alone on the machine, so 6000 steps ~ 2.2 h;
 a GPU is much faster. On a 16-core GPU host, 14 generating processes and the GPU process wrote
-19 shards (17 training shards of 24 images and the 2 validation shards of 12) in 535 s.
+19 shards (17 training shards of 24 images and the 2 validation shards of 12) in 535 s. The
+renderer is faster on the accelerator: six processes rendering on one H100 (stop 32; now
+``--data-only --set data.device_workers=6 --set data.workers=9`` runs them beside the CPU pool)
+wrote 632 images in 540 s, in shards of 8 (``--set data.samples_per_shard=8``: a stopped
+generator loses less).
 
 Measured: the shipped network is this config (fine-tuning from the network shipped before
 it, ``init_from="default"``) run on an H200 with ``--set batch_size=16 --steps 14000
