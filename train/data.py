@@ -278,18 +278,50 @@ def _write_shard(cfg, shard: int, count: int, path: Path) -> bool:
 
 def _claim(path: Path) -> "Path | None":
     """Claims the generation of the shard at ``path`` for this process: creates
-    ``<path>.claim`` exclusively (several generators sharing a cache directory, on one host
-    or a shared disk, then never generate the same shard twice). None when another process
-    holds the claim."""
+    ``<path>.claim`` exclusively, holding this host's name and process id (several
+    generators sharing a cache directory, on one host or a shared disk, then never generate
+    the same shard twice). None when another live process holds the claim; a claim left by
+    a process of this host that no longer runs (killed, out of memory) is taken over."""
     import os
+    import socket
 
     claim = path.with_name(path.name + ".claim")
+    for _ in range(2):
+        try:
+            fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            if not claim_is_stale(claim):
+                return None
+            log.warning("taking over %s: the process that claimed it is gone", claim)
+            claim.unlink(missing_ok=True)
+            continue
+        os.write(fd, f"{socket.gethostname()} {os.getpid()}\n".encode())
+        os.close(fd)
+        return claim
+    return None
+
+
+def claim_is_stale(claim: Path) -> bool:
+    """True for a claim written by a process of this host that is no longer running. A claim
+    of another host, an empty one (being written) or an unreadable one is never stale: its
+    owner may still be at work."""
+    import os
+    import socket
+
     try:
-        fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-    except FileExistsError:
-        return None
-    os.close(fd)
-    return claim
+        host, pid = claim.read_text().split()
+        pid = int(pid)
+    except (OSError, ValueError):
+        return False
+    if host != socket.gethostname() or pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # alive, another user's
+        return False
+    return False
 
 
 def _wait_for(cfg, shard: int, count: int, path: Path, timeout_s: float = 3600.0) -> None:
@@ -297,8 +329,9 @@ def _wait_for(cfg, shard: int, count: int, path: Path, timeout_s: float = 3600.0
     without the shard appearing (the other process failed or was stopped)."""
     t0 = time.monotonic()
     while not path.is_file():
-        if not path.with_name(path.name + ".claim").exists() and _write_shard(cfg, shard,
-                                                                             count, path):
+        claim = path.with_name(path.name + ".claim")
+        if (not claim.exists() or claim_is_stale(claim)) and _write_shard(cfg, shard, count,
+                                                                          path):
             return
         if time.monotonic() - t0 > timeout_s:
             raise RuntimeError(f"shard {shard}: claimed by another process and not written "

@@ -172,6 +172,37 @@ def test_claimed_shards_are_waited_for_not_generated_twice(tmp_path, monkeypatch
     assert sorted(p.name for p in cache.glob("*.npz")) == names
 
 
+def test_a_claim_whose_process_is_gone_is_taken_over(tmp_path):
+    """A generator killed without cleaning up leaves ``<shard>.claim``: on the same host, a
+    claim of a process that no longer runs is taken over at once; a live process's claim, or
+    another host's, is respected."""
+    import os
+    import socket
+    import subprocess
+
+    cfg = _cfg(train_shards=1)
+    (path,) = data.prepare_split(cfg, "train", tmp_path / "probe")
+    cache = tmp_path / "c"
+    cache.mkdir()
+    target = cache / path.name
+    claim = cache / (path.name + ".claim")
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()  # its pid now names no running process
+    host = socket.gethostname()
+    for owner, stale in ((f"{host} {gone.pid}", True), (f"{host} {os.getppid()}", False),
+                         (f"another-host-{host} {gone.pid}", False), ("", False)):
+        claim.write_text(owner)
+        assert data.claim_is_stale(claim) is stale, owner
+        written = data._write_shard(cfg, 0, cfg.data.samples_per_shard, target)
+        assert written is stale and target.is_file() is stale, owner
+        if stale:
+            assert not claim.exists()  # the taken-over claim went with the written shard
+            assert target.read_bytes() == path.read_bytes()
+            target.unlink()
+    claim.unlink()
+    assert data._claim(target).read_text().split() == [host, str(os.getpid())]
+
+
 def test_validation_shards_are_held_out():
     cfg = _cfg()
     assert not set(data.shards(cfg, "train")) & set(data.shards(cfg, "val"))
