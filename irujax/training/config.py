@@ -70,7 +70,9 @@ class DataConfig:
     cache_dir: str = ""  # sample cache (npz); "" = <workdir>/cache
     workers: int = 1  # processes that generate missing shards at once (1 = in this process)
     # more generating processes whose JAX keeps the default device (the accelerator on a GPU
-    # host: the renderer runs there), beside the ``workers`` CPU processes; 0 = none
+    # host: the renderer runs there), beside the ``workers`` CPU processes; 0 = none. They do
+    # not preallocate device memory; a parent that trains afterwards does (JAX's default), so
+    # generate with --data-only first, or set XLA_PYTHON_CLIENT_PREALLOCATE=false
     device_workers: int = 0
 
     def __post_init__(self):
