@@ -82,7 +82,7 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 # what a run sets for itself (time budget, machine, cache) rather than what the network is
 _RUN_KEYS = {"steps", "eval_every", "checkpoint_every", "batch_size", "data.cache_dir",
-             "data.workers"}
+             "data.workers", "data.device_workers"}
 
 
 @pytest.mark.parametrize("branch", BRANCHES)
