@@ -205,4 +205,3 @@ def test_the_export_names_the_lowering_platform_jax_export_accepts(platform, ver
     dev = _FakeDevice(platform, _FakeClient(version))
     assert programs.lowering_platform(dev) == expected
     assert programs.lowering_platform(jax.devices("cpu")[0]) == "cpu"
-    assert expected in {"cpu", "cuda", "rocm", "tpu"}

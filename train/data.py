@@ -376,37 +376,18 @@ def _generate_missing(cfg, missing: list[tuple[int, Path]], count: int,
     another process sharing the cache directory has claimed are waited for instead."""
     workers = min(cfg.data.workers, len(missing))
     device_workers = min(cfg.data.device_workers, len(missing))
-    deferred = []
-    if device_workers:
-        _generate_in_pools(cfg, missing, count, done, workers, device_workers)
-        return
-    if workers <= 1:
+    if workers > 1 or device_workers:
+        pools = [(workers, _worker_init)] + ([(device_workers, _device_worker_init)]
+                                             if device_workers else [])
+        deferred = _generate_in_pools(cfg, missing, count, done, pools)
+    else:
+        deferred = []
         for shard, path in missing:
             log.info("generating %s shard %d (%d samples)", cfg.modality, shard, count)
             if _write_shard(cfg, shard, count, path):
                 done()
             else:
                 deferred.append((shard, path))
-    else:
-        import concurrent.futures
-        import multiprocessing
-
-        log.info("generating %d %s shards in %d processes", len(missing), cfg.modality, workers)
-        ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds JAX threads
-        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx,
-                                                    initializer=_worker_init) as pool:
-            futures = {pool.submit(_write_shard, cfg, shard, count, path): (shard, path)
-                       for shard, path in missing}
-            try:
-                for f in concurrent.futures.as_completed(futures):
-                    if f.result():  # a failed shard raises here, as it would in this process
-                        done()
-                    else:
-                        deferred.append(futures[f])
-            except BaseException:
-                for f in futures:
-                    f.cancel()
-                raise
     for shard, path in deferred:
         log.info("waiting for %s shard %d (claimed by another process)", cfg.modality, shard)
         _wait_for(cfg, shard, count, path)
@@ -414,30 +395,31 @@ def _generate_missing(cfg, missing: list[tuple[int, Path]], count: int,
 
 
 def _generate_in_pools(cfg, missing: list[tuple[int, Path]], count: int,
-                       done: Callable[[], None], workers: int, device_workers: int) -> None:
-    """Both pools are offered every missing shard in order; the first process to claim a
-    shard writes it and the other pool's task finds it claimed or written, so each shard is
-    generated once and counted once, by whichever pool is free first."""
+                       done: Callable[[], None], pools: list[tuple[int, Callable[[], None]]]
+                       ) -> list[tuple[int, Path]]:  # fmt: skip
+    """Offers every missing shard, in order, to each pool of spawned processes (``(processes,
+    initializer)`` pairs). The first process to claim a shard writes it; another pool's task
+    for it finds it claimed or written, so each shard is generated once, by whichever pool is
+    free first, and ``done`` is called once per shard written here. Returns the shards that
+    processes outside these pools had claimed, to be waited for."""
     import concurrent.futures
+    import contextlib
     import multiprocessing
 
-    log.info("generating %d %s shards in %d CPU + %d device processes", len(missing),
-             cfg.modality, workers, device_workers)
-    ctx = multiprocessing.get_context("spawn")
+    log.info("generating %d %s shards in %s processes", len(missing), cfg.modality,
+             " + ".join(str(n) for n, _ in pools))
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds JAX threads
     counted: set[int] = set()
     deferred: dict[int, Path] = {}
-    with (concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx,
-                                                 initializer=_worker_init) as cpu,
-          concurrent.futures.ProcessPoolExecutor(device_workers, mp_context=ctx,
-                                                 initializer=_device_worker_init) as dev):
-        futures = {}
-        for shard, path in missing:
-            for pool in (cpu, dev):
-                futures[pool.submit(_write_shard, cfg, shard, count, path)] = (shard, path)
+    with contextlib.ExitStack() as stack:
+        executors = [stack.enter_context(concurrent.futures.ProcessPoolExecutor(
+            n, mp_context=ctx, initializer=init)) for n, init in pools]
+        futures = {ex.submit(_write_shard, cfg, shard, count, path): (shard, path)
+                   for shard, path in missing for ex in executors}
         try:
             for f in concurrent.futures.as_completed(futures):
                 shard, path = futures[f]
-                if f.result() and path.is_file():
+                if f.result() and path.is_file():  # a failed shard raises here
                     if shard not in counted:
                         counted.add(shard)
                         done()
@@ -448,12 +430,7 @@ def _generate_in_pools(cfg, missing: list[tuple[int, Path]], count: int,
             for f in futures:
                 f.cancel()
             raise
-    for shard, path in sorted(deferred.items()):
-        if shard in counted:
-            continue
-        log.info("waiting for %s shard %d (claimed by another process)", cfg.modality, shard)
-        _wait_for(cfg, shard, count, path)
-        done()
+    return sorted(deferred.items())
 
 
 def _prepare(cfg, split: str, cache_dir: str | Path,

@@ -75,15 +75,13 @@ class Ensemble(nnx.Module):
         return total / len(self.channels)
 
     def heads(self, x: Float[Array, "b h w c"], *, train: bool = False) -> SegOutputs:
-        if train:
-            raise ValueError("an ensemble is assembled from trained members, not trained; "
-                             "train each member with python -m train.segnet")
-        return SegOutputs(self(x), None, None)
+        return SegOutputs(self(x, train=train), None, None)
 
     def __call__(self, x: Float[Array, "b h w c"], *, train: bool = False
                  ) -> Float[Array, "b h w k"]:  # fmt: skip
         if train:
-            raise ValueError("an ensemble is not trained as one network")
+            raise ValueError("an ensemble is assembled from trained members, not trained; "
+                             "train each member with python -m train.segnet")
         return jnp.log(jnp.maximum(self.probabilities(x), _PROB_FLOOR))
 
 
