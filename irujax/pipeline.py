@@ -39,12 +39,13 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from irujax import agreement, fusion, programs, segment
-from irujax.stages import bev, cluster, ground, outliers, project
+from irujax.stages import bev, cluster, ground, outliers, paint, project, ring_contrast
 from irujax.vectorize import structure
 from irujax import vectorize
 from irujax.stages.cluster import ClusterParams
 from irujax.stages.ground import GroundParams
 from irujax.stages.outliers import OutlierParams
+from irujax.stages.paint import PaintParams
 from irujax.stages.project import ProjectParams
 from irujax.vectorize.structure import StructureParams
 from irujax.vectorize import VectorizeParams
@@ -84,6 +85,7 @@ class PipelineConfig:
       min_labelled_capacity: smallest per-class capacity of the labelled-point program.
       grid: the BEV grid (cells, bounds).
       ground, project, camera, lidar, outliers, cluster, vectorize: stage parameters.
+      paint: paint completion of the LiDAR branch's labels (``irujax.stages.paint``).
       structure: the road-structure checks of vectorization (``irujax.vectorize.structure``).
       ipm_ground_z: height of the ground plane in the sensor frame, metres, assumed when a
         sequence has no point clouds and the camera maps alone by inverse perspective mapping
@@ -103,6 +105,7 @@ class PipelineConfig:
     project: ProjectParams = ProjectParams()
     camera: segment.CameraParams = segment.CameraParams()
     lidar: segment.LidarParams = segment.LidarParams()
+    paint: PaintParams = PaintParams()
     outliers: OutlierParams = OutlierParams()
     cluster: ClusterParams = ClusterParams()
     vectorize: VectorizeParams = VectorizeParams()
@@ -371,11 +374,18 @@ def ipm_plane(
 def lidar_stage(
     state: bev.BevState, bev_net: segment.SegNet, *, cfg: PipelineConfig
 ) -> Int[Array, "nx ny"]:
-    """The LiDAR branch: the BEV net's class per occupied cell (0 = none)."""
+    """The LiDAR branch: the BEV net's class per occupied cell (0 = none), completed along
+    the paint it lies on (``irujax.stages.paint``, unless ``cfg.paint.enabled`` is off)."""
     stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
     image = bev.network_input(stats, kind=bev_net.input_kind, grid=cfg.grid)
     cls = segment.segment_bev(bev_net, image, min_confidence=cfg.lidar.min_confidence)
-    return jnp.where(state.count > 0, cls, 0)
+    cls = jnp.where(state.count > 0, cls, 0)
+    if not cfg.paint.enabled:
+        return cls
+    occupied = stats[..., 1] > 0
+    features = ring_contrast.ring_contrast_features(
+        jnp.where(occupied, stats[..., 0], 0.0), occupied, stats[..., 2], grid=cfg.grid)
+    return paint.complete(cls, features, grid=cfg.grid, params=cfg.paint)
 
 
 def fuse_stage(

@@ -8,6 +8,8 @@ kernels where they pay):
   votes) and the BEV network's input;
 - ``ring_contrast``: the sensor-invariant BEV network input (intensity against each range
   ring's asphalt), computed from ``bev``'s cell statistics;
+- ``paint``: the BEV network's labels completed along the bright paint they lie on, missed
+  thin lines along the road directions added as dividers;
 - ``outliers``: statistical outlier removal per class, as a keep mask;
 - ``cluster``: Euclidean clustering of the kept points.
 

@@ -352,3 +352,103 @@ def ring_contrast_features(mean_intensity, occupied, mean_z, x_centres, y_centre
         c = np.clip(L[i, j] - level[r], *contrast_range) / contrast_scale
         out[i, j] = [c, rank, 1.0, np.clip(res[i, j] / height_scale, -1, 1)]
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# Paint completion
+# --------------------------------------------------------------------------------------------
+
+
+def _components(mask, connectivity):
+    """scipy.ndimage.label of ``mask``: (labels 1..n, 0 outside, n)."""
+    from scipy import ndimage
+
+    structure = np.ones((3, 3)) if connectivity == 8 else None
+    return ndimage.label(mask, structure=structure)
+
+
+def component_min_index(mask, connectivity):
+    """Per cell of ``mask``, the smallest flat index of its component; -1 outside."""
+    lab, n = _components(mask, connectivity)
+    flat = np.arange(mask.size).reshape(mask.shape)
+    mins = np.full(n + 1, -1)
+    for k in range(1, n + 1):
+        mins[k] = flat[lab == k].min()
+    return np.where(mask, mins[lab], -1)
+
+
+def _principal(px, py):
+    """(major axis angle in [0, pi), extent along it, 4 sqrt(smaller eigenvalue))."""
+    P = np.stack([px, py], 1).astype(np.float64)
+    P = P - P.mean(0)
+    w, v = np.linalg.eigh(P.T @ P / len(P))
+    major = v[:, 1]
+    t = P @ major
+    return np.arctan2(major[1], major[0]) % np.pi, t.max() - t.min(), 4 * np.sqrt(max(w[0], 0))
+
+
+def paint_complete(cls, features, x_centres, y_centres, *, min_contrast, max_height,
+                   contrast_scale, height_scale, bridge_one_from, bridge_two_from,
+                   min_seed_cells, min_seed_fraction, max_rival_fraction, bar_min_cells,
+                   bar_min_length, bar_min_elongation, direction_min_length,
+                   direction_tolerance_deg, divider_clearance, divider_min_cells,
+                   divider_min_length, divider_max_width, divider_min_elongation):
+    """``irujax.stages.paint.complete`` with scipy.ndimage components and per-component
+    ``np.linalg.eigh`` in float64; road directions compared as angles (no histogram)."""
+    from scipy import ndimage
+
+    cls = np.array(cls, np.int64)
+    f = np.asarray(features, np.float64)
+    X, Y = np.meshgrid(np.asarray(x_centres, np.float64), np.asarray(y_centres, np.float64),
+                       indexing="ij")
+    paint = (f[..., 2] > 0) & (f[..., 0] * contrast_scale >= np.log(min_contrast)) & (
+        np.abs(f[..., 3] * height_scale) <= max_height)
+    cross = ndimage.generate_binary_structure(2, 1)
+    r = np.hypot(X, Y)
+    grown = paint.copy()
+    for lo, k in ((bridge_one_from, 1), (bridge_two_from, 2)):
+        grown |= ndimage.binary_dilation(paint, cross, iterations=k) & (r >= lo)
+    lab, n = _components(grown, 8)
+    fill = np.zeros_like(paint)
+    new = cls.copy()
+    for k in range(1, n + 1):
+        p = (lab == k) & paint
+        votes = np.array([np.sum(p & (cls == c)) for c in (1, 2, 3)], np.float64)
+        lead = votes.max()
+        rival = np.sort(votes)[-2]
+        if (lead >= min_seed_cells and lead >= min_seed_fraction * p.sum()
+                and rival <= max_rival_fraction * lead):
+            f_k = p & (cls == 0)
+            new[f_k] = 1 + int(np.argmax(votes))
+            fill |= f_k
+    cls = new
+    directions = []
+    for c, cells in ((3, (cls == 3) & paint), (1, cls == 1)):
+        clab, cn = _components(cells, 8)
+        for k in range(1, cn + 1):
+            m = clab == k
+            theta, length, width = _principal(X[m], Y[m])
+            if c == 3:
+                if (m.sum() >= bar_min_cells and length >= bar_min_length
+                        and length >= bar_min_elongation * max(width, 0.1)):
+                    directions.append(theta)
+            elif length >= direction_min_length:
+                directions.append(theta)
+    near_label = ndimage.binary_dilation(cls > 0, cross, iterations=divider_clearance) \
+        if divider_clearance > 0 else cls > 0
+    llab, ln = _components(grown & ~near_label, 8)
+    out = cls.copy()
+    for k in range(1, ln + 1):
+        m = (llab == k) & paint
+        if m.sum() < max(divider_min_cells, 1):
+            continue
+        theta, length, width = _principal(X[m], Y[m])
+        if not (length >= divider_min_length and width <= divider_max_width
+                and length >= divider_min_elongation * max(width, 0.1)):
+            continue
+        if directions:
+            d = np.abs((np.asarray(directions) - theta + np.pi / 2) % np.pi - np.pi / 2)
+            if np.degrees(d.min()) > direction_tolerance_deg:
+                continue
+        out[m] = 1
+    return out
