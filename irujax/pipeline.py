@@ -382,10 +382,20 @@ def lidar_stage(
     cls = jnp.where(state.count > 0, cls, 0)
     if not cfg.paint.enabled:
         return cls
-    occupied = stats[..., 1] > 0
-    features = ring_contrast.ring_contrast_features(
-        jnp.where(occupied, stats[..., 0], 0.0), occupied, stats[..., 2], grid=cfg.grid)
-    return paint.complete(cls, features, grid=cfg.grid, params=cfg.paint)
+    return paint.complete(cls, ring_contrast_input(stats, image, bev_net.input_kind, cfg.grid),
+                          grid=cfg.grid, params=cfg.paint)  # fmt: skip
+
+
+def ring_contrast_input(
+    stats: Float[Array, "nx ny 3"], image: Float[Array, "nx ny c"], kind: str, grid: GridSpec
+) -> Float[Array, "nx ny 4"]:
+    """The ring-contrast features of the grid: the channels of the network's input ``image``
+    (of input ``kind``) that hold them when the network reads them, computed otherwise."""
+    parts = bev.input_parts(kind)
+    if ring_contrast.INPUT_KIND not in parts:
+        return bev.network_input(stats, kind=ring_contrast.INPUT_KIND, grid=grid)
+    start = sum(bev.input_channels(p) for p in parts[: parts.index(ring_contrast.INPUT_KIND)])
+    return image[..., start: start + ring_contrast.CHANNELS]
 
 
 def fuse_stage(

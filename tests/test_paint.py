@@ -193,3 +193,23 @@ def test_pipeline_switch(monkeypatch):
         cfg = pipeline.PipelineConfig(grid=grid, paint=paint.PaintParams(enabled=enabled))
         pipeline.lidar_stage(state, net, cfg=cfg)
     assert len(calls) == 1 and calls[0]["grid"] == grid
+
+
+@pytest.mark.parametrize("kind", ["intensity", "ring_contrast", "intensity+ring_contrast",
+                                  "ring_contrast+intensity"])
+def test_completion_reads_the_ring_contrast_features_of_any_network_input(kind):
+    """A network reading the ring-contrast features hands its channels of them over; any other
+    input has them computed: the same features either way."""
+    from irujax import pipeline
+    from irujax.stages import bev
+
+    grid = GridSpec(x_min=10.0, y_min=-6.4, cell=0.1, nx=128, ny=128)
+    rng = np.random.default_rng(3)
+    count = (rng.random(grid.shape) < 0.7) * rng.integers(1, 5, grid.shape)
+    stats = np.stack([rng.uniform(0.02, 0.6, grid.shape) * (count > 0), count,
+                      (-1.7 + 0.05 * rng.standard_normal(grid.shape)) * (count > 0)], -1)
+    stats = jax.numpy.asarray(stats, jax.numpy.float32)
+    image = bev.network_input(stats, kind=kind, grid=grid)
+    got = pipeline.ring_contrast_input(stats, image, kind, grid)
+    want = bev.network_input(stats, kind="ring_contrast", grid=grid)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))

@@ -127,6 +127,12 @@ class PaintParams:
 # --------------------------------------------------------------------------------------------
 
 
+def _segment_ids(labels: jax.Array) -> jax.Array:
+    """Flat segment id per cell for ``jax.ops.segment_*``: its component label (0 outside
+    every component, whose cells carry zero weight)."""
+    return jnp.where(labels >= 0, labels, 0).reshape(-1)
+
+
 def _neighbour_min(lab: jax.Array, connectivity: int, big: int) -> jax.Array:
     if connectivity == 8:
         return jax.lax.reduce_window(lab, big, jax.lax.min, (3, 3), (1, 1), "SAME")
@@ -176,7 +182,7 @@ class Moments:
 
     def __init__(self, labels: jax.Array, weight: jax.Array, x: jax.Array, y: jax.Array):
         n_seg = labels.size
-        seg = jnp.where(labels >= 0, labels, 0).reshape(-1)
+        seg = _segment_ids(labels)
         w = jnp.where(labels >= 0, weight, 0.0).reshape(-1)
 
         def s(v):
@@ -202,7 +208,7 @@ def _major_extent(labels: jax.Array, member: jax.Array, theta: jax.Array, x: jax
                   y: jax.Array) -> jax.Array:  # fmt: skip
     """Per component, the extent of its member cells' centres along its major axis."""
     n_seg = labels.size
-    seg = jnp.where(labels >= 0, labels, 0).reshape(-1)
+    seg = _segment_ids(labels)
     th = theta[seg]
     t = (x.reshape(-1) * jnp.cos(th) + y.reshape(-1) * jnp.sin(th))
     m = (member & (labels >= 0)).reshape(-1)
@@ -267,7 +273,7 @@ def complete(
 
     # 3. completion of the regions the network labelled with one class
     region = connected_components(grown, connectivity=8)
-    seg = jnp.where(region >= 0, region, 0).reshape(-1)
+    seg = _segment_ids(region)
     n_seg = nx * ny
     in_paint = (paint & (region >= 0)).reshape(-1)
     votes = jnp.stack([jax.ops.segment_sum((in_paint & (cls.reshape(-1) == c)).astype(jnp.float32),
@@ -279,7 +285,7 @@ def complete(
     rival = jnp.sort(votes, axis=-1)[:, -2]
     ok = ((lead >= params.min_seed_cells) & (lead >= params.min_seed_fraction * total)
           & (rival <= params.max_rival_fraction * lead))  # fmt: skip
-    fill = paint & (cls == 0) & ok[seg].reshape(nx, ny) & (region >= 0)
+    fill = paint & (cls == 0) & ok[seg].reshape(nx, ny)  # paint cells all lie in a region
     cls = jnp.where(fill, best[seg].reshape(nx, ny), cls)
 
     # 4. road directions of the labelled markings
@@ -309,7 +315,7 @@ def complete(
     line = connected_components(clear, connectivity=8)
     member = paint & (line >= 0)
     mom = Moments(line, member.astype(jnp.float32), X, Y)
-    theta, lam1, lam0 = mom.axes()
+    theta, _, lam0 = mom.axes()
     length = _major_extent(line, member, theta, X, Y)
     width = 4.0 * jnp.sqrt(lam0)
     b = jnp.clip(jnp.floor(theta / jnp.pi * nb).astype(jnp.int32), 0, nb - 1)
@@ -317,6 +323,5 @@ def complete(
             & (width <= params.divider_max_width)
             & (length >= params.divider_min_elongation * jnp.maximum(width, 0.1))
             & allowed[b])  # fmt: skip
-    sl = jnp.where(line >= 0, line, 0).reshape(-1)
-    add = member & thin[sl].reshape(nx, ny)
+    add = member & thin[_segment_ids(line)].reshape(nx, ny)
     return jnp.where(add, int(MapClass.LANE_DIVIDER), cls)
