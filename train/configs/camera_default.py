@@ -15,16 +15,18 @@ wrote 632 images in 540 s, in shards of 8 (``--set data.samples_per_shard=8``: a
 generator loses less).
 
 Measured: the shipped network is this config (fine-tuning from the network shipped before
-it, ``init_from="default"``) run on an H200 with ``--set batch_size=16 --steps 14000
---time-budget 450`` (8059 steps fitted, 455 s in all): validation mIoU 0.490 on the
-randomized validation scenes, 0.625 on the 7 benchmark intersections (``python -m
-eval.segnet``); its MODEL_CARD.md has the exact command. The network before it (trained on the
-fixed-look simulator: 10034 steps at batch 16 on 576 images, 543 s on an H100) also scored
-0.625 on the benchmark, and 0.005 against the independent scene's camera masks, where this
-one scores 0.020.
+it, ``init_from="default"``, at lr 2e-4) run on an H200 with ``--set batch_size=16 --steps
+40000 --time-budget 465`` on 106 shards of 8 images of the widened distribution (corner poles
+among them; generated on the GPU host first with ``--data-only``): 5332 steps, 365 s in all.
+Validation mIoU 0.540 on the randomized validation scenes, 0.631 on the 7 benchmark
+intersections (``python -m eval.segnet``), 0.158 against the independent scene's camera masks;
+its MODEL_CARD.md has the exact command. The two networks before it scored 0.625 on the
+benchmark, and 0.005 (fixed-look simulator) and 0.020 (randomized, approach poles only)
+against the independent masks.
 
-Departures from the paper's recipe, on purpose: no ImageNet-pretrained backbone exists here,
-so the learning rate is 1e-3 (the paper fine-tunes pretrained nets at 1e-4), with the paper's
+Departures from the paper's recipe, on purpose: no ImageNet-pretrained backbone exists here.
+From scratch (``init_from=""``) use lr 1e-3 and more shards; fine-tuning a trained irujax
+network uses the lower 2e-4 (the paper fine-tunes pretrained nets at 1e-4), with the paper's
 x0.1 steps at 60 % and 90 %.
 """
 
@@ -39,12 +41,12 @@ def get_config() -> SegNetConfig:
         modality="camera",
         steps=6000,
         batch_size=8,
-        lr=1e-3,
+        lr=2e-4,
         eval_every=1000,
         checkpoint_every=500,
-        # the shipped network was fine-tuned from the one shipped before it (that one: this
-        # config with init_from="" and train_shards=24, on the fixed-look simulator); from
-        # scratch, set init_from="" and more shards
+        # the shipped network was fine-tuned from the one shipped before it (which was
+        # fine-tuned from the first, trained from scratch on the fixed-look simulator); from
+        # scratch, set init_from="" lr=1e-3 and more shards
         init_from="default",
-        data=dataclasses.replace(DataConfig(), train_shards=17, samples_per_shard=24),
+        data=dataclasses.replace(DataConfig(), train_shards=106, samples_per_shard=8),
     )
