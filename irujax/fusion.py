@@ -5,7 +5,11 @@ class per cell comes from the votes of the projected ground points (``camera_cel
 the winning map class needs ``min_votes`` votes and ``min_fraction`` of all the cell's votes),
 gated by the LiDAR intensity (``intensity_contrast``: a camera-labelled cell whose mean
 intensity is below ``min_intensity_contrast`` times that of the occupied cells around it is
-dropped); the LiDAR branch's class per cell comes from the BEV network. Their union per
+dropped) and then completed along the paint the LiDAR sees (``irujax.stages.paint.complete``
+with ``missed_dividers=False``, crossings only, ``CAMERA_FILL_CLASSES``: a zebra whose bars
+the camera labelled only in part gets the rest of its bars' bright cells; nothing the camera
+did not label is added); the LiDAR
+branch's class per cell comes from the BEV network. Their union per
 class, with each cell's evidence (camera votes + 1 for a LiDAR label), is what the pipeline
 clusters (``fusion_method="points"``).
 
@@ -58,7 +62,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from irujax import segment
-from irujax.stages import bev, ring_contrast
+from irujax.stages import bev, paint, ring_contrast
 from irujax.vectorize import lines
 from irujax.types import (
     CLASS_NAMES,
@@ -84,7 +88,8 @@ class CellLabels(NamedTuple):
       camera: (nx, ny) int32 class from the camera votes (0 = none).
       lidar: (nx, ny) int32 class from the BEV net on occupied cells (0 = none).
       selected: (3, nx, ny) bool, per map class, the cells the configured modality keeps.
-      support: (3, nx, ny) float32 evidence per map class (camera votes + 1 for a LiDAR label).
+      support: (3, nx, ny) float32 evidence per map class (camera votes, at least 1 on a cell
+        completed along the paint, + 1 for a LiDAR label).
       centroid: (nx, ny, 3) float32 mean position of the ground points of each cell.
       counts: (3,) int32 number of selected cells per map class.
       height: (nx, ny) float32 ground height above the fitted plane, metres, 0 where empty
@@ -99,6 +104,11 @@ class CellLabels(NamedTuple):
     centroid: Float[Array, "nx ny 3"]
     counts: Int[Array, " 3"]
     height: Float[Array, "nx ny"]
+
+
+# the classes the camera branch's cells are completed with along the paint: crossings only (a
+# stop line's paint region holds the ends of the dividers that meet it; irujax.stages.paint)
+CAMERA_FILL_CLASSES = (int(MapClass.PED_CROSSING),)
 
 
 def camera_cell_classes(votes: Int[Array | np.ndarray, "nx ny c"], params: segment.CameraParams) -> Int[Array, "nx ny"]:
@@ -139,6 +149,7 @@ def intensity_contrast(
 def fuse_cells(
     state: bev.BevState, lidar: Int[Array, "nx ny"] | None, *,
     camera: segment.CameraParams | None, grid: GridSpec,
+    paint_params: paint.PaintParams | None = None,
 ) -> CellLabels:  # fmt: skip
     """The camera branch's cells from the votes, and the union with the LiDAR branch's.
 
@@ -148,6 +159,8 @@ def fuse_cells(
         without a LiDAR branch.
       camera: the camera branch's parameters, None without a camera branch.
       grid: the BEV grid of ``state``.
+      paint_params: paint completion of the camera branch's cells (``irujax.stages.paint``,
+        completion only, after the LiDAR gate) when given, enabled and ``camera`` is set.
     """
     image = bev.bev_image(state.sum_intensity, state.count)
     occupied = state.count > 0
@@ -158,6 +171,11 @@ def fuse_cells(
             contrast, defined = intensity_contrast(image, camera.contrast_window)
             bright = contrast >= jnp.float32(camera.min_intensity_contrast)
             cam = jnp.where(defined & ~bright, 0, cam)
+        if paint_params is not None and paint_params.enabled and paint_params.camera:
+            stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
+            features = bev.network_input(stats, kind=ring_contrast.INPUT_KIND, grid=grid)
+            cam = paint.complete(cam, features, grid=grid, params=paint_params,
+                                 missed_dividers=False, fill_classes=CAMERA_FILL_CLASSES)
     else:
         cam = jnp.zeros(grid.shape, jnp.int32)
     lid = lidar if lidar is not None else jnp.zeros(grid.shape, jnp.int32)
@@ -167,7 +185,9 @@ def fuse_cells(
     # result-level fusion: the union of both branches' labelled cells, per class
     selected = cam_c | lid_c
     votes = jnp.moveaxis(state.votes[..., 1:], -1, 0).astype(jnp.float32)
-    support = jnp.where(cam_c, votes, 0.0) + lid_c.astype(jnp.float32)
+    # a camera cell completed along the paint has no camera vote of its class: like a LiDAR
+    # label, it counts 1 (a cluster of such cells must keep a positive weight)
+    support = jnp.where(cam_c, jnp.maximum(votes, 1.0), 0.0) + lid_c.astype(jnp.float32)
     centroid, _ = bev.cell_centroids(state, grid=grid)
     counts = jnp.sum(selected, axis=(1, 2), dtype=jnp.int32)
     height = ring_contrast.ground_residual(centroid[..., 2], occupied, grid=grid)

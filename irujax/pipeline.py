@@ -404,7 +404,8 @@ def fuse_stage(
     """The camera branch's cells from the votes, and the union with the LiDAR branch's
     (``irujax.fusion.fuse_cells`` with the modality's branches)."""
     return fusion.fuse_cells(state, lidar if cfg.uses_lidar else None,
-                             camera=cfg.camera if cfg.uses_camera else None, grid=cfg.grid)
+                             camera=cfg.camera if cfg.uses_camera else None, grid=cfg.grid,
+                             paint_params=cfg.paint)
 
 
 def finish(

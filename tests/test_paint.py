@@ -103,12 +103,14 @@ def _scene():
                                                     kerb=kerb, mixed=mixed)  # fmt: skip
 
 
-def _reference(cls, features, params=paint.PaintParams(), grid=GRID):
+def _reference(cls, features, params=paint.PaintParams(), grid=GRID, missed_dividers=True,
+               fill_classes=(1, 2, 3)):
     xs, ys = grid.cell_centers()
     kw = {f.name: getattr(params, f.name) for f in dataclasses.fields(params)
-          if f.name not in ("enabled", "direction_bins")}
+          if f.name not in ("enabled", "camera", "direction_bins")}
     return ref.paint_complete(cls, features, xs, ys, contrast_scale=rc.CONTRAST_SCALE,
-                              height_scale=rc.HEIGHT_SCALE, **kw)  # fmt: skip
+                              height_scale=rc.HEIGHT_SCALE, missed_dividers=missed_dividers,
+                              fill_classes=fill_classes, **kw)  # fmt: skip
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -121,6 +123,20 @@ def test_scene_is_completed_as_the_rules_say(mode):
     assert np.all(got[parts["diagonal"]] == 0)         # 45 degrees off every road direction
     assert np.all(got[parts["kerb"]] == 0)             # bright, but on a kerb
     np.testing.assert_array_equal(got[parts["mixed"]], cls[parts["mixed"]])  # split: untouched
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_completion_only_adds_no_divider(mode):
+    """``missed_dividers=False`` (the camera branch's completion) stops after the regions the
+    network labelled: the zebra is completed, no unlabelled line becomes a divider."""
+    cls, feats, parts = _scene()
+    fn = MODES[mode](lambda c, f: paint.complete(c, f, grid=GRID, missed_dividers=False))
+    got = np.asarray(fn(cls, feats))
+    np.testing.assert_array_equal(got, _reference(cls, feats, missed_dividers=False))
+    assert np.all(got[parts["bars"]] == XING)
+    assert np.all(got[parts["dashes"]] == 0) and np.all(got[parts["diagonal"]] == 0)
+    full = np.asarray(paint.complete(cls, feats, grid=GRID))
+    np.testing.assert_array_equal(got[got > 0], full[got > 0])  # a subset of the full rules
 
 
 def test_without_any_road_direction_every_thin_line_is_a_divider():
@@ -157,6 +173,12 @@ def test_random_scenes_match_reference_and_keep_every_label(seed):
     want = _reference(cls, feats, params, grid=g)
     # float32 eigenvectors may put a borderline segment on the other side of a threshold
     assert np.mean(got != want) < 1e-3
+    for fill in ((1, 2, 3), (XING,), (DIV, STOP)):  # steps 1-3 only: no eigenvectors
+        only = np.asarray(paint.complete(cls, feats, grid=g, params=params,
+                                         missed_dividers=False, fill_classes=fill))
+        want = _reference(cls, feats, params, grid=g, missed_dividers=False, fill_classes=fill)
+        np.testing.assert_array_equal(only, want)
+        assert set(np.unique(only[only != cls])) <= set(fill)
     labelled = cls > 0
     np.testing.assert_array_equal(got[labelled], cls[labelled])
     changed = got != cls
@@ -213,3 +235,61 @@ def test_completion_reads_the_ring_contrast_features_of_any_network_input(kind):
     got = pipeline.ring_contrast_input(stats, image, kind, grid)
     want = bev.network_input(stats, kind="ring_contrast", grid=grid)
     np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
+def _camera_state(grid, cls_votes, paint_mask, rng):
+    """A BevState whose every cell holds 2 ground points, paint 6x as bright as asphalt, and
+    camera votes: 3 for the class ``cls_votes`` gives, 3 background votes elsewhere."""
+    from irujax.stages import bev
+
+    count = np.full(grid.shape, 2, np.int32)
+    inten = np.where(paint_mask, 0.6, 0.1) * (1.0 + 0.05 * rng.standard_normal(grid.shape))
+    votes = np.zeros(grid.shape + (4,), np.int32)
+    votes[..., 0] = np.where(cls_votes > 0, 0, 3)
+    for c in (1, 2, 3):
+        votes[..., c] = np.where(cls_votes == c, 3, 0)
+    f32 = lambda a: jax.numpy.asarray(a, jax.numpy.float32)
+    return bev.BevState(sum_intensity=f32(2 * inten), count=jax.numpy.asarray(count),
+                        sum_dx=f32(np.full(grid.shape, 0.1)), sum_dy=f32(np.full(grid.shape, 0.1)),
+                        sum_z=f32(np.full(grid.shape, -2 * 1.7)),
+                        votes=jax.numpy.asarray(votes))  # fmt: skip
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_camera_cells_are_completed_along_the_paint(mode):
+    """With ``paint.camera`` the camera branch's cells (after the LiDAR gate) are completed as
+    ``complete(..., missed_dividers=False, fill_classes=(crossing,))`` says, on the
+    ring-contrast features of the grid: the zebra, not the half-labelled dash; without it, or
+    without ``paint.enabled``, they are the gated cells."""
+    from irujax import fusion, segment
+    from irujax.stages import bev
+
+    cls, _, parts = _scene()
+    rng = np.random.default_rng(5)
+    paint_mask = parts["bars"] | parts["dashes"] | parts["diagonal"]
+    cls = np.where(parts["mixed"], 0, cls)
+    half_dash = parts["dashes"] & _cells(GRID, 21.0, 22.0, 3.0, 3.2)  # half of the first dash
+    cls[half_dash] = DIV
+    state = _camera_state(GRID, cls, paint_mask, rng)
+    camera = segment.CameraParams()
+
+    def fuse(params):
+        fn = lambda s: fusion.fuse_cells(s, None, camera=camera, grid=GRID, paint_params=params)
+        labels = MODES[mode](fn)(state)
+        # every selected cell carries evidence (vectorization weighs its points by it)
+        assert np.all(np.asarray(labels.support)[np.asarray(labels.selected)] > 0)
+        return np.asarray(labels.camera)
+
+    gated = fuse(None)  # the LiDAR gate keeps some of the 2 labelled bars' cells, no others
+    assert np.mean(gated[parts["bars"] & (cls == XING)] == XING) > 0.5
+    assert not np.any(gated[parts["bars"] & (cls == 0)])
+    stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
+    feats = np.asarray(bev.network_input(stats, kind=rc.INPUT_KIND, grid=GRID))
+    want = _reference(gated, feats, missed_dividers=False, fill_classes=(XING,))
+    got = fuse(paint.PaintParams())
+    np.testing.assert_array_equal(got, want)
+    assert np.all(got[parts["bars"]] == XING)              # the zebra completed from 2 bars
+    np.testing.assert_array_equal(got[parts["dashes"]], gated[parts["dashes"]])  # crossings only
+    assert np.any(gated[half_dash] == DIV) and not np.any(got[parts["diagonal"]])
+    for off in (paint.PaintParams(camera=False), paint.PaintParams(enabled=False)):
+        np.testing.assert_array_equal(fuse(off), gated)

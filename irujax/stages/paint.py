@@ -41,6 +41,17 @@ step after the network (``irujax.pipeline.lidar_stage``):
    Stop lines are not added: a stop line is a thin line too, and from the cells alone it
    cannot be told from a divider reliably.
 
+The camera branch's cells are completed too (``PaintParams.camera``; ``irujax.fusion.fuse_cells``,
+after the LiDAR gate): steps 1-3 only (``missed_dividers=False``), and crossings only
+(``fill_classes``). A camera network that labels part of a zebra's bars (the rest lies
+outside the image, or is too thin at its input resolution) then gets the bars' other bright
+cells; a divider the camera did not label is never added to the camera branch, so its
+camera-only map says what the camera found. Stop lines and dividers are not completed for
+the camera: the paint region of a stop line holds the ends of the dividers that meet it,
+and with few frames the camera's votes on them are too few to stop the stop line's class
+from running up the dividers (the project's benchmark at 1 frame: stop-line IoU 0.48 ->
+0.36 when they were).
+
 Components are found by min-label propagation with pointer jumping (``connected_components``)
 inside one ``jax.lax.while_loop``; per-component statistics are segment sums over the
 component labels. Everything is a pure function of its arrays: same inputs, same labels.
@@ -71,6 +82,8 @@ class PaintParams:
 
     Attributes:
       enabled: False leaves the BEV network's labels as they are.
+      camera: the camera branch's cells are completed along the paint too (step 3 only:
+        no divider is added to them), wherever a LiDAR observed the ground.
       min_contrast: paint is at least this many times its ring's asphalt level.
       max_height: paint lies within this of the fitted ground plane, metres.
       bridge_one_from / bridge_two_from: ranges from the sensor beyond which paint is bridged
@@ -89,6 +102,7 @@ class PaintParams:
     """
 
     enabled: bool = True
+    camera: bool = True
     min_contrast: float = 3.0
     max_height: float = 0.08
     bridge_one_from: float = 20.0
@@ -254,12 +268,19 @@ def complete(
     *,
     grid: GridSpec,
     params: PaintParams = PaintParams(),
+    missed_dividers: bool = True,
+    fill_classes: tuple[int, ...] = (1, 2, 3),
 ) -> Int[Array, "nx ny"]:
     """The network's class per cell (0 = none) completed along the paint (module docstring).
 
     Args:
-      classes: (nx, ny) int class per cell from the BEV network, 0 where none.
+      classes: (nx, ny) int class per cell from a network (the BEV network's, or the camera
+        branch's cells), 0 where none.
       features: (nx, ny, 4) ``ring_contrast.ring_contrast_features`` of the same grid.
+      missed_dividers: False stops after step 3 (completion only; no divider is added where
+        the network labelled nothing).
+      fill_classes: the classes a region may be completed with (step 3); regions whose
+        leading class is another are left as they are.
     """
     cls = jnp.asarray(classes, jnp.int32)
     if not params.enabled:
@@ -284,9 +305,12 @@ def complete(
     best = jnp.argmax(votes, axis=-1).astype(jnp.int32) + 1
     rival = jnp.sort(votes, axis=-1)[:, -2]
     ok = ((lead >= params.min_seed_cells) & (lead >= params.min_seed_fraction * total)
-          & (rival <= params.max_rival_fraction * lead))  # fmt: skip
+          & (rival <= params.max_rival_fraction * lead)
+          & jnp.isin(best, jnp.asarray(fill_classes, jnp.int32)))  # fmt: skip
     fill = paint & (cls == 0) & ok[seg].reshape(nx, ny)  # paint cells all lie in a region
     cls = jnp.where(fill, best[seg].reshape(nx, ny), cls)
+    if not missed_dividers:
+        return cls
 
     # 4. road directions of the labelled markings
     nb = params.direction_bins

@@ -392,7 +392,8 @@ def paint_complete(cls, features, x_centres, y_centres, *, min_contrast, max_hei
                    min_seed_cells, min_seed_fraction, max_rival_fraction, bar_min_cells,
                    bar_min_length, bar_min_elongation, direction_min_length,
                    direction_tolerance_deg, divider_clearance, divider_min_cells,
-                   divider_min_length, divider_max_width, divider_min_elongation):
+                   divider_min_length, divider_max_width, divider_min_elongation,
+                   missed_dividers=True, fill_classes=(1, 2, 3)):
     """``irujax.stages.paint.complete`` with scipy.ndimage components and per-component
     ``np.linalg.eigh`` in float64; road directions compared as angles (no histogram)."""
     from scipy import ndimage
@@ -417,11 +418,13 @@ def paint_complete(cls, features, x_centres, y_centres, *, min_contrast, max_hei
         lead = votes.max()
         rival = np.sort(votes)[-2]
         if (lead >= min_seed_cells and lead >= min_seed_fraction * p.sum()
-                and rival <= max_rival_fraction * lead):
+                and rival <= max_rival_fraction * lead and 1 + int(np.argmax(votes)) in fill_classes):
             f_k = p & (cls == 0)
             new[f_k] = 1 + int(np.argmax(votes))
             fill |= f_k
     cls = new
+    if not missed_dividers:
+        return cls
     directions = []
     for c, cells in ((3, (cls == 3) & paint), (1, cls == 1)):
         clab, cn = _components(cells, 8)
