@@ -5,13 +5,13 @@ class per cell comes from the votes of the projected ground points (``camera_cel
 the winning map class needs ``min_votes`` votes and ``min_fraction`` of all the cell's votes),
 gated by the LiDAR intensity (``intensity_contrast``: a camera-labelled cell whose mean
 intensity is below ``min_intensity_contrast`` times that of the occupied cells around it is
-dropped) and then completed along the paint the LiDAR sees (``irujax.stages.paint.complete``
-with ``missed_dividers=False``, crossings only, ``CAMERA_FILL_CLASSES``: a zebra whose bars
-the camera labelled only in part gets the rest of its bars' bright cells; nothing the camera
-did not label is added); the LiDAR
-branch's class per cell comes from the BEV network. Their union per
-class, with each cell's evidence (camera votes + 1 for a LiDAR label), is what the pipeline
-clusters (``fusion_method="points"``).
+dropped), and its crossings are completed along the paint the LiDAR sees
+(``irujax.stages.paint.complete`` with ``missed_dividers=False`` and ``CAMERA_FILL_CLASSES``:
+a zebra whose bars the camera labelled only in part gets the rest of its bars' bright cells;
+nothing the camera did not label is added). The LiDAR branch's class per cell comes from the
+BEV network. Their union per class, with each cell's evidence (camera votes, at least 1 on a
+completed cell, + 1 for a LiDAR label), is what the pipeline clusters
+(``fusion_method="points"``).
 
 **Vector maps** (``merge_maps``, on the host, ``fusion_method="vectors"``): the union of two
 maps with duplicates merged.

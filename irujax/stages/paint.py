@@ -82,8 +82,8 @@ class PaintParams:
 
     Attributes:
       enabled: False leaves the BEV network's labels as they are.
-      camera: the camera branch's cells are completed along the paint too (step 3 only:
-        no divider is added to them), wherever a LiDAR observed the ground.
+      camera: the camera branch's crossing cells are completed along the paint too (steps
+        1-3 only: no divider is added to them), wherever a LiDAR observed the ground.
       min_contrast: paint is at least this many times its ring's asphalt level.
       max_height: paint lies within this of the fitted ground plane, metres.
       bridge_one_from / bridge_two_from: ranges from the sensor beyond which paint is bridged
