@@ -150,6 +150,7 @@ def fuse_cells(
     state: bev.BevState, lidar: Int[Array, "nx ny"] | None, *,
     camera: segment.CameraParams | None, grid: GridSpec,
     paint_params: paint.PaintParams | None = None,
+    paint_features: Float[Array, "nx ny 4"] | None = None,
 ) -> CellLabels:  # fmt: skip
     """The camera branch's cells from the votes, and the union with the LiDAR branch's.
 
@@ -161,6 +162,8 @@ def fuse_cells(
       grid: the BEV grid of ``state``.
       paint_params: paint completion of the camera branch's cells (``irujax.stages.paint``,
         completion only, after the LiDAR gate) when given, enabled and ``camera`` is set.
+      paint_features: the grid's ring-contrast features (``ring_contrast.INPUT_KIND``) when
+        the caller has them (the LiDAR branch's completion read them); computed otherwise.
     """
     image = bev.bev_image(state.sum_intensity, state.count)
     occupied = state.count > 0
@@ -172,8 +175,10 @@ def fuse_cells(
             bright = contrast >= jnp.float32(camera.min_intensity_contrast)
             cam = jnp.where(defined & ~bright, 0, cam)
         if paint_params is not None and paint_params.enabled and paint_params.camera:
-            stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
-            features = bev.network_input(stats, kind=ring_contrast.INPUT_KIND, grid=grid)
+            features = paint_features
+            if features is None:
+                stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
+                features = bev.network_input(stats, kind=ring_contrast.INPUT_KIND, grid=grid)
             cam = paint.complete(cam, features, grid=grid, params=paint_params,
                                  missed_dividers=False, fill_classes=CAMERA_FILL_CLASSES)
     else:

@@ -376,14 +376,22 @@ def lidar_stage(
 ) -> Int[Array, "nx ny"]:
     """The LiDAR branch: the BEV net's class per occupied cell (0 = none), completed along
     the paint it lies on (``irujax.stages.paint``, unless ``cfg.paint.enabled`` is off)."""
+    return _lidar_branch(state, bev_net, cfg)[0]
+
+
+def _lidar_branch(
+    state: bev.BevState, bev_net: segment.SegNet, cfg: PipelineConfig
+) -> tuple[Int[Array, "nx ny"], Float[Array, "nx ny 4"] | None]:
+    """``lidar_stage``'s classes and the ring-contrast features its completion read (None
+    when paint completion is off), for the camera branch's completion to reuse."""
     stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
     image = bev.network_input(stats, kind=bev_net.input_kind, grid=cfg.grid)
     cls = segment.segment_bev(bev_net, image, min_confidence=cfg.lidar.min_confidence)
     cls = jnp.where(state.count > 0, cls, 0)
     if not cfg.paint.enabled:
-        return cls
-    return paint.complete(cls, ring_contrast_input(stats, image, bev_net.input_kind, cfg.grid),
-                          grid=cfg.grid, params=cfg.paint)  # fmt: skip
+        return cls, None
+    features = ring_contrast_input(stats, image, bev_net.input_kind, cfg.grid)
+    return paint.complete(cls, features, grid=cfg.grid, params=cfg.paint), features
 
 
 def ring_contrast_input(
@@ -399,21 +407,25 @@ def ring_contrast_input(
 
 
 def fuse_stage(
-    state: bev.BevState, lidar: Int[Array, "nx ny"] | None, *, cfg: PipelineConfig
+    state: bev.BevState, lidar: Int[Array, "nx ny"] | None, *, cfg: PipelineConfig,
+    paint_features: Float[Array, "nx ny 4"] | None = None,
 ) -> fusion.CellLabels:
     """The camera branch's cells from the votes, and the union with the LiDAR branch's
-    (``irujax.fusion.fuse_cells`` with the modality's branches)."""
+    (``irujax.fusion.fuse_cells`` with the modality's branches; ``paint_features``: the
+    ring-contrast features of the grid when the LiDAR branch has them)."""
     return fusion.fuse_cells(state, lidar if cfg.uses_lidar else None,
                              camera=cfg.camera if cfg.uses_camera else None, grid=cfg.grid,
-                             paint_params=cfg.paint)
+                             paint_params=cfg.paint, paint_features=paint_features)
 
 
 def finish(
     state: bev.BevState, bev_net: segment.SegNet | None, *, cfg: PipelineConfig
 ) -> fusion.CellLabels:
     """The two branches on the accumulated grid and their union (result-level fusion)."""
-    lidar = lidar_stage(state, bev_net, cfg=cfg) if bev_net is not None and cfg.uses_lidar else None
-    return fuse_stage(state, lidar, cfg=cfg)
+    if bev_net is None or not cfg.uses_lidar:
+        return fuse_stage(state, None, cfg=cfg)
+    lidar, features = _lidar_branch(state, bev_net, cfg)
+    return fuse_stage(state, lidar, cfg=cfg, paint_features=features)
 
 
 class LabelledPoints(NamedTuple):

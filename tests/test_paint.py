@@ -291,5 +291,8 @@ def test_camera_cells_are_completed_along_the_paint(mode):
     assert np.all(got[parts["bars"]] == XING)              # the zebra completed from 2 bars
     np.testing.assert_array_equal(got[parts["dashes"]], gated[parts["dashes"]])  # crossings only
     assert np.any(gated[half_dash] == DIV) and not np.any(got[parts["diagonal"]])
+    given = MODES[mode](lambda s, f: fusion.fuse_cells(
+        s, None, camera=camera, grid=GRID, paint_params=paint.PaintParams(), paint_features=f))
+    np.testing.assert_array_equal(np.asarray(given(state, jax.numpy.asarray(feats)).camera), got)
     for off in (paint.PaintParams(camera=False), paint.PaintParams(enabled=False)):
         np.testing.assert_array_equal(fuse(off), gated)

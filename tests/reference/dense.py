@@ -410,18 +410,15 @@ def paint_complete(cls, features, x_centres, y_centres, *, min_contrast, max_hei
     for lo, k in ((bridge_one_from, 1), (bridge_two_from, 2)):
         grown |= ndimage.binary_dilation(paint, cross, iterations=k) & (r >= lo)
     lab, n = _components(grown, 8)
-    fill = np.zeros_like(paint)
     new = cls.copy()
     for k in range(1, n + 1):
         p = (lab == k) & paint
         votes = np.array([np.sum(p & (cls == c)) for c in (1, 2, 3)], np.float64)
-        lead = votes.max()
+        lead, best = votes.max(), 1 + int(np.argmax(votes))
         rival = np.sort(votes)[-2]
         if (lead >= min_seed_cells and lead >= min_seed_fraction * p.sum()
-                and rival <= max_rival_fraction * lead and 1 + int(np.argmax(votes)) in fill_classes):
-            f_k = p & (cls == 0)
-            new[f_k] = 1 + int(np.argmax(votes))
-            fill |= f_k
+                and rival <= max_rival_fraction * lead and best in fill_classes):
+            new[p & (cls == 0)] = best
     cls = new
     if not missed_dividers:
         return cls
