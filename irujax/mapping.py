@@ -184,7 +184,8 @@ def map_sequence(
                           field="--camera-model")  # fmt: skip
     if cfg.uses_lidar and bev_net is None:
         raise ConfigError(f"the {cfg.modality} modality needs a BEV network", field="--bev-model")
-    size = camera.input_size if camera is not None else None
+    size = (segment.class_map_size(camera, cfg.camera_scales)
+            if camera is not None else None)  # fmt: skip
     read = functools.partial(iter_chunks, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
                              image_size=size, workers=workers)  # fmt: skip
     # 1. frames with a point cloud; a frame whose cloud is unreadable waits for step 2

@@ -59,6 +59,7 @@ from irujax.types import (
     NUM_CLASSES,
     GridSpec,
     VectorMap,
+    resample_matrix,
 )
 
 log = logging.getLogger(__name__)
@@ -132,6 +133,15 @@ class PipelineConfig:
         return self.modality in ("camera", "fusion")
 
     @property
+    def camera_scales(self) -> tuple[int, ...]:
+        """The camera network's inference scales: ``camera.inference_scales`` where given,
+        else ``(1, 2)`` for the camera modality and ``(1,)`` beside the LiDAR branch (see
+        ``segment.CameraParams``)."""
+        if self.camera.inference_scales is not None:
+            return self.camera.inference_scales
+        return (1, 2) if self.modality == "camera" else (1,)
+
+    @property
     def uses_lidar(self) -> bool:
         return self.modality in ("lidar", "fusion")
 
@@ -150,7 +160,7 @@ class Chunk(NamedTuple):
       valid: (B, N) bool (padding points and frames without a point cloud are False).
       images: (B, H, W, 3) uint8 RGB (zeros for frames without an image).
       has_image: (B,) bool.
-      P: (B, 3, 4) float32 projection into the *network-resolution* class map.
+      P: (B, 3, 4) float32 projection into the camera class map (its size is the images').
     """
 
     points: Any
@@ -180,8 +190,24 @@ def ground_stage(chunk: Chunk, *, cfg: PipelineConfig) -> tuple[Float[Array, "b 
 
 
 def camera_stage(chunk: Chunk, camera: segment.SegNet, *, cfg: PipelineConfig) -> Int[Array, "b h w"]:
-    """Camera class maps of the chunk's frames at the network's resolution (-1 = unsure)."""
-    return segment.segment_camera(camera, chunk.images, min_confidence=cfg.camera.min_confidence)
+    """Camera class maps of the chunk's frames (-1 = unsure), at
+    ``segment.class_map_size(camera, cfg.camera_scales)``."""
+    return segment.segment_camera(camera, chunk.images, min_confidence=cfg.camera.min_confidence,
+                                  scales=cfg.camera_scales,
+                                  fusion=cfg.camera.scale_fusion)  # fmt: skip
+
+
+def map_projection(chunk: Chunk, class_map: Int[Array, "b h w"]) -> Float[Array, "b 3 4"]:
+    """The chunk's projections into ``class_map``: ``chunk.P`` where the class map has the
+    chunk images' size (``irujax map`` reads images at the class map's size), else ``chunk.P``
+    resampled to it (``irujax.types.resample_matrix``), e.g. for images given at another size."""
+    img_hw = tuple(chunk.images.shape[1:3])
+    map_hw = tuple(class_map.shape[1:3])
+    P = jnp.asarray(chunk.P, jnp.float32)
+    if img_hw == map_hw:
+        return P
+    S = resample_matrix((img_hw[1], img_hw[0]), (map_hw[1], map_hw[0]))
+    return jnp.einsum("ij,bjk->bik", jnp.asarray(S, jnp.float32), P)
 
 
 def lookup_stage(
@@ -190,7 +216,7 @@ def lookup_stage(
 ) -> Int[Array, "b n"]:  # fmt: skip
     """Data-level fusion: ground points -> pixels -> class (-1 = not seen / no image)."""
     cam_cls, _ = project.camera_classes_batch(
-        chunk.points, is_ground, chunk.P, class_map, params=cfg.project
+        chunk.points, is_ground, map_projection(chunk, class_map), class_map, params=cfg.project
     )
     return jnp.where(jnp.asarray(chunk.has_image)[:, None], cam_cls, -1)
 
@@ -251,7 +277,7 @@ def chunk_update(
     """Adds a chunk of frames to the BEV statistics (the hot path; jitted as a whole)."""
     class_map = None
     if camera is not None and cfg.uses_camera:
-        # camera net: a class per pixel at the network's resolution, -1 where unsure
+        # camera net: a class per pixel of the class map (multi-scale inference), -1 where unsure
         class_map = camera_stage(chunk, camera, cfg=cfg)
     return geometry_update(state, chunk, class_map, cfg=cfg)
 
@@ -307,7 +333,8 @@ def ipm_update(
     b = class_map.shape[0]
     pts = jnp.broadcast_to(cells_M3, (b, *cells_M3.shape))
     visible = jnp.broadcast_to(jnp.asarray(chunk.has_image)[:, None], pts.shape[:2])
-    cls, _ = project.camera_classes_batch(pts, visible, chunk.P, class_map, params=cfg.project)
+    cls, _ = project.camera_classes_batch(pts, visible, map_projection(chunk, class_map),
+                                          class_map, params=cfg.project)  # fmt: skip
     seen = jnp.sum(cls >= 0, axis=0, dtype=jnp.int32).reshape(cfg.grid.shape)
     votes = jnp.sum(jax.nn.one_hot(cls, NUM_CLASSES, dtype=jnp.int32), axis=0)
     n_lidar = jnp.asarray(lidar_frames, jnp.int32)

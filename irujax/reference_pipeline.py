@@ -23,7 +23,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from irujax.pipeline import Chunk, PipelineConfig
-from irujax.types import NUM_CLASSES, GridSpec
+from irujax.types import NUM_CLASSES, GridSpec, resample_matrix
 
 
 @dataclasses.dataclass
@@ -189,7 +189,11 @@ def reference_geometry(
             g, gi = pts[inl], inten[inl]
             t = time.perf_counter()
             if cmap is not None and bool(chunk.has_image[b]):
-                cls = project_lookup(g, np.asarray(chunk.P[b], np.float64), cmap[b], cfg.project.near)
+                P = np.asarray(chunk.P[b], np.float64)
+                img_hw, map_hw = np.shape(chunk.images)[1:3], np.shape(cmap)[1:3]
+                if tuple(img_hw) != tuple(map_hw):  # the class map at another size
+                    P = resample_matrix((img_hw[1], img_hw[0]), (map_hw[1], map_hw[0])) @ P
+                cls = project_lookup(g, P, cmap[b], cfg.project.near)
             else:
                 cls = np.full(len(g), -1, np.int64)
             secs["projection+lookup"] += time.perf_counter() - t

@@ -4,8 +4,9 @@ The mapping pipeline (``irujax.pipeline``) runs the networks inside its jitted p
 
 - ``SegNet``: a Flax NNX network split for jit (``split_network``), the parameters its only
   pytree leaves;
-- ``segment_camera``: class maps of a batch of images at the network's input size, -1 where
-  the top class probability is below the camera branch's ``min_confidence``;
+- ``segment_camera``: class maps of a batch of images, -1 where the top class probability is
+  below the camera branch's ``min_confidence``; at the network's input size, or with
+  multi-scale inference (``CameraParams.inference_scales``) at its largest scale;
 - ``segment_bev``: a class per BEV cell from the network's input image (padded to a multiple
   of 32 for the net);
 - ``CameraParams`` / ``LidarParams``: the two branches' parameters.
@@ -21,8 +22,8 @@ preprocessing, at the input's resolution (``segment_image``, ``segment_bev_state
   are 0;
 - the top class probability per pixel (0 in empty BEV cells).
 
-Camera probabilities are computed at the network's input size and resized (linear) to the
-image's size before the argmax, so the mask is the network's decision interpolated, not a
+Camera probabilities are computed at the network's input size (and at each further inference
+scale) and resized (linear) to the image's size before the argmax, so the mask is the network's decision interpolated, not a
 blocky nearest-neighbour enlargement. ``irujax.export.masks`` writes them as PNG files.
 """
 
@@ -41,6 +42,9 @@ from irujax.types import CLASS_NAMES, NUM_CLASSES, GridSpec
 # --------------------------------------------------------------------------------------------
 # The branches' parameters
 # --------------------------------------------------------------------------------------------
+
+SCALE_FUSIONS = ("mean", "max")
+"""Ways to combine the camera network's class probabilities over inference scales."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +65,22 @@ class CameraParams:
         stop lines and crossing edges span a metre of road in one pixel row). 0 turns the
         gate off (the paper's plain union). Cells without LiDAR neighbours are not gated.
       contrast_window: side of the square window of the local background, cells (odd).
+      inference_scales: the network runs on each image at these integer multiples of its
+        input size (multi-scale inference, beyond the paper); the class map is at the largest
+        (e.g. 512 x 288 and 1024 x 576 for ``(1, 2)``), and ground points are projected into
+        that finer map. A far divider one or two pixels wide at the input size is three or
+        four at twice it, while a near zebra bar that fills the network's view at twice the
+        size is whole at the input size: the scales see different markings. ``(1,)`` is
+        single-scale inference at the input size. ``None`` (the default) chooses by modality
+        (``PipelineConfig.camera_scales``): ``(1, 2)`` when the camera maps alone, ``(1,)``
+        beside the LiDAR branch, whose paint already gives the far markings (measured on
+        held-out and benchmark scenes, docs/robust-mapping.md: the second scale raised
+        camera-only maps on every set and lowered fused ones on the randomized scenes).
+      scale_fusion: how the scales' class probabilities (each resized, linear, to the largest
+        scale's map) are combined: ``"max"`` takes each map class's largest probability and
+        background's smallest, renormalised (a marking any scale sees is kept; the default:
+        on held-out and benchmark scenes its camera-only maps were as good as or better than
+        ``"mean"``'s, the average, see docs/robust-mapping.md).
     """
 
     min_confidence: float = 0.5
@@ -68,6 +88,8 @@ class CameraParams:
     min_fraction: float = 0.5
     min_intensity_contrast: float = 1.5
     contrast_window: int = 21
+    inference_scales: tuple[int, ...] | None = None
+    scale_fusion: str = "max"
 
     def __post_init__(self):
         if not 0.0 <= self.min_confidence <= 1.0:
@@ -82,6 +104,16 @@ class CameraParams:
             )
         if self.contrast_window < 1 or self.contrast_window % 2 == 0:
             raise ValueError(f"camera.contrast_window must be odd, got {self.contrast_window}")
+        scales = self.inference_scales
+        if scales is not None and (not isinstance(scales, tuple) or not scales
+                or not all(isinstance(k, int) and not isinstance(k, bool) and 1 <= k <= 4
+                           for k in scales)
+                or len(set(scales)) != len(scales)):  # fmt: skip
+            raise ValueError("camera.inference_scales must be a tuple of distinct integers "
+                             f"in 1..4, got {scales!r}")
+        if self.scale_fusion not in SCALE_FUSIONS:
+            raise ValueError(f"camera.scale_fusion must be one of {', '.join(SCALE_FUSIONS)}, "
+                             f"got {self.scale_fusion!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,20 +196,68 @@ def _classes_and_confidence(logits: jax.Array, min_confidence: float) -> jax.Arr
     return jnp.where(conf >= jnp.float32(min_confidence), cls, -1)
 
 
-def segment_camera(
-    net: SegNet, images: Any, *, min_confidence: float
-) -> Int[Array, "b h w"]:
-    """Camera class maps at the network's input size, -1 where unsure.
+def class_map_size(net: SegNet, scales: tuple[int, ...] = (1,)) -> tuple[int, int]:
+    """(width, height) of the camera class map for ``scales``: the network's input size times
+    the largest scale. The mapping pipeline reads its images at this size."""
+    k = max(scales)
+    return net.input_size[0] * k, net.input_size[1] * k
+
+
+def camera_probabilities(
+    net: SegNet, images: Any, *, scales: tuple[int, ...] = (1,), fusion: str = "mean",
+    size: tuple[int, int] | None = None,
+) -> Float[Array, "b h w 4"]:  # fmt: skip
+    """Class probabilities of a batch of images, over inference scales.
 
     Args:
       net: the camera network.
-      images: (B, H, W, 3) uint8 RGB at any size (resized to the network's input size here).
-      min_confidence: see ``CameraParams``.
+      images: (B, H, W, 3) uint8 RGB at any size (resized to each scale's input here).
+      scales: integer multiples of the network's input size to run it at.
+      fusion: ``"mean"`` or ``"max"`` (see ``CameraParams.scale_fusion``).
+      size: (width, height) of the result; default ``class_map_size(net, scales)``. Each
+        scale's probabilities are resized (linear) to it.
+
+    Returns:
+      (B, h, w, 4) float32 probabilities summing to 1 per pixel.
     """
     from irujax.models import preprocess_camera
 
-    x = preprocess_camera(images, size=net.input_size)
-    return _classes_and_confidence(_apply(net, x), min_confidence)
+    if fusion not in SCALE_FUSIONS:
+        raise ValueError(f"unknown scale fusion {fusion!r}")
+    w, h = size or class_map_size(net, scales)
+    probs = []
+    for k in scales:
+        x = preprocess_camera(images, size=(net.input_size[0] * k, net.input_size[1] * k))
+        p = jax.nn.softmax(_apply(net, x).astype(jnp.float32), axis=-1)
+        if p.shape[1:3] != (h, w):
+            p = jax.image.resize(p, (p.shape[0], h, w, p.shape[-1]), method="linear")
+        probs.append(p)
+    stack = jnp.stack(probs)
+    if fusion == "mean":
+        prob = jnp.mean(stack, axis=0)
+    else:
+        prob = jnp.concatenate([jnp.min(stack[..., :1], axis=0),
+                                jnp.max(stack[..., 1:], axis=0)], axis=-1)  # fmt: skip
+    return prob / jnp.sum(prob, axis=-1, keepdims=True)
+
+
+def segment_camera(
+    net: SegNet, images: Any, *, min_confidence: float, scales: tuple[int, ...] = (1,),
+    fusion: str = "mean",
+) -> Int[Array, "b h w"]:  # fmt: skip
+    """Camera class maps of a batch, -1 where the top class probability is below
+    ``min_confidence``, at ``class_map_size(net, scales)``.
+
+    Args:
+      net: the camera network.
+      images: (B, H, W, 3) uint8 RGB at any size (resized to each scale's input here).
+      min_confidence: see ``CameraParams``.
+      scales, fusion: multi-scale inference (``CameraParams.inference_scales`` and
+        ``scale_fusion``); the default ``(1,)`` is the network at its input size.
+    """
+    prob = camera_probabilities(net, images, scales=scales, fusion=fusion)
+    cls = jnp.argmax(prob, axis=-1).astype(jnp.int32)
+    return jnp.where(jnp.max(prob, axis=-1) >= jnp.float32(min_confidence), cls, -1)
 
 
 def _pad_to(x: jax.Array, multiple: int) -> jax.Array:
@@ -222,18 +302,14 @@ class Segmentation:
                 for c in range(NUM_CLASSES)}  # fmt: skip
 
 
-def _camera_probabilities(net: SegNet, image: jax.Array, height: int,
-                          width: int) -> jax.Array:  # fmt: skip
-    from irujax.models import preprocess_camera
-
-    x = preprocess_camera(image[None], size=net.input_size)
-    prob = jax.nn.softmax(_apply(net, x).astype(jnp.float32), axis=-1)[0]
-    if prob.shape[:2] != (height, width):
-        prob = jax.image.resize(prob, (height, width, prob.shape[-1]), method="linear")
-    return prob / jnp.sum(prob, axis=-1, keepdims=True)
+def _camera_probabilities(net: SegNet, image: jax.Array, height: int, width: int,
+                          scales: tuple[int, ...], fusion: str) -> jax.Array:  # fmt: skip
+    return camera_probabilities(net, image[None], scales=scales, fusion=fusion,
+                                size=(width, height))[0]  # fmt: skip
 
 
-_camera_probabilities_jit = jax.jit(_camera_probabilities, static_argnames=("height", "width"))
+_camera_probabilities_jit = jax.jit(_camera_probabilities,
+                                    static_argnames=("height", "width", "scales", "fusion"))
 
 
 def decide(prob: np.ndarray, min_confidence: float, observed: np.ndarray | None = None
@@ -251,11 +327,13 @@ def decide(prob: np.ndarray, min_confidence: float, observed: np.ndarray | None 
     return Segmentation(mask, conf, prob)
 
 
-def segment_image(net: SegNet, image: UInt8[np.ndarray, "h w 3"], *,
-                  min_confidence: float) -> Segmentation:  # fmt: skip
-    """The camera network on one RGB image, at the image's resolution."""
+def segment_image(net: SegNet, image: UInt8[np.ndarray, "h w 3"], *, min_confidence: float,
+                  scales: tuple[int, ...] = (1,), fusion: str = "mean") -> Segmentation:  # fmt: skip
+    """The camera network on one RGB image, at the image's resolution (``scales`` and
+    ``fusion``: multi-scale inference, as in ``camera_probabilities``)."""
     h, w = image.shape[:2]
-    prob = _camera_probabilities_jit(net, jnp.asarray(image, jnp.uint8), height=h, width=w)
+    prob = _camera_probabilities_jit(net, jnp.asarray(image, jnp.uint8), height=h, width=w,
+                                     scales=tuple(scales), fusion=fusion)  # fmt: skip
     return decide(np.asarray(prob), min_confidence)
 
 

@@ -189,11 +189,19 @@ class Calibration:
 
         Pixel centres are kept: ``u' = (u + 0.5) * width / W - 0.5``.
         """
-        sx = width / self.image_size[0]
-        sy = height / self.image_size[1]
-        S = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+        S = resample_matrix(self.image_size, (width, height))
         P = None if self.P is None else S @ self.P
         return dataclasses.replace(self, K=S @ self.K, image_size=(width, height), P=P)
+
+
+def resample_matrix(from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
+    """(3, 3) float64 map of pixel coordinates of an image of ``from_size`` = (W, H) to those of
+    the same view resampled to ``to_size`` = (w, h), keeping pixel centres:
+    ``u' = (u + 0.5) * w / W - 0.5`` (``Calibration.scaled``; ``S @ P`` projects into the
+    resampled image)."""
+    sx = to_size[0] / from_size[0]
+    sy = to_size[1] / from_size[1]
+    return np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
 
 
 # --------------------------------------------------------------------------------------------

@@ -100,18 +100,25 @@ def stop_line_rows(cal: Calibration) -> tuple[float, float]:
 
 
 class FixedCameraNet(nnx.Module):
-    """Paint = bright red channel; class 2 inside the stop line's row band, else class 1."""
+    """Paint = bright red channel; class 2 inside the stop line's row band, else class 1.
 
-    def __init__(self, rows: tuple[float, float], threshold_rgb: float = 180.0):
+    ``rows`` are image rows of an image ``height`` rows high (default: ``rows`` are of the
+    input itself); an input of another height sees the band at the same place in the view
+    (multi-scale inference runs the net at several sizes)."""
+
+    def __init__(self, rows: tuple[float, float], threshold_rgb: float = 180.0,
+                 height: int | None = None):  # fmt: skip
         thr = (threshold_rgb / 255.0 - CAMERA_MEAN[0]) / CAMERA_STD[0]
         self.threshold = nnx.Param(np.float32(thr))
         self.rows = nnx.Param(np.asarray(rows, np.float32))
+        self.height = height
 
     def __call__(self, x):
         import jax.numpy as jnp
 
         paint = 30.0 * (x[..., 0] - self.threshold[...])
-        v = jnp.arange(x.shape[1], dtype=jnp.float32)[None, :, None] + 0.5
+        k = 1.0 if self.height is None else self.height / x.shape[1]
+        v = (jnp.arange(x.shape[1], dtype=jnp.float32)[None, :, None] + 0.5) * k
         band = (v >= self.rows[...][0]) & (v <= self.rows[...][1])
         z = jnp.zeros_like(paint)
         return jnp.stack([z, jnp.where(band, -10.0, paint), jnp.where(band, paint, -10.0),
@@ -138,6 +145,7 @@ class FixedBevNet(nnx.Module):
 
 
 def networks(cal: Calibration, grid: GridSpec = GRID) -> tuple[SegNet, SegNet]:
-    cam = split_network(FixedCameraNet(stop_line_rows(cal)), {"input_size": list(cal.image_size)})
+    cam = split_network(FixedCameraNet(stop_line_rows(cal), height=cal.image_size[1]),
+                        {"input_size": list(cal.image_size)})  # fmt: skip
     bev_net = split_network(FixedBevNet(grid), {})
     return cam, bev_net

@@ -95,7 +95,8 @@ def scene_frame():
 
 
 def _camera_classes(cal, img, pts, g):
-    net = segment.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal)),
+    net = segment.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal),
+                                                         height=cal.image_size[1]),
                                  {"input_size": list(cal.image_size)})  # fmt: skip
     cmap = segment.segment_camera(net, img[None], min_confidence=0.5)[0]
     cls, _ = project.camera_classes(pts, g, cal.projection, cmap)
@@ -117,7 +118,8 @@ def test_agreement_on_the_scene_falls_with_a_wrong_calibration(scene_frame):
 
 def test_check_recovers_a_one_degree_yaw(scene_frame):
     cal, img, pts, inten, g = scene_frame
-    net = segment.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal)),
+    net = segment.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal),
+                                                         height=cal.image_size[1]),
                                  {"input_size": list(cal.image_size)})  # fmt: skip
     prob = np.asarray(calibcheck._paint_probability_jit(net, img[None]))[0]
     stored = _yawed(cal, -1.0)  # the stored extrinsic is off by -1 degree of yaw
@@ -160,7 +162,8 @@ def test_check_corrects_a_translated_extrinsic(scene_frame):
     translation and a small rotation look alike for far points, so the test judges the
     correction by the reprojection, not by the split between the two)."""
     cal, img, pts, inten, g = scene_frame
-    net = segment.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal)),
+    net = segment.split_network(scene.FixedCameraNet(scene.stop_line_rows(cal),
+                                                         height=cal.image_size[1]),
                                  {"input_size": list(cal.image_size)})  # fmt: skip
     prob = np.asarray(calibcheck._paint_probability_jit(net, img[None]))[0]
     err = _transform_reference(np.array([0, 0, 0, 0.0, 0.3, -0.2]))

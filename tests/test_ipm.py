@@ -53,9 +53,11 @@ def _chunk(frames, cfg):
                           image_size=CAL.image_size), len(frames)  # fmt: skip
 
 
-def ipm_votes_reference(class_maps, P, has_image, plane, grid, near):
+def ipm_votes_reference(class_maps, P, has_image, plane, grid, near, image_size):
     """(nx, ny, C) votes of the cell centres on ``plane`` and the (nx, ny) frames that saw
-    each cell; plus an (nx, ny) mask of cells too close to a pixel edge to compare."""
+    each cell; plus an (nx, ny) mask of cells too close to a pixel edge to compare. ``P``
+    projects into images of ``image_size`` = (W, H); a class map of another size (multi-scale
+    inference) is looked up at the same place in the view, pixel centres kept."""
     xs, ys = grid.cell_centers()
     X, Y = np.meshgrid(xs.astype(np.float64), ys.astype(np.float64), indexing="ij")
     a, b, c, d = np.asarray(plane, np.float64)
@@ -68,7 +70,9 @@ def ipm_votes_reference(class_maps, P, has_image, plane, grid, near):
         if not has_image[f]:
             continue
         h, w = class_maps[f].shape
-        q = hom @ np.asarray(P[f], np.float64).T
+        sx, sy = w / image_size[0], h / image_size[1]
+        S = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1]])
+        q = hom @ (S @ np.asarray(P[f], np.float64)).T
         depth = q[..., 2]
         front = depth > near
         u = np.where(front, q[..., 0] / np.where(front, depth, 1.0), -1.0)
@@ -109,10 +113,11 @@ def test_ipm_plane_is_the_median_of_the_frames_that_found_ground():
     assert pipeline.ipm_plane(np.zeros((0, 4)), np.zeros(0), ipm_ground_z=-1.7)[1] == 0
 
 
+@pytest.mark.parametrize("scales", [(1,), (1, 2)], ids=["1x", "1x+2x"])
 @pytest.mark.parametrize("lidar_frames", [0, 3], ids=["no-lidar", "with-lidar"])
 @pytest.mark.parametrize("jit", [True, False], ids=["jit", "eager"])
-def test_ipm_update_matches_the_numpy_reference(nets, lidar_frames, jit):
-    cfg = _cfg()
+def test_ipm_update_matches_the_numpy_reference(nets, lidar_frames, jit, scales):
+    cfg = _cfg(camera=segment.CameraParams(inference_scales=scales))
     cam, _ = nets
     frames = [_frame(0, points=False), _frame(1, points=False),
               _frame(2, points=False, image=False)]  # the last one has nothing to project
@@ -128,10 +133,9 @@ def test_ipm_update_matches_the_numpy_reference(nets, lidar_frames, jit):
     fn = pipeline.ipm_update_jit if jit else pipeline.ipm_update
     new, out = fn(state, chunk, cam, jax.numpy.asarray(plane, jax.numpy.float32),
                   jax.numpy.int32(lidar_frames), cfg=cfg)  # fmt: skip
-    class_maps = np.asarray(segment.segment_camera(cam, chunk.images,
-                                                    min_confidence=cfg.camera.min_confidence))
+    class_maps = np.asarray(pipeline.camera_stage(chunk, cam, cfg=cfg))
     votes, seen, edge = ipm_votes_reference(class_maps, chunk.P, chunk.has_image, plane, GRID,
-                                            ProjectParams().near)  # fmt: skip
+                                            ProjectParams().near, CAL.image_size)  # fmt: skip
     assert seen.sum() > 1000 and (votes[..., 1:].sum() > 50)  # the scene's paint is seen
     w = _weight_reference(count, lidar_frames)
     got = np.asarray(new.votes) - np.asarray(state.votes)
@@ -174,6 +178,25 @@ def mixed(nets):
     return run, cfg, lidar, image_only
 
 
+def test_map_projection_is_the_projection_of_images_read_at_the_class_map_size(nets):
+    """A class map finer than the chunk's images (multi-scale inference) is looked up through
+    the projection the reader gives images read at the class map's size."""
+    cfg = _cfg()
+    frames = [_frame(0, points=False), _frame(1, points=False)]
+    small, _ = _chunk(frames, cfg)
+    size2 = (2 * CAL.image_size[0], 2 * CAL.image_size[1])
+    frames2 = [dataclasses.replace(f, image=np.repeat(np.repeat(f.image, 2, 0), 2, 1))
+               for f in frames]  # fmt: skip
+    big = assemble_chunk(frames2, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
+                         image_size=size2)  # fmt: skip
+    cmap = jax.numpy.zeros((small.images.shape[0], size2[1], size2[0]), jax.numpy.int32)
+    got = np.asarray(pipeline.map_projection(small, cmap))
+    np.testing.assert_allclose(got, big.P, rtol=2e-6, atol=1e-4)
+    assert not np.allclose(got, small.P)
+    # a class map of the images' own size uses their projection as it is
+    np.testing.assert_array_equal(np.asarray(pipeline.map_projection(big, cmap)), big.P)
+
+
 def test_an_image_only_frame_in_fusion_changes_camera_votes_only(mixed, nets):
     run, cfg, lidar, image_only = mixed
     base, more = run(cfg, with_image=False), run(cfg)
@@ -190,10 +213,10 @@ def test_an_image_only_frame_in_fusion_changes_camera_votes_only(mixed, nets):
     np.testing.assert_allclose(more.vector_map.meta["ipm"]["plane"], plane, atol=1e-6)
     chunk, _ = _chunk(image_only, cfg)
     cam, _ = nets
-    class_maps = np.asarray(segment.segment_camera(cam, chunk.images,
-                                                    min_confidence=cfg.camera.min_confidence))
+    class_maps = np.asarray(pipeline.camera_stage(chunk, cam, cfg=cfg))
     votes, _, edge = ipm_votes_reference(class_maps, chunk.P, chunk.has_image,
-                                         np.asarray(plane, np.float32), GRID, ProjectParams().near)
+                                         np.asarray(plane, np.float32), GRID, ProjectParams().near,
+                                         CAL.image_size)
     count = np.asarray(base.state.count)
     got = np.asarray(more.state.votes) - np.asarray(base.state.votes)
     want = votes * _weight_reference(count, 2)[..., None]

@@ -63,6 +63,100 @@ def test_segment_image_at_other_resolution_keeps_input_size():
     assert np.mean(seg.mask == full.mask) > 0.97
 
 
+def _upsample_reference(p: np.ndarray, H: int, W: int) -> np.ndarray:
+    """float64 bilinear resize of (h, w, C) to (H, W): pixel centres kept, edges clamped."""
+    def axis(n_out, n_in):
+        src = np.clip((np.arange(n_out) + 0.5) * n_in / n_out - 0.5, 0, n_in - 1)
+        i0 = np.floor(src).astype(int)
+        return i0, np.minimum(i0 + 1, n_in - 1), src - i0
+
+    r0, r1, tr = axis(H, p.shape[0])
+    c0, c1, tc = axis(W, p.shape[1])
+    tc = tc[None, :, None]
+    top = p[r0][:, c0] * (1 - tc) + p[r0][:, c1] * tc
+    bottom = p[r1][:, c0] * (1 - tc) + p[r1][:, c1] * tc
+    return top * (1 - tr)[:, None, None] + bottom * tr[:, None, None]
+
+
+def _multiscale_reference(net, image, scales, fusion, min_conf):
+    """float64 NumPy: each scale's softmax (of the network's logits on that scale's input),
+    resized to the largest scale, fused, argmax, unsure -> -1."""
+    import jax
+
+    from irujax.models import preprocess_camera
+
+    w0, h0 = net.input_size
+    W, H = w0 * max(scales), h0 * max(scales)
+    probs = []
+    for k in scales:
+        x = preprocess_camera(image[None], size=(w0 * k, h0 * k))
+        logits = np.asarray(jax.jit(segment._apply)(net, x)[0], np.float64)
+        e = np.exp(logits - logits.max(-1, keepdims=True))
+        probs.append(_upsample_reference(e / e.sum(-1, keepdims=True), H, W))
+    probs = np.stack(probs)
+    if fusion == "mean":
+        p = probs.mean(0)
+    else:
+        p = np.concatenate([probs[..., :1].min(0), probs[..., 1:].max(0)], -1)
+    p = p / p.sum(-1, keepdims=True)
+    cls = p.argmax(-1)
+    cls[p.max(-1) < min_conf] = -1
+    return cls, p
+
+
+@pytest.mark.parametrize("scales,fusion", [((1,), "mean"), ((1, 2), "mean"), ((1, 2), "max"),
+                                           ((2, 3), "max")])  # fmt: skip
+@pytest.mark.parametrize("jit", [True, False], ids=["jit", "eager"])
+def test_multiscale_camera_classes_match_reference(scales, fusion, jit):
+    import jax
+
+    cal = scene.calibration(192, 108)
+    img = scene.render_image(cal)
+    rng = np.random.default_rng(2)
+    img = np.clip(img.astype(int) + rng.integers(-30, 30, img.shape), 0, 255).astype(np.uint8)
+    r0, r1 = scene.stop_line_rows(cal)
+    rows = (r0 - 4.0, r1 + 4.0)  # a band of rows several pixels high is class 2
+    # paint at red > 120: the thin lines stay paint at the half-size input too
+    net = split_network(scene.FixedCameraNet(rows, threshold_rgb=120.0, height=108),
+                        {"input_size": [96, 54]})  # fmt: skip
+    fn = segment.segment_camera
+    prob_fn = segment.camera_probabilities
+    if jit:
+        fn = jax.jit(fn, static_argnames=("min_confidence", "scales", "fusion"))
+        prob_fn = jax.jit(prob_fn, static_argnames=("scales", "fusion", "size"))
+    got = np.asarray(fn(net, img[None], min_confidence=0.6, scales=scales, fusion=fusion))[0]
+    prob = np.asarray(prob_fn(net, img[None], scales=scales, fusion=fusion))[0]
+    ref, ref_p = _multiscale_reference(net, img, scales, fusion, 0.6)
+    assert got.shape == (54 * max(scales), 96 * max(scales))
+    assert segment.class_map_size(net, scales) == (96 * max(scales), 54 * max(scales))
+    np.testing.assert_allclose(prob, ref_p, atol=2e-5)
+    # float32 vs float64 may flip a pixel right at a class or confidence boundary
+    assert np.mean(got != ref) < 2e-3
+    assert np.mean(ref == 1) > 0.001 and np.mean(ref == 2) > 0.0002  # paint in view
+    if scales == (1, 2):  # the fusion matters here: the finer scale alone differs from it
+        single = np.asarray(segment.segment_camera(net, img[None], min_confidence=0.6,
+                                                   scales=(max(scales),)))[0]  # fmt: skip
+        assert np.mean(single != ref) > 5 * np.mean(got != ref)
+
+
+def test_camera_scales_by_modality_unless_given():
+    from irujax.pipeline import PipelineConfig
+
+    assert PipelineConfig(modality="camera").camera_scales == (1, 2)
+    assert PipelineConfig(modality="fusion").camera_scales == (1,)
+    given = segment.CameraParams(inference_scales=(1, 3))
+    for m in ("camera", "fusion"):
+        assert PipelineConfig(modality=m, camera=given).camera_scales == (1, 3)
+
+
+def test_camera_params_reject_bad_scales():
+    for bad in ((), (0,), (1, 1), (5,)):
+        with pytest.raises(ValueError, match="inference_scales"):
+            segment.CameraParams(inference_scales=bad)
+    with pytest.raises(ValueError, match="scale_fusion"):
+        segment.CameraParams(scale_fusion="median")
+
+
 def test_overlay_and_unique_names():
     mask = np.array([[0, 1], [2, 3]], np.uint8)
     base = np.full((2, 2, 3), 100, np.uint8)
@@ -100,7 +194,12 @@ def test_cli_segment_writes_masks_at_input_resolution(tmp_path, tiny_camera):
     # the written mask is the library's decision
     net = tiny_camera
     rgb = np.asarray(Image.open(photos / "a.png").convert("RGB"))
-    seg = segment.segment_image(net, rgb, min_confidence=0.5)
+    from irujax.pipeline import PipelineConfig
+
+    cfg = PipelineConfig()
+    seg = segment.segment_image(net, rgb, min_confidence=0.5, scales=cfg.camera_scales,
+                                fusion=cfg.camera.scale_fusion)  # fmt: skip
+    assert rep["camera_scales"] == list(cfg.camera_scales)
     np.testing.assert_array_equal(np.asarray(Image.open(out / "a.mask.png")), seg.mask)
     conf = np.asarray(Image.open(out / "a.confidence.png"))
     np.testing.assert_array_equal(conf, np.rint(255 * seg.confidence).astype(np.uint8))

@@ -138,7 +138,8 @@ def train_and_evaluate(
       devices: devices of the data-parallel mesh (default: all of ``jax.devices()``).
       export_now: with ``resume``: export the latest checkpoint's network as the run's
         ``model/`` without training further (a run ended before ``cfg.steps``; its meta and
-        model card give the step and the planned steps).
+        model card give the step and the planned steps). The training split is not loaded
+        (nor generated where its cache is gone); its size is the config's.
 
     Returns:
       ``{"finished", "step", "val", "wall_time_s", "model_dir"}`` (``val`` and ``model_dir``
@@ -168,11 +169,16 @@ def train_and_evaluate(
                           field="eval_batch_size")
 
     cache = Path(cfg.data.cache_dir) if cfg.data.cache_dir else workdir / "cache"
-    train_set = data.load_split(cfg, "train", cache,
-                                progress=on_data and functools.partial(on_data, "train"))
+    if export_now:  # nothing is trained: the training samples are neither read nor made
+        train_set = None
+        n_train = cfg.data.train_shards * cfg.data.samples_per_shard
+    else:
+        train_set = data.load_split(cfg, "train", cache,
+                                    progress=on_data and functools.partial(on_data, "train"))
+        n_train = len(train_set)
     val_set = data.load_split(cfg, "val", cache,
                               progress=on_data and functools.partial(on_data, "val"))
-    log.info("data: %d training and %d validation samples", len(train_set), len(val_set))
+    log.info("data: %d training and %d validation samples", n_train, len(val_set))
     data_time = time.time() - t_start
 
     if time_budget_s is not None and not resume:
@@ -257,7 +263,7 @@ def train_and_evaluate(
     _append(workdir / "metrics.jsonl", {"step": step, "val": _brief(val), "final": True})
     model = nnx.merge(model_def, jax.device_get(rounded))
     meta = export_meta(cfg, step=step, wall_time_s=wall(), val=val, devices=devices,
-                       command=command, n_train=len(train_set), data_time_s=data_time,
+                       command=command, n_train=n_train, data_time_s=data_time,
                        init=init_provenance(cfg))
     model_dir = models.save(workdir / "model", model, meta, store_dtype=cfg.export_dtype,
                             files={"MODEL_CARD.md": model_card(meta)}, force=True)

@@ -129,6 +129,8 @@ def run(args: argparse.Namespace) -> int:
     names = masks.unique_names(stems)
     report: dict = {"camera_model": str(args.camera_model) if images else None,
                     "bev_model": str(args.bev_model) if sequences else None,
+                    "camera_scales": list(cfg.camera_scales) if images else None,
+                    "camera_scale_fusion": cfg.camera.scale_fusion if images else None,
                     "inputs": []}  # fmt: skip
     with atomic.output_directory(args.out, force=args.force, marker=True) as tmp:
         setup_runtime(args.device)
@@ -137,7 +139,9 @@ def run(args: argparse.Namespace) -> int:
         for path, name in zip(images, names):
             atomic.raise_if_interrupted()
             rgb = io.read_image(path)
-            seg = segment.segment_image(camera, rgb, min_confidence=cfg.camera.min_confidence)
+            seg = segment.segment_image(camera, rgb, min_confidence=cfg.camera.min_confidence,
+                                        scales=cfg.camera_scales,
+                                        fusion=cfg.camera.scale_fusion)  # fmt: skip
             files = masks.write_segmentation(tmp, name, seg, rgb)
             report["inputs"].append({
                 "input": str(path), "kind": "image", "size": [rgb.shape[1], rgb.shape[0]],

@@ -142,7 +142,8 @@ def iter_chunks(
       chunk_size: frames per chunk; a short last chunk is padded with empty frames to
         ``frame_slots`` (the next power of two, at most ``chunk_size``).
       point_bucket: point capacity is the chunk's largest cloud rounded up to a multiple.
-      image_size: (width, height) to resize images to (the camera net's input), or None to
+      image_size: (width, height) to resize images to (the camera class map's size,
+        ``irujax.segment.class_map_size``), or None to
         keep the calibrated size.
       workers: decoding threads (default ``default_workers()``).
       stats: filled with what was read and skipped.

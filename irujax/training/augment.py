@@ -5,8 +5,10 @@ global batch into the run's seed, so a resumed run draws exactly what an uninter
 would, on any number of devices.
 
 Camera (image in [0, 1], per sample):
-- pose jitter: rotation +-5 deg (a camera's roll), scale 0.8-1.25 (focal lengths beyond the
-  simulator's), shift +-4 % about the image centre, and a horizontal flip with p = 0.5
+- pose jitter: rotation +-5 deg (a camera's roll), scale log-uniform in ``zoom`` (default
+  0.8-1.25: focal lengths beyond the simulator's; ``DataConfig.camera_zoom``, up to 2 for
+  networks run at twice their input size too, ``CameraParams.inference_scales``), shift +-4 %
+  about the image centre, and a horizontal flip with p = 0.5
   (class ids do not depend on handedness); bilinear image, nearest label; pixels that come
   from outside the frame get the ignore label;
 - exposure x 2^U(-1, 1), per-channel colour gains U(0.8, 1.2), contrast U(0.6, 1.4) about the
@@ -41,6 +43,7 @@ from jaxtyping import Array, Float, Int, Key, UInt8
 from irujax.types import GridSpec
 from irujax.training.losses import IGNORE
 
+CAMERA_ZOOM = (0.8, 1.25)  # default scale jitter of camera samples (module docstring)
 # BEV sensor-response ranges (module docstring)
 BEV_LOG_GAIN = (math.log(0.5), math.log(2.0))
 BEV_LOG_GAMMA = (math.log(0.5), math.log(2.0))
@@ -147,16 +150,18 @@ def _jpeg_like(img: Float[Array, "h w 3"], quality: Float[Array, ""]) -> Float[A
     return rgb[:h, :w]
 
 
-def augment_camera(key: Key[Array, ""], image: UInt8[Array, "h w 3"], label: Int[Array, "h w"]
-                   ) -> tuple[Float[Array, "h w 3"], Int[Array, "h w"]]:
-    """One augmented camera sample: image in [0, 1] (normalise it next) and its label."""
+def augment_camera(key: Key[Array, ""], image: UInt8[Array, "h w 3"], label: Int[Array, "h w"],
+                   zoom: tuple[float, float] = CAMERA_ZOOM,
+                   ) -> tuple[Float[Array, "h w 3"], Int[Array, "h w"]]:  # fmt: skip
+    """One augmented camera sample: image in [0, 1] (normalise it next) and its label
+    (``zoom``: the range of the scale jitter, see the module docstring)."""
     ks = jax.random.split(key, 16)
     u = lambda i, lo, hi: jax.random.uniform(ks[i], (), jnp.float32, lo, hi)  # noqa: E731
     h, w, _ = image.shape
     x = image.astype(jnp.float32) * (1.0 / 255.0)
     # pose jitter: dst = R s (src - c) + c + t  (flip first); invert per output pixel
     theta = u(0, -5.0, 5.0) * (math.pi / 180.0)
-    s = jnp.exp(u(1, math.log(0.8), math.log(1.25)))
+    s = jnp.exp(u(1, math.log(zoom[0]), math.log(zoom[1])))
     tr, tc = u(2, -0.04, 0.04) * h, u(3, -0.04, 0.04) * w
     flip = jax.random.bernoulli(ks[4])
     cr, cc = (h - 1) / 2.0, (w - 1) / 2.0

@@ -67,6 +67,9 @@ class DataConfig:
     # train on 256 x 256 crops several times faster than on the 600 x 600 grid
     bev_train_crop: int = 0
     augment: bool = True  # photometric + geometric augmentation of training batches
+    # camera: the scale jitter's range (log-uniform; irujax.training.augment); up to 2 trains
+    # the network for inference at twice its input size (CameraParams.inference_scales)
+    camera_zoom: tuple[float, float] = (0.8, 1.25)
     cache_dir: str = ""  # sample cache (npz); "" = <workdir>/cache
     workers: int = 1  # processes that generate missing shards at once (1 = in this process)
     # more generating processes whose JAX keeps the default device (the accelerator on a GPU
@@ -83,6 +86,10 @@ class DataConfig:
                      "camera_supersample", "bev_views_per_scene", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"data.{name} must be >= 1")
+        if not (len(self.camera_zoom) == 2 and 0.25 <= self.camera_zoom[0] <= self.camera_zoom[1]
+                <= 4.0):  # fmt: skip
+            raise ValueError("data.camera_zoom: expected (low, high) with 0.25 <= low <= high "
+                             f"<= 4, got {self.camera_zoom!r}")
         if self.device_workers < 0:
             raise ValueError("data.device_workers must be >= 0")
         if self.bev_train_crop < 0 or self.bev_train_crop % 16:

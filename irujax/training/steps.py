@@ -150,7 +150,9 @@ def prepare_batch(cfg: SegNetConfig, inputs, labels, key, *, train: bool):
     if cfg.modality == "camera":
         if train and cfg.data.augment:
             keys = jax.random.split(key, inputs.shape[0])
-            x01, labels = jax.vmap(augment.augment_camera)(keys, inputs, labels)
+            zoom = tuple(float(z) for z in cfg.data.camera_zoom)
+            x01, labels = jax.vmap(functools.partial(augment.augment_camera, zoom=zoom))(
+                keys, inputs, labels)  # fmt: skip
         else:
             x01 = inputs.astype(jnp.float32) * (1.0 / 255.0)
         return normalize_camera(x01), labels

@@ -1,6 +1,7 @@
 """Sample order, caching, benchmark-seed refusal, synthetic source, augmentations."""
 
 import dataclasses
+import functools
 import sys
 import types
 
@@ -290,6 +291,28 @@ def test_camera_augmentation_is_deterministic_and_keeps_labels_consistent():
         assert set(np.unique(y)) <= {0, 1, 2, 3, 255}
         # pose jitter moves labels by a few pixels at most, and most stay defined
         assert (y != 255).mean() > 0.7
+
+
+@pytest.mark.parametrize("zoom,area", [((1.0, 1.0), 1.0), ((2.0, 2.0), 4.0)])
+def test_camera_augmentation_zoom_scales_the_view(zoom, area):
+    """A fixed zoom z makes a central labelled block z^2 times larger (a roll of at most
+    5 deg and a shift of 4 % move it, but keep it in view)."""
+    img = jnp.zeros((64, 96, 3), jnp.uint8)
+    lab = np.zeros((64, 96), np.int32)
+    lab[26:38, 40:56] = 3  # 12 x 16 px about the centre
+    f = jax.jit(functools.partial(augment.augment_camera, zoom=zoom))
+    for k in range(6):
+        _, y = f(jax.random.key(k), img, jnp.asarray(lab))
+        got = np.count_nonzero(np.asarray(y) == 3) / np.count_nonzero(lab == 3)
+        assert 0.85 * area < got < 1.15 * area
+
+
+def test_data_config_rejects_a_bad_zoom():
+    from irujax.training.config import DataConfig
+
+    for bad in ((1.2, 0.9), (0.1, 1.0), (1.0, 5.0)):
+        with pytest.raises(ValueError, match="camera_zoom"):
+            DataConfig(camera_zoom=bad)
 
 
 def test_bev_augmentation_keeps_points_and_labels_together():

@@ -204,12 +204,19 @@ def test_export_now_exports_the_latest_checkpoint_of_an_unfinished_run(tmp_path,
     trainer.train_and_evaluate(cfg, run, stop_at=2)
     assert not (run / "model").exists()
     params, _, _ = _checkpoint_params(run, cfg)
-    summary = trainer.train_and_evaluate(cfg, run, resume=True, export_now=True)
+    # the export reads the validation split only: the training samples may be gone
+    load = data.load_split
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(data, "load_split", lambda cfg, split, *a, **k: (
+            load(cfg, split, *a, **k) if split == "val" else pytest.fail("train loaded")))
+        summary = trainer.train_and_evaluate(cfg, run, resume=True, export_now=True)
     assert summary["step"] == 2 and not summary["finished"] and "model_dir" in summary
     loaded, meta = models.load(run / "model")
     assert all(np.array_equal(a, b) for a, b in zip(
         _leaves(nnx.to_pure_dict(nnx.state(loaded))), _leaves(params), strict=True))
     assert (meta["training"]["steps"], meta["training"]["planned_steps"]) == (2, 4)
+    assert meta["training"]["train_samples"] == (cfg.data.train_shards
+                                                 * cfg.data.samples_per_shard)
     assert "2 of 4 planned: exported early" in (run / "model" / "MODEL_CARD.md").read_text()
     assert _checkpoint_params(run, cfg)[2]["step"] == 2  # no step was trained
     with pytest.raises(ConfigError, match="--resume"):
