@@ -23,8 +23,8 @@ preprocessing, at the input's resolution (``segment_image``, ``segment_bev_state
 - the top class probability per pixel (0 in empty BEV cells).
 
 Camera probabilities are computed at the network's input size (and at each further inference
-scale) and resized (linear) to the image's size before the argmax, so the mask is the network's decision interpolated, not a
-blocky nearest-neighbour enlargement. ``irujax.export.masks`` writes them as PNG files.
+scale) and resized (linear) to the image's size before the argmax, so the mask is the
+network's decision interpolated, not a blocky nearest-neighbour enlargement. ``irujax.export.masks`` writes them as PNG files.
 """
 
 import dataclasses
@@ -204,7 +204,7 @@ def class_map_size(net: SegNet, scales: tuple[int, ...] = (1,)) -> tuple[int, in
 
 
 def camera_probabilities(
-    net: SegNet, images: Any, *, scales: tuple[int, ...] = (1,), fusion: str = "mean",
+    net: SegNet, images: Any, *, scales: tuple[int, ...] = (1,), fusion: str = "max",
     size: tuple[int, int] | None = None,
 ) -> Float[Array, "b h w 4"]:  # fmt: skip
     """Class probabilities of a batch of images, over inference scales.
@@ -243,7 +243,7 @@ def camera_probabilities(
 
 def segment_camera(
     net: SegNet, images: Any, *, min_confidence: float, scales: tuple[int, ...] = (1,),
-    fusion: str = "mean",
+    fusion: str = "max",
 ) -> Int[Array, "b h w"]:  # fmt: skip
     """Camera class maps of a batch, -1 where the top class probability is below
     ``min_confidence``, at ``class_map_size(net, scales)``.
@@ -328,7 +328,7 @@ def decide(prob: np.ndarray, min_confidence: float, observed: np.ndarray | None 
 
 
 def segment_image(net: SegNet, image: UInt8[np.ndarray, "h w 3"], *, min_confidence: float,
-                  scales: tuple[int, ...] = (1,), fusion: str = "mean") -> Segmentation:  # fmt: skip
+                  scales: tuple[int, ...] = (1,), fusion: str = "max") -> Segmentation:  # fmt: skip
     """The camera network on one RGB image, at the image's resolution (``scales`` and
     ``fusion``: multi-scale inference, as in ``camera_probabilities``)."""
     h, w = image.shape[:2]
