@@ -2,6 +2,7 @@
 
     python -m eval.changes                                   # 20 scenes x 4 changes + remaps
     python -m eval.changes --scenes 3 --frames 10 --image-size 320x180   # minutes on a CPU
+    python -m eval.changes --scenes 3 --set paint.enabled=false   # a pipeline override (--set)
 
 For each scene seed (``--seed0`` onwards; a seed whose near approach has nothing a change can
 touch is skipped and counted), the before sequence (``--frames`` frames) is simulated, mapped
@@ -72,12 +73,13 @@ def _matches(ch, old, new, truth, near_m: float) -> bool:
 class Mapper:
     """Simulates, writes and maps scenes in this process (compiled programs are reused)."""
 
-    def __init__(self, root: Path, image_size: tuple[int, int]):
+    def __init__(self, root: Path, image_size: tuple[int, int], overrides: list[str] = ()):
         from irujax import mapping, pipeline
+        from irujax.config import apply_overrides
 
         self.root = root
         self.image_size = image_size
-        self.cfg = pipeline.PipelineConfig()
+        self.cfg = apply_overrides(pipeline.PipelineConfig(), overrides)
         self.nets = mapping.load_networks(self.cfg)
         self.seconds = {"simulate": 0.0, "map": 0.0, "diff": 0.0}
 
@@ -107,7 +109,7 @@ def run(args) -> dict:
 
     root = Path(tempfile.mkdtemp(prefix="irujax-changes-")) if args.work is None else args.work
     root.mkdir(parents=True, exist_ok=True)
-    m = Mapper(root, args.image_size)
+    m = Mapper(root, args.image_size, args.set)
     params = changes.DiffParams()
     pairs: list[dict] = []
     skipped: list[int] = []
@@ -155,6 +157,7 @@ def run(args) -> dict:
     return {"command": " ".join(sys.argv), "frames": args.frames,
             "image_size": list(args.image_size), "scenes": args.scenes,
             "skipped_seeds": skipped, "near_m": args.near_m, "params": params.to_dict(),
+            "config_overrides": list(args.set),
             "seconds": {k: round(v, 1) for k, v in m.seconds.items()},
             "summary": summarize(pairs), "pairs": pairs}  # fmt: skip
 
@@ -228,7 +231,18 @@ def main(argv=None) -> int:
     p.add_argument("--near-m", type=float, default=3.0)
     p.add_argument("--work", type=Path, default=None, help="keep the sequences and maps here")
     p.add_argument("--out", type=Path, default=Path("eval/results/cpu/changes.json"))
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a pipeline config override for every map, as irujax map --set "
+                        "(repeatable; e.g. paint.enabled=false)")
     args = p.parse_args(argv)
+    from irujax.config import apply_overrides
+    from irujax.errors import ConfigError
+    from irujax.pipeline import PipelineConfig
+
+    try:
+        apply_overrides(PipelineConfig(), args.set)
+    except ConfigError as e:
+        p.error(f"--set: {e}")
     args.kinds = [k for k in args.kinds.split(",") if k]
     bad = [k for k in args.kinds if k not in CHANGES]
     if bad:
