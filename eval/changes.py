@@ -73,13 +73,12 @@ def _matches(ch, old, new, truth, near_m: float) -> bool:
 class Mapper:
     """Simulates, writes and maps scenes in this process (compiled programs are reused)."""
 
-    def __init__(self, root: Path, image_size: tuple[int, int], overrides: list[str] = ()):
+    def __init__(self, root: Path, image_size: tuple[int, int], cfg=None):
         from irujax import mapping, pipeline
-        from irujax.config import apply_overrides
 
         self.root = root
         self.image_size = image_size
-        self.cfg = apply_overrides(pipeline.PipelineConfig(), overrides)
+        self.cfg = pipeline.PipelineConfig() if cfg is None else cfg
         self.nets = mapping.load_networks(self.cfg)
         self.seconds = {"simulate": 0.0, "map": 0.0, "diff": 0.0}
 
@@ -109,7 +108,7 @@ def run(args) -> dict:
 
     root = Path(tempfile.mkdtemp(prefix="irujax-changes-")) if args.work is None else args.work
     root.mkdir(parents=True, exist_ok=True)
-    m = Mapper(root, args.image_size, args.set)
+    m = Mapper(root, args.image_size, args.cfg)
     params = changes.DiffParams()
     pairs: list[dict] = []
     skipped: list[int] = []
@@ -239,8 +238,8 @@ def main(argv=None) -> int:
     from irujax.errors import ConfigError
     from irujax.pipeline import PipelineConfig
 
-    try:
-        apply_overrides(PipelineConfig(), args.set)
+    try:  # the pipeline config of every map (--set), checked before any work
+        args.cfg = apply_overrides(PipelineConfig(), args.set)
     except ConfigError as e:
         p.error(f"--set: {e}")
     args.kinds = [k for k in args.kinds.split(",") if k]

@@ -184,8 +184,7 @@ def map_sequence(
                           field="--camera-model")  # fmt: skip
     if cfg.uses_lidar and bev_net is None:
         raise ConfigError(f"the {cfg.modality} modality needs a BEV network", field="--bev-model")
-    size = (segment.class_map_size(camera, cfg.camera_scales)
-            if camera is not None else None)  # fmt: skip
+    size = pipeline.camera_image_size(cfg, camera)
     read = functools.partial(iter_chunks, chunk_size=cfg.chunk_size, point_bucket=cfg.point_bucket,
                              image_size=size, workers=workers)  # fmt: skip
     # 1. frames with a point cloud; a frame whose cloud is unreadable waits for step 2

@@ -197,6 +197,16 @@ def camera_stage(chunk: Chunk, camera: segment.SegNet, *, cfg: PipelineConfig) -
                                   fusion=cfg.camera.scale_fusion)  # fmt: skip
 
 
+def camera_image_size(cfg: PipelineConfig, camera: segment.SegNet | None
+                      ) -> tuple[int, int] | None:  # fmt: skip
+    """(width, height) the pipeline reads a sequence's images at: the camera class map's
+    (``segment.class_map_size`` at ``cfg.camera_scales``); None without a camera branch (the
+    modality uses none, or no network is given)."""
+    if camera is None or not cfg.uses_camera:
+        return None
+    return segment.class_map_size(camera, cfg.camera_scales)
+
+
 def map_projection(chunk: Chunk, class_map: Int[Array, "b h w"]) -> Float[Array, "b 3 4"]:
     """The chunk's projections into ``class_map``: ``chunk.P`` where the class map has the
     chunk images' size (``irujax map`` reads images at the class map's size), else ``chunk.P``

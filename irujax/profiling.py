@@ -42,7 +42,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from irujax import pipeline, runtime, segment
+from irujax import pipeline, runtime
 from irujax.stages import bev
 from irujax.mapping import Networks, SequenceMap, ground_truth, usable_records
 from irujax.io.reader import ReadStats, iter_chunks
@@ -174,8 +174,7 @@ def profile_sequence(
         log.warning("%d image-only frame(s) not profiled (irujax map adds them by inverse "
                     "perspective mapping)", image_only)
     rows = []
-    size = (segment.class_map_size(nets.camera, cfg.camera_scales)
-            if cfg.uses_camera and nets.camera is not None else None)  # fmt: skip
+    size = pipeline.camera_image_size(cfg, nets.camera)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for F in frame_counts:

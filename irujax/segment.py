@@ -188,12 +188,11 @@ def _apply(net: SegNet, x: jax.Array) -> jax.Array:
     return nnx.merge(net.graphdef, net.state)(x)
 
 
-def _classes_and_confidence(logits: jax.Array, min_confidence: float) -> jax.Array:
-    """Argmax class per pixel, -1 where the top softmax probability is below the threshold."""
-    prob = jax.nn.softmax(logits.astype(jnp.float32), axis=-1)
+def _top_class(prob: jax.Array, min_confidence: float) -> jax.Array:
+    """Argmax class per pixel of class probabilities, -1 where the top one is below the
+    threshold."""
     cls = jnp.argmax(prob, axis=-1).astype(jnp.int32)
-    conf = jnp.max(prob, axis=-1)
-    return jnp.where(conf >= jnp.float32(min_confidence), cls, -1)
+    return jnp.where(jnp.max(prob, axis=-1) >= jnp.float32(min_confidence), cls, -1)
 
 
 def class_map_size(net: SegNet, scales: tuple[int, ...] = (1,)) -> tuple[int, int]:
@@ -256,8 +255,7 @@ def segment_camera(
         ``scale_fusion``); the default ``(1,)`` is the network at its input size.
     """
     prob = camera_probabilities(net, images, scales=scales, fusion=fusion)
-    cls = jnp.argmax(prob, axis=-1).astype(jnp.int32)
-    return jnp.where(jnp.max(prob, axis=-1) >= jnp.float32(min_confidence), cls, -1)
+    return _top_class(prob, min_confidence)
 
 
 def _pad_to(x: jax.Array, multiple: int) -> jax.Array:
@@ -273,7 +271,8 @@ def segment_bev(
     net's ``input_kind``; padded to a multiple of 32 for the net)."""
     nx, ny = image.shape[:2]
     logits = _apply(net, _pad_to(image[None], 32))[0, :nx, :ny]
-    return jnp.maximum(_classes_and_confidence(logits, min_confidence), 0)
+    prob = jax.nn.softmax(logits.astype(jnp.float32), axis=-1)
+    return jnp.maximum(_top_class(prob, min_confidence), 0)
 
 
 # --------------------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ explains the cache). What ``map_chunks`` compiles depends on static shapes only:
 - ``chunk_update``, once per chunk shape: frame slots ``B`` (``reader.frame_slots``: the chunk
   size, and the powers of two below it for a short last chunk) x point capacity ``N`` (the
   chunk's largest cloud rounded up to ``point_bucket``) x modality (the camera network runs
-  inside it, on images at its class map's size, ``segment.class_map_size``);
+  inside it, on images at its class map's size, ``pipeline.camera_image_size``);
 - ``finish``, once per modality (the grid and the BEV network fix its shapes);
 - ``denoise_and_cluster``, once per labelled-point capacity (``pipeline.labelled_capacity``:
   a power of two, 4096 at the default config unless a class labels more cells);
@@ -142,8 +142,7 @@ def warm(
     cfg = pipeline._program_config(cfg)
     camera = camera if cfg.uses_camera else None
     bev_net = bev_net if cfg.uses_lidar else None
-    size = (segment.class_map_size(camera, cfg.camera_scales)
-            if camera is not None else None)  # fmt: skip
+    size = pipeline.camera_image_size(cfg, camera)
     shapes = sorted(set(shapes))
     if not shapes:
         return []

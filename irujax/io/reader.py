@@ -143,7 +143,7 @@ def iter_chunks(
         ``frame_slots`` (the next power of two, at most ``chunk_size``).
       point_bucket: point capacity is the chunk's largest cloud rounded up to a multiple.
       image_size: (width, height) to resize images to (the camera class map's size,
-        ``irujax.segment.class_map_size``), or None to keep the calibrated size.
+        ``irujax.pipeline.camera_image_size``), or None to keep the calibrated size.
       workers: decoding threads (default ``default_workers()``).
       stats: filled with what was read and skipped.
       load_images: False skips decoding images (the LiDAR modality needs none); chunks then

@@ -5,9 +5,19 @@ import pytest
 from eval import changes
 
 
-def test_overrides_reach_the_mapper_config(tmp_path):
-    m = changes.Mapper(tmp_path, (64, 36), ["paint.enabled=false", "camera.min_votes=3"])
-    assert m.cfg.paint.enabled is False and m.cfg.camera.min_votes == 3
+def test_overrides_reach_the_mapper_config(tmp_path, monkeypatch):
+    seen = {}
+
+    def run(args):  # stands in for the evaluation: what would it map with?
+        seen["cfg"] = changes.Mapper(tmp_path, args.image_size, args.cfg).cfg
+        return {"summary": {"kinds": {}, "unchanged": {}}, "seconds": {}, "skipped_seeds": []}
+
+    monkeypatch.setattr(changes, "run", run)
+    out = tmp_path / "changes.json"
+    assert changes.main(["--set", "paint.enabled=false", "--set", "camera.min_votes=3",
+                         "--out", str(out)]) == 0  # fmt: skip
+    assert seen["cfg"].paint.enabled is False and seen["cfg"].camera.min_votes == 3
+    assert out.is_file()
     assert changes.Mapper(tmp_path, (64, 36)).cfg.paint.enabled is True
 
 
