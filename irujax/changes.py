@@ -63,7 +63,28 @@ maps saw where it lies:
    ``support`` the class evidence the map that has an element gathered under it
    (``Coverage.element_support``): a faint, barely-voted fragment is no proof of a new
    marking, however well the other map looked.
-7. A change whose difference points score below ``min_observed`` (before the strength) is
+6b. Paint (``Coverage.paint_points``: the LiDAR ground returns in cells brighter than their
+   ring's asphalt, whatever a network labelled there). A network that missed a marking in
+   one map still leaves its paint in that map's LiDAR, and a marking burnt off or moved
+   leaves asphalt. So when both maps have a paint raster, ``added``, ``removed`` and
+   ``moved`` also ask whether the paint changed where the maps differ. Over an element's
+   difference points, leaving out those within ``paint_explained_m`` of an element of
+   another class in the map lacking the marking (its paint there is that element's own: the
+   divider that ends at a stop line, the stop line before a crossing), ``f_p`` and ``f_a``
+   are the mean paint fractions (paint returns over ground returns of the coverage cell) of
+   the map having the marking and of the map lacking it. The element scores ``1 - min(1,
+   f_a / (paint_keep * f_p))`` when ``f_p >= min_paint_fraction``: 0 where the paint is
+   still there as bright as in the other map (a network's miss, not a repaint), 1 where it
+   is asphalt now. (A mean over the footprint, not a per-point rule: the gaps between a
+   zebra's bars or a divider's dashes hold no paint.) A marking lying off the paint (``f_p``
+   below that) scores ``UNCONFIRMED`` (0.5) when its map's LiDAR looked there (at least
+   ``min_samples`` ground returns in half of those cells: it saw the ground and no paint, a
+   marking only a network saw), and 1 when it barely did (the paint says nothing). The
+   score, ``Change.paint_changed`` (the smaller of the two elements' for ``moved``), bounds
+   the confidence like the strength. A ``changed_class`` keeps its paint by definition and
+   is not weighed so.
+7. A change whose difference points score below ``min_observed`` (before the strength and
+   paint caps) is
    ``unobserved`` (its ``candidate`` says what it would be); one with a confidence at or
    above ``min_confidence`` is *confident*: ``MapDiff.changed``
    (the map-many manifest's ``changed``) counts only those.
@@ -148,6 +169,13 @@ class DiffParams:
       footprint_spacing: metres between footprint points (default 0.25).
       min_support: the class evidence under an element (camera votes for its class + LiDAR
         labels, summed over its cells) at which it counts as fully seen (default 40).
+      paint_keep: an ``added`` / ``removed`` / ``moved`` element's paint is still there in
+        the map lacking it when that map's mean paint fraction over the difference points is
+        at least this fraction of the other map's (rule 6b; default 0.5).
+      min_paint_fraction: the mean paint fraction under an element below which it lies off
+        the paint (rule 6b; default 0.05).
+      paint_explained_m: difference points this close to an element of another class in the
+        absent map do not weigh its paint (default 0.5 m, a coverage cell).
     """
 
     threshold_m: float = 0.5
@@ -166,6 +194,9 @@ class DiffParams:
     min_difference: float = 0.2
     footprint_spacing: float = 0.25
     min_support: float = 40.0
+    paint_keep: float = 0.5
+    min_paint_fraction: float = 0.05
+    paint_explained_m: float = 0.5
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -188,12 +219,12 @@ class DiffParams:
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
                 raise ValueError(f"DiffParams.{name} must be an integer in [1, 255], got {v!r}")
         for name in ("min_samples", "evidence_ratio", "saturation_samples", "footprint_spacing",
-                     "min_support"):
+                     "min_support", "paint_keep", "paint_explained_m"):
             set_(self, name, _positive(getattr(self, name), name))
         if self.saturation_samples < self.min_samples:
             raise ValueError(f"DiffParams.saturation_samples ({self.saturation_samples}) must be "
                              f">= min_samples ({self.min_samples})")  # fmt: skip
-        for name in ("min_observed", "min_confidence", "min_difference"):
+        for name in ("min_observed", "min_confidence", "min_difference", "min_paint_fraction"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
                 raise ValueError(f"DiffParams.{name} must be in [0, 1], got {v!r}")
@@ -227,6 +258,9 @@ class DiffParams:
             "min_difference": self.min_difference,
             "footprint_spacing": self.footprint_spacing,
             "min_support": self.min_support,
+            "paint_keep": self.paint_keep,
+            "min_paint_fraction": self.min_paint_fraction,
+            "paint_explained_m": self.paint_explained_m,
             "distance": "bidirectional mean Chamfer distance of instance pixel clouds (m)",
         }
 
@@ -256,6 +290,11 @@ class Change:
       difference_points: how many footprint points lie where the maps differ.
       support_old, support_new: the class evidence under the old / new element (None without
         a coverage file or without such a side).
+      paint_changed: how far the LiDAR's paint agrees that the marking changed, in [0, 1]
+        (rule 6b: 0 where the map lacking the marking still sees its paint as bright as the
+        other, ``UNCONFIRMED`` for a marking found off the paint where the LiDAR looked); None
+        where the rule does not apply (a map without a paint raster, a ``changed_class``,
+        every difference point explained by the other map's markings).
       confident: a marking change with ``confidence >= min_confidence``: what the manifest's
         ``changed`` counts.
     """
@@ -279,6 +318,7 @@ class Change:
     difference_points: int | None = None
     support_old: float | None = None
     support_new: float | None = None
+    paint_changed: float | None = None
     confident: bool = False
 
     def to_dict(self) -> dict:
@@ -295,7 +335,8 @@ class Change:
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
         for k in ("distance_m", "cd_old_to_new_m", "cd_new_to_old_m", "iou", "overlap",
-                  "confidence", "seen_old", "seen_new", "support_old", "support_new"):
+                  "confidence", "seen_old", "seen_new", "support_old", "support_new",
+                  "paint_changed"):
             v = getattr(self, k)
             d[k] = None if v is None else round(float(v), 4)
         d["confident"] = self.confident
@@ -592,6 +633,24 @@ def evidence_score(absent: np.ndarray, present: np.ndarray, params: DiffParams) 
     return np.clip(np.where(np.isinf(absent), np.inf, absent) / need, 0.0, 1.0)
 
 
+UNCONFIRMED = 0.5
+"""Paint score of a marking found off the LiDAR's paint where the LiDAR looked (rule 6b)."""
+
+
+def paint_change_score(absent: np.ndarray | None, present: np.ndarray | None,
+                     present_lidar: np.ndarray, params: DiffParams) -> float | None:  # fmt: skip
+    """The paint score of rule 6b from the paint fractions ``absent`` / ``present`` and the
+    present side's LiDAR ground returns ``present_lidar`` at the difference points (None
+    when either map has no paint raster or no point is left)."""
+    if absent is None or present is None or not len(present):
+        return None
+    f_p, f_a = float(np.mean(present)), float(np.mean(absent))
+    if f_p >= params.min_paint_fraction:
+        return 1.0 - min(1.0, f_a / (params.paint_keep * f_p))
+    # off the paint: unconfirmed where the LiDAR looked, no say where it barely did
+    return UNCONFIRMED if float(np.mean(present_lidar >= params.min_samples)) >= 0.5 else 1.0
+
+
 def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, new_cov: Any,
           params: DiffParams) -> tuple[list[Change], list[tuple[str, int | None, int | None]]]:  # fmt: skip
     """The changes with their evidence (rules 5-7 of the module docstring), and the covered
@@ -602,17 +661,19 @@ def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, n
     covs = {"old": old_cov, "new": new_cov}
     by_class: dict[tuple[str, int], Any] = {}
 
-    def others(side: str, cls: int):
-        """Union of the elements of class ``cls`` in map ``side`` (None when it has none)."""
-        key = (side, cls)
+    def others(side: str, cls: int, same: bool = True):
+        """Union of the elements of class ``cls`` (``same``) or of every other class (not
+        ``same``) in map ``side`` (None when it has none)."""
+        key = (side, cls, same)
         if key not in by_class:
-            geoms = [_geometry(e) for e in maps[side].elements if int(e.cls) == cls]
+            geoms = [_geometry(e) for e in maps[side].elements if (int(e.cls) == cls) == same]
             by_class[key] = shapely.union_all(geoms) if geoms else None
         return by_class[key]
 
-    def side_score(side: str, index: int) -> tuple[float | None, int, int]:
-        """(score of the other map at the difference points, their number, footprint size)
-        of element ``index`` of map ``side``."""
+    def side_score(side: str, index: int) -> tuple[float | None, float | None, int, int]:
+        """(score of the other map at the difference points, paint-gone score there (None
+        where the paint says nothing), their number, footprint size) of element ``index`` of
+        map ``side``."""
         from irujax.evidence import footprint_points
 
         e = maps[side].elements[index]
@@ -624,12 +685,23 @@ def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, n
             pts = pts[far]
         n_total = len(footprint_points(e, params.footprint_spacing))
         if not len(pts):
-            return None, 0, n_total
+            return None, None, 0, n_total
         # a map without coverage sees everything where it lacks a marking, and asks only
         # min_samples of the other map where it has one
         present = np.zeros(len(pts)) if covs[side] is None else covs[side].samples_at(pts)
         score = evidence_score(_samples(covs[other], pts), present, params)
-        return float(np.mean(score)), len(pts), n_total
+        gone = None
+        if covs[side] is not None and covs[other] is not None:
+            # the absent map's paint near its own markings of other classes is theirs
+            explained = others(other, int(e.cls), same=False)
+            weigh_pts = pts
+            if explained is not None:
+                near = shapely.distance(shapely.points(pts), explained) <= params.paint_explained_m
+                weigh_pts = pts[~near]
+            gone = paint_change_score(covs[other].paint_fraction_at(weigh_pts),
+                                    covs[side].paint_fraction_at(weigh_pts),
+                                    covs[side].lidar_points_at(weigh_pts), params)  # fmt: skip
+        return float(np.mean(score)), gone, len(pts), n_total
 
     def support(side: str, index: int) -> float | None:
         """The element's class evidence from its map's coverage (None when unknown)."""
@@ -647,11 +719,14 @@ def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, n
     for c in changes:
         seen = {"old": None, "new": None}
         sup = {"old": None, "new": None}
+        gone: list[float] = []
         diff_pts = total = 0
         for side, idx in (("old", c.old_index), ("new", c.new_index)):
             if idx is None:
                 continue
-            score, n, t = side_score(side, idx)
+            score, g, n, t = side_score(side, idx)
+            if g is not None and c.kind != "changed_class":
+                gone.append(g)
             sup[side] = support(side, idx)
             diff_pts += n
             total += t
@@ -662,12 +737,13 @@ def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, n
             continue
         observed = min(v for v in seen.values() if v is not None)
         strength = [min(1.0, v / params.min_support) for v in sup.values() if v is not None]
-        conf = min([observed, *strength])
+        paint_changed = min(gone) if gone else None
+        conf = min([observed, *strength, *([paint_changed] if gone else [])])
         kind = c.kind if observed >= params.min_observed else "unobserved"
         out.append(dataclasses.replace(
             c, kind=kind, candidate=c.kind, confidence=conf, seen_old=seen["old"],
             seen_new=seen["new"], difference_points=diff_pts, support_old=sup["old"],
-            support_new=sup["new"],
+            support_new=sup["new"], paint_changed=paint_changed,
             confident=kind != "unobserved" and conf >= params.min_confidence,
         ))  # fmt: skip
     return out, covered
@@ -817,5 +893,8 @@ def format_diff(diff: MapDiff) -> str:
             what = f"{kind} {what}"
         if ch.confidence is not None:
             what += f"  confidence {ch.confidence:.2f}{' (confident)' if ch.confident else ''}"
+        if ch.paint_changed is not None and ch.paint_changed < 1.0:
+            what += ("  (no LiDAR paint under it)" if ch.paint_changed == UNCONFIRMED
+                     else f"  (paint changed {ch.paint_changed:.2f})")  # fmt: skip
         lines.append(f"  {ch.kind:<14}{what}")
     return "\n".join(lines)

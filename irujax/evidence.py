@@ -10,6 +10,13 @@ writes therefore carries its evidence beside ``map.geojson``:
 - ``camera_points``: ground samples the camera branch saw per cell (the camera votes of every
   class, background included: LiDAR ground points that projected into an image, and image
   pixels mapped by inverse perspective mapping);
+- ``paint_points``: of the LiDAR ground returns, those in cells the LiDAR sees as paint
+  (``irujax.fusion.CellLabels.paint``: at least ``irujax.fusion.EVIDENCE_MIN_CONTRAST`` times
+  the asphalt level of their range ring, on the ground), whatever either network labelled
+  there. Paint is
+  physical evidence: a remap whose networks missed a marking still sees its paint, and a
+  marking burnt off leaves asphalt. Absent from files of irujax before this raster (read as
+  unknown);
 - per element (in the order of ``map.geojson``): ``element_support``, the class evidence of
   the element's own cells (camera votes for its class + 1 per LiDAR label, the pipeline's
   ``CellLabels.support``) summed over the cells under it, and ``element_samples``, the ground
@@ -62,6 +69,8 @@ class Coverage:
       element_ids: the map's element ids, in its order ("" where an element has none).
       element_support: (E,) class evidence under each element.
       element_samples: (E,) ground samples under each element.
+      paint_points: (nx, ny) int64 LiDAR ground returns in paint cells, None when unknown (a
+        file written before the raster existed).
     """
 
     grid: GridSpec
@@ -72,22 +81,38 @@ class Coverage:
     element_ids: tuple[str, ...] = ()
     element_support: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
     element_samples: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    paint_points: np.ndarray | None = None
 
     @property
     def samples(self) -> np.ndarray:
         """(nx, ny) ground samples per cell from the branch that saw it better."""
         return np.maximum(self.lidar_points, self.camera_points)
 
-    def samples_at(self, xy: np.ndarray) -> np.ndarray:
-        """Ground samples of the cells holding the (N, 2) sensor-frame points (0 outside)."""
+    def _at(self, raster: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """``raster`` at the cells holding the (N, 2) sensor-frame points (0 outside)."""
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
         g = self.grid
         i = np.floor((xy[:, 0] - g.x_min) / g.cell).astype(np.int64)
         j = np.floor((xy[:, 1] - g.y_min) / g.cell).astype(np.int64)
         inside = (i >= 0) & (i < g.nx) & (j >= 0) & (j < g.ny)
         out = np.zeros(len(xy), np.float64)
-        out[inside] = self.samples[i[inside], j[inside]]
+        out[inside] = raster[i[inside], j[inside]]
         return out
+
+    def samples_at(self, xy: np.ndarray) -> np.ndarray:
+        """Ground samples of the cells holding the (N, 2) sensor-frame points (0 outside)."""
+        return self._at(self.samples, xy)
+
+    def lidar_points_at(self, xy: np.ndarray) -> np.ndarray:
+        """LiDAR ground returns of the cells holding the (N, 2) points (0 outside)."""
+        return self._at(self.lidar_points, xy)
+
+    def paint_fraction_at(self, xy: np.ndarray) -> np.ndarray | None:
+        """Fraction of the LiDAR ground returns that are paint in the cells holding the (N, 2)
+        points (0 where a cell has none or lies outside); None when the raster is unknown."""
+        if self.paint_points is None:
+            return None
+        return self._at(self.paint_points / np.maximum(self.lidar_points, 1), xy)
 
     def observed_fraction(self, min_samples: float) -> float:
         """Fraction of the raster's cells with at least ``min_samples`` ground samples."""
@@ -168,6 +193,7 @@ def from_map_result(result: Any, grid: GridSpec, modality: str,
     """The coverage of a ``pipeline.MapResult`` mapped on ``grid``."""
     count = np.asarray(result.state.count, np.int64)
     camera = np.asarray(result.state.votes, np.int64).sum(axis=-1)
+    painted = np.asarray(result.labels.paint, bool)
     k = block_factor(grid, cell_m)
     vmap = result.vector_map
     sup, smp = element_evidence(vmap, grid, np.asarray(result.labels.support, np.float64),
@@ -176,7 +202,8 @@ def from_map_result(result: Any, grid: GridSpec, modality: str,
                     camera_points=block_sum(camera, k), frames=int(result.frames_used),
                     modality=modality,
                     element_ids=tuple(e.element_id or "" for e in vmap.elements),
-                    element_support=sup, element_samples=smp)  # fmt: skip
+                    element_support=sup, element_samples=smp,
+                    paint_points=block_sum(np.where(painted, count, 0), k))  # fmt: skip
 
 
 def to_bytes(cov: Coverage) -> bytes:
@@ -194,6 +221,8 @@ def to_bytes(cov: Coverage) -> bytes:
         "element_support": np.asarray(cov.element_support, np.float64).reshape(-1),
         "element_samples": np.asarray(cov.element_samples, np.float64).reshape(-1),
     }
+    if cov.paint_points is not None:
+        arrays["paint_points"] = np.asarray(cov.paint_points, np.int64)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
         for name, arr in arrays.items():
@@ -233,12 +262,17 @@ def read_coverage(path: str | Path) -> Coverage:
     grid = GridSpec(x_min=float(g[0]), y_min=float(g[1]), cell=float(g[2]), nx=int(g[3]),
                     ny=int(g[4]))  # fmt: skip
     rasters = {}
-    for name in ("lidar_points", "camera_points"):
+    for name in ("lidar_points", "camera_points", "paint_points"):
+        if name not in data:  # paint_points: optional (older files)
+            continue
         a = data[name]
         if a.shape != grid.shape or not np.issubdtype(a.dtype, np.integer) or (a < 0).any():
             raise DataFormatError(f"expected non-negative integers of shape {grid.shape}, got "
                                   f"{a.dtype} {a.shape}", path=path, field=name)  # fmt: skip
         rasters[name] = a.astype(np.int64)
+    if "paint_points" in rasters and (rasters["paint_points"] > rasters["lidar_points"]).any():
+        raise DataFormatError("more paint returns than LiDAR ground returns in a cell",
+                              path=path, field="paint_points")  # fmt: skip
     ids = tuple(str(s) for s in data.get("element_ids", np.zeros(0, str)).reshape(-1))
     per_el = {}
     for name in ("element_support", "element_samples"):

@@ -94,6 +94,11 @@ class CellLabels(NamedTuple):
       counts: (3,) int32 number of selected cells per map class.
       height: (nx, ny) float32 ground height above the fitted plane, metres, 0 where empty
         (``irujax.stages.ring_contrast.ground_residual``; kerbs for ``irujax.vectorize.structure``).
+      paint: (nx, ny) bool, the cells the LiDAR sees as paint, whatever either network says:
+        ``irujax.stages.paint.paint_cells`` with ``EVIDENCE_MIN_CONTRAST`` on the ring-contrast
+        features with the ``"road"`` asphalt level of ``irujax.stages.ring_contrast`` (at
+        least twice their ring's asphalt, on the ground); the evidence of what is painted that
+        ``irujax diff`` weighs (``irujax.evidence``). All False where no paint rule was given.
     """
 
     bev_image: Float[Array, "nx ny 2"]
@@ -104,11 +109,19 @@ class CellLabels(NamedTuple):
     centroid: Float[Array, "nx ny 3"]
     counts: Int[Array, " 3"]
     height: Float[Array, "nx ny"]
+    paint: Bool[Array, "nx ny"]
 
 
 # the classes the camera branch's cells are completed with along the paint: crossings only (a
 # stop line's paint region holds the ends of the dividers that meet it; irujax.stages.paint)
 CAMERA_FILL_CLASSES = (int(MapClass.PED_CROSSING),)
+
+EVIDENCE_MIN_CONTRAST = 2.0
+"""Contrast against the ring's ``"road"`` asphalt level from which a cell is paint in
+``CellLabels.paint``. Lower than completion's ``PaintParams.min_contrast`` (3): a LiDAR whose
+intensity saturates near the pole returns its paint at the top of its scale, only 2-3 times
+the asphalt there, and the evidence must see that paint. Completion adds labels, so it keeps
+the stricter rule; the evidence only compares two maps of one sensor with each other."""
 
 
 def camera_cell_classes(votes: Int[Array | np.ndarray, "nx ny c"], params: segment.CameraParams) -> Int[Array, "nx ny"]:
@@ -146,6 +159,17 @@ def intensity_contrast(
     return jnp.where(ok, inten / jnp.where(ok, background, 1.0), 0.0), ok
 
 
+def ring_features(
+    stats: Float[Array, "nx ny 3"], grid: GridSpec, level: str
+) -> Float[Array, "nx ny 4"]:
+    """The ring-contrast features (``irujax.stages.ring_contrast``) of ``bev.cell_stats``
+    output with the asphalt ``level`` (``ring_contrast.LEVELS``)."""
+    occupied = stats[..., 1] > 0
+    mean = jnp.where(occupied, stats[..., 0], 0.0)
+    return ring_contrast.ring_contrast_features(mean, occupied, stats[..., 2], grid=grid,
+                                                level=level)  # fmt: skip
+
+
 def fuse_cells(
     state: bev.BevState, lidar: Int[Array, "nx ny"] | None, *,
     camera: segment.CameraParams | None, grid: GridSpec,
@@ -161,12 +185,14 @@ def fuse_cells(
       camera: the camera branch's parameters, None without a camera branch.
       grid: the BEV grid of ``state``.
       paint_params: paint completion of the camera branch's cells (``irujax.stages.paint``,
-        completion only, after the LiDAR gate) when given, enabled and ``camera`` is set.
+        completion only, after the LiDAR gate) when given, enabled and ``camera`` is set; when
+        given, its paint rule also gives ``CellLabels.paint``.
       paint_features: the grid's ring-contrast features (``ring_contrast.INPUT_KIND``) when
         the caller has them (the LiDAR branch's completion read them); computed otherwise.
     """
     image = bev.bev_image(state.sum_intensity, state.count)
     occupied = state.count > 0
+    stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
     if camera is not None:
         cam = jnp.where(occupied, camera_cell_classes(state.votes, camera), 0)
         if camera.min_intensity_contrast > 0:
@@ -177,7 +203,6 @@ def fuse_cells(
         if paint_params is not None and paint_params.enabled and paint_params.camera:
             features = paint_features
             if features is None:
-                stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
                 features = bev.network_input(stats, kind=ring_contrast.INPUT_KIND, grid=grid)
             cam = paint.complete(cam, features, grid=grid, params=paint_params,
                                  missed_dividers=False, fill_classes=CAMERA_FILL_CLASSES)
@@ -196,7 +221,13 @@ def fuse_cells(
     centroid, _ = bev.cell_centroids(state, grid=grid)
     counts = jnp.sum(selected, axis=(1, 2), dtype=jnp.int32)
     height = ring_contrast.ground_residual(centroid[..., 2], occupied, grid=grid)
-    return CellLabels(image, cam, lid, selected, support, centroid, counts, height)
+    if paint_params is not None:
+        road = ring_features(stats, grid, "road")
+        rule = dataclasses.replace(paint_params, min_contrast=EVIDENCE_MIN_CONTRAST)
+        painted = paint.paint_cells(road, rule) & occupied
+    else:
+        painted = jnp.zeros(grid.shape, bool)
+    return CellLabels(image, cam, lid, selected, support, centroid, counts, height, painted)
 
 
 # --------------------------------------------------------------------------------------------

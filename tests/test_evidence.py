@@ -4,7 +4,10 @@ A small hand-built map is compared with edited copies under hand-made coverage r
 marking gone where the new map saw the place as well as the old one is ``removed`` and
 confident; gone where it saw nothing, or far less than the map that found it, is
 ``unobserved``; a faint new fragment is ``added`` but not confident; a line split in two is
-no change. The per-point score and the raster sums are checked against plain float64 loops.
+no change. The LiDAR's paint testifies too (rule 6b): a marking whose paint the other map still
+sees is no change, one whose paint is gone is, and one found off the paint where the LiDAR
+looked is unconfirmed. The per-point score and the raster sums are checked against plain
+float64 loops.
 """
 
 import dataclasses
@@ -36,15 +39,32 @@ def old_map() -> VectorMap:
                       crossing(32, 1, 36, 8, "c1")])  # fmt: skip
 
 
-def coverage(vmap: VectorMap, samples, support=100.0) -> evidence.Coverage:
+def coverage(vmap: VectorMap, samples, support=100.0, paint=None) -> evidence.Coverage:
     """A coverage of ``vmap`` on GRID with ``samples`` ground samples per cell (a number or a
-    (nx, ny) array) and ``support`` per element (a number or a list)."""
+    (nx, ny) array), ``support`` per element (a number or a list) and ``paint``: None (no
+    paint raster) or the fraction of each cell's samples that are paint (number or array)."""
     s = np.broadcast_to(np.asarray(samples, np.int64), GRID.shape).copy()
     sup = np.broadcast_to(np.asarray(support, float), (len(vmap),)).copy()
+    pp = None
+    if paint is not None:
+        pp = np.floor(s * np.broadcast_to(np.asarray(paint, float), GRID.shape)).astype(np.int64)
     return evidence.Coverage(grid=GRID, lidar_points=s, camera_points=s // 2, frames=10,
                              modality="fusion",
                              element_ids=tuple(e.element_id for e in vmap.elements),
-                             element_support=sup, element_samples=sup * 2)  # fmt: skip
+                             element_support=sup, element_samples=sup * 2,
+                             paint_points=pp)  # fmt: skip
+
+
+def painted(vmap: VectorMap, fraction=0.5, also=()) -> np.ndarray:
+    """A paint-fraction raster: ``fraction`` in the cells under ``vmap``'s elements (and under
+    the elements ``also``), 0 elsewhere."""
+    f = np.zeros(GRID.shape)
+    for e in (*vmap.elements, *also):
+        pts = evidence.footprint_points(e, GRID.cell / 2)
+        i = np.floor((pts[:, 0] - GRID.x_min) / GRID.cell).astype(int)
+        j = np.floor((pts[:, 1] - GRID.y_min) / GRID.cell).astype(int)
+        f[i, j] = fraction
+    return f
 
 
 def cells_of(x0, y0, x1, y1) -> tuple[slice, slice]:
@@ -122,6 +142,89 @@ def test_a_moved_stop_line_is_weighed_on_both_sides():
     assert c.seen_old < 0.5
 
 
+def test_paint_testifies_to_removals_and_additions():
+    old = old_map()
+    new = VectorMap(old.elements[:2])  # the crossing gone from the new map
+    old_paint = painted(old)
+    oc = coverage(old, 20, paint=old_paint)
+    # the new map's LiDAR still sees the crossing's paint: a network missed it, nothing changed
+    c = only(diff(old, new, oc, coverage(new, 20, paint=old_paint)))
+    assert (c.candidate, c.paint_changed, c.confident) == ("removed", 0.0, False)
+    assert not diff(old, new, oc, coverage(new, 20, paint=old_paint)).changed
+    # its paint is gone (asphalt there now): a confident removal
+    c = only(diff(old, new, oc, coverage(new, 20, paint=painted(new))))
+    assert (c.kind, c.paint_changed, c.confident) == ("removed", 1.0, True)
+    # some of its paint left (worn, partly occluded): 2 of 20 returns against 10 of 20 scores
+    # 1 - 0.1 / (0.5 * 0.5) = 0.6, below min_confidence
+    some = np.where(painted(old) > 0, 0.125, 0.0)
+    some[painted(new) > 0] = 0.5
+    c = only(diff(old, new, oc, coverage(new, 20, paint=some)))
+    assert c.paint_changed == pytest.approx(0.6) and not c.confident
+    # no paint raster on one side: the rule says nothing (a file of an older irujax)
+    c = only(diff(old, new, oc, coverage(new, 20)))
+    assert c.paint_changed is None and c.confident
+    # a divider found off the paint where the LiDAR looked: unconfirmed, not confident
+    ghost = line("lane_divider", 26, 6, 36, 6, "g1")
+    new = VectorMap([*old.elements, ghost])
+    c = only(diff(old, new, oc, coverage(new, 20, paint=old_paint)))
+    assert (c.kind, c.paint_changed, c.confident) == ("added", changes.UNCONFIRMED, False)
+    # ... where the LiDAR barely looked (below min_samples), the paint has no say
+    sparse = np.full(GRID.shape, 20)
+    sparse[cells_of(25, 5, 37, 7)] = 4
+    c = only(diff(old, new, coverage(old, 20, paint=old_paint),
+                  coverage(new, sparse, paint=old_paint)))  # fmt: skip
+    assert c.paint_changed == 1.0
+    # new paint under it where the old map's LiDAR saw asphalt: a confident addition
+    c = only(diff(old, new, oc, coverage(new, 20, paint=painted(new))))
+    assert (c.kind, c.paint_changed, c.confident) == ("added", 1.0, True)
+
+
+def test_paint_of_the_other_maps_markings_does_not_testify():
+    """A stop line moved back to where the divider it meets ends: the old map's paint there is
+    the divider's, not the stop line's."""
+    d1 = line("lane_divider", 22, -4, 30, -4, "d1")
+    s_old = line("stop_line", 31.8, -7, 31.8, -1, "s1")
+    s_new = line("stop_line", 30.3, -7, 30.3, -1, "s1")
+    old, new = VectorMap([d1, s_old]), VectorMap([d1, s_new])
+    c = only(diff(old, new, coverage(old, 20, paint=painted(old)),
+                  coverage(new, 20, paint=painted(new))))  # fmt: skip
+    assert (c.kind, c.confident) == ("moved", True)
+    assert c.paint_changed == pytest.approx(1.0)
+    # without that rule the divider's paint under the new line's middle would count as kept
+    p = dataclasses.replace(changes.DiffParams(patch=PATCH), paint_explained_m=1e-6)
+    c2 = only(changes.diff_maps(old, new, params=p,
+                                old_coverage=coverage(old, 20, paint=painted(old)),
+                                new_coverage=coverage(new, 20, paint=painted(new))))  # fmt: skip
+    assert c2.paint_changed < c.paint_changed
+
+
+def test_a_repainted_marking_keeps_its_paint():
+    """A changed_class keeps its paint: rule 6b does not weigh it."""
+    old = old_map()
+    as_stop = line("stop_line", 34, 1.5, 34, 7.5, "s2")
+    new = VectorMap([*old.elements[:2], as_stop])
+    paint = painted(old)
+    c = only(diff(old, new, coverage(old, 20, paint=paint),
+                  coverage(new, 20, paint=paint)))  # fmt: skip
+    assert (c.kind, c.paint_changed, c.confident) == ("changed_class", None, True)
+
+
+def test_paint_change_score_matches_its_formula(rng):
+    p = changes.DiffParams()
+    for _ in range(200):
+        n = int(rng.integers(1, 30))
+        absent, present = rng.random(n) * 0.6, rng.random(n) * rng.choice([0.06, 1.0])
+        lidar = rng.integers(0, 20, n).astype(float)
+        got = changes.paint_change_score(absent, present, lidar, p)
+        f_p, f_a = sum(present.tolist()) / n, sum(absent.tolist()) / n
+        if f_p >= p.min_paint_fraction:
+            want = 1.0 - min(1.0, f_a / (p.paint_keep * f_p))
+        else:
+            want = changes.UNCONFIRMED if sum(x >= p.min_samples for x in lidar) >= n / 2 else 1.0
+        assert got == pytest.approx(want, abs=1e-12)
+    assert changes.paint_change_score(None, np.ones(3), np.ones(3), p) is None
+
+
 def test_evidence_score_matches_its_formula(rng):
     p = changes.DiffParams()
     absent = rng.integers(0, 400, 500).astype(float)
@@ -174,6 +277,23 @@ def test_coverage_file_round_trip_and_bad_files(tmp_path):
     with pytest.raises(DataFormatError) as e:
         evidence.read_coverage(path)
     assert e.value.field == "element_support"
+    # the paint raster: round trip, absent (an older file) reads as unknown, more paint
+    # returns than ground returns is refused
+    assert back.paint_points is None
+    with_paint = dataclasses.replace(cov, paint_points=cov.lidar_points // 3)
+    path.write_bytes(evidence.to_bytes(with_paint))
+    np.testing.assert_array_equal(evidence.read_coverage(path).paint_points,
+                                  cov.lidar_points // 3)  # fmt: skip
+    got = evidence.read_coverage(path).paint_fraction_at(np.array([[20.2, -9.8], [0.0, 0.0]]))
+    assert got[1] == 0.0 and got[0] == 0.0  # cell (0, 0) holds 0 samples
+    xy = np.array([[25.3, -3.1]])  # cell (10, 13)
+    want = (cov.lidar_points[10, 13] // 3) / cov.lidar_points[10, 13]
+    assert evidence.read_coverage(path).paint_fraction_at(xy)[0] == pytest.approx(want)
+    bad = dataclasses.replace(cov, paint_points=cov.lidar_points + 1)
+    path.write_bytes(evidence.to_bytes(bad))
+    with pytest.raises(DataFormatError) as e:
+        evidence.read_coverage(path)
+    assert e.value.field == "paint_points"
 
 
 def test_element_evidence_sums_the_cells_under_each_element(rng):
@@ -188,3 +308,26 @@ def test_element_evidence_sums_the_cells_under_each_element(rng):
     np.testing.assert_allclose(smp[0], samples[2, 2:10].sum())
     # the crossing fills cells 10 .. 13 both ways; class 3 -> channel 2
     np.testing.assert_allclose(sup[1], support[2, 10:14, 10:14].sum())
+
+
+def test_from_map_result_sums_the_paint_returns_per_block(rng):
+    """``paint_points`` of a map's coverage: the LiDAR ground returns of the cells its
+    ``CellLabels.paint`` marks, summed over the coverage blocks like ``lidar_points``."""
+    from types import SimpleNamespace
+
+    g = GridSpec(x_min=0.0, y_min=0.0, cell=0.1, nx=23, ny=31)  # 5 x 5 blocks, partial edges
+    count = rng.integers(0, 6, g.shape)
+    paint = rng.random(g.shape) < 0.3
+    vmap = VectorMap([line("stop_line", 0.5, 0.5, 0.5, 2.5, "s")])
+    result = SimpleNamespace(
+        state=SimpleNamespace(count=count, votes=rng.integers(0, 3, g.shape + (4,))),
+        labels=SimpleNamespace(support=rng.random((3,) + g.shape), paint=paint),
+        vector_map=vmap, frames_used=3)  # fmt: skip
+    cov = evidence.from_map_result(result, g, "fusion")
+    k = evidence.block_factor(g)
+    assert k == 5 and cov.paint_points.shape == cov.lidar_points.shape == (5, 7)
+    for bi in range(5):
+        for bj in range(7):
+            blk = np.s_[bi * k:(bi + 1) * k, bj * k:(bj + 1) * k]
+            assert cov.paint_points[bi, bj] == int(np.sum(np.where(paint[blk], count[blk], 0)))
+            assert cov.lidar_points[bi, bj] == int(np.sum(count[blk]))

@@ -296,3 +296,38 @@ def test_camera_cells_are_completed_along_the_paint(mode):
     np.testing.assert_array_equal(np.asarray(given(state, jax.numpy.asarray(feats)).camera), got)
     for off in (paint.PaintParams(camera=False), paint.PaintParams(enabled=False)):
         np.testing.assert_array_equal(fuse(off), gated)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_cell_labels_paint_is_the_road_level_paint_rule(mode):
+    """``CellLabels.paint`` (the evidence ``irujax diff`` weighs): the paint rule of step 1
+    with the evidence's contrast on the float64 reference features with the ``"road"``
+    asphalt level, whatever either branch labelled; all False without a paint rule."""
+    from irujax import fusion, segment
+    from irujax.stages import bev
+
+    cls, _, parts = _scene()
+    rng = np.random.default_rng(11)
+    paint_mask = parts["bars"] | parts["dashes"] | parts["diagonal"]
+    state = _camera_state(GRID, np.zeros_like(cls), paint_mask, rng)
+    params = paint.PaintParams()
+    fn = lambda s: fusion.fuse_cells(s, None, camera=segment.CameraParams(), grid=GRID,
+                                     paint_params=params)  # fmt: skip
+    got = np.asarray(MODES[mode](fn)(state).paint)
+    stats = np.asarray(bev.cell_stats(state.sum_intensity, state.count, state.sum_z), np.float64)
+    occ = stats[..., 1] > 0
+    xs, ys = GRID.cell_centers()
+    f = ref.ring_contrast_features(
+        np.where(occ, stats[..., 0], 0.0), occ, stats[..., 2], xs, ys, ring_width=rc.RING_WIDTH,
+        bins=rc.BINS, floor=rc.INTENSITY_FLOOR, min_cells=rc.MIN_RING_CELLS,
+        spread=rc.RING_SPREAD, contrast_range=rc.CONTRAST_RANGE,
+        contrast_scale=rc.CONTRAST_SCALE, height_scale=rc.HEIGHT_SCALE, trims=rc.PLANE_TRIMS,
+        seed_quantile=rc.SEED_QUANTILE, asphalt_cut=rc.ASPHALT_CUT, level_kind="road")
+    want = (occ & (f[..., 0] * rc.CONTRAST_SCALE >= math.log(fusion.EVIDENCE_MIN_CONTRAST))
+            & (np.abs(f[..., 3] * rc.HEIGHT_SCALE) <= params.max_height))
+    # float32 bins: a cell within rounding of the contrast threshold may flip
+    assert np.mean(got != want) < 1e-3
+    assert got[paint_mask & occ].mean() > 0.95 and not got[~paint_mask].any()
+    no_rule = MODES[mode](lambda s: fusion.fuse_cells(s, None, camera=segment.CameraParams(),
+                                                      grid=GRID))(state)  # fmt: skip
+    assert not np.asarray(no_rule.paint).any()

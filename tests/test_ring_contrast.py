@@ -31,22 +31,24 @@ def _scene(rng, grid=GRID, occupancy=0.6):
     return mean, occ, z, paint, kerb
 
 
-def _reference(mean, occ, z, grid=GRID):
+def _reference(mean, occ, z, grid=GRID, level="median"):
     xs, ys = grid.cell_centers()
     return ref.ring_contrast_features(
         mean, occ, z, xs, ys, ring_width=rc.RING_WIDTH, bins=rc.BINS, floor=rc.INTENSITY_FLOOR,
         min_cells=rc.MIN_RING_CELLS, spread=rc.RING_SPREAD, contrast_range=rc.CONTRAST_RANGE,
         contrast_scale=rc.CONTRAST_SCALE, height_scale=rc.HEIGHT_SCALE,
-        trims=rc.PLANE_TRIMS)
+        trims=rc.PLANE_TRIMS, seed_quantile=rc.SEED_QUANTILE, asphalt_cut=rc.ASPHALT_CUT,
+        level_kind=level)
 
 
+@pytest.mark.parametrize("level", rc.LEVELS)
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("seed", [0, 1])
-def test_features_match_float64_reference(mode, seed):
+def test_features_match_float64_reference(mode, seed, level):
     mean, occ, z, _, _ = _scene(np.random.default_rng(seed))
-    f = MODES[mode](rc.ring_contrast_features)
+    f = MODES[mode](functools.partial(rc.ring_contrast_features, level=level))
     got = np.asarray(f(mean, occ, z, grid=GRID))
-    want = _reference(mean, occ, z)
+    want = _reference(mean, occ, z, level=level)
     # float32 log/bins: a value within rounding of a bin edge may fall in the neighbour bin,
     # which moves its rank by that bin's share and the level by a fraction of a bin
     np.testing.assert_allclose(got[..., 0], want[..., 0], atol=2e-3)
@@ -55,6 +57,38 @@ def test_features_match_float64_reference(mode, seed):
     np.testing.assert_array_equal(got[..., 2], want[..., 2])
     np.testing.assert_allclose(got[..., 3], want[..., 3], atol=2e-3)
     assert np.all(got[~occ] == 0)
+
+
+@pytest.mark.parametrize("paint_share", [0.1, 0.45, 0.6])
+def test_road_level_holds_when_paint_fills_most_of_a_ring(paint_share):
+    """A zebra along a ring with traffic hiding the asphalt between its bars: paint may cover
+    more of a ring's observed cells than the asphalt does. The ``"road"`` level stays the
+    asphalt's, so the paint's contrast holds; the networks' plain median jumps to the paint's
+    once paint passes half the ring."""
+    rng = np.random.default_rng(3)
+    g = GridSpec(x_min=5.0, y_min=-12.0, cell=0.25, nx=70, ny=90)
+    asphalt = 0.08 * np.exp(0.1 * rng.standard_normal(g.shape))
+    paint = rng.random(g.shape) < paint_share
+    mean = np.where(paint, 5.0 * asphalt, asphalt).astype(np.float32)
+    occ = np.ones(g.shape, bool)
+    z = np.zeros(g.shape, np.float32)
+    f = np.asarray(rc.ring_contrast_features(mean, occ, z, grid=g, level="road"))
+    c = f[..., 0] * rc.CONTRAST_SCALE
+    assert abs(np.median(c[~paint])) < 0.05
+    assert abs(np.median(c[paint]) - np.log(5.0)) < 0.08
+    want = _reference(mean, occ, z, grid=g, level="road")
+    np.testing.assert_allclose(f[..., 0], want[..., 0], atol=2e-3)
+    plain = np.asarray(rc.ring_contrast_features(mean, occ, z, grid=g))[..., 0] * rc.CONTRAST_SCALE
+    if paint_share > 0.5:
+        assert np.median(plain[paint]) < 0.3  # the median took the paint for the asphalt
+    else:
+        assert abs(np.median(plain[paint]) - np.median(c[paint])) < 0.2
+
+
+def test_level_must_be_known():
+    g = GridSpec(x_min=5.0, y_min=-1.0, cell=0.5, nx=4, ny=4)
+    with pytest.raises(ValueError, match="level must be one of"):
+        rc.ring_levels(np.ones(g.shape), np.ones(g.shape, bool), grid=g, level="mode")
 
 
 def test_paint_stands_out_and_kerb_sits_above():

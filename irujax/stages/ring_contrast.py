@@ -18,8 +18,21 @@ empty cells:
   ``MIN_RING_CELLS`` occupied cells borrows its neighbours: the histogram is summed over rings
   ``r - k .. r + k`` for the smallest ``k`` in ``RING_SPREAD`` that reaches that count (the
   largest ``k`` otherwise);
-- the ring's *asphalt level* ``A_r``: the median of that histogram (linear inside the median
-  bin). Paint covers far less than half of any ring, so the median is the road surface;
+- the ring's *asphalt level* ``A_r``, one of ``LEVELS``:
+
+  - ``"median"`` (the BEV networks' input, ``INPUT_KIND``): the median of that histogram
+    (linear inside the median bin). Paint covers far less than half of most rings, so the
+    median is the road surface;
+  - ``"road"`` (the paint evidence of ``irujax.evidence``): the median of the road surface's
+    bins only, in two passes. First the ``SEED_QUANTILE`` quantile ``S_r`` (linear inside its
+    bin): asphalt while paint covers less than ``1 - SEED_QUANTILE`` of the ring's cells.
+    Then the median (linear inside its bin) of the bins whose centre lies below ``S_r +
+    ASPHALT_CUT``: the ring without its paint. Near the sensor a zebra running along a ring,
+    with traffic hiding the asphalt between its bars, can cover half of a ring's *observed*
+    cells; the plain median then jumps to the paint's level in one remap and not in the
+    next, and the zebra's contrast collapses with it. The networks were trained on the
+    plain median, so their input keeps it;
+
 - channel 0, log contrast: ``clip(L - A_r, *CONTRAST_RANGE) / CONTRAST_SCALE`` (paint 4x the
   asphalt gives log 4 / 2 = 0.69);
 - channel 1, rank: the mid-rank of the cell's bin in its ring's histogram, ``(C(b - 1) +
@@ -64,6 +77,9 @@ RING_WIDTH = 2.0  # metres
 BINS = 256
 INTENSITY_FLOOR = 1e-3
 MIN_RING_CELLS = 256
+LEVELS = ("median", "road")  # the asphalt levels a ring may take
+SEED_QUANTILE = 0.25  # the first pass of the "road" asphalt level
+ASPHALT_CUT = math.log(2.5)  # cells this far (log) above the first pass are not asphalt
 RING_SPREAD = (0, 1, 2, 4, 8, 16, 32)  # rings borrowed on each side when a ring is sparse
 CONTRAST_RANGE = (-2.0, 4.0)  # natural-log contrast kept: 0.14x .. 55x the asphalt
 CONTRAST_SCALE = 2.0
@@ -115,26 +131,41 @@ def ring_histograms(
     return chosen
 
 
+def _quantile(hist: jax.Array, cdf: jax.Array, target: jax.Array) -> jax.Array:
+    """Per row, the log intensity where the cumulative histogram reaches ``target`` (linear
+    inside the bin that reaches it)."""
+    m = jnp.argmax(cdf >= target[:, None], axis=1)
+    below = jnp.where(m > 0, jnp.take_along_axis(cdf, (m - 1)[:, None], 1)[:, 0], 0.0)
+    in_bin = jnp.take_along_axis(hist, m[:, None], 1)[:, 0]
+    frac = jnp.clip((target - below) / jnp.maximum(in_bin, 1e-9), 0.0, 1.0)
+    return _LOG_MIN + (m.astype(jnp.float32) + frac) * _BIN
+
+
 def ring_levels(
-    mean_intensity: Float[_In, "nx ny"], occupied: Bool[_In, "nx ny"], *, grid: GridSpec
+    mean_intensity: Float[_In, "nx ny"], occupied: Bool[_In, "nx ny"], *, grid: GridSpec,
+    level: str = "median",
 ) -> tuple[Float[Array, "nx ny"], Float[Array, "nx ny"]]:
-    """Each cell's ring asphalt level ``A_r`` (log units) and mid-rank in its ring."""
+    """Each cell's ring asphalt level ``A_r`` (log units; ``level``, one of ``LEVELS``) and
+    mid-rank in its ring."""
+    if level not in LEVELS:
+        raise ValueError(f"level must be one of {LEVELS}, got {level!r}")
     ring, _ = ring_index(grid)
     hist = ring_histograms(mean_intensity, occupied, grid=grid)
     total = jnp.sum(hist, axis=1)
     cdf = jnp.cumsum(hist, axis=1)
-    half = 0.5 * total
-    m = jnp.argmax(cdf >= half[:, None], axis=1)  # the median bin
-    below = jnp.where(m > 0, jnp.take_along_axis(cdf, (m - 1)[:, None], 1)[:, 0], 0.0)
-    in_bin = jnp.take_along_axis(hist, m[:, None], 1)[:, 0]
-    frac = jnp.clip((half - below) / jnp.maximum(in_bin, 1e-9), 0.0, 1.0)
-    level = _LOG_MIN + (m.astype(jnp.float32) + frac) * _BIN
+    if level == "median":
+        asphalt = _quantile(hist, cdf, 0.5 * total)
+    else:
+        seed = _quantile(hist, cdf, SEED_QUANTILE * total)
+        centres = _LOG_MIN + (jnp.arange(BINS, dtype=jnp.float32) + 0.5) * _BIN
+        road = jnp.where(centres[None, :] < (seed + ASPHALT_CUT)[:, None], hist, 0.0)
+        asphalt = _quantile(road, jnp.cumsum(road, axis=1), 0.5 * jnp.sum(road, axis=1))
     _, b = _log_bins(jnp.asarray(mean_intensity, jnp.float32))
     rj = jnp.asarray(ring)
     h_cell = hist[rj, b]
     c_cell = cdf[rj, b]
     rank = (c_cell - 0.5 * h_cell) / jnp.maximum(total[rj], 1e-9)
-    return level[rj], rank
+    return asphalt[rj], rank
 
 
 def ground_residual(
@@ -169,6 +200,7 @@ def ring_contrast_features(
     mean_z: Float[_In, "nx ny"],
     *,
     grid: GridSpec,
+    level: str = "median",
 ) -> Float[Array, "nx ny 4"]:
     """The BEV network's input (log contrast, rank, occupancy, height; module docstring).
 
@@ -177,6 +209,8 @@ def ring_contrast_features(
       occupied: (nx, ny) bool, cells holding at least one ground return.
       mean_z: (nx, ny) mean point height per cell, metres, sensor frame.
       grid: the grid the arrays live on (its cell centres give the ranges).
+      level: the rings' asphalt level (``LEVELS``): ``"median"``, the networks' input, or
+        ``"road"``, robust to paint filling half a ring.
 
     Returns:
       (nx, ny, 4) float32, zero in empty cells.
@@ -186,8 +220,8 @@ def ring_contrast_features(
         raise ValueError(f"occupied: expected shape {grid.shape}, got {occ.shape}")
     mean = jnp.asarray(mean_intensity, jnp.float32)
     log_i, _ = _log_bins(mean)
-    level, rank = ring_levels(mean, occ, grid=grid)
-    contrast = jnp.clip(log_i - level, *CONTRAST_RANGE) / CONTRAST_SCALE
+    asphalt, rank = ring_levels(mean, occ, grid=grid, level=level)
+    contrast = jnp.clip(log_i - asphalt, *CONTRAST_RANGE) / CONTRAST_SCALE
     height = jnp.clip(ground_residual(mean_z, occ, grid=grid) / HEIGHT_SCALE, -1.0, 1.0)
     f = jnp.stack([contrast, rank, jnp.ones_like(contrast), height], axis=-1)
     return jnp.where(occ[..., None], f, 0.0)

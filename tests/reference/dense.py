@@ -301,7 +301,8 @@ def pair_distance_margin(points, valid, eps):
 
 def ring_contrast_features(mean_intensity, occupied, mean_z, x_centres, y_centres, *,
                            ring_width, bins, floor, min_cells, spread, contrast_range,
-                           contrast_scale, height_scale, trims):
+                           contrast_scale, height_scale, trims, seed_quantile, asphalt_cut,
+                           level_kind="median"):
     """float64 loops over rings: ``irujax.stages.ring_contrast``'s definition, stated plainly."""
     mean = np.asarray(mean_intensity, np.float64)
     occ = np.asarray(occupied, bool)
@@ -314,6 +315,16 @@ def ring_contrast_features(mean_intensity, occupied, mean_z, x_centres, y_centre
     width = -log_min / bins
     L = np.log(np.clip(mean, floor, 1.0))
     b = np.clip(np.floor((L - log_min) / width), 0, bins - 1).astype(int)
+
+    def quantile(h, target):
+        """Log intensity where the cumulative histogram ``h`` reaches ``target`` (linear in
+        the bin)."""
+        cdf = np.cumsum(h)
+        mbin = int(np.argmax(cdf >= target)) if h.sum() > 0 else 0
+        below = cdf[mbin - 1] if mbin > 0 else 0.0
+        frac = np.clip((target - below) / max(h[mbin], 1e-9), 0, 1)
+        return log_min + (mbin + frac) * width
+
     hist = np.zeros((num_rings, bins))
     for r in range(num_rings):
         m = occ & (ring == r)
@@ -326,12 +337,14 @@ def ring_contrast_features(mean_intensity, occupied, mean_z, x_centres, y_centre
             if h.sum() >= min_cells:
                 break
         chosen[r] = h
-        total = h.sum()
-        cdf = np.cumsum(h)
-        mbin = int(np.argmax(cdf >= total / 2)) if total > 0 else 0
-        below = cdf[mbin - 1] if mbin > 0 else 0.0
-        frac = np.clip((total / 2 - below) / max(h[mbin], 1e-9), 0, 1)
-        level[r] = log_min + (mbin + frac) * width
+        if level_kind == "median":
+            level[r] = quantile(h, 0.5 * h.sum())
+        else:  # "road": the seed quantile, then the median of the bins whose centre lies
+            # below seed + asphalt_cut
+            seed = quantile(h, seed_quantile * h.sum())
+            centres = log_min + (np.arange(bins) + 0.5) * width
+            road = np.where(centres < seed + asphalt_cut, h, 0.0)
+            level[r] = quantile(road, 0.5 * road.sum())
     out = np.zeros(mean.shape + (4,))
     # trimmed least-squares plane z = a x + b y + c over occupied cells
     z0 = z[occ].mean() if occ.any() else 0.0
