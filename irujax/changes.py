@@ -69,8 +69,9 @@ maps saw where it lies:
    leaves asphalt. So when both maps have a paint raster, ``added``, ``removed`` and
    ``moved`` also ask whether the paint changed where the maps differ. Over an element's
    difference points, leaving out those within ``paint_explained_m`` of an element of
-   another class in the map lacking the marking (its paint there is that element's own: the
-   divider that ends at a stop line, the stop line before a crossing), ``f_p`` and ``f_a``
+   another class in the map lacking the marking that the other map holds too (within
+   ``threshold_m`` of one of its class): its paint there is that element's own (the divider
+   that ends at a stop line, the stop line before a crossing), ``f_p`` and ``f_a``
    are the mean paint fractions (paint returns over ground returns of the coverage cell) of
    the map having the marking and of the map lacking it. The element scores ``1 - min(1,
    f_a / (paint_keep * f_p))`` when ``f_p >= min_paint_fraction``: 0 where the paint is
@@ -81,8 +82,14 @@ maps saw where it lies:
    ``min_samples`` ground returns in half of those cells: it saw the ground and no paint, a
    marking only a network saw), and 1 when it barely did (the paint says nothing). The
    score, ``Change.paint_changed`` (the smaller of the two elements' for ``moved``), bounds
-   the confidence like the strength. A ``changed_class`` keeps its paint by definition and
-   is not weighed so.
+   the confidence like the strength. A ``changed_class`` keeps paint where it lies, but a
+   repaint changes it: the new element's mean paint fraction in the new map ``f_new``
+   against the old map's at the same place ``f_old`` scores ``clip((1 - f_old / f_new) / (1 -
+   paint_keep), 0, 1)`` (``repaint_score``): 0 where the old map saw the same paint (a
+   network calling one marking by another class), 1 once ``f_old <= paint_keep * f_new``
+   (a solid stop line where a zebra's bars and gaps were). A class-change pair scoring below
+   ``min_confidence`` is not paired in rule 4: its two elements stay a removal and an
+   addition, each weighed on its own.
 7. A change whose difference points score below ``min_observed`` (before the strength and
    paint caps) is
    ``unobserved`` (its ``candidate`` says what it would be); one with a confidence at or
@@ -171,11 +178,14 @@ class DiffParams:
         labels, summed over its cells) at which it counts as fully seen (default 40).
       paint_keep: an ``added`` / ``removed`` / ``moved`` element's paint is still there in
         the map lacking it when that map's mean paint fraction over the difference points is
-        at least this fraction of the other map's (rule 6b; default 0.5).
+        at least this fraction of the other map's; a repaint has fully changed the paint
+        under the new element once the old map's is at most this fraction of the new map's
+        (rule 6b; in (0, 1), default 0.5).
       min_paint_fraction: the mean paint fraction under an element below which it lies off
         the paint (rule 6b; default 0.05).
       paint_explained_m: difference points this close to an element of another class in the
-        absent map do not weigh its paint (default 0.5 m, a coverage cell).
+        absent map that both maps hold do not weigh its paint (default 0.5 m, a coverage
+        cell).
     """
 
     threshold_m: float = 0.5
@@ -202,6 +212,9 @@ class DiffParams:
         set_ = object.__setattr__
         set_(self, "threshold_m", _positive(self.threshold_m, "threshold_m"))
         set_(self, "match_radius_m", _positive(self.match_radius_m, "match_radius_m"))
+        if isinstance(self.paint_keep, bool) or not isinstance(self.paint_keep, int | float) or (
+                not 0.0 < self.paint_keep < 1.0):
+            raise ValueError(f"DiffParams.paint_keep must be in (0, 1), got {self.paint_keep!r}")
         if self.match_radius_m <= self.threshold_m:
             raise ValueError(f"DiffParams.match_radius_m ({self.match_radius_m}) must be larger "
                              f"than threshold_m ({self.threshold_m})")  # fmt: skip
@@ -551,7 +564,14 @@ def diff_maps(old: VectorMap, new: VectorMap, *, params: DiffParams | None = Non
                 inter = np.intersect1d(pa, pb, assume_unique=True).size
                 ov[a, b] = inter / max(1, min(pa.size, pb.size))
         taken_old, taken_new = set(), set()
-        for a, b in _assign(-ov, ov > p.class_overlap):
+        feasible = ov > p.class_overlap
+        for a, b in zip(*np.nonzero(feasible), strict=True):
+            # a repaint changes the paint under the new marking (rule 6b); a class the paint
+            # does not confirm is a removal and an addition, each weighed on its own
+            score = repaint_score(new.elements[B.index[left_new[b]]], old_coverage,
+                                  new_coverage, p)  # fmt: skip
+            feasible[a, b] = score is None or score >= p.min_confidence
+        for a, b in _assign(-ov, feasible):
             i, j = left_old[a], left_new[b]
             d_on, d_no = instance_chamfer(A.thin[i], B.thin[j], p.resolution)
             oi, nj = A.index[i], B.index[j]
@@ -637,6 +657,32 @@ UNCONFIRMED = 0.5
 """Paint score of a marking found off the LiDAR's paint where the LiDAR looked (rule 6b)."""
 
 
+def repaint_score(new_element: Any, old_cov: Any, new_cov: Any,
+                  params: DiffParams) -> float | None:  # fmt: skip
+    """Rule 6b for a ``changed_class``: how far the paint under the new element changed.
+
+    With ``f_new`` / ``f_old`` the mean paint fractions of the new / old map over its
+    footprint, ``clip((1 - f_old / f_new) / (1 - paint_keep), 0, 1)``: 0 where the old map
+    saw the same paint (a network calling the same marking another class), 1 from
+    ``f_old <= paint_keep * f_new`` (a solid line painted where a zebra's bars and gaps were,
+    bars where a stop line was). ``UNCONFIRMED`` for a new element off the paint where its
+    LiDAR looked, 1 where it barely looked; None without both paint rasters.
+    """
+    from irujax.evidence import footprint_points
+
+    if old_cov is None or new_cov is None:
+        return None
+    pts = footprint_points(new_element, params.footprint_spacing)
+    f_new, f_old = new_cov.paint_fraction_at(pts), old_cov.paint_fraction_at(pts)
+    if f_new is None or f_old is None or not len(pts):
+        return None
+    f_new, f_old = float(np.mean(f_new)), float(np.mean(f_old))
+    if f_new < params.min_paint_fraction:
+        looked = float(np.mean(new_cov.lidar_points_at(pts) >= params.min_samples)) >= 0.5
+        return UNCONFIRMED if looked else 1.0
+    return float(np.clip((1.0 - f_old / f_new) / (1.0 - params.paint_keep), 0.0, 1.0))
+
+
 def paint_change_score(absent: np.ndarray | None, present: np.ndarray | None,
                      present_lidar: np.ndarray, params: DiffParams) -> float | None:  # fmt: skip
     """The paint score of rule 6b from the paint fractions ``absent`` / ``present`` and the
@@ -661,12 +707,28 @@ def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, n
     covs = {"old": old_cov, "new": new_cov}
     by_class: dict[tuple[str, int], Any] = {}
 
-    def others(side: str, cls: int, same: bool = True):
-        """Union of the elements of class ``cls`` (``same``) or of every other class (not
-        ``same``) in map ``side`` (None when it has none)."""
-        key = (side, cls, same)
+    def others(side: str, cls: int):
+        """Union of the elements of class ``cls`` in map ``side`` (None when it has none)."""
+        key = (side, cls)
         if key not in by_class:
-            geoms = [_geometry(e) for e in maps[side].elements if (int(e.cls) == cls) == same]
+            geoms = [_geometry(e) for e in maps[side].elements if int(e.cls) == cls]
+            by_class[key] = shapely.union_all(geoms) if geoms else None
+        return by_class[key]
+
+    def explaining(side: str, cls: int):
+        """Union of the elements of map ``side`` of another class than ``cls`` that the
+        other map has too (a same-class element within ``threshold_m``): the markings whose
+        paint both maps share (None when there are none)."""
+        key = (side, cls, "explaining")
+        if key not in by_class:
+            other = "new" if side == "old" else "old"
+            geoms = []
+            for e in maps[side].elements:
+                if int(e.cls) == cls:
+                    continue
+                g, there = _geometry(e), others(other, int(e.cls))
+                if there is not None and shapely.distance(g, there) <= params.threshold_m:
+                    geoms.append(g)
             by_class[key] = shapely.union_all(geoms) if geoms else None
         return by_class[key]
 
@@ -692,8 +754,9 @@ def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, n
         score = evidence_score(_samples(covs[other], pts), present, params)
         gone = None
         if covs[side] is not None and covs[other] is not None:
-            # the absent map's paint near its own markings of other classes is theirs
-            explained = others(other, int(e.cls), same=False)
+            # the absent map's paint near its markings of other classes that both maps hold
+            # is theirs
+            explained = explaining(other, int(e.cls))
             weigh_pts = pts
             if explained is not None:
                 near = shapely.distance(shapely.points(pts), explained) <= params.paint_explained_m
@@ -727,6 +790,10 @@ def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, n
             score, g, n, t = side_score(side, idx)
             if g is not None and c.kind != "changed_class":
                 gone.append(g)
+            if side == "new" and c.kind == "changed_class":
+                g = repaint_score(maps["new"].elements[idx], old_cov, new_cov, params)
+                if g is not None:
+                    gone.append(g)
             sup[side] = support(side, idx)
             diff_pts += n
             total += t

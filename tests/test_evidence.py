@@ -198,15 +198,35 @@ def test_paint_of_the_other_maps_markings_does_not_testify():
     assert c2.paint_changed < c.paint_changed
 
 
-def test_a_repainted_marking_keeps_its_paint():
-    """A changed_class keeps its paint: rule 6b does not weigh it."""
+def test_a_repaint_changes_the_paint_under_the_new_marking():
+    """A crossing repainted as a stop line: a confident changed_class only where the new map's
+    paint under the stop line differs from the old map's there; with the same paint it is a
+    network's relabelling, and the pair falls apart into a removal and an addition that the
+    paint does not confirm either."""
     old = old_map()
     as_stop = line("stop_line", 34, 1.5, 34, 7.5, "s2")
     new = VectorMap([*old.elements[:2], as_stop])
-    paint = painted(old)
-    c = only(diff(old, new, coverage(old, 20, paint=paint),
-                  coverage(new, 20, paint=paint)))  # fmt: skip
+    bars = painted(old, 0.3)  # the zebra's bars and gaps
+    solid = bars.copy()
+    solid[painted(VectorMap([as_stop])) > 0] = 0.9  # a solid stop line over them
+    c = only(diff(old, new, coverage(old, 20, paint=bars), coverage(new, 20, paint=solid)))
+    assert (c.kind, c.paint_changed, c.confident) == ("changed_class", 1.0, True)
+    want = (1 - (np.floor(20 * 0.3) / 20) / (np.floor(20 * 0.9) / 20)) / 0.5
+    assert changes.repaint_score(as_stop, coverage(old, 20, paint=bars),
+                                 coverage(new, 20, paint=solid),
+                                 changes.DiffParams()) == pytest.approx(min(1.0, want))
+    d = diff(old, new, coverage(old, 20, paint=bars), coverage(new, 20, paint=bars))
+    assert sorted(c.kind for c in d.changes) == ["added", "removed"] and not d.changed
+    assert all(c.paint_changed == 0.0 for c in d.changes)
+    # without paint rasters the class change stands on the samples alone
+    c = only(diff(old, new, coverage(old, 20), coverage(new, 20)))
     assert (c.kind, c.paint_changed, c.confident) == ("changed_class", None, True)
+
+
+def test_paint_keep_must_be_a_fraction():
+    for bad in (0.0, 1.0, 1.5):
+        with pytest.raises(ValueError, match="paint_keep"):
+            changes.DiffParams(paint_keep=bad)
 
 
 def test_paint_change_score_matches_its_formula(rng):

@@ -20,7 +20,11 @@ each map.geojson (ground samples per 0.5 m cell; --old-coverage / --new-coverage
 files). Where the map that lacks a marking has fewer than half the ground samples of the map
 that has it (or fewer than 8 per cell), the difference is unobserved; each change gets a
 confidence in [0, 1], and only changes with confidence >= --min-confidence (0.8) are
-confident. A map without a coverage file is taken as having observed the whole patch.
+confident. The LiDAR's paint testifies too (coverage.npz's paint returns, whatever a network
+labelled): a marking whose paint the other map still sees is a network's miss, not a change;
+a class change needs different paint under the new marking; a marking found off the paint
+where the LiDAR looked is unconfirmed. A map without a coverage file is taken as having
+observed the whole patch.
 
 With --out DIR: DIR/changes.json (every change with its kind, class(es), element ids and
 distance; the parameters) and DIR/changes.png (old and new side by side, changes highlighted).
