@@ -212,9 +212,6 @@ class DiffParams:
         set_ = object.__setattr__
         set_(self, "threshold_m", _positive(self.threshold_m, "threshold_m"))
         set_(self, "match_radius_m", _positive(self.match_radius_m, "match_radius_m"))
-        if isinstance(self.paint_keep, bool) or not isinstance(self.paint_keep, int | float) or (
-                not 0.0 < self.paint_keep < 1.0):
-            raise ValueError(f"DiffParams.paint_keep must be in (0, 1), got {self.paint_keep!r}")
         if self.match_radius_m <= self.threshold_m:
             raise ValueError(f"DiffParams.match_radius_m ({self.match_radius_m}) must be larger "
                              f"than threshold_m ({self.threshold_m})")  # fmt: skip
@@ -234,6 +231,8 @@ class DiffParams:
         for name in ("min_samples", "evidence_ratio", "saturation_samples", "footprint_spacing",
                      "min_support", "paint_keep", "paint_explained_m"):
             set_(self, name, _positive(getattr(self, name), name))
+        if self.paint_keep >= 1.0:
+            raise ValueError(f"DiffParams.paint_keep must be in (0, 1), got {self.paint_keep}")
         if self.saturation_samples < self.min_samples:
             raise ValueError(f"DiffParams.saturation_samples ({self.saturation_samples}) must be "
                              f">= min_samples ({self.min_samples})")  # fmt: skip
@@ -565,12 +564,14 @@ def diff_maps(old: VectorMap, new: VectorMap, *, params: DiffParams | None = Non
                 ov[a, b] = inter / max(1, min(pa.size, pb.size))
         taken_old, taken_new = set(), set()
         feasible = ov > p.class_overlap
+        repaint: dict[int, float | None] = {}  # by new-element position
         for a, b in zip(*np.nonzero(feasible), strict=True):
             # a repaint changes the paint under the new marking (rule 6b); a class the paint
             # does not confirm is a removal and an addition, each weighed on its own
-            score = repaint_score(new.elements[B.index[left_new[b]]], old_coverage,
-                                  new_coverage, p)  # fmt: skip
-            feasible[a, b] = score is None or score >= p.min_confidence
+            if b not in repaint:
+                repaint[b] = repaint_score(new.elements[B.index[left_new[b]]], old_coverage,
+                                           new_coverage, p)  # fmt: skip
+            feasible[a, b] = repaint[b] is None or repaint[b] >= p.min_confidence
         for a, b in _assign(-ov, feasible):
             i, j = left_old[a], left_new[b]
             d_on, d_no = instance_chamfer(A.thin[i], B.thin[j], p.resolution)
@@ -580,6 +581,7 @@ def diff_maps(old: VectorMap, new: VectorMap, *, params: DiffParams | None = Non
                 new_class=new.elements[nj].cls, old_id=_eid(old, oi), new_id=_eid(new, nj),
                 distance_m=0.5 * (d_on + d_no), cd_old_to_new_m=d_on, cd_new_to_old_m=d_no,
                 iou=mask_iou(A.filled[i], B.filled[j]), overlap=float(ov[a, b]),
+                paint_changed=repaint[b],
             ))  # fmt: skip
             taken_old.add(i)
             taken_new.add(j)
@@ -733,8 +735,8 @@ def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, n
         return by_class[key]
 
     def side_score(side: str, index: int) -> tuple[float | None, float | None, int, int]:
-        """(score of the other map at the difference points, paint-gone score there (None
-        where the paint says nothing), their number, footprint size) of element ``index`` of
+        """(score of the other map at the difference points, the paint score there (rule 6b;
+        None where it does not apply), their number, footprint size) of element ``index`` of
         map ``side``."""
         from irujax.evidence import footprint_points
 
@@ -790,10 +792,6 @@ def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, n
             score, g, n, t = side_score(side, idx)
             if g is not None and c.kind != "changed_class":
                 gone.append(g)
-            if side == "new" and c.kind == "changed_class":
-                g = repaint_score(maps["new"].elements[idx], old_cov, new_cov, params)
-                if g is not None:
-                    gone.append(g)
             sup[side] = support(side, idx)
             diff_pts += n
             total += t
@@ -804,6 +802,8 @@ def weigh(changes: list[Change], old: VectorMap, new: VectorMap, old_cov: Any, n
             continue
         observed = min(v for v in seen.values() if v is not None)
         strength = [min(1.0, v / params.min_support) for v in sup.values() if v is not None]
+        if c.kind == "changed_class" and c.paint_changed is not None:
+            gone.append(c.paint_changed)  # repaint_score, taken when the pair was formed
         paint_changed = min(gone) if gone else None
         conf = min([observed, *strength, *([paint_changed] if gone else [])])
         kind = c.kind if observed >= params.min_observed else "unobserved"

@@ -159,17 +159,6 @@ def intensity_contrast(
     return jnp.where(ok, inten / jnp.where(ok, background, 1.0), 0.0), ok
 
 
-def ring_features(
-    stats: Float[Array, "nx ny 3"], grid: GridSpec, level: str
-) -> Float[Array, "nx ny 4"]:
-    """The ring-contrast features (``irujax.stages.ring_contrast``) of ``bev.cell_stats``
-    output with the asphalt ``level`` (``ring_contrast.LEVELS``)."""
-    occupied = stats[..., 1] > 0
-    mean = jnp.where(occupied, stats[..., 0], 0.0)
-    return ring_contrast.ring_contrast_features(mean, occupied, stats[..., 2], grid=grid,
-                                                level=level)  # fmt: skip
-
-
 def fuse_cells(
     state: bev.BevState, lidar: Int[Array, "nx ny"] | None, *,
     camera: segment.CameraParams | None, grid: GridSpec,
@@ -192,7 +181,10 @@ def fuse_cells(
     """
     image = bev.bev_image(state.sum_intensity, state.count)
     occupied = state.count > 0
-    stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
+    features = paint_features
+    if paint_params is not None and features is None:
+        stats = bev.cell_stats(state.sum_intensity, state.count, state.sum_z)
+        features = bev.network_input(stats, kind=ring_contrast.INPUT_KIND, grid=grid)
     if camera is not None:
         cam = jnp.where(occupied, camera_cell_classes(state.votes, camera), 0)
         if camera.min_intensity_contrast > 0:
@@ -201,9 +193,6 @@ def fuse_cells(
             bright = contrast >= jnp.float32(camera.min_intensity_contrast)
             cam = jnp.where(defined & ~bright, 0, cam)
         if paint_params is not None and paint_params.enabled and paint_params.camera:
-            features = paint_features
-            if features is None:
-                features = bev.network_input(stats, kind=ring_contrast.INPUT_KIND, grid=grid)
             cam = paint.complete(cam, features, grid=grid, params=paint_params,
                                  missed_dividers=False, fill_classes=CAMERA_FILL_CLASSES)
     else:
@@ -222,7 +211,9 @@ def fuse_cells(
     counts = jnp.sum(selected, axis=(1, 2), dtype=jnp.int32)
     height = ring_contrast.ground_residual(centroid[..., 2], occupied, grid=grid)
     if paint_params is not None:
-        road = ring_features(stats, grid, "road")
+        # the features at the road level: only the contrast channel depends on the level
+        road_contrast = ring_contrast.contrast(image[..., 0], occupied, grid=grid, level="road")
+        road = features.at[..., 0].set(road_contrast)
         rule = dataclasses.replace(paint_params, min_contrast=EVIDENCE_MIN_CONTRAST)
         painted = paint.paint_cells(road, rule) & occupied
     else:

@@ -24,7 +24,8 @@ preprocessing, at the input's resolution (``segment_image``, ``segment_bev_state
 
 Camera probabilities are computed at the network's input size (and at each further inference
 scale) and resized (linear) to the image's size before the argmax, so the mask is the
-network's decision interpolated, not a blocky nearest-neighbour enlargement. ``irujax.export.masks`` writes them as PNG files.
+network's decision interpolated, not a blocky nearest-neighbour enlargement.
+``irujax.export.masks`` writes them as PNG files.
 """
 
 import dataclasses

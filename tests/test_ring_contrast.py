@@ -85,6 +85,21 @@ def test_road_level_holds_when_paint_fills_most_of_a_ring(paint_share):
         assert abs(np.median(plain[paint]) - np.median(c[paint])) < 0.2
 
 
+@pytest.mark.parametrize("level", rc.LEVELS)
+@pytest.mark.parametrize("mode", MODES)
+def test_contrast_alone_is_channel_0_of_the_features(mode, level):
+    """``contrast`` (what the paint evidence swaps into the network's features) equals the
+    features' contrast channel at that level, and the other channels do not depend on it."""
+    mean, occ, z, _, _ = _scene(np.random.default_rng(4))
+    got = np.asarray(MODES[mode](functools.partial(rc.contrast, grid=GRID, level=level))(mean, occ))
+    f = np.asarray(rc.ring_contrast_features(mean, occ, z, grid=GRID, level=level))
+    np.testing.assert_allclose(got, f[..., 0], rtol=0, atol=1e-6)  # jit may fuse the float32 ops
+    other = "road" if level == "median" else "median"
+    g = np.asarray(rc.ring_contrast_features(mean, occ, z, grid=GRID, level=other))
+    np.testing.assert_array_equal(f[..., 1:], g[..., 1:])
+    assert not np.array_equal(f[..., 0], g[..., 0])
+
+
 def test_level_must_be_known():
     g = GridSpec(x_min=5.0, y_min=-1.0, cell=0.5, nx=4, ny=4)
     with pytest.raises(ValueError, match="level must be one of"):

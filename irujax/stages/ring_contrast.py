@@ -219,9 +219,28 @@ def ring_contrast_features(
     if occ.shape != grid.shape:
         raise ValueError(f"occupied: expected shape {grid.shape}, got {occ.shape}")
     mean = jnp.asarray(mean_intensity, jnp.float32)
-    log_i, _ = _log_bins(mean)
     asphalt, rank = ring_levels(mean, occ, grid=grid, level=level)
-    contrast = jnp.clip(log_i - asphalt, *CONTRAST_RANGE) / CONTRAST_SCALE
+    c = _contrast(mean, asphalt)
     height = jnp.clip(ground_residual(mean_z, occ, grid=grid) / HEIGHT_SCALE, -1.0, 1.0)
-    f = jnp.stack([contrast, rank, jnp.ones_like(contrast), height], axis=-1)
+    f = jnp.stack([c, rank, jnp.ones_like(c), height], axis=-1)
     return jnp.where(occ[..., None], f, 0.0)
+
+
+def _contrast(mean: jax.Array, asphalt: jax.Array) -> jax.Array:
+    """Channel 0 from the cells' mean intensity and their rings' asphalt level (log)."""
+    log_i, _ = _log_bins(mean)
+    return jnp.clip(log_i - asphalt, *CONTRAST_RANGE) / CONTRAST_SCALE
+
+
+def contrast(
+    mean_intensity: Float[_In, "nx ny"], occupied: Bool[_In, "nx ny"], *, grid: GridSpec,
+    level: str = "median",
+) -> Float[Array, "nx ny"]:  # fmt: skip
+    """Channel 0 of ``ring_contrast_features`` alone (the log contrast against the rings'
+    asphalt ``level``; 0 in empty cells), without the rank and height channels' cost: the
+    other channels do not depend on the level, so features at one level give those at
+    another by replacing this channel."""
+    occ = jnp.asarray(occupied)
+    mean = jnp.asarray(mean_intensity, jnp.float32)
+    asphalt, _ = ring_levels(mean, occ, grid=grid, level=level)
+    return jnp.where(occ, _contrast(mean, asphalt), 0.0)
