@@ -298,24 +298,36 @@ def _fit_steps_to_budget(cfg: SegNetConfig, devices, budget_s: float, train_set,
     jax.block_until_ready(model_state)
     per_step = (time.time() - t_timed) / (probe_steps - 2)
     compile_s = t_timed - t0
-    # the real run compiles again (train and eval steps); evaluations, the final checkpoint
-    # and the export cost a few steps' worth each, plus a tenth of the budget as a margin
-    left = budget_s - (time.time() - t0) - 2.0 * compile_s - 0.1 * budget_s
+    new = _steps_in_budget(cfg, budget_s, time.time() - t0, compile_s, per_step)
+    log.info("time budget: %.3f s/step, compile %.1f s, %d of %d steps fit",
+             per_step, compile_s, new, cfg.steps)  # fmt: skip
+    if new < min(10, cfg.steps):
+        raise ConfigError(f"only {new} steps fit in the time budget ({per_step:.3f} s/step)",
+                          field="--time-budget")  # fmt: skip
+    return _with_steps(cfg, new)
+
+
+def _steps_in_budget(cfg: SegNetConfig, budget_s: float, spent_s: float, compile_s: float,
+                     per_step: float) -> int:  # fmt: skip
+    """How many of ``cfg.steps`` fit in what is left of ``budget_s`` after ``spent_s`` of
+    probing, at ``per_step`` seconds a step: the real run compiles again (train and eval
+    steps), each evaluation costs about 20 steps, and a tenth of the budget is a margin."""
+    left = budget_s - spent_s - 2.0 * compile_s - 0.1 * budget_s
     # the evaluations of the steps that would fit without them: at least as many as the
     # steps that do fit will run, so the fit stays inside the budget
     evals = min(cfg.steps, max(1, int(left / per_step))) // cfg.eval_every
     fit = max(1, int((left - 20.0 * per_step * (evals + 1)) / per_step))
-    new = min(cfg.steps, fit)
-    log.info("time budget: %.3f s/step, compile %.1f s, %d of %d steps fit", per_step, compile_s, new, cfg.steps)
-    if new < min(10, cfg.steps):
-        raise ConfigError(f"only {new} steps fit in the time budget ({per_step:.3f} s/step)",
-                          field="--time-budget")  # fmt: skip
-    # the intervals keep their meaning in steps (a large --steps left for the budget to cut
-    # must not turn "evaluate every 1000 steps" into "every 11"); at most the whole run
+    return min(cfg.steps, fit)
+
+
+def _with_steps(cfg: SegNetConfig, steps: int) -> SegNetConfig:
+    """``cfg`` cut to ``steps``: the intervals keep their meaning in steps (a large --steps
+    left for the budget to cut must not turn "evaluate every 1000 steps" into "every 11"),
+    at most the whole run."""
     return dataclasses.replace(
-        cfg, steps=new,
-        eval_every=min(cfg.eval_every, new),
-        checkpoint_every=min(cfg.checkpoint_every, new),
+        cfg, steps=steps,
+        eval_every=min(cfg.eval_every, steps),
+        checkpoint_every=min(cfg.checkpoint_every, steps),
     )  # fmt: skip
 
 

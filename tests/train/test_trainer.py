@@ -233,18 +233,36 @@ def test_time_budget_too_small_is_a_clear_error(tmp_path):
         trainer.train_and_evaluate(cfg, tmp_path / "c", command="test", time_budget_s=0.5)
 
 
-def test_time_budget_keeps_the_intervals_in_steps(tmp_path):
+def test_time_budget_keeps_the_intervals_in_steps():
     """Cutting a large --steps to the budget leaves "evaluate every N steps" meaning N steps
-    (it once scaled N by the cut: 1000 of 100000 steps became every 11 of 1187)."""
+    (it once scaled N by the cut: 1000 of 100000 steps became every 11 of 1187). The
+    arithmetic is checked on given timings, not on this machine's speed."""
+    cfg = tiny_cfg("unet", "bev", steps=100_000, eval_every=40, checkpoint_every=25)
+    # 20 s budget, 1 s probing, 1 s compile, 0.05 s/step: 20 - 1 - 2 - 2 = 15 s left; 300
+    # steps would fit, so 7 evaluations (8 with the final one) of 20 steps each: 140 steps
+    n = trainer._steps_in_budget(cfg, 20.0, 1.0, 1.0, 0.05)
+    assert n == int((15.0 - 20 * 0.05 * 8) / 0.05) == 140
+    fitted = trainer._with_steps(cfg, n)
+    assert (fitted.steps, fitted.eval_every, fitted.checkpoint_every) == (140, 40, 25)
+    assert trainer._steps_in_budget(cfg, 1e9, 0.0, 0.0, 0.05) == cfg.steps  # all fit
+    short = trainer._with_steps(
+        dataclasses.replace(cfg, eval_every=10**9, checkpoint_every=10**9), 30)
+    assert short.eval_every == short.checkpoint_every == short.steps == 30  # capped at the run
+
+
+def test_time_budget_probe_lowers_the_steps(tmp_path):
+    """The probe times real steps and cuts a run that cannot fit (any speed: 100000 steps
+    never fit in 20 s), keeping the intervals where the cut leaves room for them."""
     cfg = tiny_cfg("unet", "bev", steps=100_000, eval_every=40, checkpoint_every=25)
     train_set = data.load_split(cfg, "train", tmp_path)
-    fitted = trainer._fit_steps_to_budget(cfg, jax.devices(), 20.0, train_set)
-    assert 40 <= fitted.steps < cfg.steps
-    assert (fitted.eval_every, fitted.checkpoint_every) == (40, 25)
-    short = trainer._fit_steps_to_budget(
-        dataclasses.replace(cfg, eval_every=10**9, checkpoint_every=10**9), jax.devices(),
-        20.0, train_set)
-    assert short.eval_every == short.checkpoint_every == short.steps  # capped at the run
+    try:
+        fitted = trainer._fit_steps_to_budget(cfg, jax.devices(), 20.0, train_set)
+    except trainer.ConfigError as e:  # a very slow machine: the clear error, not a crash
+        assert "time budget" in str(e)
+        return
+    assert 10 <= fitted.steps < cfg.steps
+    assert fitted.eval_every == min(40, fitted.steps)
+    assert fitted.checkpoint_every == min(25, fitted.steps)
 
 
 @pytest.mark.slow
