@@ -403,6 +403,8 @@ def summary(smap: SequenceMap, evaluation: dict | None = None) -> dict:
         "modality": smap.modality_used,
         "fusion_method": smap.config.fusion_method,
         "elements": counts,
+        # of those, found by vectorization in the LiDAR's paint (irujax.vectorize.structure)
+        "elements_from_paint": dict(smap.vector_map.meta.get("from_paint", {})),
         "frames": frame_counts(smap),
         "ipm": dict(smap.vector_map.meta.get("ipm", {})),
         "labelled_cells": dict(smap.vector_map.meta.get("labelled_cells", {})),

@@ -546,10 +546,18 @@ def labelled_capacity(counts: np.ndarray, cfg: PipelineConfig) -> int:
 # --------------------------------------------------------------------------------------------
 
 
-def observation(labels: fusion.CellLabels, grid: GridSpec) -> structure.Observation:
-    """What the LiDAR observed on the grid, on the host (for ``irujax.vectorize.structure``)."""
+def observation(labels: fusion.CellLabels, grid: GridSpec, *,
+                paint: bool = False) -> structure.Observation:
+    """What the LiDAR observed on the grid, on the host (for ``irujax.vectorize.structure``);
+    with ``paint``, also the cells it sees as paint and those some class was selected on
+    (stop lines beside the crossings are then searched in the paint: for maps that may use
+    the LiDAR branch, not a camera-only map)."""
     occupied, height = jax.device_get((labels.bev_image[..., 1] > 0, labels.height))
-    return structure.Observation(grid, np.asarray(occupied), np.asarray(height))
+    if not paint:
+        return structure.Observation(grid, np.asarray(occupied), np.asarray(height))
+    painted, labelled = jax.device_get((labels.paint, jnp.any(labels.selected, axis=0)))
+    return structure.Observation(grid, np.asarray(occupied), np.asarray(height),
+                                 paint=np.asarray(painted), labelled=np.asarray(labelled))
 
 
 def _vectorize_points(
@@ -734,16 +742,20 @@ def map_chunks(
         timer.mark(labels)
     counts_host = np.asarray(labels.counts)
     capacity = labelled_capacity(counts_host, cfg)
-    obs = None if ipm_only else observation(labels, cfg.grid)  # IPM alone: no LiDAR observed
+    # IPM alone: no LiDAR observed; the paint beside crossings only for maps with a LiDAR branch
+    obs = None if ipm_only else observation(labels, cfg.grid, paint=cfg.uses_lidar)
     if cfg.fusion_method == "vectors" and cfg.modality == "fusion":
         maps = []
         for branch in ("camera", "lidar"):
             with timer.stage("denoise+cluster"):
                 lp = denoise_and_cluster_jit(_branch_labels(labels, branch), capacity=capacity, cfg=cfg)
                 timer.mark(lp)
+            branch_obs = obs
+            if branch == "camera" and obs is not None:
+                branch_obs = dataclasses.replace(obs, paint=None, labelled=None)
             with timer.stage("vectorize"):
                 maps.append(_vectorize_points(lp, cfg=cfg, source=branch, frames_used=frames,
-                                              obs=obs))
+                                              obs=branch_obs))
         with timer.stage("vectorize"):
             vmap = fusion.merge_maps(maps[0], maps[1])
     else:

@@ -119,7 +119,8 @@ def staged_run(chunks, cfg: pipeline.PipelineConfig, nets: Networks, *, out_dir:
     frames = sum(real for _, real in chunks)
     t = time.perf_counter()
     vmap = pipeline._vectorize_points(lp, cfg=cfg, source=cfg.modality, frames_used=frames,
-                                      obs=pipeline.observation(labels, cfg.grid))
+                                      obs=pipeline.observation(labels, cfg.grid,
+                                                               paint=cfg.uses_lidar))
     secs["vectorization"] = time.perf_counter() - t
     t = time.perf_counter()
     export.write_geojson(out_dir / "map.geojson", vmap)

@@ -1,6 +1,7 @@
 """irujax.vectorize.structure: zebra periodicity, crossing merging, road directions, kerbs, extension to
 the stop line; and their effect through irujax.vectorize."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -165,3 +166,162 @@ def test_vectorize_rejects_a_sidewalk_blob_and_merges_a_cut_zebra():
     assert crossing.attributes["parts"] == 2
     assert shapely.Polygon(crossing.points).contains(shapely.Point(29.0, 2.0))  # the gap
     assert checked.meta["dropped"]["ped_crossing"]["no_zebra_period"] == 1
+
+
+# --------------------------------------------------------------------------------------------
+# Stop lines found in the paint beside a crossing
+# --------------------------------------------------------------------------------------------
+
+GRID = GridSpec()  # 0.1 m cells, x 10-70, y -30-30
+
+
+def _cells(grid, *geoms):
+    """Cells whose centres lie in any of ``geoms`` (shapely geometries, sensor frame)."""
+    xs, ys = grid.cell_centers()
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    m = np.zeros(grid.shape, bool)
+    for g in geoms:
+        m |= shapely.contains_xy(g, X, Y)
+    return m
+
+
+def _approach(theta=0.0, centre=(35.0, 0.0), stop=True, dashed_far=True, stop_labelled=False,
+              bar=0.45):  # fmt: skip
+    """One approach rotated by ``theta`` about ``centre``: a zebra (bars along the road, x)
+    from 2 m to 6 m past the centre across y -6-6, a 0.3 m stop line 1.4 m before it across
+    the incoming half of the road (y -5-0) with two dividers ending at it, a dashed line
+    (1 m dashes, 1.5 m gaps) across the road 2 m past the zebra, and the same stop line's paint continued beyond the
+    zebra's extent (y 8-14). Returns the observation, the crossing's outline and bars' normal
+    and the stop line's true end points."""
+    R = rot(theta)
+    c = np.asarray(centre)
+
+    def place(x0, x1, y0, y1):
+        return shapely.Polygon((np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]) @ R.T) + c)
+
+    bars = [place(2.0, 6.0, y, y + bar) for y in np.arange(-6.0, 6.0, 1.0)]
+    paint = list(bars)
+    if stop:
+        paint.append(place(0.45, 0.75, -5.0, 0.0))
+    paint += [place(-20.0, 0.45, y - 0.075, y + 0.075) for y in (-2.5, 0.0)]  # dividers
+    if dashed_far:
+        paint += [place(7.85, 8.15, y, y + 1.0) for y in np.arange(-6.0, 6.0, 2.5)]
+    paint.append(place(0.45, 0.75, 8.0, 14.0))  # beyond the crossing's extent
+    paint_mask = _cells(GRID, *paint)
+    labelled = _cells(GRID, *bars)
+    if stop and stop_labelled:
+        labelled |= _cells(GRID, place(0.45, 0.75, -5.0, 0.0))
+    obs = structure.Observation(GRID, np.ones(GRID.shape, bool), np.zeros(GRID.shape),
+                                paint=paint_mask, labelled=labelled)
+    outline = np.array([[2.0, -6.0], [6.0, -6.0], [6.0, 6.0], [2.0, 6.0]]) @ R.T + c
+    truth = np.array([[0.6, -5.0], [0.6, 0.0]]) @ R.T + c
+    return obs, outline, R @ np.array([0.0, 1.0]), truth
+
+
+def _crossing(outline, normal, confidence=0.9):
+    return {"cls": MapClass.PED_CROSSING, "points": outline, "confidence": confidence,
+            "attributes": {}, "bar_normal": normal}
+
+
+def _same_segment(a, b, tol):
+    a, b = np.asarray(a), np.asarray(b)
+    d = min(np.abs(a - b).max(), np.abs(a[::-1] - b).max())
+    return d <= tol
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.5, 1.9])
+def test_the_stop_line_beside_a_crossing_is_found_in_the_paint_in_any_orientation(theta):
+    obs, outline, normal, truth = _approach(theta)
+    (found,) = structure.stop_lines_from_paint([_crossing(outline, normal)], obs, P)
+    assert found["cls"] == MapClass.STOP_LINE and found["attributes"]["from_paint"]
+    # cell centres: the ends are within a cell or two of the painted bar's ends
+    assert _same_segment(found["points"], truth, 0.25), (found["points"], truth)
+    assert np.linalg.norm(found["points"][0]) <= np.linalg.norm(found["points"][1])
+    assert found["attributes"]["fill"] >= 0.95
+    assert found["confidence"] == pytest.approx(P.stop_confidence * found["attributes"]["fill"])
+    assert 1.0 < found["attributes"]["offset_from_crossing"] < 1.8  # 1.25-1.55 m before it
+    # the dashed line on the far side (fill about one half) and the paint beyond the
+    # crossing's extent are not stop lines; the dividers run the other way
+
+
+def test_no_stop_line_without_solid_paint_or_where_one_is_known():
+    obs, outline, normal, truth = _approach(stop=False)
+    assert structure.stop_lines_from_paint([_crossing(outline, normal)], obs, P) == []
+    obs, outline, normal, truth = _approach()
+    xing = _crossing(outline, normal)
+    # the network labelled it: its cells (and 3 around) are not searched
+    labelled, _, _, _ = _approach(stop_labelled=True)
+    assert structure.stop_lines_from_paint([xing], labelled, P) == []
+    # a stop line element already there (from other cells): not added twice
+    known = {"cls": MapClass.STOP_LINE, "points": truth + [0.5, 0.0], "confidence": 0.6,
+             "attributes": {}}
+    assert structure.stop_lines_from_paint([xing, known], obs, P) == []
+    # a crossing below the map's confidence, no paint raster, or the rule off: nothing
+    assert structure.stop_lines_from_paint([_crossing(outline, normal, 0.1)], obs, P, 0.2) == []
+    bare = structure.Observation(GRID, obs.observed, obs.height)
+    assert structure.stop_lines_from_paint([xing], bare, P) == []
+    off = dataclasses.replace(P, stop_from_paint=False)
+    assert structure.stop_lines_from_paint([xing], obs, off) == []
+    # the dashed line's dashes are too short alone and, joined across its gaps, too empty:
+    # with any fill allowed it is a stop line, of the fill its dashes give (1 of 2.5 m)
+    obs_d, outline_d, normal_d, _ = _approach(stop=False)
+    joined = dataclasses.replace(P, stop_max_gap=2.0)
+    assert structure.stop_lines_from_paint([_crossing(outline_d, normal_d)], obs_d, joined) == []
+    anyfill = dataclasses.replace(joined, stop_min_fill=0.0)
+    (dashed,) = structure.stop_lines_from_paint([_crossing(outline_d, normal_d)], obs_d, anyfill)
+    assert 0.35 < dashed["attributes"]["fill"] < 0.55
+    assert np.allclose(dashed["points"][:, 0], 35.0 + 8.0, atol=0.15)
+
+
+def test_the_fill_counts_only_what_the_lidar_observed():
+    """A solid stop line seen on a LiDAR's rings (0.4 m of every 0.8 m along it observed)
+    is solid: the stretches that were not observed do not count against it."""
+    obs, outline, normal, truth = _approach(dashed_far=False)
+    ys = GRID.cell_centers()[1]
+    seen = np.broadcast_to((np.mod(ys, 0.8) < 0.4)[None, :], GRID.shape)
+    sparse = structure.Observation(GRID, seen, obs.height, paint=obs.paint & seen,
+                                   labelled=obs.labelled)
+    (found,) = structure.stop_lines_from_paint([_crossing(outline, normal)], sparse, P)
+    assert found["attributes"]["fill"] >= 0.95
+    assert _same_segment(found["points"], truth, 0.45)
+
+
+def test_observation_rasters_must_match():
+    obs, _, _, _ = _approach()
+    with pytest.raises(ValueError, match="paint"):
+        structure.Observation(GRID, obs.observed, obs.height, paint=obs.paint[:-1],
+                              labelled=obs.labelled[:-1])
+    with pytest.raises(ValueError, match="together"):
+        structure.Observation(GRID, obs.observed, obs.height, paint=obs.paint)
+    with pytest.raises(ValueError, match="stop_min_offset"):
+        structure.StructureParams(stop_min_offset=5.0)
+
+
+def test_vectorize_adds_the_stop_line_and_extends_the_dividers_to_it():
+    """Through vectorize: the crossing's labelled bars give the crossing; the paint raster
+    gives the stop line the network missed, and the labelled dividers that stop 1.5 m short of
+    it are extended to it."""
+    obs, outline, normal, truth = _approach(dashed_far=False)
+    xs, ys = GRID.cell_centers()
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    bars = obs.labelled
+    dividers = np.zeros(GRID.shape, bool)
+    for y in (-2.5, 0.0):
+        dividers |= (np.abs(Y - y) < 0.08) & (X > 20.0) & (X < 34.0)
+    pts = np.concatenate([np.c_[X[bars], Y[bars]], np.c_[X[dividers], Y[dividers]]])
+    cls = np.r_[np.full(int(bars.sum()), int(MapClass.PED_CROSSING)),
+                np.full(int(dividers.sum()), int(MapClass.LANE_DIVIDER))]
+    obs = dataclasses.replace(obs, labelled=bars | dividers)
+    vm = vectorize.vectorize(pts, cls, structure=P, observation=obs)
+    (stop,) = vm.of_class("stop_line")
+    assert stop.attributes["from_paint"] and _same_segment(stop.points, truth, 0.25)
+    assert vm.meta["from_paint"] == {"stop_line": 1}
+    divs = vm.of_class("lane_divider")
+    assert len(divs) == 2
+    for d in divs:
+        assert d.attributes.get("extended_to_stop_line", 0) > 1.0
+        assert abs(np.max(d.points[:, 0]) - 35.6) < 0.2
+    # without the paint raster the map is the network's alone
+    plain = vectorize.vectorize(pts, cls, structure=P,
+                                observation=structure.Observation(GRID, obs.observed, obs.height))
+    assert plain.of_class("stop_line") == () and plain.meta["from_paint"] == {"stop_line": 0}

@@ -39,7 +39,8 @@ step after the network (``irujax.pipeline.lidar_stage``):
    times ``max(width, 0.1 m)``. A line is labelled a divider when its major axis lies within
    ``direction_tolerance_deg`` of a road direction, or when no direction was established.
    Stop lines are not added: a stop line is a thin line too, and from the cells alone it
-   cannot be told from a divider reliably.
+   cannot be told from a divider reliably (vectorization finds them beside the crossings it
+   built, ``irujax.vectorize.structure``).
 
 The camera branch's cells are completed too (``PaintParams.camera``; ``irujax.fusion.fuse_cells``,
 after the LiDAR gate): steps 1-3 only (``missed_dividers=False``), and crossings only

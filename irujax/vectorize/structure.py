@@ -35,6 +35,23 @@ the map's ``meta["dropped"]``:
   (``irujax.stages.ring_contrast.ground_residual``) is sampled ``kerb_probe_offset`` to either side
   along the divider; where both sides were observed and the median step exceeds ``kerb_step``
   the divider is rejected (``kerb``).
+- **Stop lines beside a crossing, from the paint** (``stop_from_paint``): a stop line is a
+  solid bar of paint across the lanes of an approach, perpendicular to the lanes (so to the
+  bars of the zebra beside it, which run along the road), a little before the crossing. A
+  network that did not transfer often labels the crossing and misses the stop line, whose
+  paint the LiDAR still sees. Beside each kept crossing the paint cells no class was
+  selected on (``Observation.paint`` away from ``Observation.labelled`` by
+  ``stop_clearance`` cells) are searched for such a line: directions within
+  ``stop_angle_deg`` of the bars' normal, offsets ``stop_min_offset``-``stop_search_distance``
+  beyond either long side of the crossing's outline, within its extent along the line. A
+  line is the densest band ``2 stop_half_width`` wide; its run is the longest stretch of its
+  cells with no gap over ``stop_max_gap``, at least ``stop_min_length`` long and
+  ``stop_min_cells`` cells, and *solid*: at least ``stop_min_fill`` of the ``period_bin``-long
+  stretches of the run that the LiDAR observed hold paint (a dashed line fills about half).
+  The best line on each side becomes a stop line (``attributes["from_paint"]``, confidence
+  ``stop_confidence`` times its fill) unless a stop line lies within
+  ``stop_duplicate_distance`` of it. Without a paint raster (a camera-only map) nothing is
+  added.
 - **Dividers meet their stop line**: a lane divider ends at the stop line of its approach. A
   divider end within ``stop_extend_distance`` of a stop line, heading towards it (its end
   tangent within ``direction_tolerance_deg`` of the stop line's normal) and reaching it within
@@ -83,6 +100,19 @@ class StructureParams:
       kerb_step: a ground step larger than this across a divider makes it a kerb, metres.
       kerb_probe_offset: how far to either side the ground is sampled, metres.
       stop_extend_distance: longest extension of a divider to its stop line, metres.
+      stop_from_paint: stop lines missed by the networks are found in the paint beside the
+        crossings (module docstring; needs ``Observation.paint``).
+      stop_clearance: paint within this many cells (4-neighbourhood) of a labelled cell is
+        not searched.
+      stop_angle_deg: the directions searched, within this of the crossing's bars' normal.
+      stop_min_offset / stop_search_distance: the band searched beyond each long side of
+        the crossing's outline, metres.
+      stop_half_width: half the width of the band of cells a line is made of, metres.
+      stop_min_length / stop_max_gap / stop_min_cells: the run of a line (metres, metres,
+        cells).
+      stop_min_fill: the observed share of the run that holds paint (solid, not dashed).
+      stop_confidence: confidence of a stop line found in the paint, times its fill.
+      stop_duplicate_distance: no stop line is added this close to another, metres.
     """
 
     enabled: bool = True
@@ -100,6 +130,18 @@ class StructureParams:
     kerb_step: float = 0.05
     kerb_probe_offset: float = 0.2
     stop_extend_distance: float = 6.0
+    stop_from_paint: bool = True
+    stop_clearance: int = 3
+    stop_angle_deg: float = 10.0
+    stop_min_offset: float = 0.3
+    stop_search_distance: float = 4.0
+    stop_half_width: float = 0.2
+    stop_min_length: float = 2.5
+    stop_max_gap: float = 1.0
+    stop_min_cells: int = 10
+    stop_min_fill: float = 0.7
+    stop_confidence: float = 0.5
+    stop_duplicate_distance: float = 1.5
 
     def __post_init__(self):
         lo, hi = self.zebra_period
@@ -109,13 +151,20 @@ class StructureParams:
             raise ValueError("structure.zebra_min_strength must be in [0, 1]")
         if self.zebra_directions < 1:
             raise ValueError("structure.zebra_directions must be >= 1")
-        for name in ("period_bin", "kerb_probe_offset"):
+        if self.stop_clearance < 0 or self.stop_min_cells < 1:
+            raise ValueError("structure.stop_clearance must be >= 0, stop_min_cells >= 1")
+        if not (0 <= self.stop_min_fill <= 1 and 0 <= self.stop_confidence <= 1):
+            raise ValueError("structure.stop_min_fill and stop_confidence must be in [0, 1]")
+        if not 0 <= self.stop_min_offset < self.stop_search_distance:
+            raise ValueError("structure.stop_min_offset must be in [0, stop_search_distance)")
+        for name in ("period_bin", "kerb_probe_offset", "stop_half_width"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"structure.{name} must be > 0")
         for name in ("zebra_min_extent", "crossing_merge_gap", "crossing_merge_angle_deg",
                      "crossing_merge_lateral", "direction_tolerance_deg",
                      "direction_min_length", "off_direction_max_length", "kerb_step",
-                     "stop_extend_distance"):  # fmt: skip
+                     "stop_extend_distance", "stop_angle_deg", "stop_min_length",
+                     "stop_max_gap", "stop_duplicate_distance"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"structure.{name} must be a finite number >= 0, got {v!r}")
@@ -129,11 +178,31 @@ class Observation:
       grid: the grid.
       observed: (nx, ny) bool, cells with at least one ground return.
       height: (nx, ny) float, ground height above the fitted plane, metres (0 where empty).
+      paint: (nx, ny) bool, cells the LiDAR sees as paint (``irujax.fusion.CellLabels.paint``),
+        or None where the map may not use it (no stop line is then found in the paint).
+      labelled: (nx, ny) bool, cells some class was selected on (needed with ``paint``).
     """
 
     grid: GridSpec
     observed: np.ndarray
     height: np.ndarray
+    paint: np.ndarray | None = None
+    labelled: np.ndarray | None = None
+
+    def __post_init__(self):
+        shape = np.shape(self.observed)
+        for name in ("height", "paint", "labelled"):
+            a = getattr(self, name)
+            if a is not None and np.shape(a) != shape:
+                raise ValueError(f"Observation.{name}: shape {np.shape(a)}, observed {shape}")
+        if (self.paint is None) != (self.labelled is None):
+            raise ValueError("Observation.paint and Observation.labelled go together")
+
+    def centres(self, mask: np.ndarray) -> np.ndarray:
+        """(M, 2) centres of the cells of ``mask``, row-major."""
+        g = self.grid
+        ii, jj = np.nonzero(mask)
+        return np.c_[g.x_min + (ii + 0.5) * g.cell, g.y_min + (jj + 0.5) * g.cell]
 
     def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flat cell indices of points and whether they are on the grid."""
@@ -412,3 +481,135 @@ def extend_to_stop_lines(divider: np.ndarray, stop_lines: list[np.ndarray],
         return v, 0.0
     s, end, hit = best
     return (np.vstack([hit, v]) if end == 0 else np.vstack([v, hit])), s
+
+
+# --------------------------------------------------------------------------------------------
+# Stop lines
+# --------------------------------------------------------------------------------------------
+
+
+def _rotated(v: np.ndarray, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
+def _longest_run(t: np.ndarray, max_gap: float) -> np.ndarray:
+    """The longest stretch (by extent) of sorted ``t`` with no gap over ``max_gap``."""
+    runs = np.split(t, np.flatnonzero(np.diff(t) > max_gap) + 1)
+    return max(runs, key=lambda r: r[-1] - r[0])
+
+
+def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.ndarray,
+                     observed_xy: np.ndarray, params: StructureParams) -> list[dict[str, Any]]:
+    """The best stop line in the paint on each long side of one crossing (module docstring).
+
+    Args:
+      outline: (K, 2) the crossing's outline.
+      bar_normal: unit normal of its bars (the direction a stop line beside it runs in).
+      paint_xy: (M, 2) centres of the paint cells that may form a stop line.
+      observed_xy: (P, 2) centres of the observed cells.
+
+    Returns:
+      Up to two dicts with ``points`` ((2, 2) end points), ``fill``, ``cells`` and ``offset``
+      (metres beyond the outline), the side with the most cells first.
+    """
+    V = np.asarray(outline, np.float64)
+    F = np.asarray(paint_xy, np.float64).reshape(-1, 2)
+    O = np.asarray(observed_xy, np.float64).reshape(-1, 2)
+    if len(V) < 3 or len(F) < params.stop_min_cells:
+        return []
+    b = params.period_bin
+    n0 = np.asarray(bar_normal, np.float64) / max(float(np.linalg.norm(bar_normal)), 1e-12)
+    k_max = int(math.floor(params.stop_angle_deg))
+    best: dict[int, dict[str, Any]] = {}
+    for k in range(-k_max, k_max + 1):
+        u = _rotated(n0, math.radians(k))  # along the line
+        v = np.array([-u[1], u[0]])  # across it
+        tv, sv = V @ u, V @ v
+        tf, sf = F @ u, F @ v
+        to, so = O @ u, O @ v
+        for side in (-1, 1):
+            edge = float(sv.max() if side > 0 else sv.min())
+            d = (sf - edge) * side
+            m = ((d > params.stop_min_offset) & (d < params.stop_search_distance)
+                 & (tf > tv.min()) & (tf < tv.max()))  # fmt: skip
+            if m.sum() < params.stop_min_cells:
+                continue
+            lo = float(sf[m].min()) - b
+            hist = np.bincount(np.floor((sf[m] - lo) / b).astype(np.int64))
+            w = max(1, 2 * int(round(params.stop_half_width / b)) - 1)  # odd: centred
+            window = np.convolve(hist, np.ones(w), "same")
+            peaks = np.flatnonzero((window >= params.stop_min_cells)
+                                   & (window >= np.roll(window, 1))
+                                   & (window >= np.roll(window, -1)))  # fmt: skip
+            for p in peaks:
+                s0 = lo + (p + 0.5) * b
+                s0 = float(np.mean(sf[m & (np.abs(sf - s0) < params.stop_half_width)]))
+                on = m & (np.abs(sf - s0) < params.stop_half_width)
+                if on.sum() < params.stop_min_cells:
+                    continue
+                run = _longest_run(np.sort(tf[on]), params.stop_max_gap)
+                length = float(run[-1] - run[0])
+                if length < params.stop_min_length or len(run) < params.stop_min_cells:
+                    continue
+                band = (np.abs(so - s0) < params.stop_half_width) & (to >= run[0]) & (to <= run[-1])
+                seen = np.unique(np.floor(to[band] / b))
+                painted = np.unique(np.floor(run / b))
+                fill = min(1.0, len(painted) / max(len(seen), 1))
+                if fill < params.stop_min_fill:
+                    continue
+                if side not in best or len(run) > best[side]["cells"]:
+                    best[side] = {
+                        "points": np.stack([s0 * v + run[0] * u, s0 * v + run[-1] * u]),
+                        "fill": fill, "cells": int(len(run)),
+                        "offset": float(abs(s0 - edge)),
+                    }  # fmt: skip
+    return sorted(best.values(), key=lambda c: -c["cells"])
+
+
+def stop_lines_from_paint(elements: list[dict[str, Any]], obs: Observation | None,
+                          params: StructureParams, min_confidence: float = 0.0
+                          ) -> list[dict[str, Any]]:  # fmt: skip
+    """Stop lines found in the paint beside the kept crossings of ``elements`` (module
+    docstring), as raw elements (``cls``, ``points``, ``confidence``, ``attributes``); none
+    without ``obs.paint`` or with ``params.stop_from_paint`` off."""
+    if obs is None or obs.paint is None or not (params.enabled and params.stop_from_paint):
+        return []
+    from scipy import ndimage
+
+    labelled = np.asarray(obs.labelled, bool)
+    if params.stop_clearance > 0 and labelled.any():
+        labelled = ndimage.binary_dilation(labelled, iterations=params.stop_clearance)
+    paint_xy = obs.centres(np.asarray(obs.paint, bool) & ~labelled)
+    observed_xy = obs.centres(np.asarray(obs.observed, bool))
+    taken = [shapely.LineString(np.asarray(e["points"])) for e in elements
+             if e["cls"] == MapClass.STOP_LINE and len(e["points"]) >= 2]
+    reach = params.stop_search_distance + params.stop_half_width + obs.grid.cell
+    out = []
+    for e in elements:
+        if (e["cls"] != MapClass.PED_CROSSING or "bar_normal" not in e
+                or e["confidence"] < min_confidence):  # fmt: skip
+            continue
+        V = np.asarray(e["points"], np.float64)
+        lo, hi = V.min(axis=0) - reach, V.max(axis=0) + reach
+
+        def near(xy):
+            return xy[np.all((xy >= lo) & (xy <= hi), axis=1)]
+
+        for c in stop_line_beside(V, e["bar_normal"], near(paint_xy), near(observed_xy), params):
+            line = shapely.LineString(c["points"])
+            if any(line.distance(t) < params.stop_duplicate_distance for t in taken):
+                continue
+            taken.append(line)
+            length = float(line.length)
+            pts = c["points"]
+            if np.linalg.norm(pts[1]) < np.linalg.norm(pts[0]):
+                pts = pts[::-1].copy()  # lines run from the end nearer the sensor
+            out.append({
+                "cls": MapClass.STOP_LINE, "points": pts,
+                "confidence": float(params.stop_confidence * c["fill"]),
+                "attributes": {"from_paint": True, "length": length, "fill": round(c["fill"], 4),
+                               "num_points": c["cells"],
+                               "offset_from_crossing": round(c["offset"], 3)},
+            })  # fmt: skip
+    return out

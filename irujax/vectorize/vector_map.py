@@ -55,11 +55,16 @@ Per class, as the paper describes and made robust (``VectorizeParams`` holds eve
      0.45 m bars with 0.6 m gaps seen in every cell, far less where the LiDAR is sparse).
 
    Elements below ``min_confidence`` are dropped.
+6. **Road structure** (with ``structure``; ``irujax.vectorize.structure``): stop lines the
+   networks missed are found in the LiDAR's paint beside the kept crossings (with an
+   ``observation`` holding the paint raster), then dividers off every road direction and
+   kerbs are rejected and dividers are extended to their stop line.
 
 Lines run from the end nearer the frame origin (the sensor) to the farther one; crossing rings
 are counter-clockwise and not closed. Elements are ordered by class, then by decreasing
 confidence, and ``element_id`` is ``"<class name>-<k>"``. The whole computation uses only
-distances and angles, so it is equivariant under rigid motions of the input.
+distances and angles, so it is equivariant under rigid motions of the input (the search of the
+paint raster, which is on the grid, excepted).
 """
 
 import logging
@@ -79,9 +84,12 @@ log = logging.getLogger(__name__)
 
 def _structure_pass(raw: list[dict], structure: "structure_lib.StructureParams",
                     obs: "structure_lib.Observation | None",
-                    dropped_all: dict[str, dict[str, int]]) -> list[dict]:
-    """The divider checks of ``irujax.vectorize.structure`` on the built elements (road directions,
-    kerbs, extension to the stop line)."""
+                    dropped_all: dict[str, dict[str, int]],
+                    min_confidence: float = 0.0) -> list[dict]:
+    """The checks of ``irujax.vectorize.structure`` on the built elements: stop lines found
+    in the paint beside the crossings, then the dividers' road directions, kerbs and
+    extension to the stop line."""
+    raw = raw + structure_lib.stop_lines_from_paint(raw, obs, structure, min_confidence)
     directions = structure_lib.road_directions(raw, structure)
     stop_lines = [np.asarray(r["points"]) for r in raw if r["cls"] == MapClass.STOP_LINE]
     dropped = dropped_all[CLASS_NAMES[MapClass.LANE_DIVIDER]]
@@ -199,7 +207,7 @@ def vectorize(
         else:
             raw += line_elements(pts, labels, sup, cls, params, dropped)
     if structure is not None and structure.enabled:
-        raw = _structure_pass(raw, structure, observation, dropped_all)
+        raw = _structure_pass(raw, structure, observation, dropped_all, params.min_confidence)
 
     kept = []
     for r in raw:
@@ -233,5 +241,7 @@ def vectorize(
             "source": source,
             "frames_used": int(frames_used),
             "dropped": dropped_all,
+            "from_paint": {CLASS_NAMES[MapClass.STOP_LINE]: sum(
+                1 for e in elements if e.attributes.get("from_paint"))},
         },
     )
