@@ -186,7 +186,7 @@ def _cells(grid, *geoms):
 
 
 def _approach(theta=0.0, centre=(35.0, 0.0), stop=True, dashed_far=True, stop_labelled=False,
-              bar=0.45):  # fmt: skip
+              bar=0.45, patch=False):  # fmt: skip
     """One approach rotated by ``theta`` about ``centre``: a zebra (bars along the road, x)
     from 2 m to 6 m past the centre across y -6-6, a 0.3 m stop line 1.4 m before it across
     the incoming half of the road (y -5-0) with two dividers ending at it, a dashed line
@@ -207,6 +207,8 @@ def _approach(theta=0.0, centre=(35.0, 0.0), stop=True, dashed_far=True, stop_la
     if dashed_far:
         paint += [place(7.85, 8.15, y, y + 1.0) for y in np.arange(-6.0, 6.0, 2.5)]
     paint.append(place(0.45, 0.75, 8.0, 14.0))  # beyond the crossing's extent
+    if patch:  # a bright patch (a flush sidewalk slab) 1-3 m past the zebra, 6 m across
+        paint.append(place(7.0, 9.0, -3.0, 3.0))
     paint_mask = _cells(GRID, *paint)
     labelled = _cells(GRID, *bars)
     if stop and stop_labelled:
@@ -315,7 +317,7 @@ def test_vectorize_adds_the_stop_line_and_extends_the_dividers_to_it():
     vm = vectorize.vectorize(pts, cls, structure=P, observation=obs)
     (stop,) = vm.of_class("stop_line")
     assert stop.attributes["from_paint"] and _same_segment(stop.points, truth, 0.25)
-    assert vm.meta["from_paint"] == {"stop_line": 1}
+    assert vm.meta["from_paint"] == {"lane_divider": 0, "stop_line": 1}  # dividers labelled
     divs = vm.of_class("lane_divider")
     assert len(divs) == 2
     for d in divs:
@@ -324,4 +326,66 @@ def test_vectorize_adds_the_stop_line_and_extends_the_dividers_to_it():
     # without the paint raster the map is the network's alone
     plain = vectorize.vectorize(pts, cls, structure=P,
                                 observation=structure.Observation(GRID, obs.observed, obs.height))
-    assert plain.of_class("stop_line") == () and plain.meta["from_paint"] == {"stop_line": 0}
+    assert plain.of_class("stop_line") == ()
+    assert plain.meta["from_paint"] == {"lane_divider": 0, "stop_line": 0}
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.5])
+def test_the_dividers_behind_a_stop_line_are_found_in_the_paint(theta):
+    """The approach's two dividers end at its stop line and were not labelled: found behind
+    it, away from the crossing, from the stop line back to the search length."""
+    obs, outline, normal, truth = _approach(theta, dashed_far=False)
+    R, c = rot(theta), np.array([35.0, 0.0])
+    xing = _crossing(outline, normal)
+    (stop,) = structure.stop_lines_from_paint([xing], obs, P)
+    found = structure.dividers_from_paint([xing, stop], obs, P)
+    assert len(found) == 2
+    local = sorted(((d["points"] - c) @ R for d in found), key=lambda v: v[:, 1].mean())
+    for v, y in zip(local, (-2.5, 0.0)):
+        assert np.allclose(v[:, 1], y, atol=0.12), v
+        near, far = sorted(v[:, 0], reverse=True)
+        assert 0.2 < near < 0.8  # starts at the stop line (0.45-0.75 across)
+        assert far == pytest.approx(0.6 - P.divider_search_length, abs=0.3)
+    for d in found:
+        assert d["cls"] == MapClass.LANE_DIVIDER and d["attributes"]["from_paint"]
+        assert np.linalg.norm(d["points"][0]) <= np.linalg.norm(d["points"][1])
+
+
+def test_dividers_need_a_stop_line_with_a_crossing_and_paint_that_starts_at_it():
+    obs, outline, normal, truth = _approach(dashed_far=False)
+    xing = _crossing(outline, normal)
+    stop = {"cls": MapClass.STOP_LINE, "points": truth, "confidence": 0.6, "attributes": {}}
+    assert len(structure.dividers_from_paint([xing, stop], obs, P)) == 2
+    # no crossing beside the stop line: which side its lanes come from is not known
+    assert structure.dividers_from_paint([stop], obs, P) == []
+    # a divider the map has already is not added again
+    known = {"cls": MapClass.LANE_DIVIDER, "points": np.array([[20.0, -2.5], [35.0, -2.5]]),
+             "confidence": 0.8, "attributes": {}}
+    (other,) = structure.dividers_from_paint([xing, stop, known], obs, P)
+    assert np.allclose(other["points"][:, 1], 0.0, atol=0.12)
+    assert structure.dividers_from_paint(
+        [xing, stop], obs, dataclasses.replace(P, divider_from_paint=False)) == []
+    # paint that starts 3 m behind the stop line (an arrow, a dash) is not a divider
+    xs, ys = GRID.cell_centers()
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    gap = (X > 32.6) & (X < 35.45) & (np.abs(Y + 2.5) < 0.1)
+    cut = dataclasses.replace(obs, paint=obs.paint & ~gap)
+    (left,) = structure.dividers_from_paint([xing, stop], cut, P)
+    assert np.allclose(left["points"][:, 1], 0.0, atol=0.12)
+
+
+def test_a_line_needs_asphalt_beside_it():
+    """Any band through a bright patch is dense and solid; its flanks are paint too, so it is
+    no stop line (and no divider behind one)."""
+    obs, outline, normal, truth = _approach(stop=False, dashed_far=False, patch=True)
+    xing = _crossing(outline, normal)
+    assert structure.stop_lines_from_paint([xing], obs, P) == []
+    loose = dataclasses.replace(P, stop_max_flank=1.0)
+    (inside,) = structure.stop_lines_from_paint([xing], obs, loose)
+    assert 42.0 < inside["points"][:, 0].mean() < 44.0
+    assert structure.flank_paint(inside["points"], obs, P) > 0.5  # (it runs aslant in it)
+    obs, outline, normal, truth = _approach(dashed_far=False)
+    assert structure.flank_paint(truth, obs, P) < 0.05  # the real stop line: asphalt beside
+    bare = structure.Observation(GRID, np.zeros(GRID.shape, bool), obs.height,
+                                 paint=obs.paint, labelled=obs.labelled)
+    assert structure.flank_paint(truth, bare, P) == 0.0  # nothing observed beside it

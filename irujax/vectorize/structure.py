@@ -47,11 +47,27 @@ the map's ``meta["dropped"]``:
   line is the densest band ``2 stop_half_width`` wide; its run is the longest stretch of its
   cells with no gap over ``stop_max_gap``, at least ``stop_min_length`` long and
   ``stop_min_cells`` cells, and *solid*: at least ``stop_min_fill`` of the ``period_bin``-long
-  stretches of the run that the LiDAR observed hold paint (a dashed line fills about half).
+  stretches of the run that the LiDAR observed hold paint (a dashed line fills about half),
+  with asphalt beside it: at most ``stop_max_flank`` of the observed cells 0.1-0.4 m beyond
+  its band on either side are paint (a bright sidewalk or a wide patch of paint is no line).
   The best line on each side becomes a stop line (``attributes["from_paint"]``, confidence
   ``stop_confidence`` times its fill) unless a stop line lies within
   ``stop_duplicate_distance`` of it. Without a paint raster (a camera-only map) nothing is
   added.
+- **Dividers behind a stop line, from the paint** (``divider_from_paint``): the lane dividers
+  of an approach end at its stop line, perpendicular to it. Where their paint is not labelled
+  (a divider's paint joined to the stop line's makes one L-shaped region, which the cell
+  completion of ``irujax.stages.paint`` cannot call a thin line), the same search runs behind
+  each stop line that has a kept crossing within ``stop_search_distance`` plus
+  ``divider_start_within`` on its other side: directions within ``stop_angle_deg`` of the
+  stop line's normal, away from the crossing; offsets along the stop line within its ends
+  plus ``divider_start_within``; distances up to ``divider_search_length`` behind it. Every
+  band peak (``stop_half_width``, ``stop_min_cells``) whose nearest run (``stop_max_gap``)
+  starts within ``divider_start_within`` of the stop line and is at least
+  ``divider_run_length`` long, with asphalt beside it (``stop_max_flank``), is a divider,
+  strongest first, none within
+  ``divider_separation`` of another or of a divider the map has. They then pass the divider
+  checks below like any other.
 - **Dividers meet their stop line**: a lane divider ends at the stop line of its approach. A
   divider end within ``stop_extend_distance`` of a stop line, heading towards it (its end
   tangent within ``direction_tolerance_deg`` of the stop line's normal) and reaching it within
@@ -68,6 +84,7 @@ the map's ``meta["dropped"]``:
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -113,6 +130,15 @@ class StructureParams:
       stop_min_fill: the observed share of the run that holds paint (solid, not dashed).
       stop_confidence: confidence of a stop line found in the paint, times its fill.
       stop_duplicate_distance: no stop line is added this close to another, metres.
+      stop_max_flank: a line found in the paint has asphalt beside it: at most this share of
+        the observed cells 0.1-0.4 m beyond its band, on both sides along its run, is paint.
+      divider_from_paint: dividers missed by the networks are found in the paint behind the
+        stop lines that have a crossing beside them (module docstring; needs the paint).
+      divider_search_length: how far behind a stop line the paint is searched, metres.
+      divider_start_within: a divider found there starts at most this far from the stop
+        line, and within this beyond its ends, metres.
+      divider_run_length: the shortest such divider (its first run), metres.
+      divider_separation: none starts within this of another divider, metres.
     """
 
     enabled: bool = True
@@ -142,6 +168,12 @@ class StructureParams:
     stop_min_fill: float = 0.7
     stop_confidence: float = 0.5
     stop_duplicate_distance: float = 1.5
+    stop_max_flank: float = 0.25
+    divider_from_paint: bool = True
+    divider_search_length: float = 20.0
+    divider_start_within: float = 1.5
+    divider_run_length: float = 3.0
+    divider_separation: float = 1.0
 
     def __post_init__(self):
         lo, hi = self.zebra_period
@@ -153,8 +185,10 @@ class StructureParams:
             raise ValueError("structure.zebra_directions must be >= 1")
         if self.stop_clearance < 0 or self.stop_min_cells < 1:
             raise ValueError("structure.stop_clearance must be >= 0, stop_min_cells >= 1")
-        if not (0 <= self.stop_min_fill <= 1 and 0 <= self.stop_confidence <= 1):
-            raise ValueError("structure.stop_min_fill and stop_confidence must be in [0, 1]")
+        if not (0 <= self.stop_min_fill <= 1 and 0 <= self.stop_confidence <= 1
+                and 0 <= self.stop_max_flank <= 1):  # fmt: skip
+            raise ValueError("structure.stop_min_fill, stop_confidence and stop_max_flank "
+                             "must be in [0, 1]")  # fmt: skip
         if not 0 <= self.stop_min_offset < self.stop_search_distance:
             raise ValueError("structure.stop_min_offset must be in [0, stop_search_distance)")
         for name in ("period_bin", "kerb_probe_offset", "stop_half_width"):
@@ -164,7 +198,9 @@ class StructureParams:
                      "crossing_merge_lateral", "direction_tolerance_deg",
                      "direction_min_length", "off_direction_max_length", "kerb_step",
                      "stop_extend_distance", "stop_angle_deg", "stop_min_length",
-                     "stop_max_gap", "stop_duplicate_distance"):  # fmt: skip
+                     "stop_max_gap", "stop_duplicate_distance", "divider_search_length",
+                     "divider_start_within", "divider_run_length",
+                     "divider_separation"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"structure.{name} must be a finite number >= 0, got {v!r}")
@@ -493,6 +529,25 @@ def _rotated(v: np.ndarray, angle: float) -> np.ndarray:
     return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
+def _band_peaks(s: np.ndarray, params: StructureParams) -> list[float]:
+    """Offsets of the lines in a set of paint cells' offsets ``s`` across a direction: the
+    local maxima, with at least ``stop_min_cells`` cells, of the cells per window of
+    ``2 stop_half_width`` (an odd number of ``period_bin`` bins, so centred), each refined to
+    the mean offset of the cells within ``stop_half_width`` of it."""
+    b = params.period_bin
+    lo = float(s.min()) - b
+    hist = np.bincount(np.floor((s - lo) / b).astype(np.int64))
+    w = max(1, 2 * int(round(params.stop_half_width / b)) - 1)
+    window = np.convolve(hist, np.ones(w), "same")
+    peaks = np.flatnonzero((window >= params.stop_min_cells) & (window >= np.roll(window, 1))
+                           & (window >= np.roll(window, -1)))  # fmt: skip
+    out = []
+    for p in peaks:
+        c = lo + (p + 0.5) * b
+        out.append(float(np.mean(s[np.abs(s - c) < params.stop_half_width])))
+    return out
+
+
 def _longest_run(t: np.ndarray, max_gap: float) -> np.ndarray:
     """The longest stretch (by extent) of sorted ``t`` with no gap over ``max_gap``."""
     runs = np.split(t, np.flatnonzero(np.diff(t) > max_gap) + 1)
@@ -500,7 +555,9 @@ def _longest_run(t: np.ndarray, max_gap: float) -> np.ndarray:
 
 
 def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.ndarray,
-                     observed_xy: np.ndarray, params: StructureParams) -> list[dict[str, Any]]:
+                     observed_xy: np.ndarray, params: StructureParams,
+                     accept: Callable[[np.ndarray], bool] | None = None
+                     ) -> list[dict[str, Any]]:  # fmt: skip
     """The best stop line in the paint on each long side of one crossing (module docstring).
 
     Args:
@@ -508,6 +565,7 @@ def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.n
       bar_normal: unit normal of its bars (the direction a stop line beside it runs in).
       paint_xy: (M, 2) centres of the paint cells that may form a stop line.
       observed_xy: (P, 2) centres of the observed cells.
+      accept: a further test of a candidate's (2, 2) end points (``flank_paint``).
 
     Returns:
       Up to two dicts with ``points`` ((2, 2) end points), ``fill``, ``cells`` and ``offset``
@@ -535,16 +593,7 @@ def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.n
                  & (tf > tv.min()) & (tf < tv.max()))  # fmt: skip
             if m.sum() < params.stop_min_cells:
                 continue
-            lo = float(sf[m].min()) - b
-            hist = np.bincount(np.floor((sf[m] - lo) / b).astype(np.int64))
-            w = max(1, 2 * int(round(params.stop_half_width / b)) - 1)  # odd: centred
-            window = np.convolve(hist, np.ones(w), "same")
-            peaks = np.flatnonzero((window >= params.stop_min_cells)
-                                   & (window >= np.roll(window, 1))
-                                   & (window >= np.roll(window, -1)))  # fmt: skip
-            for p in peaks:
-                s0 = lo + (p + 0.5) * b
-                s0 = float(np.mean(sf[m & (np.abs(sf - s0) < params.stop_half_width)]))
+            for s0 in _band_peaks(sf[m], params):
                 on = m & (np.abs(sf - s0) < params.stop_half_width)
                 if on.sum() < params.stop_min_cells:
                     continue
@@ -558,13 +607,46 @@ def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.n
                 fill = min(1.0, len(painted) / max(len(seen), 1))
                 if fill < params.stop_min_fill:
                     continue
-                if side not in best or len(run) > best[side]["cells"]:
-                    best[side] = {
-                        "points": np.stack([s0 * v + run[0] * u, s0 * v + run[-1] * u]),
-                        "fill": fill, "cells": int(len(run)),
-                        "offset": float(abs(s0 - edge)),
-                    }  # fmt: skip
+                if side in best and len(run) <= best[side]["cells"]:
+                    continue
+                ends = np.stack([s0 * v + run[0] * u, s0 * v + run[-1] * u])
+                if accept is not None and not accept(ends):
+                    continue
+                best[side] = {"points": ends, "fill": fill, "cells": int(len(run)),
+                              "offset": float(abs(s0 - edge))}  # fmt: skip
     return sorted(best.values(), key=lambda c: -c["cells"])
+
+
+def flank_paint(ends: np.ndarray, obs: Observation, params: StructureParams) -> float:
+    """The paint share of the observed cells beside a line found in the paint: sampled every
+    ``period_bin`` along it, 0.1-0.4 m beyond its band (``stop_half_width``) on both sides
+    (0 where none was observed)."""
+    a, b = (np.asarray(p, np.float64) for p in ends)
+    length = float(np.linalg.norm(b - a))
+    if length <= 0:
+        return 0.0
+    u = (b - a) / length
+    v = np.array([-u[1], u[0]])
+    t = np.arange(0.0, length + 1e-9, params.period_bin)
+    off = params.stop_half_width + np.arange(0.1, 0.4 + 1e-9, params.period_bin)
+    off = np.concatenate([off, -off])
+    xy = (a + t[:, None, None] * u + off[None, :, None] * v).reshape(-1, 2)
+    flat, inside = obs.cells(xy)
+    seen = inside & np.asarray(obs.observed).reshape(-1)[flat]
+    if not seen.any():
+        return 0.0
+    return float(np.mean(np.asarray(obs.paint).reshape(-1)[flat[seen]]))
+
+
+def _free_paint(obs: Observation, params: StructureParams) -> np.ndarray:
+    """Centres of the paint cells farther than ``stop_clearance`` cells (4-neighbourhood)
+    from every labelled cell."""
+    from scipy import ndimage
+
+    labelled = np.asarray(obs.labelled, bool)
+    if params.stop_clearance > 0 and labelled.any():
+        labelled = ndimage.binary_dilation(labelled, iterations=params.stop_clearance)
+    return obs.centres(np.asarray(obs.paint, bool) & ~labelled)
 
 
 def stop_lines_from_paint(elements: list[dict[str, Any]], obs: Observation | None,
@@ -575,12 +657,7 @@ def stop_lines_from_paint(elements: list[dict[str, Any]], obs: Observation | Non
     without ``obs.paint`` or with ``params.stop_from_paint`` off."""
     if obs is None or obs.paint is None or not (params.enabled and params.stop_from_paint):
         return []
-    from scipy import ndimage
-
-    labelled = np.asarray(obs.labelled, bool)
-    if params.stop_clearance > 0 and labelled.any():
-        labelled = ndimage.binary_dilation(labelled, iterations=params.stop_clearance)
-    paint_xy = obs.centres(np.asarray(obs.paint, bool) & ~labelled)
+    paint_xy = _free_paint(obs, params)
     observed_xy = obs.centres(np.asarray(obs.observed, bool))
     taken = [shapely.LineString(np.asarray(e["points"])) for e in elements
              if e["cls"] == MapClass.STOP_LINE and len(e["points"]) >= 2]
@@ -596,7 +673,9 @@ def stop_lines_from_paint(elements: list[dict[str, Any]], obs: Observation | Non
         def near(xy):
             return xy[np.all((xy >= lo) & (xy <= hi), axis=1)]
 
-        for c in stop_line_beside(V, e["bar_normal"], near(paint_xy), near(observed_xy), params):
+        for c in stop_line_beside(V, e["bar_normal"], near(paint_xy), near(observed_xy), params,
+                                  accept=lambda ends: flank_paint(ends, obs, params)
+                                  <= params.stop_max_flank):  # fmt: skip
             line = shapely.LineString(c["points"])
             if any(line.distance(t) < params.stop_duplicate_distance for t in taken):
                 continue
@@ -611,5 +690,117 @@ def stop_lines_from_paint(elements: list[dict[str, Any]], obs: Observation | Non
                 "attributes": {"from_paint": True, "length": length, "fill": round(c["fill"], 4),
                                "num_points": c["cells"],
                                "offset_from_crossing": round(c["offset"], 3)},
+            })  # fmt: skip
+    return out
+
+
+def dividers_behind(stop_line: np.ndarray, away: np.ndarray, paint_xy: np.ndarray,
+                    params: StructureParams,
+                    accept: Callable[[np.ndarray], bool] | None = None
+                    ) -> list[dict[str, Any]]:  # fmt: skip
+    """Dividers in the paint behind one stop line (module docstring), strongest first.
+
+    Args:
+      stop_line: (2, 2) its end points.
+      away: a vector pointing away from its crossing (the side its lanes come from).
+      paint_xy: (M, 2) centres of the paint cells that may form a divider.
+      accept: a further test of a candidate's (2, 2) end points (``flank_paint``).
+
+    Returns:
+      Dicts with ``points`` ((2, 2): the end at the stop line first) and ``cells``.
+    """
+    a, b = (np.asarray(p, np.float64) for p in stop_line)
+    F = np.asarray(paint_xy, np.float64).reshape(-1, 2)
+    length = float(np.linalg.norm(b - a))
+    if length <= 0 or len(F) < params.stop_min_cells:
+        return []
+    d = (b - a) / length
+    n0 = np.array([-d[1], d[0]])
+    if float(n0 @ away) < 0:
+        n0 = -n0
+    mid = 0.5 * (a + b)
+    half = 0.5 * length + params.divider_start_within
+    k_max = int(math.floor(params.stop_angle_deg))
+    cands = []
+    for k in range(-k_max, k_max + 1):
+        u = _rotated(n0, math.radians(k))  # along the divider, away from the stop line
+        v = np.array([-u[1], u[0]])
+        rel = F - mid
+        t, s = rel @ u, rel @ v
+        # distance behind the stop line's own line, whatever the divider's angle
+        behind = rel @ n0
+        m = (behind > -params.stop_half_width) & (t < params.divider_search_length) & (
+            np.abs(s) <= half)
+        if m.sum() < params.stop_min_cells:
+            continue
+        for s0 in _band_peaks(s[m], params):
+            on = m & (np.abs(s - s0) < params.stop_half_width)
+            tt = np.sort(t[on])
+            runs = np.split(tt, np.flatnonzero(np.diff(tt) > params.stop_max_gap) + 1)
+            first = runs[0]
+            start_behind = float(np.min(behind[on][np.isin(t[on], first)]))
+            if start_behind > params.divider_start_within:
+                continue
+            if first[-1] - first[0] < params.divider_run_length or len(first) < params.stop_min_cells:
+                continue
+            ends = np.stack([mid + s0 * v + first[0] * u, mid + s0 * v + first[-1] * u])
+            if accept is not None and not accept(ends):
+                continue
+            cands.append({"points": ends, "cells": int(len(first))})
+    cands.sort(key=lambda c: -c["cells"])
+    kept: list[dict[str, Any]] = []
+    for c in cands:
+        if all(np.linalg.norm(c["points"][0] - o["points"][0]) >= params.divider_separation
+               for o in kept):  # fmt: skip
+            kept.append(c)
+    return kept
+
+
+def dividers_from_paint(elements: list[dict[str, Any]], obs: Observation | None,
+                        params: StructureParams, min_confidence: float = 0.0
+                        ) -> list[dict[str, Any]]:  # fmt: skip
+    """Dividers found in the paint behind the stop lines of ``elements`` that have a kept
+    crossing beside them (module docstring), as raw elements; none without ``obs.paint`` or
+    with ``params.divider_from_paint`` off."""
+    if obs is None or obs.paint is None or not (params.enabled and params.divider_from_paint):
+        return []
+    paint_xy = _free_paint(obs, params)
+    crossings = [shapely.Polygon(np.asarray(e["points"])) for e in elements
+                 if e["cls"] == MapClass.PED_CROSSING and e["confidence"] >= min_confidence
+                 and len(e["points"]) >= 3]  # fmt: skip
+    known = [shapely.LineString(np.asarray(e["points"])) for e in elements
+             if e["cls"] == MapClass.LANE_DIVIDER and len(e["points"]) >= 2]
+    reach = params.divider_search_length + params.divider_start_within
+    out = []
+    for e in elements:
+        if e["cls"] != MapClass.STOP_LINE or e["confidence"] < min_confidence:
+            continue
+        sl = np.asarray(e["points"], np.float64)[[0, -1]]
+        line = shapely.LineString(sl)
+        near = [c for c in crossings if line.distance(c) <= params.stop_search_distance
+                + params.divider_start_within]  # fmt: skip
+        if not near:
+            continue
+        c = min(near, key=line.distance)
+        centre = np.asarray(c.centroid.coords[0])
+        away = 0.5 * (sl[0] + sl[1]) - centre
+        lo, hi = sl.min(axis=0) - reach, sl.max(axis=0) + reach
+        local = paint_xy[np.all((paint_xy >= lo) & (paint_xy <= hi), axis=1)]
+        for d in dividers_behind(sl, away, local, params,
+                                 accept=lambda ends: flank_paint(ends, obs, params)
+                                 <= params.stop_max_flank):  # fmt: skip
+            seg = shapely.LineString(d["points"])
+            ends = shapely.points(d["points"])
+            if any(np.min(shapely.distance(ends, k)) < params.divider_separation for k in known):
+                continue
+            known.append(seg)
+            pts = d["points"]
+            if np.linalg.norm(pts[1]) < np.linalg.norm(pts[0]):
+                pts = pts[::-1].copy()  # lines run from the end nearer the sensor
+            out.append({
+                "cls": MapClass.LANE_DIVIDER, "points": pts,
+                "confidence": float(params.stop_confidence),
+                "attributes": {"from_paint": True, "length": float(seg.length),
+                               "num_points": d["cells"], "style": "solid"},
             })  # fmt: skip
     return out

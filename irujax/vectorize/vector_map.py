@@ -90,6 +90,7 @@ def _structure_pass(raw: list[dict], structure: "structure_lib.StructureParams",
     in the paint beside the crossings, then the dividers' road directions, kerbs and
     extension to the stop line."""
     raw = raw + structure_lib.stop_lines_from_paint(raw, obs, structure, min_confidence)
+    raw = raw + structure_lib.dividers_from_paint(raw, obs, structure, min_confidence)
     directions = structure_lib.road_directions(raw, structure)
     stop_lines = [np.asarray(r["points"]) for r in raw if r["cls"] == MapClass.STOP_LINE]
     dropped = dropped_all[CLASS_NAMES[MapClass.LANE_DIVIDER]]
@@ -241,7 +242,8 @@ def vectorize(
             "source": source,
             "frames_used": int(frames_used),
             "dropped": dropped_all,
-            "from_paint": {CLASS_NAMES[MapClass.STOP_LINE]: sum(
-                1 for e in elements if e.attributes.get("from_paint"))},
+            "from_paint": {CLASS_NAMES[c]: sum(
+                1 for e in elements if e.cls == c and e.attributes.get("from_paint"))
+                for c in (MapClass.LANE_DIVIDER, MapClass.STOP_LINE)},
         },
     )
