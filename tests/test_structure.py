@@ -389,3 +389,20 @@ def test_a_line_needs_asphalt_beside_it():
     bare = structure.Observation(GRID, np.zeros(GRID.shape, bool), obs.height,
                                  paint=obs.paint, labelled=obs.labelled)
     assert structure.flank_paint(truth, bare, P) == 0.0  # nothing observed beside it
+
+
+def test_a_stretch_the_network_labelled_is_no_gap_in_the_stop_line():
+    """The network labelled 1.5 m in the middle of the stop line (as anything): the line is
+    still found end to end, solid, from the unlabelled paint either side of it."""
+    obs, outline, normal, truth = _approach(dashed_far=False)
+    xs, ys = GRID.cell_centers()
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    middle = obs.paint & (X > 35.3) & (X < 35.9) & (Y > -3.25) & (Y < -1.75)
+    part = dataclasses.replace(obs, labelled=obs.labelled | middle)
+    (found,) = structure.stop_lines_from_paint([_crossing(outline, normal)], part, P)
+    assert _same_segment(found["points"], truth, 0.25)
+    assert found["attributes"]["fill"] >= 0.95
+    # with only the labelled stretch's paint there, nothing is unlabelled: no stop line
+    only = dataclasses.replace(part, paint=(obs.paint & ~_cells(GRID, shapely.box(35.3, -5.1, 35.9, 0.1)))
+                               | middle)
+    assert structure.stop_lines_from_paint([_crossing(outline, normal)], only, P) == []

@@ -44,9 +44,10 @@ the map's ``meta["dropped"]``:
   ``stop_clearance`` cells) are searched for such a line: directions within
   ``stop_angle_deg`` of the bars' normal, offsets ``stop_min_offset``-``stop_search_distance``
   beyond either long side of the crossing's outline, within its extent along the line. A
-  line is the densest band ``2 stop_half_width`` wide; its run is the longest stretch of its
-  cells with no gap over ``stop_max_gap``, at least ``stop_min_length`` long and
-  ``stop_min_cells`` cells, and *solid*: at least ``stop_min_fill`` of the ``period_bin``-long
+  line is a dense band ``2 stop_half_width`` wide of those cells; its run is the longest
+  stretch of the band's paint, labelled or not (a stretch the network labelled is no gap),
+  with no gap over ``stop_max_gap``, at least ``stop_min_length`` long and holding
+  ``stop_min_cells`` unlabelled cells, and *solid*: at least ``stop_min_fill`` of the ``period_bin``-long
   stretches of the run that the LiDAR observed hold paint (a dashed line fills about half),
   with asphalt beside it: at most ``stop_max_flank`` of the observed cells 0.1-0.4 m beyond
   its band on either side are paint (a bright sidewalk or a wide patch of paint is no line).
@@ -556,16 +557,21 @@ def _longest_run(t: np.ndarray, max_gap: float) -> np.ndarray:
 
 def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.ndarray,
                      observed_xy: np.ndarray, params: StructureParams,
-                     accept: Callable[[np.ndarray], bool] | None = None
+                     accept: Callable[[np.ndarray], bool] | None = None,
+                     all_paint_xy: np.ndarray | None = None,
                      ) -> list[dict[str, Any]]:  # fmt: skip
     """The best stop line in the paint on each long side of one crossing (module docstring).
 
     Args:
       outline: (K, 2) the crossing's outline.
       bar_normal: unit normal of its bars (the direction a stop line beside it runs in).
-      paint_xy: (M, 2) centres of the paint cells that may form a stop line.
+      paint_xy: (M, 2) centres of the paint cells that may form a stop line (unlabelled).
       observed_xy: (P, 2) centres of the observed cells.
       accept: a further test of a candidate's (2, 2) end points (``flank_paint``).
+      all_paint_xy: (Q, 2) centres of every paint cell (default ``paint_xy``). A line is found
+        among ``paint_xy``; its run and fill are measured on all the paint of its band (the
+        network may have labelled a stretch of it, and a labelled stretch is no gap), with
+        ``stop_min_cells`` of its cells unlabelled.
 
     Returns:
       Up to two dicts with ``points`` ((2, 2) end points), ``fill``, ``cells`` and ``offset``
@@ -574,6 +580,7 @@ def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.n
     V = np.asarray(outline, np.float64)
     F = np.asarray(paint_xy, np.float64).reshape(-1, 2)
     O = np.asarray(observed_xy, np.float64).reshape(-1, 2)
+    A = F if all_paint_xy is None else np.asarray(all_paint_xy, np.float64).reshape(-1, 2)
     if len(V) < 3 or len(F) < params.stop_min_cells:
         return []
     b = params.period_bin
@@ -585,21 +592,26 @@ def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.n
         v = np.array([-u[1], u[0]])  # across it
         tv, sv = V @ u, V @ v
         tf, sf = F @ u, F @ v
+        ta, sa = A @ u, A @ v
         to, so = O @ u, O @ v
         for side in (-1, 1):
             edge = float(sv.max() if side > 0 else sv.min())
-            d = (sf - edge) * side
-            m = ((d > params.stop_min_offset) & (d < params.stop_search_distance)
-                 & (tf > tv.min()) & (tf < tv.max()))  # fmt: skip
+
+            def region(s_, t_):
+                d = (s_ - edge) * side
+                return ((d > params.stop_min_offset) & (d < params.stop_search_distance)
+                        & (t_ > tv.min()) & (t_ < tv.max()))  # fmt: skip
+
+            m, ma = region(sf, tf), region(sa, ta)
             if m.sum() < params.stop_min_cells:
                 continue
             for s0 in _band_peaks(sf[m], params):
-                on = m & (np.abs(sf - s0) < params.stop_half_width)
-                if on.sum() < params.stop_min_cells:
-                    continue
-                run = _longest_run(np.sort(tf[on]), params.stop_max_gap)
+                on = ma & (np.abs(sa - s0) < params.stop_half_width)
+                run = _longest_run(np.sort(ta[on]), params.stop_max_gap)
                 length = float(run[-1] - run[0])
-                if length < params.stop_min_length or len(run) < params.stop_min_cells:
+                free = m & (np.abs(sf - s0) < params.stop_half_width) & (tf >= run[0]) & (
+                    tf <= run[-1])
+                if length < params.stop_min_length or free.sum() < params.stop_min_cells:
                     continue
                 band = (np.abs(so - s0) < params.stop_half_width) & (to >= run[0]) & (to <= run[-1])
                 seen = np.unique(np.floor(to[band] / b))
@@ -658,6 +670,7 @@ def stop_lines_from_paint(elements: list[dict[str, Any]], obs: Observation | Non
     if obs is None or obs.paint is None or not (params.enabled and params.stop_from_paint):
         return []
     paint_xy = _free_paint(obs, params)
+    all_xy = obs.centres(np.asarray(obs.paint, bool))
     observed_xy = obs.centres(np.asarray(obs.observed, bool))
     taken = [shapely.LineString(np.asarray(e["points"])) for e in elements
              if e["cls"] == MapClass.STOP_LINE and len(e["points"]) >= 2]
@@ -675,7 +688,8 @@ def stop_lines_from_paint(elements: list[dict[str, Any]], obs: Observation | Non
 
         for c in stop_line_beside(V, e["bar_normal"], near(paint_xy), near(observed_xy), params,
                                   accept=lambda ends: flank_paint(ends, obs, params)
-                                  <= params.stop_max_flank):  # fmt: skip
+                                  <= params.stop_max_flank,
+                                  all_paint_xy=near(all_xy)):  # fmt: skip
             line = shapely.LineString(c["points"])
             if any(line.distance(t) < params.stop_duplicate_distance for t in taken):
                 continue
