@@ -24,7 +24,7 @@ from irujax.io.pairing import UNPAIRED_IMAGE, UNPAIRED_POINTCLOUD, unpaired_sens
 from irujax.io.reader import ReadStats, iter_chunks
 from irujax.stages import bev
 from irujax.timing import StageTimer
-from irujax.types import NUM_CLASSES, FrameRecord, Sequence, VectorMap
+from irujax.types import CLASS_NAMES, NUM_CLASSES, FrameRecord, MapClass, Sequence, VectorMap
 
 log = logging.getLogger(__name__)
 
@@ -392,6 +392,14 @@ def frame_counts(smap: SequenceMap) -> dict[str, Any]:
     }
 
 
+def elements_from_paint(vmap: VectorMap) -> dict[str, int]:
+    """Per line class, how many of the map's elements vectorization found in the LiDAR's
+    paint (``attributes["from_paint"]``; counted from the elements, so a merged or filtered
+    map counts what it holds)."""
+    return {CLASS_NAMES[c]: sum(1 for e in vmap.elements if e.cls == c and e.attributes.get("from_paint"))
+            for c in (MapClass.LANE_DIVIDER, MapClass.STOP_LINE)}  # fmt: skip
+
+
 def summary(smap: SequenceMap, evaluation: dict | None = None) -> dict:
     """The JSON summary of a mapped sequence: elements, frames, timings, notes, metrics."""
     seq, res = smap.sequence, smap.result
@@ -404,7 +412,7 @@ def summary(smap: SequenceMap, evaluation: dict | None = None) -> dict:
         "fusion_method": smap.config.fusion_method,
         "elements": counts,
         # of those, found by vectorization in the LiDAR's paint (irujax.vectorize.structure)
-        "elements_from_paint": dict(smap.vector_map.meta.get("from_paint", {})),
+        "elements_from_paint": elements_from_paint(smap.vector_map),
         "frames": frame_counts(smap),
         "ipm": dict(smap.vector_map.meta.get("ipm", {})),
         "labelled_cells": dict(smap.vector_map.meta.get("labelled_cells", {})),

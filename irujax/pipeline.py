@@ -552,10 +552,12 @@ def observation(labels: fusion.CellLabels, grid: GridSpec, *,
     with ``paint``, also the cells it sees as paint and those some class was selected on
     (stop lines beside the crossings are then searched in the paint: for maps that may use
     the LiDAR branch, not a camera-only map)."""
-    occupied, height = jax.device_get((labels.bev_image[..., 1] > 0, labels.height))
+    occupied = labels.bev_image[..., 1] > 0
     if not paint:
+        occupied, height = jax.device_get((occupied, labels.height))
         return structure.Observation(grid, np.asarray(occupied), np.asarray(height))
-    painted, labelled = jax.device_get((labels.paint, jnp.any(labels.selected, axis=0)))
+    occupied, height, painted, labelled = jax.device_get(
+        (occupied, labels.height, labels.paint, jnp.any(labels.selected, axis=0)))  # one transfer
     return structure.Observation(grid, np.asarray(occupied), np.asarray(height),
                                  paint=np.asarray(painted), labelled=np.asarray(labelled))
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import shapely
 
-from irujax import vectorize
+from irujax import mapping, vectorize
 from irujax.vectorize import lines, structure
 from irujax.types import GridSpec, MapClass
 
@@ -317,7 +317,7 @@ def test_vectorize_adds_the_stop_line_and_extends_the_dividers_to_it():
     vm = vectorize.vectorize(pts, cls, structure=P, observation=obs)
     (stop,) = vm.of_class("stop_line")
     assert stop.attributes["from_paint"] and _same_segment(stop.points, truth, 0.25)
-    assert vm.meta["from_paint"] == {"lane_divider": 0, "stop_line": 1}  # dividers labelled
+    assert mapping.elements_from_paint(vm) == {"lane_divider": 0, "stop_line": 1}  # dividers labelled
     divs = vm.of_class("lane_divider")
     assert len(divs) == 2
     for d in divs:
@@ -327,7 +327,7 @@ def test_vectorize_adds_the_stop_line_and_extends_the_dividers_to_it():
     plain = vectorize.vectorize(pts, cls, structure=P,
                                 observation=structure.Observation(GRID, obs.observed, obs.height))
     assert plain.of_class("stop_line") == ()
-    assert plain.meta["from_paint"] == {"lane_divider": 0, "stop_line": 0}
+    assert mapping.elements_from_paint(plain) == {"lane_divider": 0, "stop_line": 0}
 
 
 @pytest.mark.parametrize("theta", [0.0, 0.5])
@@ -406,3 +406,24 @@ def test_a_stretch_the_network_labelled_is_no_gap_in_the_stop_line():
     only = dataclasses.replace(part, paint=(obs.paint & ~_cells(GRID, shapely.box(35.3, -5.1, 35.9, 0.1)))
                                | middle)
     assert structure.stop_lines_from_paint([_crossing(outline, normal)], only, P) == []
+
+
+def test_the_summary_counts_what_a_merged_map_holds():
+    """Vector-level fusion merges a camera map (no paint searched) with the LiDAR branch's:
+    the count of elements found in the paint comes from the merged map's elements (its meta
+    holds only the merge's own)."""
+    from irujax import fusion
+
+    obs, outline, normal, truth = _approach(dashed_far=False)
+    xs, ys = GRID.cell_centers()
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    bars = obs.labelled
+    pts = np.c_[X[bars], Y[bars]]
+    cls = np.full(len(pts), int(MapClass.PED_CROSSING))
+    lidar = vectorize.vectorize(pts, cls, structure=P, observation=obs, source="lidar")
+    camera = vectorize.vectorize(pts, cls, structure=P, source="camera",
+                                 observation=structure.Observation(GRID, obs.observed, obs.height))
+    merged = fusion.merge_maps(camera, lidar)
+    assert mapping.elements_from_paint(lidar)["stop_line"] == 1
+    assert mapping.elements_from_paint(camera)["stop_line"] == 0
+    assert mapping.elements_from_paint(merged)["stop_line"] == 1

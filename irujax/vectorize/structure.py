@@ -735,14 +735,13 @@ def dividers_behind(stop_line: np.ndarray, away: np.ndarray, paint_xy: np.ndarra
     mid = 0.5 * (a + b)
     half = 0.5 * length + params.divider_start_within
     k_max = int(math.floor(params.stop_angle_deg))
+    rel = F - mid
+    behind = rel @ n0  # distance behind the stop line's own line, whatever the divider's angle
     cands = []
     for k in range(-k_max, k_max + 1):
         u = _rotated(n0, math.radians(k))  # along the divider, away from the stop line
         v = np.array([-u[1], u[0]])
-        rel = F - mid
         t, s = rel @ u, rel @ v
-        # distance behind the stop line's own line, whatever the divider's angle
-        behind = rel @ n0
         m = (behind > -params.stop_half_width) & (t < params.divider_search_length) & (
             np.abs(s) <= half)
         if m.sum() < params.stop_min_cells:

@@ -242,8 +242,5 @@ def vectorize(
             "source": source,
             "frames_used": int(frames_used),
             "dropped": dropped_all,
-            "from_paint": {CLASS_NAMES[c]: sum(
-                1 for e in elements if e.cls == c and e.attributes.get("from_paint"))
-                for c in (MapClass.LANE_DIVIDER, MapClass.STOP_LINE)},
         },
     )
