@@ -251,9 +251,11 @@ def test_no_stop_line_without_solid_paint_or_where_one_is_known():
     assert structure.stop_lines_from_paint([_crossing(outline, normal)], obs, P) == []
     obs, outline, normal, truth = _approach()
     xing = _crossing(outline, normal)
-    # the network labelled it: its cells (and 3 around) are not searched
+    # the network labelled it and the map made a stop line of those labels: its cells (and
+    # 3 around) are not searched, and no second line is added
     labelled, _, _, _ = _approach(stop_labelled=True)
-    assert structure.stop_lines_from_paint([xing], labelled, P) == []
+    made = {"cls": MapClass.STOP_LINE, "points": truth, "confidence": 0.6, "attributes": {}}
+    assert structure.stop_lines_from_paint([xing, made], labelled, P) == []
     # a stop line element already there (from other cells): not added twice
     known = {"cls": MapClass.STOP_LINE, "points": truth + [0.5, 0.0], "confidence": 0.6,
              "attributes": {}}
@@ -427,3 +429,39 @@ def test_the_summary_counts_what_a_merged_map_holds():
     assert mapping.elements_from_paint(lidar)["stop_line"] == 1
     assert mapping.elements_from_paint(camera)["stop_line"] == 0
     assert mapping.elements_from_paint(merged)["stop_line"] == 1
+
+
+def test_labels_no_element_was_made_of_do_not_hide_the_paint():
+    """The network labelled the whole stop line (as any class) but the map made no element
+    of those cells (too few, or a class whose element was dropped): they explain nothing,
+    so the line is found in their paint. Labels below the map's confidence threshold count
+    the same; the crossing's own bars stay out of every search."""
+    obs, outline, normal, truth = _approach(stop_labelled=True, dashed_far=False)
+    xing = _crossing(outline, normal)
+    (found,) = structure.stop_lines_from_paint([xing], obs, P)
+    assert _same_segment(found["points"], truth, 0.25)
+    weak = {"cls": MapClass.STOP_LINE, "points": truth + [0.0, 3.0], "confidence": 0.1,
+            "attributes": {}}  # a weak element over part of it, below the threshold
+    (found2,) = structure.stop_lines_from_paint([xing, weak], obs, P, 0.2)
+    assert _same_segment(found2["points"], truth, 0.25)
+    explained = structure._explained(obs, [xing], P, 0.0)
+    assert explained.sum() == (obs.labelled & _cells(GRID, shapely.Polygon(outline).buffer(
+        P.label_reach))).sum() > 0
+    assert not (explained & _cells(GRID, shapely.LineString(truth).buffer(0.3))).any()
+
+
+@pytest.mark.parametrize("theta", [0.0, 1.2])
+def test_a_lobe_of_the_crossing_reaching_towards_the_stop_line_does_not_push_the_search_past_it(
+        theta):  # fmt: skip
+    """The crossing's outline grew a lobe at one end (labels bled beyond its bars towards the
+    stop line, to 0.1 m short of its paint, beside its end): the band is measured from the outline's nearest point,
+    so the stop line 1.4 m before the rest of the crossing is still found, its offset the
+    distance from the outline's main edge."""
+    obs, outline, normal, truth = _approach(theta, dashed_far=False)
+    R = rot(theta)
+    c = np.array([35.0, 0.0])
+    lobe = np.array([[2.0, -6.0], [6.0, -6.0], [6.0, 6.0], [2.0, 6.0], [2.0, 5.0], [0.85, 5.0],
+                     [0.85, 4.0], [2.0, 4.0]]) @ R.T + c  # fmt: skip
+    (found,) = structure.stop_lines_from_paint([_crossing(lobe, normal)], obs, P)
+    assert _same_segment(found["points"], truth, 0.25)
+    assert 1.0 < found["attributes"]["offset_from_crossing"] < 1.8

@@ -369,6 +369,34 @@ def test_double_centre_line_gives_two_dividers(gap, rng):
         assert e.confidence > 0.8
 
 
+def test_double_centre_line_with_labels_bled_into_its_gap_gives_two_dividers(rng):
+    """Many frames' labels bleed into the 0.3 m between the two lines: a third of the gap's
+    cells labelled. The cross-section still dips to about a third of its peaks (below half),
+    so the cluster is two lines, each a divider, not one wide band whose residual sinks its
+    confidence below the map's threshold."""
+    off = 0.075 + 0.15
+    a = ref.stripe((20.0, 1.0 + off), (50.0, 1.0 + off + 3.0), 0.15)
+    b = ref.stripe((20.0, 1.0 - off), (50.0, 1.0 - off + 3.0), 0.15)
+    gap = ref.cells_in(ref.stripe((20.0, 1.0), (50.0, 4.0), 0.3), rng=rng, jitter=0.04)
+    gap = gap[rng.random(len(gap)) < 1.0 / 3.0]
+    lines_pts = ref.cells_in(shapely.union(a, b), rng=rng, jitter=0.04)
+    pts, cls = _scene((np.concatenate([lines_pts, gap]), DIV))
+    vm = vz.vectorize(pts, cls)
+    assert len(vm) == 2
+    truths = [
+        shapely.LineString([(20.0, 1.0 + off), (50.0, 4.0 + off)]),
+        shapely.LineString([(20.0, 1.0 - off), (50.0, 4.0 - off)]),
+    ]
+    for e, t in zip(sorted(vm, key=lambda e: -e.xy[0, 1]), truths, strict=True):
+        assert ref.hausdorff(e.xy, t) < 2 * TOL_END
+        assert e.confidence > 0.4  # each half carries its side of the bled labels
+    # at the old valley test (a quarter of the peak) it stayed one band, below the map's
+    # confidence threshold as a poor fit of one line
+    strict = dataclasses.replace(vz.VectorizeParams(), parallel_valley_ratio=0.25)
+    one = vz.vectorize(pts, cls, params=strict)
+    assert len(one) == 0
+
+
 @pytest.mark.parametrize("angle", [0.0, 0.3])
 def test_wide_single_band_is_not_split(angle, rng):
     # A smeared 0.35 m band (segmentation bleeding) is one line, grid-aligned or not.

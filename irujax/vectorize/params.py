@@ -55,7 +55,10 @@ class VectorizeParams:
         dashed-then-solid divider before a stop line is two elements), metres.
       parallel_valley_ratio: a divider cluster whose cross-section spans twice the nominal
         width and whose point density across it falls to this fraction of the peaks on both
-        sides is two parallel lines (double centre lines 10-30 cm apart).
+        sides is two parallel lines (double centre lines 10-30 cm apart). One half: two lines
+        are told apart where the density between them falls below half the smaller peak
+        (labels bleeding into the gap over many frames fill it to a third or so; a smeared
+        single band has no dip).
       stop_line_max_width: wider stop-line clusters are dropped, metres (0.2-0.4 m paint).
       stop_line_min_length: shorter stop lines are dropped, metres.
       stop_line_join_max_gap: longest gap bridged in a stop line (a queued car), metres.
@@ -101,7 +104,7 @@ class VectorizeParams:
     divider_join_long_max_lateral: float = 0.3
     dash_min_gap: float = 1.0
     dash_max_length: float = 6.5
-    parallel_valley_ratio: float = 0.25
+    parallel_valley_ratio: float = 0.5
     stop_line_max_width: float = 1.0
     stop_line_min_length: float = 1.0
     stop_line_join_max_gap: float = 4.0

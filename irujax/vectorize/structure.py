@@ -39,15 +39,17 @@ the map's ``meta["dropped"]``:
   solid bar of paint across the lanes of an approach, perpendicular to the lanes (so to the
   bars of the zebra beside it, which run along the road), a little before the crossing. A
   network that did not transfer often labels the crossing and misses the stop line, whose
-  paint the LiDAR still sees. Beside each kept crossing the paint cells no class was
-  selected on (``Observation.paint`` away from ``Observation.labelled`` by
-  ``stop_clearance`` cells) are searched for such a line: directions within
-  ``stop_angle_deg`` of the bars' normal, offsets ``stop_min_offset``-``stop_search_distance``
-  beyond either long side of the crossing's outline, within its extent along the line. A
+  paint the LiDAR still sees. Beside each kept crossing the paint cells ``stop_clearance``
+  cells away from every labelled cell an element accounts for (``Observation.labelled``
+  within ``label_reach`` of a kept element; a label no element was made of explains no
+  paint) are searched for such a line: directions within ``stop_angle_deg`` of the bars'
+  normal, cells ``stop_min_offset``-``stop_search_distance`` from the crossing's outline
+  (from its nearest point, so a lobe of the outline does not move the band) beyond either
+  long side, within its extent along the line. A
   line is a dense band ``2 stop_half_width`` wide of those cells; its run is the longest
   stretch of the band's paint, labelled or not (a stretch the network labelled is no gap),
   with no gap over ``stop_max_gap``, at least ``stop_min_length`` long and holding
-  ``stop_min_cells`` unlabelled cells, and *solid*: at least ``stop_min_fill`` of the ``period_bin``-long
+  ``stop_min_cells`` of the searched cells, and *solid*: at least ``stop_min_fill`` of the ``period_bin``-long
   stretches of the run that the LiDAR observed hold paint (a dashed line fills about half),
   with asphalt beside it: at most ``stop_max_flank`` of the observed cells 0.1-0.4 m beyond
   its band on either side are paint (a bright sidewalk or a wide patch of paint is no line).
@@ -120,8 +122,11 @@ class StructureParams:
       stop_extend_distance: longest extension of a divider to its stop line, metres.
       stop_from_paint: stop lines missed by the networks are found in the paint beside the
         crossings (module docstring; needs ``Observation.paint``).
-      stop_clearance: paint within this many cells (4-neighbourhood) of a labelled cell is
-        not searched.
+      stop_clearance: paint within this many cells (4-neighbourhood) of a labelled cell that
+        an element accounts for is not searched.
+      label_reach: a labelled cell within this of an element (inside or around a crossing's
+        polygon, around a line) is that element's, metres; other labelled cells count as
+        unlabelled paint.
       stop_angle_deg: the directions searched, within this of the crossing's bars' normal.
       stop_min_offset / stop_search_distance: the band searched beyond each long side of
         the crossing's outline, metres.
@@ -159,6 +164,7 @@ class StructureParams:
     stop_extend_distance: float = 6.0
     stop_from_paint: bool = True
     stop_clearance: int = 3
+    label_reach: float = 0.5
     stop_angle_deg: float = 10.0
     stop_min_offset: float = 0.3
     stop_search_distance: float = 4.0
@@ -583,6 +589,12 @@ def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.n
     A = F if all_paint_xy is None else np.asarray(all_paint_xy, np.float64).reshape(-1, 2)
     if len(V) < 3 or len(F) < params.stop_min_cells:
         return []
+    # beyond the outline means from its nearest point, not from its extreme along the search
+    # direction: a lobe of crossing labels grown onto one end of the stop line would otherwise
+    # push the whole band out past the line
+    crossing = shapely.Polygon(V).buffer(0)
+    dist_f = shapely.distance(crossing, shapely.points(F))
+    dist_a = shapely.distance(crossing, shapely.points(A))
     b = params.period_bin
     n0 = np.asarray(bar_normal, np.float64) / max(float(np.linalg.norm(bar_normal)), 1e-12)
     k_max = int(math.floor(params.stop_angle_deg))
@@ -594,15 +606,14 @@ def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.n
         tf, sf = F @ u, F @ v
         ta, sa = A @ u, A @ v
         to, so = O @ u, O @ v
+        middle = 0.5 * float(sv.max() + sv.min())
         for side in (-1, 1):
-            edge = float(sv.max() if side > 0 else sv.min())
 
-            def region(s_, t_):
-                d = (s_ - edge) * side
-                return ((d > params.stop_min_offset) & (d < params.stop_search_distance)
-                        & (t_ > tv.min()) & (t_ < tv.max()))  # fmt: skip
+            def region(s_, t_, d_):
+                return ((d_ > params.stop_min_offset) & (d_ < params.stop_search_distance)
+                        & ((s_ - middle) * side > 0) & (t_ > tv.min()) & (t_ < tv.max()))  # fmt: skip
 
-            m, ma = region(sf, tf), region(sa, ta)
+            m, ma = region(sf, tf, dist_f), region(sa, ta, dist_a)
             if m.sum() < params.stop_min_cells:
                 continue
             for s0 in _band_peaks(sf[m], params):
@@ -625,7 +636,7 @@ def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.n
                 if accept is not None and not accept(ends):
                     continue
                 best[side] = {"points": ends, "fill": fill, "cells": int(len(run)),
-                              "offset": float(abs(s0 - edge))}  # fmt: skip
+                              "offset": float(np.median(dist_a[on]))}  # fmt: skip
     return sorted(best.values(), key=lambda c: -c["cells"])
 
 
@@ -650,12 +661,44 @@ def flank_paint(ends: np.ndarray, obs: Observation, params: StructureParams) -> 
     return float(np.mean(np.asarray(obs.paint).reshape(-1)[flat[seen]]))
 
 
-def _free_paint(obs: Observation, params: StructureParams) -> np.ndarray:
+def _explained(obs: Observation, elements: list[dict[str, Any]], params: StructureParams,
+               min_confidence: float) -> np.ndarray:
+    """The labelled cells of ``obs`` that some element of ``elements`` at ``min_confidence``
+    or more accounts for: inside a crossing's polygon or within ``label_reach`` of it or of a
+    line. A label no element was made of (too few cells, a fragment the network put on a
+    stop line's paint) explains no paint."""
+    labelled = np.asarray(obs.labelled, bool)
+    geoms = []
+    for e in elements:
+        if e["confidence"] < min_confidence:
+            continue
+        V = np.asarray(e["points"], np.float64)[:, :2]
+        if e["cls"] == MapClass.PED_CROSSING and len(V) >= 3:
+            geoms.append(shapely.Polygon(V).buffer(params.label_reach))
+        elif len(V) >= 2:
+            geoms.append(shapely.LineString(V).buffer(params.label_reach))
+    out = np.zeros_like(labelled)
+    if not geoms or not labelled.any():
+        return out
+    region = shapely.union_all(geoms)
+    xy = obs.centres(labelled)
+    ii, jj = np.nonzero(labelled)
+    inside = shapely.contains_xy(region, xy[:, 0], xy[:, 1])
+    out[ii[inside], jj[inside]] = True
+    return out
+
+
+def _free_paint(obs: Observation, params: StructureParams,
+                elements: list[dict[str, Any]] | None = None,
+                min_confidence: float = 0.0) -> np.ndarray:
     """Centres of the paint cells farther than ``stop_clearance`` cells (4-neighbourhood)
-    from every labelled cell."""
+    from every labelled cell; with ``elements``, from every labelled cell one of them
+    accounts for (``_explained``)."""
     from scipy import ndimage
 
     labelled = np.asarray(obs.labelled, bool)
+    if elements is not None:
+        labelled = _explained(obs, elements, params, min_confidence)
     if params.stop_clearance > 0 and labelled.any():
         labelled = ndimage.binary_dilation(labelled, iterations=params.stop_clearance)
     return obs.centres(np.asarray(obs.paint, bool) & ~labelled)
@@ -669,11 +712,12 @@ def stop_lines_from_paint(elements: list[dict[str, Any]], obs: Observation | Non
     without ``obs.paint`` or with ``params.stop_from_paint`` off."""
     if obs is None or obs.paint is None or not (params.enabled and params.stop_from_paint):
         return []
-    paint_xy = _free_paint(obs, params)
+    paint_xy = _free_paint(obs, params, elements, min_confidence)
     all_xy = obs.centres(np.asarray(obs.paint, bool))
     observed_xy = obs.centres(np.asarray(obs.observed, bool))
     taken = [shapely.LineString(np.asarray(e["points"])) for e in elements
-             if e["cls"] == MapClass.STOP_LINE and len(e["points"]) >= 2]
+             if e["cls"] == MapClass.STOP_LINE and len(e["points"]) >= 2
+             and e["confidence"] >= min_confidence]  # fmt: skip
     reach = params.stop_search_distance + params.stop_half_width + obs.grid.cell
     out = []
     for e in elements:
@@ -777,12 +821,13 @@ def dividers_from_paint(elements: list[dict[str, Any]], obs: Observation | None,
     with ``params.divider_from_paint`` off."""
     if obs is None or obs.paint is None or not (params.enabled and params.divider_from_paint):
         return []
-    paint_xy = _free_paint(obs, params)
+    paint_xy = _free_paint(obs, params, elements, min_confidence)
     crossings = [shapely.Polygon(np.asarray(e["points"])) for e in elements
                  if e["cls"] == MapClass.PED_CROSSING and e["confidence"] >= min_confidence
                  and len(e["points"]) >= 3]  # fmt: skip
     known = [shapely.LineString(np.asarray(e["points"])) for e in elements
-             if e["cls"] == MapClass.LANE_DIVIDER and len(e["points"]) >= 2]
+             if e["cls"] == MapClass.LANE_DIVIDER and len(e["points"]) >= 2
+             and e["confidence"] >= min_confidence]  # fmt: skip
     reach = params.divider_search_length + params.divider_start_within
     out = []
     for e in elements:
