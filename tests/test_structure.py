@@ -299,6 +299,8 @@ def test_observation_rasters_must_match():
         structure.Observation(GRID, obs.observed, obs.height, paint=obs.paint)
     with pytest.raises(ValueError, match="stop_min_offset"):
         structure.StructureParams(stop_min_offset=5.0)
+    with pytest.raises(ValueError, match="label_reach"):
+        structure.StructureParams(label_reach=0.0)
 
 
 def test_vectorize_adds_the_stop_line_and_extends_the_dividers_to_it():

@@ -198,7 +198,7 @@ class StructureParams:
                              "must be in [0, 1]")  # fmt: skip
         if not 0 <= self.stop_min_offset < self.stop_search_distance:
             raise ValueError("structure.stop_min_offset must be in [0, stop_search_distance)")
-        for name in ("period_bin", "kerb_probe_offset", "stop_half_width"):
+        for name in ("period_bin", "kerb_probe_offset", "stop_half_width", "label_reach"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"structure.{name} must be > 0")
         for name in ("zebra_min_extent", "crossing_merge_gap", "crossing_merge_angle_deg",
@@ -688,17 +688,13 @@ def _explained(obs: Observation, elements: list[dict[str, Any]], params: Structu
     return out
 
 
-def _free_paint(obs: Observation, params: StructureParams,
-                elements: list[dict[str, Any]] | None = None,
-                min_confidence: float = 0.0) -> np.ndarray:
+def _free_paint(obs: Observation, params: StructureParams, elements: list[dict[str, Any]],
+                min_confidence: float) -> np.ndarray:
     """Centres of the paint cells farther than ``stop_clearance`` cells (4-neighbourhood)
-    from every labelled cell; with ``elements``, from every labelled cell one of them
-    accounts for (``_explained``)."""
+    from every labelled cell an element of ``elements`` accounts for (``_explained``)."""
     from scipy import ndimage
 
-    labelled = np.asarray(obs.labelled, bool)
-    if elements is not None:
-        labelled = _explained(obs, elements, params, min_confidence)
+    labelled = _explained(obs, elements, params, min_confidence)
     if params.stop_clearance > 0 and labelled.any():
         labelled = ndimage.binary_dilation(labelled, iterations=params.stop_clearance)
     return obs.centres(np.asarray(obs.paint, bool) & ~labelled)
