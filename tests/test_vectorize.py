@@ -351,19 +351,25 @@ def test_params_round_trip_through_config_overrides():
 # --------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("gap", [0.15, 0.3])
-def test_double_centre_line_gives_two_dividers(gap, rng):
+def _double_line(gap, rng):
+    """Cells of two 0.15 m lines ``gap`` apart from (20, 1) to (50, 4), and the two lines."""
     off = 0.075 + gap / 2.0
     a = ref.stripe((20.0, 1.0 + off), (50.0, 1.0 + off + 3.0), 0.15)
     b = ref.stripe((20.0, 1.0 - off), (50.0, 1.0 - off + 3.0), 0.15)
-    pts, cls = _scene((ref.cells_in(shapely.union(a, b), rng=rng, jitter=0.04), DIV))
-    assert len(np.unique(vz.euclidean_clusters(pts, eps=0.5))) == 1  # one cluster
-    vm = vz.vectorize(pts, cls)
-    assert len(vm) == 2
     truths = [
         shapely.LineString([(20.0, 1.0 + off), (50.0, 4.0 + off)]),
         shapely.LineString([(20.0, 1.0 - off), (50.0, 4.0 - off)]),
     ]
+    return ref.cells_in(shapely.union(a, b), rng=rng, jitter=0.04), truths
+
+
+@pytest.mark.parametrize("gap", [0.15, 0.3])
+def test_double_centre_line_gives_two_dividers(gap, rng):
+    cells, truths = _double_line(gap, rng)
+    pts, cls = _scene((cells, DIV))
+    assert len(np.unique(vz.euclidean_clusters(pts, eps=0.5))) == 1  # one cluster
+    vm = vz.vectorize(pts, cls)
+    assert len(vm) == 2
     for e, t in zip(sorted(vm, key=lambda e: -e.xy[0, 1]), truths, strict=True):
         assert ref.hausdorff(e.xy, t) < TOL_END
         assert e.confidence > 0.8
@@ -374,19 +380,12 @@ def test_double_centre_line_with_labels_bled_into_its_gap_gives_two_dividers(rng
     cells labelled. The cross-section still dips to about a third of its peaks (below half),
     so the cluster is two lines, each a divider, not one wide band whose residual sinks its
     confidence below the map's threshold."""
-    off = 0.075 + 0.15
-    a = ref.stripe((20.0, 1.0 + off), (50.0, 1.0 + off + 3.0), 0.15)
-    b = ref.stripe((20.0, 1.0 - off), (50.0, 1.0 - off + 3.0), 0.15)
+    lines_pts, truths = _double_line(0.3, rng)
     gap = ref.cells_in(ref.stripe((20.0, 1.0), (50.0, 4.0), 0.3), rng=rng, jitter=0.04)
     gap = gap[rng.random(len(gap)) < 1.0 / 3.0]
-    lines_pts = ref.cells_in(shapely.union(a, b), rng=rng, jitter=0.04)
     pts, cls = _scene((np.concatenate([lines_pts, gap]), DIV))
     vm = vz.vectorize(pts, cls)
     assert len(vm) == 2
-    truths = [
-        shapely.LineString([(20.0, 1.0 + off), (50.0, 4.0 + off)]),
-        shapely.LineString([(20.0, 1.0 - off), (50.0, 4.0 - off)]),
-    ]
     for e, t in zip(sorted(vm, key=lambda e: -e.xy[0, 1]), truths, strict=True):
         assert ref.hausdorff(e.xy, t) < 2 * TOL_END
         assert e.confidence > 0.4  # each half carries its side of the bled labels

@@ -571,13 +571,14 @@ def stop_line_beside(outline: np.ndarray, bar_normal: np.ndarray, paint_xy: np.n
     Args:
       outline: (K, 2) the crossing's outline.
       bar_normal: unit normal of its bars (the direction a stop line beside it runs in).
-      paint_xy: (M, 2) centres of the paint cells that may form a stop line (unlabelled).
+      paint_xy: (M, 2) centres of the paint cells that may form a stop line (away from the
+        labels an element accounts for: ``_free_paint``).
       observed_xy: (P, 2) centres of the observed cells.
       accept: a further test of a candidate's (2, 2) end points (``flank_paint``).
       all_paint_xy: (Q, 2) centres of every paint cell (default ``paint_xy``). A line is found
         among ``paint_xy``; its run and fill are measured on all the paint of its band (the
         network may have labelled a stretch of it, and a labelled stretch is no gap), with
-        ``stop_min_cells`` of its cells unlabelled.
+        ``stop_min_cells`` of its cells among ``paint_xy``.
 
     Returns:
       Up to two dicts with ``points`` ((2, 2) end points), ``fill``, ``cells`` and ``offset``
